@@ -1,0 +1,221 @@
+//! Runs one trial on a rig and logs everything it does and sees.
+
+use std::path::{Path, PathBuf};
+
+use softspin_schemas::foxglove::{Pose, PoseInFrame};
+use softspin_schemas::softspin::sim::{ObjectMask, ObjectState, TrialOutcome};
+use softspin_schemas::softspin::{
+    PhaseEvent, ServoCommand, ServoReading, ServoState, ServoTarget, TrialMetadata, TrialPhase,
+};
+use softspin_schemas::{timestamp_from_ns, topics};
+
+use crate::action::{Action, SERVO_FINGERS};
+use crate::rig::{Rig, RigError};
+use crate::schedule::{Timeline, ns, schedule};
+use crate::trial_writer::{TrialWriter, WriteError, quaternion, vector3};
+
+/// Why a trial could not be recorded.
+#[derive(Debug, thiserror::Error)]
+pub enum TrialError {
+    /// The rig failed.
+    #[error("rig failure during trial {trial}: {source}")]
+    Rig {
+        /// Trial id.
+        trial: String,
+        /// Underlying error.
+        source: RigError,
+    },
+    /// The file could not be written.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
+/// Identity of a trial, written into its metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialInfo {
+    /// Campaign name.
+    pub campaign: String,
+    /// Generation index.
+    pub generation: u32,
+    /// Candidate id (also the file stem).
+    pub candidate_id: String,
+    /// Object name.
+    pub object: String,
+    /// The action to execute.
+    pub action: Action,
+    /// Seed of the trial's noise.
+    pub seed: u64,
+}
+
+impl TrialInfo {
+    /// `campaign/candidate`, the trial's id.
+    pub fn trial_id(&self) -> String {
+        format!("{}/{}", self.campaign, self.candidate_id)
+    }
+
+    fn metadata(&self, rig: &str, fps: f64, frames: u32, dropped: u32, complete: bool) -> TrialMetadata {
+        TrialMetadata {
+            trial_id: self.trial_id(),
+            object: self.object.clone(),
+            campaign: self.campaign.clone(),
+            generation: self.generation,
+            candidate_id: self.candidate_id.clone(),
+            action: Some(self.action.to_proto()),
+            seed: self.seed,
+            rig: rig.into(),
+            software_version: format!("softspin {}", env!("CARGO_PKG_VERSION")),
+            frame_count: frames,
+            dropped_frames: dropped,
+            fps,
+            complete,
+        }
+    }
+}
+
+/// Records one trial to `path` (via `path.partial`), returning the finished file's path.
+pub fn record_trial<R: Rig>(
+    rig: &mut R,
+    info: &TrialInfo,
+    timeline: &Timeline,
+    path: &Path,
+) -> Result<PathBuf, TrialError> {
+    let rig_err = |source| TrialError::Rig { trial: info.trial_id(), source };
+    let sim = rig.name() == "sim";
+    let mut w = TrialWriter::create(path, sim)?;
+    let k = rig.intrinsics();
+    let fps = rig.fps();
+    let rig_name = rig.name();
+    w.write(topics::METADATA, 0, &info.metadata(&rig_name, fps, 0, 0, false))?;
+    w.write_calibration(0, &k)?;
+    w.write_transform(0, "world", crate::trial_writer::CAMERA_FRAME, &rig.world_from_camera())?;
+
+    let steps = schedule(&info.action, timeline);
+    let end_ns = ns(timeline.duration_secs);
+    let period_ns = ns(timeline.control_period_secs).max(1);
+    let mut next_step = 0;
+    let mut frames = 0u32;
+    let mut dropped = 0u32;
+    let mut last_seq: Option<u32> = None;
+    let mut theta0: Option<f64> = None;
+    let mut tick = 0u64;
+    loop {
+        let t = (tick * period_ns).min(end_ns);
+        rig.sleep_until_ns(t).map_err(rig_err)?;
+        while next_step < steps.len() && steps[next_step].time_ns <= t {
+            let step = steps[next_step];
+            next_step += 1;
+            match step.phase {
+                TrialPhase::Grasp => rig.grasp(info.action.grasp_offset_mm).map_err(rig_err)?,
+                TrialPhase::PreSpin => rig.move_to_pre_spin().map_err(rig_err)?,
+                _ => {}
+            }
+            let event = PhaseEvent {
+                timestamp: Some(timestamp_from_ns(t)),
+                phase: step.phase as i32,
+                note: String::new(),
+            };
+            w.write(topics::PHASE, t, &event)?;
+            if let Some(targets) = step.targets_deg {
+                rig.command(&targets).map_err(rig_err)?;
+                let cmd = ServoCommand {
+                    timestamp: Some(timestamp_from_ns(t)),
+                    phase: step.phase as i32,
+                    targets: targets
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &d)| ServoTarget {
+                            servo_id: i as u32,
+                            finger: SERVO_FINGERS[i].into(),
+                            target_deg: d,
+                        })
+                        .collect(),
+                };
+                w.write(topics::SERVO_COMMAND, t, &cmd)?;
+            }
+            if step.phase == TrialPhase::Release {
+                rig.release().map_err(rig_err)?;
+            }
+        }
+        let state = rig.read_state().map_err(rig_err)?;
+        let msg = ServoState {
+            timestamp: Some(timestamp_from_ns(t)),
+            servos: state
+                .iter()
+                .enumerate()
+                .map(|(i, s)| ServoReading {
+                    servo_id: i as u32,
+                    finger: SERVO_FINGERS[i].into(),
+                    position_deg: s.position_deg,
+                    current_ma: s.current_ma,
+                })
+                .collect(),
+        };
+        w.write(topics::SERVO_STATE, t, &msg)?;
+        if tick % 3 == 0 {
+            let hand = rig.world_from_hand().map_err(rig_err)?;
+            let pose = PoseInFrame {
+                timestamp: Some(timestamp_from_ns(t)),
+                frame_id: "world".into(),
+                pose: Some(Pose {
+                    position: Some(vector3(hand.translation_m)),
+                    orientation: Some(quaternion(hand.rotation_xyzw)),
+                }),
+            };
+            w.write(topics::ARM_POSE, t, &pose)?;
+            w.write_transform(t, "world", "hand", &hand)?;
+        }
+        let new_frames = rig.poll_frames().map_err(rig_err)?;
+        let truths = rig.take_frame_truth();
+        for frame in new_frames {
+            if let Some(prev) = last_seq {
+                dropped += frame.sequence.saturating_sub(prev + 1);
+            }
+            last_seq = Some(frame.sequence);
+            frames += 1;
+            w.write_frame(frame, &k)?;
+        }
+        for truth in truths {
+            let t_f = truth.time_ns;
+            let theta = *theta0.get_or_insert(0.0) + truth.theta_z_unwrapped_rad;
+            let state = ObjectState {
+                timestamp: Some(timestamp_from_ns(t_f)),
+                frame_index: truth.sequence,
+                camera_from_object: Some(Pose {
+                    position: Some(vector3(truth.camera_from_object.translation_m)),
+                    orientation: Some(quaternion(truth.camera_from_object.rotation_xyzw)),
+                }),
+                theta_z_unwrapped_rad: theta,
+                supported: truth.supported,
+                red_u_px: truth.red_px[0],
+                red_v_px: truth.red_px[1],
+                green_u_px: truth.green_px[0],
+                green_v_px: truth.green_px[1],
+            };
+            w.write(topics::SIM_OBJECT_STATE, t_f, &state)?;
+            let mask = ObjectMask {
+                timestamp: Some(timestamp_from_ns(t_f)),
+                frame_index: truth.sequence,
+                width: k.width,
+                height: k.height,
+                runs: truth.mask_runs,
+            };
+            w.write(topics::SIM_OBJECT_MASK, t_f, &mask)?;
+        }
+        if t >= end_ns {
+            break;
+        }
+        tick += 1;
+    }
+    if let Some(o) = rig.outcome() {
+        let msg = TrialOutcome {
+            timestamp: Some(timestamp_from_ns(end_ns)),
+            total_rotation_turns: o.total_rotation_turns,
+            dropped: o.dropped,
+            drop_time_secs: o.drop_time_secs.unwrap_or(-1.0),
+            success: o.success,
+        };
+        w.write(topics::SIM_OUTCOME, end_ns, &msg)?;
+    }
+    let meta = info.metadata(&rig_name, fps, frames, dropped, true);
+    Ok(w.finish(end_ns, &meta)?)
+}

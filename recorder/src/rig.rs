@@ -1,0 +1,155 @@
+//! Rig traits: what the trial procedure needs from a camera, a hand, an arm and a clock.
+//! Real drivers implement these; so does the simulated rig ([`crate::sim`]).
+
+use crate::action::SERVO_COUNT;
+
+/// A failure reported by a rig component.
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    /// A device did not answer or reported a fault.
+    #[error("{device}: {message}")]
+    Device {
+        /// Which component (`camera`, `hand`, `arm`).
+        device: &'static str,
+        /// What happened.
+        message: String,
+    },
+}
+
+/// Pinhole intrinsics of the aligned colour and depth images, pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+}
+
+/// A rigid transform `parent_from_child`: rotation as a unit quaternion `[x, y, z, w]`,
+/// translation in metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transform {
+    /// Translation, metres.
+    pub translation_m: [f64; 3],
+    /// Rotation quaternion `[x, y, z, w]`.
+    pub rotation_xyzw: [f64; 4],
+}
+
+/// One RGB-D frame, depth aligned to colour.
+#[derive(Debug, Clone)]
+pub struct RgbdFrame {
+    /// Capture time, nanoseconds on the rig clock.
+    pub time_ns: u64,
+    /// Frame counter from the camera (gaps mean dropped frames).
+    pub sequence: u32,
+    /// `rgb8`, row-major, `width * height * 3` bytes.
+    pub rgb: Vec<u8>,
+    /// Depth, millimetres, row-major, 0 = no reading.
+    pub depth_mm: Vec<u16>,
+}
+
+/// One servo's measured state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ServoSample {
+    /// Present position relative to neutral, degrees.
+    pub position_deg: f64,
+    /// Present current, milliamperes.
+    pub current_ma: f64,
+}
+
+/// The time base every message is stamped with.
+pub trait Clock {
+    /// Current time, nanoseconds since the trial's epoch.
+    fn now_ns(&self) -> u64;
+    /// Blocks (real rig) or simulates (sim rig) until `time_ns`.
+    fn sleep_until_ns(&mut self, time_ns: u64) -> Result<(), RigError>;
+}
+
+/// The RGB-D camera.
+pub trait Camera {
+    /// Intrinsics of the aligned images.
+    fn intrinsics(&self) -> Intrinsics;
+    /// `world_from_camera` (the camera's optical frame).
+    fn world_from_camera(&self) -> Transform;
+    /// Frames captured since the last call, oldest first.
+    fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError>;
+    /// Nominal frame rate, frames per second.
+    fn fps(&self) -> f64;
+}
+
+/// The soft hand's six servos.
+pub trait Hand {
+    /// Sends goal angles (degrees relative to neutral) for servo ids 0..5 in one Sync Write.
+    fn command(&mut self, targets_deg: &[f64; SERVO_COUNT]) -> Result<(), RigError>;
+    /// Reads present positions and currents of servo ids 0..5.
+    fn read_state(&mut self) -> Result<[ServoSample; SERVO_COUNT], RigError>;
+}
+
+/// The arm that carries the hand.
+pub trait Arm {
+    /// Resets the object into its slot and grasps it with the hand offset by `grasp_offset_mm`
+    /// along the object's axis from its centre (positive towards the green marker).
+    fn grasp(&mut self, grasp_offset_mm: f64) -> Result<(), RigError>;
+    /// Carries the grasped object to the pre-spin pose.
+    fn move_to_pre_spin(&mut self) -> Result<(), RigError>;
+    /// Opens the hand and returns to the initial joint configuration.
+    fn release(&mut self) -> Result<(), RigError>;
+    /// `world_from_hand`: the hand base's pose.
+    fn world_from_hand(&mut self) -> Result<Transform, RigError>;
+}
+
+/// Ground truth a simulated rig can report; real rigs report none.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameTruth {
+    /// Frame capture time, nanoseconds.
+    pub time_ns: u64,
+    /// Frame counter.
+    pub sequence: u32,
+    /// `camera_from_object`.
+    pub camera_from_object: Transform,
+    /// Unwrapped rotation about the camera z axis since the first frame, radians.
+    pub theta_z_unwrapped_rad: f64,
+    /// Still on the fingers.
+    pub supported: bool,
+    /// Red marker centre in the image, pixels.
+    pub red_px: [f64; 2],
+    /// Green marker centre in the image, pixels.
+    pub green_px: [f64; 2],
+    /// Object pixel mask, run-length encoded (alternating background/object, from background).
+    pub mask_runs: Vec<u32>,
+}
+
+/// A trial's true outcome (simulated rig only).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Signed rotation about the camera z axis, turns.
+    pub total_rotation_turns: f64,
+    /// The object fell off the fingers.
+    pub dropped: bool,
+    /// When it fell, seconds from the trial start.
+    pub drop_time_secs: Option<f64>,
+    /// At least one full turn and still held at the end.
+    pub success: bool,
+}
+
+/// A whole rig: the four components, and ground truth when simulated.
+pub trait Rig: Camera + Hand + Arm + Clock {
+    /// Name written into the trial metadata (`sim`, or the real rig's name).
+    fn name(&self) -> String;
+    /// Ground truth of the frames returned by the last [`Camera::poll_frames`] (sim only).
+    fn take_frame_truth(&mut self) -> Vec<FrameTruth> {
+        Vec::new()
+    }
+    /// The trial's true outcome, once it is over (sim only).
+    fn outcome(&mut self) -> Option<Outcome> {
+        None
+    }
+}

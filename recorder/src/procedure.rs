@@ -210,6 +210,7 @@ pub fn record_trial<R: Rig>(
         let msg = TrialOutcome {
             timestamp: Some(timestamp_from_ns(end_ns)),
             total_rotation_turns: o.total_rotation_turns,
+            held_rotation_turns: o.held_rotation_turns,
             dropped: o.dropped,
             drop_time_secs: o.drop_time_secs.unwrap_or(-1.0),
             success: o.success,

@@ -132,6 +132,8 @@ pub struct FrameTruth {
 pub struct Outcome {
     /// Signed rotation about the camera z axis, turns.
     pub total_rotation_turns: f64,
+    /// Signed rotation while the object was still held (up to the drop), turns.
+    pub held_rotation_turns: f64,
     /// The object fell off the fingers.
     pub dropped: bool,
     /// When it fell, seconds from the trial start.

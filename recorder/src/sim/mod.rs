@@ -9,6 +9,7 @@ pub mod render;
 pub mod rig;
 pub mod rng;
 pub mod scene;
+pub mod search;
 pub mod view;
 
 use crate::action::Action;
@@ -49,6 +50,7 @@ pub fn evaluate(object: &objects::ObjectSpec, action: &Action, seed: u64) -> Out
     }
     rig.current_outcome().unwrap_or(Outcome {
         total_rotation_turns: 0.0,
+        held_rotation_turns: 0.0,
         dropped: false,
         drop_time_secs: None,
         success: false,

@@ -51,7 +51,7 @@ impl Default for ContactParams {
             pad_stiffness_npm: 2000.0,
             pad_damping_nspm: 3.0,
             pad_torsion_nmprad: 0.05,
-            pad_groove_lateral_n: 4.0,
+            pad_groove_lateral_n: 5.0,
             pad_torsion_damping: 2.0e-4,
             tip_stiffness_npm: 400.0,
             tip_damping_nspm: 0.5,
@@ -92,6 +92,8 @@ pub struct BodyState {
     pub drop_time_secs: Option<f64>,
     /// Why it fell (for diagnostics and the model's documentation).
     pub drop_reason: Option<&'static str>,
+    /// Yaw when it fell, radians.
+    pub drop_yaw_rad: Option<f64>,
     /// Pad friction: stuck body point (body frame, from the centre of mass), metres.
     stick_body_m: [f64; 2],
     /// Pad friction: where that point is stuck, relative to the pad centre, metres.
@@ -153,7 +155,7 @@ impl Physics {
         let u_pad = -(centre[0] * dir[0] + centre[1] * dir[1]);
         let r_pad = hand_params.pad_radius_m;
         let axis_z = object.max_radius_over(u_pad - r_pad, u_pad + r_pad);
-        // Side fingers close until they touch the object's side with a 0.1 mm preload.
+        // Side fingers close until they touch the object's side with a 0.5 mm preload.
         let mut home = [[0.0; 3]; 3];
         for (i, sign) in [(0usize, -1.0f64), (1, 1.0)] {
             let x = sign * hand_params.side_finger_x_m;
@@ -162,7 +164,7 @@ impl Physics {
             let r = object.radius_at(u);
             let dz = axis_z - hand_params.side_finger_z_m;
             let reach2 = (hand_params.tip_radius_m + r).powi(2) - dz * dz;
-            let y = if reach2 > 0.0 { y_axis + reach2.sqrt() - 0.0001 } else { y_axis + 0.012 };
+            let y = if reach2 > 0.0 { y_axis + reach2.sqrt() - 0.0005 } else { y_axis + 0.012 };
             home[i] = [x, y, hand_params.side_finger_z_m];
         }
         home[2] = [0.0, 0.0, 0.0];
@@ -180,6 +182,7 @@ impl Physics {
             supported: true,
             drop_time_secs: None,
             drop_reason: None,
+            drop_yaw_rad: None,
             stick_body_m: rot([-com[0], -com[1]], -yaw0),
             stick_pad_m: [0.0, 0.0],
             stick_yaw_rad: yaw0,
@@ -209,7 +212,8 @@ impl Physics {
         (pad[0] - self.body.com_m[0]) * d[0] + (pad[1] - self.body.com_m[1]) * d[1]
     }
 
-    /// Kinetic plus potential energy of the object, joules (potential from the tilt and fall).
+    /// Mechanical energy of the object, joules: kinetic, gravitational (tilt and fall) and the
+    /// elastic energy stored in the pad's friction springs. Contacts only dissipate it.
     pub fn energy_j(&self) -> f64 {
         let b = &self.body;
         let m = self.mass.mass_kg;
@@ -221,9 +225,20 @@ impl Physics {
         } else {
             b.axis_z_m
         };
+        let mut elastic = 0.0;
+        if b.supported {
+            let pad = self.hand.tip_m(&self.hand_params, 2);
+            let r = rot(b.stick_body_m, b.yaw_rad);
+            let stuck = [b.com_m[0] + r[0], b.com_m[1] + r[1]];
+            let anchor = [pad[0] + b.stick_pad_m[0], pad[1] + b.stick_pad_m[1]];
+            let d2 = (stuck[0] - anchor[0]).powi(2) + (stuck[1] - anchor[1]).powi(2);
+            elastic += 0.5 * self.contact.pad_stiffness_npm * d2;
+            elastic += 0.5 * self.contact.pad_torsion_nmprad * (b.yaw_rad - b.stick_yaw_rad).powi(2);
+        }
         0.5 * m * v2
             + 0.5 * i * (b.yaw_rate_radps.powi(2) + b.tilt_rate_radps.powi(2))
             + m * GRAVITY_MPS2 * z_com
+            + elastic
     }
 
     /// Advances the simulation by one [`STEP_SECS`] step.
@@ -424,11 +439,20 @@ impl Physics {
     }
 
     fn fall(&mut self, reason: &'static str) {
+        if self.body.supported {
+            // From here on `axis_z_m` is the centre of mass height (see `object_frame`).
+            let s_pad = self.pad_axial_from_com();
+            let b = &mut self.body;
+            let lever = b.tilt_side * s_pad;
+            b.axis_z_m += lever * b.tilt_rad.sin();
+            b.vz_mps = lever * b.tilt_rad.cos() * b.tilt_rate_radps;
+        }
         let b = &mut self.body;
         if b.supported {
             b.supported = false;
             b.drop_time_secs = Some(self.time_secs);
             b.drop_reason = Some(reason);
+            b.drop_yaw_rad = Some(b.yaw_rad);
         }
     }
 

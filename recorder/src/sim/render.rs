@@ -59,17 +59,13 @@ const MARKER_SPECULAR: f32 = 0.35;
 const MISS_LEVEL: f32 = 24.0;
 /// Smallest accepted ray parameter (= z, metres).
 const T_EPS: f64 = 1e-6;
-/// Primitives with any part nearer than this (metres) get a full-image screen rectangle.
+/// Primitives with any part nearer than this (metres) may cover the whole image.
 const NEAR_Z_M: f64 = 0.01;
-/// Per-pixel hit code: the ray hit nothing.
-const HIT_NONE: u32 = u32::MAX;
-/// Per-pixel hit code: the ray hit the background plane.
-const HIT_BACKGROUND: u32 = u32::MAX - 1;
-/// Entries of the gamma table, indexed by sqrt(linear).
-const GAMMA_LUT_LEN: usize = 1024;
-
-
-
+/// Per-pixel hit codes below this are primitive indices; `HIT_PALETTE + i` is entry `i` of
+/// the background palette (0: no hit).
+const HIT_PALETTE: u32 = u32::MAX - 8;
+/// Steps of the gamma table over linear 0..=1.
+const GAMMA_LUT_LEN: usize = 4096;
 
 /// Renders `scene`; `noise_seed` and `frame_index` make the noise deterministic and
 /// independent of thread scheduling.
@@ -164,6 +160,8 @@ enum Shape {
         /// b - a.
         ba: [f64; 3],
         baba: f64,
+        /// 1 / baba, 0 for a zero-length capsule.
+        inv_baba: f64,
         /// (o - a) . (b - a) with o = 0.
         baoa: f64,
         /// baba * |a|² - baoa² - r² baba: the constant term of the body quadratic.
@@ -199,8 +197,8 @@ struct Context {
     light: [f64; 3],
     gamma: &'static [f32; GAMMA_LUT_LEN + 1],
     keys: NoiseKeys,
-    normal: &'static [f32; 1 << NORMAL_BITS],
-    color_sigma: f32,
+    /// [`normal_table`] times the colour sigma.
+    color_noise: [f32; 1 << NORMAL_BITS],
 }
 
 /// Keys of the two noise streams of one frame; a pixel's draw is
@@ -227,14 +225,6 @@ impl NoiseKeys {
     }
 }
 
-/// Per-row working buffers, reused across the rows a rayon worker renders.
-struct RowScratch {
-    /// Nearest hit per pixel: a primitive index, [`HIT_BACKGROUND`] or [`HIT_NONE`].
-    hits: Vec<u32>,
-    /// Noise-free colour per pixel and channel, 0..255 units.
-    base: Vec<f32>,
-}
-
 /// The background plane with its checker axes and pre-shaded colours.
 struct BackgroundPrep {
     normal: [f64; 3],
@@ -244,7 +234,7 @@ struct BackgroundPrep {
     /// 1 / checker size, 0 for a plain plane.
     inv_checker: f64,
     /// Colours in 0..255 units plus 0.5 (for rounding): index 0 for a miss, then
-    /// `1 + 2 * side + parity`, where side 0 faces along `-normal`.
+    /// `1 + 2 * side + parity`, where side 0 is the one the normal points out of.
     palette: [[f32; 3]; 5],
 }
 
@@ -367,26 +357,31 @@ fn inverse_normal_cdf(p: f64) -> f64 {
     }
 }
 
-/// Gamma (1/2.2) table indexed by `sqrt(linear) * GAMMA_LUT_LEN`, values in 0..255 units;
-/// indexing by the square root keeps dark tones precise.
+/// Gamma (1/2.2) table indexed by `linear * GAMMA_LUT_LEN`, values in 0..255 units plus 0.5
+/// (a step changes the output by under 0.25 for linear values above 0.02).
 fn gamma_lut() -> &'static [f32; GAMMA_LUT_LEN + 1] {
     static LUT: OnceLock<[f32; GAMMA_LUT_LEN + 1]> = OnceLock::new();
     LUT.get_or_init(|| {
         let mut lut = [0.0_f32; GAMMA_LUT_LEN + 1];
         for (i, e) in lut.iter_mut().enumerate() {
-            let s = i as f64 / GAMMA_LUT_LEN as f64;
-            *e = ((s * s).powf(1.0 / 2.2) * 255.0) as f32;
+            let linear = i as f64 / GAMMA_LUT_LEN as f64;
+            *e = (linear.powf(1.0 / 2.2) * 255.0 + 0.5) as f32;
         }
         lut
     })
 }
 
-/// Linear 0..1 to gamma-encoded 0..255 (clamped).
+/// Linear 0..1 (clamped) to gamma-encoded 0..255 plus 0.5, so that truncation rounds.
 fn encode(gamma: &[f32; GAMMA_LUT_LEN + 1], linear: f32) -> f32 {
-    // Plain compares (not `clamp`) also map NaN to 0.
-    let linear = if linear < 1.0 { linear } else { 1.0 };
-    let s = if linear > 0.0 { linear.sqrt() } else { 0.0 };
-    gamma[(s * GAMMA_LUT_LEN as f32 + 0.5) as usize]
+    const TOP: f32 = GAMMA_LUT_LEN as f32;
+    let x = linear * TOP;
+    // Plain compares (cheaper than `clamp`); NaN maps to 0.
+    let x = if x > 0.0 { x } else { 0.0 };
+    let x = if x < TOP { x } else { TOP };
+    // Adding 1.5 * 2^23 rounds x to an integer held in the low mantissa bits: cheaper than
+    // a saturating `as` cast. `min` only spares the bounds check.
+    let i = ((x + 12_582_912.0).to_bits() & 0x1FFF) as usize;
+    gamma[i.min(GAMMA_LUT_LEN)]
 }
 
 /// `floor(x) mod 2` for |x| < 2^51 (meaningless but harmless beyond), branch-free so that
@@ -433,7 +428,10 @@ fn sphere_box(c: [f64; 3], r: f64, intr: &Intrinsics) -> Option<ScreenBox> {
         y0: va.min(vb) - MARGIN_PX,
         y1: va.max(vb) + MARGIN_PX,
     };
-    [b.x0, b.x1, b.y0, b.y1].iter().all(|x| x.is_finite()).then_some(b)
+    [b.x0, b.x1, b.y0, b.y1]
+        .iter()
+        .all(|x| x.is_finite())
+        .then_some(b)
 }
 
 /// Pixels `first..=last` (of `n`) whose centres `i + 0.5` lie in `[lo, hi]`; `None` if none.
@@ -481,7 +479,12 @@ impl Footprint {
         let x_span = pixel_span(ba.x0.min(bb.x0), ba.x1.max(bb.x1), w);
         let y_span = pixel_span(ba.y0.min(bb.y0), ba.y1.max(bb.y1), h);
         match (x_span, y_span) {
-            (Some(_), Some((v0, v1))) => Footprint::Hull { a: ba, b: bb, v0, v1 },
+            (Some(_), Some((v0, v1))) => Footprint::Hull {
+                a: ba,
+                b: bb,
+                v0,
+                v1,
+            },
             _ => Footprint::Empty,
         }
     }
@@ -532,6 +535,7 @@ fn prep_capsule(cap: &Capsule, intr: &Intrinsics, cull: bool) -> Prim {
             b,
             ba,
             baba,
+            inv_baba: if baba > 0.0 { 1.0 / baba } else { 0.0 },
             baoa,
             c_body: baba * dot(a, a) - baoa * baoa - r * r * baba,
             c_cap_a: dot(a, a) - r * r,
@@ -615,14 +619,17 @@ impl Shape {
         match *self {
             Shape::Sphere { c, inv_r, .. } => scale(sub(p, c), inv_r),
             Shape::Capsule {
-                a, ba, baba, inv_r, ..
+                a,
+                ba,
+                inv_baba,
+                inv_r,
+                ..
             } => {
                 let pa = sub(p, a);
-                let h = if baba > 0.0 {
-                    (dot(pa, ba) / baba).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
+                // Nearest axis point; plain compares (cheaper than `clamp`) also map NaN to 0.
+                let h = dot(pa, ba) * inv_baba;
+                let h = if h > 0.0 { h } else { 0.0 };
+                let h = if h < 1.0 { h } else { 1.0 };
                 scale(sub(pa, scale(ba, h)), inv_r)
             }
         }
@@ -662,7 +669,7 @@ fn prep_background(
         let n_dot_l = (sign * dot(normal, light)).max(0.0) as f32;
         let k = AMBIENT + DIFFUSE * n_dot_l;
         for (parity, base) in bg.colors.iter().enumerate() {
-            palette[1 + 2 * side + parity] = base.map(|b| encode(gamma, b * k) + 0.5);
+            palette[1 + 2 * side + parity] = base.map(|b| encode(gamma, b * k));
         }
     }
     BackgroundPrep {
@@ -675,7 +682,7 @@ fn prep_background(
     }
 }
 
-/// The renderer; `cull = false` disables the screen rectangles (reference for tests).
+/// The renderer; `cull = false` tests every primitive at every pixel (reference for tests).
 fn render_impl(
     scene: &Scene,
     intr: &Intrinsics,
@@ -711,11 +718,13 @@ fn render_impl(
         light,
         gamma,
         keys,
-        normal: normal_table(),
-        color_sigma: if noise.color_sigma.is_finite() {
-            noise.color_sigma
-        } else {
-            0.0
+        color_noise: {
+            let sigma = if noise.color_sigma.is_finite() {
+                noise.color_sigma
+            } else {
+                0.0
+            };
+            normal_table().map(|z| z * sigma)
         },
     };
 
@@ -727,12 +736,9 @@ fn render_impl(
         .zip(object_mask.par_chunks_mut(w))
         .enumerate()
         .for_each_init(
-            || RowScratch {
-                hits: vec![HIT_NONE; w],
-                base: vec![0.0; w * 3],
-            },
-            |scratch, (v, ((rgb_row, z_row), mask_row))| {
-                render_row(&ctx, v, scratch, rgb_row, z_row, mask_row);
+            || vec![HIT_PALETTE; w],
+            |hits, (v, ((rgb_row, z_row), mask_row))| {
+                render_row(&ctx, v, hits, rgb_row, z_row, mask_row);
             },
         );
 
@@ -751,33 +757,26 @@ fn render_impl(
 fn render_row(
     ctx: &Context,
     v: usize,
-    scratch: &mut RowScratch,
+    hits: &mut [u32],
     rgb_row: &mut [u8],
     z_row: &mut [f64],
     mask_row: &mut [bool],
 ) {
     let dy = (v as f64 + 0.5 - ctx.cy) / ctx.fy;
-    background_pass(ctx, dy, z_row, &mut scratch.hits, &mut scratch.base);
-    let any = primitive_depth(ctx, v, dy, z_row, &mut scratch.hits);
-    for (m, &hit) in mask_row.iter_mut().zip(&scratch.hits) {
-        *m = hit < HIT_BACKGROUND && ctx.prims[hit as usize].is_object;
-    }
-    if any {
-        shade_primitives(ctx, dy, &scratch.hits, z_row, &mut scratch.base);
-    }
-    quantize_colors(ctx, v, &scratch.base, rgb_row);
+    background_pass(ctx, dy, z_row, hits);
+    primitive_pass(ctx, v, dy, z_row, hits);
+    color_pass(ctx, v, dy, hits, z_row, mask_row, rgb_row);
 }
 
 /// Background plane of a row: depth (one dot product and a division per pixel) and the
-/// checker colour; pixels that miss the plane get z = 0 and [`MISS_LEVEL`].
-#[inline(never)]
-fn background_pass(ctx: &Context, dy: f64, z_row: &mut [f64], hits: &mut [u32], base: &mut [f32]) {
+/// checker square; pixels that miss the plane get z = 0.
+fn background_pass(ctx: &Context, dy: f64, z_row: &mut [f64], hits: &mut [u32]) {
     let bg = &ctx.background;
     let nd_base = bg.normal[1] * dy + bg.normal[2];
     let e1_base = bg.e1[1] * dy + bg.e1[2];
     let e2_base = bg.e2[1] * dy + bg.e2[2];
     let (inv, off) = (bg.inv_checker, bg.offset_m);
-    // A branch-free loop (it vectorises); `hits` gets the palette index for now.
+    // Branch-free, so that it vectorises.
     for ((z, hit), &dx) in z_row.iter_mut().zip(hits.iter_mut()).zip(&ctx.dxs) {
         let nd = bg.normal[0] * dx + nd_base;
         let t = off / nd;
@@ -787,20 +786,13 @@ fn background_pass(ctx: &Context, dy: f64, z_row: &mut [f64], hits: &mut [u32], 
         let p2 = floor_parity(t * (bg.e2[0] * dx + e2_base) * inv);
         let code = 1 + 2 * u32::from(nd > 0.0) + (p1 ^ p2) as u32;
         *z = if ok { t } else { 0.0 };
-        *hit = if ok { code } else { 0 };
-    }
-    for (hit, px) in hits.iter_mut().zip(base.chunks_exact_mut(3)) {
-        let code = (*hit as usize).min(4);
-        px.copy_from_slice(&bg.palette[code]);
-        *hit = if code == 0 { HIT_NONE } else { HIT_BACKGROUND };
+        *hit = HIT_PALETTE + if ok { code } else { 0 };
     }
 }
 
 /// Nearer primitive hits of a row: each primitive whose footprint covers the row is tested
-/// over its column range only. Returns whether any primitive was hit.
-#[inline(never)]
-fn primitive_depth(ctx: &Context, v: usize, dy: f64, z_row: &mut [f64], hits: &mut [u32]) -> bool {
-    let mut any = false;
+/// over its column range only.
+fn primitive_pass(ctx: &Context, v: usize, dy: f64, z_row: &mut [f64], hits: &mut [u32]) {
     for (k, prim) in ctx.prims.iter().enumerate() {
         let Some((u0, u1)) = prim.footprint.columns(v, ctx.width) else {
             continue;
@@ -809,58 +801,57 @@ fn primitive_depth(ctx: &Context, v: usize, dy: f64, z_row: &mut [f64], hits: &m
             let d = [ctx.dxs[u], dy, 1.0];
             let dd = d[0] * d[0] + dy * dy + 1.0;
             if let Some(t) = prim.shape.intersect(d, dd)
-                && (t < z_row[u] || hits[u] == HIT_NONE)
+                && (t < z_row[u] || hits[u] == HIT_PALETTE)
             {
                 z_row[u] = t;
                 hits[u] = k as u32;
-                any = true;
             }
         }
     }
-    any
 }
 
-/// Colours of the row's primitive hits, 0..255 units plus 0.5 (for rounding).
-#[inline(never)]
-fn shade_primitives(ctx: &Context, dy: f64, hits: &[u32], z_row: &[f64], base: &mut [f32]) {
-    for (u, &hit) in hits.iter().enumerate() {
-        if hit < HIT_BACKGROUND {
+/// Colours of a row (shading, colour noise, quantisation) and its clean object mask.
+fn color_pass(
+    ctx: &Context,
+    v: usize,
+    dy: f64,
+    hits: &[u32],
+    z_row: &[f64],
+    mask_row: &mut [bool],
+    rgb_row: &mut [u8],
+) {
+    let noise = &ctx.color_noise;
+    let palette = &ctx.background.palette;
+    let first = (v * ctx.width) as u64;
+    let pixels = rgb_row
+        .chunks_exact_mut(3)
+        .zip(mask_row.iter_mut())
+        .zip(hits);
+    for (u, ((px, mask), &hit)) in pixels.enumerate() {
+        let color = if hit >= HIT_PALETTE {
+            *mask = false;
+            palette[((hit - HIT_PALETTE) as usize).min(palette.len() - 1)]
+        } else {
             let prim = &ctx.prims[hit as usize];
-            let color = shade(ctx, prim, [ctx.dxs[u], dy, 1.0], z_row[u]);
-            base[u * 3..u * 3 + 3].copy_from_slice(&color);
-        }
-    }
-}
-
-/// Colour noise and quantisation of a row; `as` saturates to 0..255.
-#[inline(never)]
-fn quantize_colors(ctx: &Context, v: usize, base: &[f32], rgb_row: &mut [u8]) {
-    let sigma = ctx.color_sigma;
-    if sigma > 0.0 {
-        let table = ctx.normal;
-        let first = (v * ctx.width) as u64;
-        for (u, (px, c)) in rgb_row.chunks_exact_mut(3).zip(base.chunks_exact(3)).enumerate() {
-            let bits = hash_draw(ctx.keys.color, first + u as u64);
-            for ch in 0..3 {
-                let z = table[((bits >> (NORMAL_BITS * ch as u32)) & NORMAL_MASK) as usize];
-                px[ch] = (c[ch] + sigma * z) as u8;
-            }
-        }
-    } else {
-        for (out, &c) in rgb_row.iter_mut().zip(base.iter()) {
-            *out = c as u8;
+            *mask = prim.is_object;
+            shade(ctx, prim, [ctx.dxs[u], dy, 1.0], z_row[u])
+        };
+        // `as` saturates to 0..255; the colours carry +0.5 for rounding.
+        let bits = hash_draw(ctx.keys.color, first + u as u64);
+        for ch in 0..3 {
+            let k = (bits >> (NORMAL_BITS * ch as u32)) & NORMAL_MASK;
+            px[ch] = (color[ch] + noise[k as usize]) as u8;
         }
     }
 }
 
 /// Lambertian (+ ambient, + a specular highlight on markers) colour of a primitive hit,
-/// 0..255 units.
+/// 0..255 units plus 0.5 (for rounding).
 fn shade(ctx: &Context, prim: &Prim, d: [f64; 3], t: f64) -> [f32; 3] {
-    let mut n = prim.shape.normal(scale(d, t));
-    if dot(n, d) > 0.0 {
-        n = scale(n, -1.0);
-    }
-    let n_dot_l = dot(n, ctx.light).max(0.0) as f32;
+    // Hits are nearest roots in front of the camera, so the outward normal faces it.
+    let n = prim.shape.normal(scale(d, t));
+    let n_dot_l = dot(n, ctx.light);
+    let n_dot_l = if n_dot_l > 0.0 { n_dot_l as f32 } else { 0.0 };
     let k = AMBIENT + DIFFUSE * n_dot_l;
     let spec = if prim.specular && n_dot_l > 0.0 {
         let view = normalize_or(scale(d, -1.0), [0.0, 0.0, -1.0]);
@@ -872,12 +863,13 @@ fn shade(ctx: &Context, prim: &Prim, d: [f64; 3], t: f64) -> [f32; 3] {
             ],
             n,
         );
-        let c = dot(n, half).max(0.0) as f32;
+        let c = dot(n, half);
+        let c = if c > 0.0 { c as f32 } else { 0.0 };
         MARKER_SPECULAR * c.powi(32)
     } else {
         0.0
     };
-    prim.color.map(|c| encode(ctx.gamma, c * k + spec) + 0.5)
+    prim.color.map(|c| encode(ctx.gamma, c * k + spec))
 }
 
 /// Second pass over row `v`: edge dropout, random dropout and z²-scaled Gaussian noise.
@@ -893,8 +885,16 @@ fn noisy_depth_row(
     let jump_m = noise.edge_jump_mm / 1000.0;
     let row = &clean_z[v * w..(v + 1) * w];
     // Missing neighbours (image border) compare with the pixel itself.
-    let above = if v > 0 { &clean_z[(v - 1) * w..v * w] } else { row };
-    let below = if v + 1 < h { &clean_z[(v + 1) * w..(v + 2) * w] } else { row };
+    let above = if v > 0 {
+        &clean_z[(v - 1) * w..v * w]
+    } else {
+        row
+    };
+    let below = if v + 1 < h {
+        &clean_z[(v + 1) * w..(v + 2) * w]
+    } else {
+        row
+    };
     let table = normal_table();
     // Dropout when 20 (edge) or 32 (random) uniform bits fall below these; `as` saturates.
     let edge_threshold = (noise.edge_invalid_probability * 1_048_576.0).ceil() as u64;
@@ -1136,13 +1136,230 @@ mod tests {
     }
 
     #[test]
-    fn screen_rect_culling_matches_brute_force() {
+    fn screen_footprint_culling_matches_brute_force() {
         let intr = intrinsics();
+        let noise = SensorNoise::default();
         let scene = busy_scene();
-        let culled = render_impl(&scene, &intr, &clean(), 0, 0, true);
-        let brute = render_impl(&scene, &intr, &clean(), 0, 0, false);
+        let culled = render_impl(&scene, &intr, &noise, 0, 0, true);
+        let brute = render_impl(&scene, &intr, &noise, 0, 0, false);
         assert_eq!(culled, brute);
         assert!(culled.object_mask.iter().any(|&m| m));
+
+        // Random scenes: long and short capsules at all angles, some partly off-screen or
+        // crossing the camera plane, and a tilted background.
+        let small = Intrinsics {
+            width: 160,
+            height: 120,
+            fx: 150.0,
+            fy: 140.0,
+            cx: 81.3,
+            cy: 58.9,
+        };
+        let mut with_objects = 0;
+        for seed in 0..20_u64 {
+            let mut k = 0;
+            let mut rnd = |lo: f64, hi: f64| {
+                k += 1;
+                lo + (hi - lo) * (hash_draw(seed, k) >> 11) as f64 / (1_u64 << 53) as f64
+            };
+            let point = |rnd: &mut dyn FnMut(f64, f64) -> f64| {
+                [rnd(-0.4, 0.4), rnd(-0.3, 0.3), rnd(-0.05, 0.9)]
+            };
+            let mut capsules = Vec::new();
+            let mut spheres = Vec::new();
+            for i in 0..12 {
+                capsules.push(Capsule {
+                    a_m: point(&mut rnd),
+                    b_m: point(&mut rnd),
+                    radius_m: rnd(0.002, 0.05),
+                    material: if i % 3 == 0 {
+                        Material::Object
+                    } else {
+                        Material::Finger
+                    },
+                    color: [0.5, 0.4, 0.3],
+                });
+                spheres.push(Sphere {
+                    center_m: point(&mut rnd),
+                    radius_m: rnd(0.002, 0.05),
+                    material: Material::MarkerGreen,
+                    color: [0.1, 0.9, 0.1],
+                });
+            }
+            let mut scene = scene_with(capsules, spheres);
+            scene.background.normal = normalize_or([0.2, -0.4, -1.0], [0.0, 0.0, -1.0]);
+            let culled = render_impl(&scene, &small, &noise, seed, 0, true);
+            let brute = render_impl(&scene, &small, &noise, seed, 0, false);
+            assert_eq!(culled, brute, "seed {seed}");
+            with_objects += usize::from(culled.object_mask.iter().filter(|&&m| m).count() > 50);
+        }
+        assert!(with_objects > 15, "{with_objects}");
+    }
+
+    /// Distance from `p` to the segment `a`-`b`.
+    fn segment_distance(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
+        let (pa, ba) = (sub(p, a), sub(b, a));
+        let h = (dot(pa, ba) / dot(ba, ba)).clamp(0.0, 1.0);
+        let q = sub(pa, scale(ba, h));
+        dot(q, q).sqrt()
+    }
+
+    #[test]
+    fn capsule_intersection_is_the_first_surface_point() {
+        let intr = intrinsics();
+        let mut hits = 0;
+        for seed in 0..200_u64 {
+            let r = |k: u64, lo: f64, hi: f64| {
+                lo + (hi - lo) * (hash_draw(seed, k) >> 11) as f64 / (1_u64 << 53) as f64
+            };
+            let a = [r(1, -0.2, 0.2), r(2, -0.2, 0.2), r(3, 0.2, 0.8)];
+            let b = [r(4, -0.2, 0.2), r(5, -0.2, 0.2), r(6, 0.2, 0.8)];
+            let radius = r(7, 0.005, 0.05);
+            let cap = Capsule {
+                a_m: a,
+                b_m: b,
+                radius_m: radius,
+                material: Material::Object,
+                color: [1.0; 3],
+            };
+            let shape = prep_capsule(&cap, &intr, true).shape;
+            for k in 0..50 {
+                let d = [r(100 + 2 * k, -0.5, 0.5), r(101 + 2 * k, -0.4, 0.4), 1.0];
+                let dd = dot(d, d);
+                let dist_at = |t: f64| segment_distance(scale(d, t), a, b);
+                // Dense samples along the ray up to z = 1.
+                let samples: Vec<f64> = (1..=4000).map(|i| dist_at(i as f64 / 4000.0)).collect();
+                match shape.intersect(d, dd) {
+                    Some(t) => {
+                        hits += 1;
+                        assert!((dist_at(t) - radius).abs() < 1e-9, "seed {seed} ray {k}");
+                        let before = (t * 4000.0).floor() as usize;
+                        assert!(
+                            samples[..before.saturating_sub(1)]
+                                .iter()
+                                .all(|&x| x > radius - 1e-9)
+                        );
+                    }
+                    None => assert!(
+                        samples.iter().all(|&x| x > radius - 1e-4),
+                        "seed {seed} ray {k}"
+                    ),
+                }
+            }
+        }
+        assert!(hits > 300, "{hits}");
+    }
+
+    #[test]
+    fn floor_parity_matches_floor() {
+        for i in -4000..4000 {
+            for x in [i as f64 * 0.37, i as f64, i as f64 + 0.5, i as f64 - 1e-9] {
+                let expected = (x.floor() as i64).rem_euclid(2) as u64;
+                assert_eq!(floor_parity(x), expected, "{x}");
+            }
+        }
+    }
+
+    #[test]
+    fn normal_table_is_standard_normal() {
+        assert!(inverse_normal_cdf(0.5).abs() < 1e-12);
+        assert!((inverse_normal_cdf(0.975) - 1.959_963_985).abs() < 1e-6);
+        assert!((inverse_normal_cdf(0.001) + 3.090_232_306).abs() < 1e-6);
+        assert!((inverse_normal_cdf(0.999) - 3.090_232_306).abs() < 1e-6);
+        let table = normal_table();
+        let n = table.len() as f64;
+        let mean = table.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
+        let var = table.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>() / n;
+        assert!(
+            mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-5,
+            "{mean} {var}"
+        );
+        assert!(table.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    #[test]
+    fn noise_has_the_configured_statistics() {
+        let intr = intrinsics();
+        let mut scene = scene_with(vec![], vec![]);
+        scene.background.colors = [[0.3; 3]; 2];
+        let noise = SensorNoise::default();
+        let frame = render(&scene, &intr, &noise, 99, 1);
+        let clean_frame = render(&scene, &intr, &clean(), 99, 1);
+        let n = frame.depth_mm.len() as f64;
+
+        let clean_red = f64::from(clean_frame.rgb[0]);
+        let red: Vec<f64> = frame
+            .rgb
+            .iter()
+            .step_by(3)
+            .map(|&c| f64::from(c) - clean_red)
+            .collect();
+        let mean = red.iter().sum::<f64>() / n;
+        let sd = (red.iter().map(|x| x * x).sum::<f64>() / n - mean * mean).sqrt();
+        // Rounding to integers adds 1/12 to the variance.
+        let expected = (f64::from(noise.color_sigma).powi(2) + 1.0 / 12.0).sqrt();
+        assert!(
+            mean.abs() < 0.05 && (sd - expected).abs() < 0.05,
+            "{mean} {sd}"
+        );
+
+        let valid: Vec<f64> = frame
+            .depth_mm
+            .iter()
+            .filter(|&&d| d > 0)
+            .map(|&d| f64::from(d) - 800.0)
+            .collect();
+        let invalid = 1.0 - valid.len() as f64 / n;
+        assert!(
+            (invalid - noise.invalid_fraction).abs() < 0.001,
+            "{invalid}"
+        );
+        let m = valid.len() as f64;
+        let mean = valid.iter().sum::<f64>() / m;
+        let sd = (valid.iter().map(|x| x * x).sum::<f64>() / m - mean * mean).sqrt();
+        let expected = ((noise.depth_sigma_mm_at_1m * 0.64).powi(2) + 1.0 / 12.0).sqrt();
+        assert!(
+            mean.abs() < 0.02 && (sd - expected).abs() < 0.03,
+            "{mean} {sd}"
+        );
+    }
+
+    #[test]
+    fn depth_edges_drop_out_with_the_configured_probability() {
+        let intr = intrinsics();
+        let sphere = Sphere {
+            center_m: [0.0, 0.0, 0.4],
+            radius_m: 0.05,
+            material: Material::Object,
+            color: [0.5; 3],
+        };
+        let scene = scene_with(vec![], vec![sphere]);
+        let edges_only = SensorNoise {
+            edge_invalid_probability: 0.5,
+            ..clean()
+        };
+        let frame = render(&scene, &intr, &edges_only, 5, 0);
+        let reference = render(&scene, &intr, &clean(), 5, 0);
+        let (w, h) = (640_usize, 480_usize);
+        let z = |u: usize, v: usize| f64::from(reference.depth_mm[v * w + u]);
+        let (mut edges, mut dropped) = (0, 0);
+        for v in 1..h - 1 {
+            for u in 1..w - 1 {
+                let here = z(u, v);
+                let jump = [z(u - 1, v), z(u + 1, v), z(u, v - 1), z(u, v + 1)]
+                    .iter()
+                    .any(|&n| (n - here).abs() > 15.0);
+                let out = frame.depth_mm[v * w + u];
+                if jump {
+                    edges += 1;
+                    dropped += usize::from(out == 0);
+                } else {
+                    assert_eq!(out, reference.depth_mm[v * w + u]);
+                }
+            }
+        }
+        let rate = dropped as f64 / edges as f64;
+        assert!(edges > 500 && (rate - 0.5).abs() < 0.08, "{edges} {rate}");
     }
 
     #[test]

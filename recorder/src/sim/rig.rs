@@ -90,6 +90,11 @@ impl SimRig {
         self.physics.as_ref()
     }
 
+    /// The physics state, mutable (tests set initial conditions through it).
+    pub fn physics_mut(&mut self) -> Option<&mut Physics> {
+        self.physics.as_mut()
+    }
+
     fn frame_time_ns(k: u32) -> u64 {
         (f64::from(k) * 1e9 / FPS).round() as u64
     }
@@ -133,8 +138,11 @@ impl SimRig {
         let yaw0 = self.yaw0_rad.unwrap_or(p.body.yaw_rad);
         let turns = -(p.body.yaw_rad - yaw0) / std::f64::consts::TAU;
         let held = p.body.supported;
+        let held_turns =
+            -(p.body.drop_yaw_rad.unwrap_or(p.body.yaw_rad) - yaw0) / std::f64::consts::TAU;
         Some(Outcome {
             total_rotation_turns: turns,
+            held_rotation_turns: held_turns,
             dropped: !held,
             drop_time_secs: p.body.drop_time_secs,
             success: held && turns >= SUCCESS_MIN_TURNS,

@@ -64,12 +64,16 @@ pub fn scene(physics: &Physics) -> Scene {
     let at = |u: f64| {
         camera_from_hand([origin[0] + ax[0] * u, origin[1] + ax[1] * u, origin[2] + ax[2] * u])
     };
-    for p in &obj.pieces {
-        // Shorten by the radius so the caps do not stick out beyond the piece.
+    let last = obj.pieces.len().saturating_sub(1);
+    for (i, p) in obj.pieces.iter().enumerate() {
+        // Only the object's two ends are rounded: shorten those by the radius so the caps end
+        // where the object does; inner joints overlap instead of leaving a notch.
         let inset = p.radius_m.min(0.45 * (p.u1_m - p.u0_m));
+        let a = if i == 0 { p.u0_m + inset } else { p.u0_m };
+        let b = if i == last { p.u1_m - inset } else { p.u1_m };
         capsules.push(Capsule {
-            a_m: at(p.u0_m + inset),
-            b_m: at(p.u1_m - inset),
+            a_m: at(a),
+            b_m: at(b),
             radius_m: p.radius_m,
             material: Material::Object,
             color: obj.color,

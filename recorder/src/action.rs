@@ -102,14 +102,27 @@ impl Action {
             if value.is_finite() && value >= min && value <= max {
                 Ok(())
             } else {
-                Err(OutOfBounds { parameter, value, min, max })
+                Err(OutOfBounds {
+                    parameter,
+                    value,
+                    min,
+                    max,
+                })
             }
         };
         for (i, &v) in self.servo_deltas_deg.iter().enumerate() {
             check(format!("servo_deltas_deg[{i}]"), v, BOUNDS.servo_delta_deg)?;
         }
-        check("catch_delay_secs".into(), self.catch_delay_secs, BOUNDS.catch_delay_secs)?;
-        check("grasp_offset_mm".into(), self.grasp_offset_mm, BOUNDS.grasp_offset_mm)
+        check(
+            "catch_delay_secs".into(),
+            self.catch_delay_secs,
+            BOUNDS.catch_delay_secs,
+        )?;
+        check(
+            "grasp_offset_mm".into(),
+            self.grasp_offset_mm,
+            BOUNDS.grasp_offset_mm,
+        )
     }
 
     /// The searched parameters as a vector (`s`, `d`, and `g` in the full space).
@@ -132,7 +145,11 @@ impl Action {
         Some(Action {
             servo_deltas_deg,
             catch_delay_secs: v[SERVO_COUNT],
-            grasp_offset_mm: if space == SearchSpace::Full { v[SERVO_COUNT + 1] } else { 0.0 },
+            grasp_offset_mm: if space == SearchSpace::Full {
+                v[SERVO_COUNT + 1]
+            } else {
+                0.0
+            },
         })
     }
 

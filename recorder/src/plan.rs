@@ -87,23 +87,32 @@ pub const OBJECTS: [&str; 5] = ["pen1", "pen2", "pen3", "brush", "screwdriver"];
 pub fn is_valid_id(id: &str) -> bool {
     !id.is_empty()
         && id.len() <= 100
-        && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
 }
 
 impl Plan {
     /// Reads and validates a plan file.
     pub fn load(path: &Path) -> Result<Plan, PlanError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| PlanError::Read { path: path.to_owned(), source })?;
-        let plan: Plan = serde_json::from_str(&text)
-            .map_err(|source| PlanError::Parse { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| PlanError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let plan: Plan = serde_json::from_str(&text).map_err(|source| PlanError::Parse {
+            path: path.to_owned(),
+            source,
+        })?;
         plan.validate(path)?;
         Ok(plan)
     }
 
     /// Checks ids, object, bounds and the search space; `path` names the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), PlanError> {
-        let invalid = |problem: String| PlanError::Invalid { path: path.to_owned(), problem };
+        let invalid = |problem: String| PlanError::Invalid {
+            path: path.to_owned(),
+            problem,
+        };
         if !is_valid_id(&self.campaign) {
             return Err(invalid(format!(
                 "campaign name {:?} must be letters, digits, '-' or '_'",
@@ -148,10 +157,14 @@ impl Plan {
 
     /// Writes the plan as pretty JSON, atomically.
     pub fn save(&self, path: &Path) -> Result<(), PlanError> {
-        let mut text = serde_json::to_string_pretty(self)
-            .map_err(|source| PlanError::Parse { path: path.to_owned(), source })?;
+        let mut text = serde_json::to_string_pretty(self).map_err(|source| PlanError::Parse {
+            path: path.to_owned(),
+            source,
+        })?;
         text.push('\n');
-        write_atomically(path, text.as_bytes())
-            .map_err(|source| PlanError::Write { path: path.to_owned(), source })
+        write_atomically(path, text.as_bytes()).map_err(|source| PlanError::Write {
+            path: path.to_owned(),
+            source,
+        })
     }
 }

@@ -53,7 +53,14 @@ impl TrialInfo {
         format!("{}/{}", self.campaign, self.candidate_id)
     }
 
-    fn metadata(&self, rig: &str, fps: f64, frames: u32, dropped: u32, complete: bool) -> TrialMetadata {
+    fn metadata(
+        &self,
+        rig: &str,
+        fps: f64,
+        frames: u32,
+        dropped: u32,
+        complete: bool,
+    ) -> TrialMetadata {
         TrialMetadata {
             trial_id: self.trial_id(),
             object: self.object.clone(),
@@ -79,15 +86,27 @@ pub fn record_trial<R: Rig>(
     timeline: &Timeline,
     path: &Path,
 ) -> Result<PathBuf, TrialError> {
-    let rig_err = |source| TrialError::Rig { trial: info.trial_id(), source };
+    let rig_err = |source| TrialError::Rig {
+        trial: info.trial_id(),
+        source,
+    };
     let sim = rig.name() == "sim";
     let mut w = TrialWriter::create(path, sim)?;
     let k = rig.intrinsics();
     let fps = rig.fps();
     let rig_name = rig.name();
-    w.write(topics::METADATA, 0, &info.metadata(&rig_name, fps, 0, 0, false))?;
+    w.write(
+        topics::METADATA,
+        0,
+        &info.metadata(&rig_name, fps, 0, 0, false),
+    )?;
     w.write_calibration(0, &k)?;
-    w.write_transform(0, "world", crate::trial_writer::CAMERA_FRAME, &rig.world_from_camera())?;
+    w.write_transform(
+        0,
+        "world",
+        crate::trial_writer::CAMERA_FRAME,
+        &rig.world_from_camera(),
+    )?;
 
     let steps = schedule(&info.action, timeline);
     let end_ns = ns(timeline.duration_secs);
@@ -151,7 +170,7 @@ pub fn record_trial<R: Rig>(
                 .collect(),
         };
         w.write(topics::SERVO_STATE, t, &msg)?;
-        if tick % 3 == 0 {
+        if tick.is_multiple_of(3) {
             let hand = rig.world_from_hand().map_err(rig_err)?;
             let pose = PoseInFrame {
                 timestamp: Some(timestamp_from_ns(t)),

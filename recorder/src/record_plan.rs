@@ -44,7 +44,10 @@ pub fn trial_path(out_dir: &Path, candidate_id: &str) -> PathBuf {
 
 /// The seed of one candidate's trial, from the run seed and the candidate's identity.
 pub fn trial_seed(seed: u64, plan: &Plan, candidate_id: &str) -> u64 {
-    derive_seed(seed, &[&plan.campaign, &plan.generation.to_string(), candidate_id])
+    derive_seed(
+        seed,
+        &[&plan.campaign, &plan.generation.to_string(), candidate_id],
+    )
 }
 
 /// Records the plan's candidates on the simulated rig into `out_dir`; `on_trial` is called
@@ -57,8 +60,10 @@ pub fn record_plan_sim(
 ) -> Result<Vec<TrialStatus>, RecordError> {
     let object = objects::by_name(&plan.object)
         .ok_or_else(|| RecordError::UnknownObject(plan.object.clone()))?;
-    std::fs::create_dir_all(out_dir)
-        .map_err(|source| RecordError::OutputDir { path: out_dir.to_owned(), source })?;
+    std::fs::create_dir_all(out_dir).map_err(|source| RecordError::OutputDir {
+        path: out_dir.to_owned(),
+        source,
+    })?;
     probe_writable(out_dir)?;
     let timeline = Timeline::default();
     let mut statuses = Vec::new();
@@ -95,5 +100,8 @@ fn probe_writable(dir: &Path) -> Result<(), RecordError> {
     let probe = dir.join(format!(".softspin-write-probe-{}", std::process::id()));
     let r = std::fs::write(&probe, b"ok");
     let _ = std::fs::remove_file(&probe);
-    r.map_err(|source| RecordError::OutputDir { path: dir.to_owned(), source })
+    r.map_err(|source| RecordError::OutputDir {
+        path: dir.to_owned(),
+        source,
+    })
 }

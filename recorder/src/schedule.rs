@@ -62,13 +62,45 @@ pub fn schedule(action: &Action, timeline: &Timeline) -> Vec<Step> {
     let t_catch = t_wait + action.catch_delay_secs;
     let t_hold = (t_catch + 0.2).min(timeline.duration_secs);
     vec![
-        Step { time_ns: 0, phase: TrialPhase::Reset, targets_deg: None },
-        Step { time_ns: 0, phase: TrialPhase::Grasp, targets_deg: Some(pre) },
-        Step { time_ns: 0, phase: TrialPhase::PreSpin, targets_deg: None },
-        Step { time_ns: ns(t_spin), phase: TrialPhase::Spin, targets_deg: Some(spin) },
-        Step { time_ns: ns(t_wait), phase: TrialPhase::Wait, targets_deg: None },
-        Step { time_ns: ns(t_catch), phase: TrialPhase::Catch, targets_deg: Some(catch) },
-        Step { time_ns: ns(t_hold), phase: TrialPhase::Hold, targets_deg: None },
-        Step { time_ns: ns(timeline.duration_secs), phase: TrialPhase::Release, targets_deg: None },
+        Step {
+            time_ns: 0,
+            phase: TrialPhase::Reset,
+            targets_deg: None,
+        },
+        Step {
+            time_ns: 0,
+            phase: TrialPhase::Grasp,
+            targets_deg: Some(pre),
+        },
+        Step {
+            time_ns: 0,
+            phase: TrialPhase::PreSpin,
+            targets_deg: None,
+        },
+        Step {
+            time_ns: ns(t_spin),
+            phase: TrialPhase::Spin,
+            targets_deg: Some(spin),
+        },
+        Step {
+            time_ns: ns(t_wait),
+            phase: TrialPhase::Wait,
+            targets_deg: None,
+        },
+        Step {
+            time_ns: ns(t_catch),
+            phase: TrialPhase::Catch,
+            targets_deg: Some(catch),
+        },
+        Step {
+            time_ns: ns(t_hold),
+            phase: TrialPhase::Hold,
+            targets_deg: None,
+        },
+        Step {
+            time_ns: ns(timeline.duration_secs),
+            phase: TrialPhase::Release,
+            targets_deg: None,
+        },
     ]
 }

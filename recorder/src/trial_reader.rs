@@ -42,9 +42,20 @@ pub struct TrialImages {
 
 /// Reads every colour and depth frame of a trial file.
 pub fn read_images(path: &Path) -> Result<TrialImages, ReadError> {
-    let bytes = std::fs::read(path).map_err(|source| ReadError::Io { path: path.into(), source })?;
-    let bad = |message: String| ReadError::Mcap { path: path.into(), message };
-    let mut out = TrialImages { width: 0, height: 0, color: Vec::new(), depth_mm: Vec::new() };
+    let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let bad = |message: String| ReadError::Mcap {
+        path: path.into(),
+        message,
+    };
+    let mut out = TrialImages {
+        width: 0,
+        height: 0,
+        color: Vec::new(),
+        depth_mm: Vec::new(),
+    };
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(e.to_string()))?;
     for msg in stream {
         let msg = msg.map_err(|e| bad(e.to_string()))?;
@@ -58,8 +69,12 @@ pub fn read_images(path: &Path) -> Result<TrialImages, ReadError> {
         if topic == topics::COLOR.name {
             out.color.push(img.data);
         } else {
-            out.depth_mm
-                .push(img.data.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect());
+            out.depth_mm.push(
+                img.data
+                    .chunks_exact(2)
+                    .map(|b| u16::from_le_bytes([b[0], b[1]]))
+                    .collect(),
+            );
         }
     }
     Ok(out)

@@ -8,7 +8,9 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use prost::Message;
-use softspin_schemas::foxglove::{CameraCalibration, FrameTransform, Quaternion, RawImage, Vector3};
+use softspin_schemas::foxglove::{
+    CameraCalibration, FrameTransform, Quaternion, RawImage, Vector3,
+};
 use softspin_schemas::softspin::TrialMetadata;
 use softspin_schemas::topics::{self, Topic};
 use softspin_schemas::{DESCRIPTOR_SET, timestamp_from_ns};
@@ -87,17 +89,27 @@ impl TrialWriter {
         compression_threads: u32,
     ) -> Result<TrialWriter, WriteError> {
         if final_path.exists() {
-            return Err(WriteError::Exists { path: final_path.to_owned() });
+            return Err(WriteError::Exists {
+                path: final_path.to_owned(),
+            });
         }
         let partial = partial_path(final_path);
-        let io = |source| WriteError::Io { path: partial.clone(), source };
+        let io = |source| WriteError::Io {
+            path: partial.clone(),
+            source,
+        };
         let file = File::create(&partial).map_err(io)?;
-        let mcap_err = |source| WriteError::Mcap { path: partial.clone(), source };
+        let mcap_err = |source| WriteError::Mcap {
+            path: partial.clone(),
+            source,
+        };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(1)
             .compression_threads(if compression_threads == 0 {
-                std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1)
+                std::thread::available_parallelism()
+                    .map(|n| n.get() as u32)
+                    .unwrap_or(1)
             } else {
                 compression_threads.saturating_sub(1)
             })
@@ -139,7 +151,10 @@ impl TrialWriter {
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> WriteError {
-        WriteError::Mcap { path: self.partial_path.clone(), source }
+        WriteError::Mcap {
+            path: self.partial_path.clone(),
+            source,
+        }
     }
 
     /// Writes one protobuf message on `topic`, stamped `time_ns` (log and publish time).
@@ -182,7 +197,11 @@ impl TrialWriter {
     /// Writes the colour and depth images of one frame.
     pub fn write_frame(&mut self, frame: RgbdFrame, k: &Intrinsics) -> Result<(), WriteError> {
         let t = frame.time_ns;
-        let depth_bytes: Vec<u8> = frame.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
+        let depth_bytes: Vec<u8> = frame
+            .depth_mm
+            .iter()
+            .flat_map(|d| d.to_le_bytes())
+            .collect();
         let color = RawImage {
             timestamp: Some(timestamp_from_ns(t)),
             frame_id: CAMERA_FRAME.into(),
@@ -216,7 +235,9 @@ impl TrialWriter {
             d: vec![0.0; 5],
             k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
             r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            p: vec![
+                k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
         };
         self.write(topics::CALIBRATION, time_ns, &msg)
     }
@@ -252,12 +273,21 @@ impl TrialWriter {
         let r = self.writer.finish();
         r.map_err(|e| self.mcap_err(e))?;
         let partial = self.partial_path.clone();
-        let io = |source| WriteError::Io { path: partial.clone(), source };
-        let file = self.writer.into_inner().into_inner().map_err(|e| io(e.into_error()))?;
+        let io = |source| WriteError::Io {
+            path: partial.clone(),
+            source,
+        };
+        let file = self
+            .writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| io(e.into_error()))?;
         file.sync_all().map_err(io)?;
         drop(file);
         if self.final_path.exists() {
-            return Err(WriteError::Exists { path: self.final_path });
+            return Err(WriteError::Exists {
+                path: self.final_path,
+            });
         }
         std::fs::rename(&partial, &self.final_path).map_err(io)?;
         if let Some(dir) = self.final_path.parent() {
@@ -292,10 +322,19 @@ pub fn metadata_map(m: &TrialMetadata) -> BTreeMap<String, String> {
 
 /// A schema vector from an array.
 pub fn vector3(v: [f64; 3]) -> Vector3 {
-    Vector3 { x: v[0], y: v[1], z: v[2] }
+    Vector3 {
+        x: v[0],
+        y: v[1],
+        z: v[2],
+    }
 }
 
 /// A schema quaternion from `[x, y, z, w]`.
 pub fn quaternion(q: [f64; 4]) -> Quaternion {
-    Quaternion { x: q[0], y: q[1], z: q[2], w: q[3] }
+    Quaternion {
+        x: q[0],
+        y: q[1],
+        z: q[2],
+        w: q[3],
+    }
 }

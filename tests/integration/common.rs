@@ -5,7 +5,10 @@ use std::process::{Command, Output};
 
 /// The workspace root.
 pub fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 /// A binary of the workspace, built next to this test executable.
@@ -34,7 +37,11 @@ pub fn stderr(o: &Output) -> String {
 /// The project's Python (in `.venv`, made by `scripts/setup.sh`).
 pub fn venv_python() -> PathBuf {
     let p = workspace_root().join(".venv/bin/python");
-    assert!(p.exists(), "{} not found: run scripts/setup.sh first", p.display());
+    assert!(
+        p.exists(),
+        "{} not found: run scripts/setup.sh first",
+        p.display()
+    );
     p
 }
 

@@ -2,6 +2,9 @@
 //! binaries (built by `cargo build --release --bins`, which `scripts/test.sh` does first) and
 //! read the real files they write.
 
+// Test helpers panic on failure by design: a failed set-up step is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 mod common;
 mod recorder_cli;
 mod sim_physics;

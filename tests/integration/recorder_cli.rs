@@ -12,20 +12,45 @@ const INITIAL: [f64; 6] = [-8.0, 0.0, 10.0, 0.0, 0.0, 0.0];
 fn recorder_depends_on_no_heavy_crate() {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
-        .args(["tree", "-p", "softspin-recorder", "-e", "normal,build", "--prefix", "none"])
+        .args([
+            "tree",
+            "-p",
+            "softspin-recorder",
+            "-e",
+            "normal,build",
+            "--prefix",
+            "none",
+        ])
         .current_dir(workspace_root())
         .output()
         .unwrap();
     assert!(out.status.success(), "cargo tree failed: {}", stderr(&out));
     let tree = String::from_utf8_lossy(&out.stdout);
-    assert!(tree.contains("mcap"), "cargo tree output looks wrong:\n{tree}");
+    assert!(
+        tree.contains("mcap"),
+        "cargo tree output looks wrong:\n{tree}"
+    );
     for line in tree.lines() {
         let name = line.split_whitespace().next().unwrap_or("");
-        for banned in ["polars", "opencv", "rerun", "re_", "ort", "ort-sys", "onnxruntime", "tract"] {
-            let hit = if banned.ends_with('_') { name.starts_with(banned) } else {
+        for banned in [
+            "polars",
+            "opencv",
+            "rerun",
+            "re_",
+            "ort",
+            "ort-sys",
+            "onnxruntime",
+            "tract",
+        ] {
+            let hit = if banned.ends_with('_') {
+                name.starts_with(banned)
+            } else {
                 name == banned || name.starts_with(&format!("{banned}-"))
             };
-            assert!(!hit, "softspin-recorder pulls {name}: the recorder must stay thin");
+            assert!(
+                !hit,
+                "softspin-recorder pulls {name}: the recorder must stay thin"
+            );
         }
     }
 }
@@ -34,12 +59,27 @@ fn recorder_depends_on_no_heavy_crate() {
 fn python_mcap_reads_every_topic_of_a_recorded_trial() {
     let dir = tempfile::tempdir().unwrap();
     let plan = dir.path().join("plan.json");
-    write_plan(&plan, "pen2", &[("c00", [-20.0, 1.5, 14.0, -2.0, 0.5, 0.0], 0.3, 12.5)]);
+    write_plan(
+        &plan,
+        "pen2",
+        &[("c00", [-20.0, 1.5, 14.0, -2.0, 0.5, 0.0], 0.3, 12.5)],
+    );
     let out_dir = dir.path().join("trials");
     let o = run(
         "softspin-record",
-        &["run", "--rig", "sim", "--object", "pen2", "--plan", plan.to_str().unwrap(),
-          "--out", out_dir.to_str().unwrap(), "--seed", "3"],
+        &[
+            "run",
+            "--rig",
+            "sim",
+            "--object",
+            "pen2",
+            "--plan",
+            plan.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--seed",
+            "3",
+        ],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let trial = out_dir.join("c00.mcap");
@@ -48,7 +88,11 @@ fn python_mcap_reads_every_topic_of_a_recorded_trial() {
         .arg(&trial)
         .output()
         .unwrap();
-    assert!(py.status.success(), "Python could not read the trial: {}", stderr(&py));
+    assert!(
+        py.status.success(),
+        "Python could not read the trial: {}",
+        stderr(&py)
+    );
     let summary: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
     assert_eq!(summary["counts"]["/camera/color/image_raw"], 120);
     assert_eq!(summary["counts"]["/camera/depth/image_raw"], 120);
@@ -61,7 +105,10 @@ fn python_mcap_reads_every_topic_of_a_recorded_trial() {
     );
     assert_eq!(summary["action"]["catch_delay_secs"], 0.3);
     assert_eq!(summary["action"]["grasp_offset_mm"], 12.5);
-    assert_eq!(summary["metadata_records"], serde_json::json!(["softspin.trial"]));
+    assert_eq!(
+        summary["metadata_records"],
+        serde_json::json!(["softspin.trial"])
+    );
 }
 
 #[test]
@@ -69,10 +116,25 @@ fn sigkill_mid_trial_keeps_finished_trials_and_rerun_completes_the_plan() {
     let dir = tempfile::tempdir().unwrap();
     let plan = dir.path().join("plan.json");
     let (s, d, g) = GOOD_PEN1;
-    write_plan(&plan, "pen1", &[("a", s, d, g), ("b", INITIAL, 0.15, 0.0), ("c", s, d, 2.0)]);
+    write_plan(
+        &plan,
+        "pen1",
+        &[("a", s, d, g), ("b", INITIAL, 0.15, 0.0), ("c", s, d, 2.0)],
+    );
     let out_dir = dir.path().join("trials");
-    let args = ["run", "--rig", "sim", "--object", "pen1", "--plan", plan.to_str().unwrap(),
-                "--out", out_dir.to_str().unwrap(), "--seed", "9"];
+    let args = [
+        "run",
+        "--rig",
+        "sim",
+        "--object",
+        "pen1",
+        "--plan",
+        plan.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--seed",
+        "9",
+    ];
     let mut child = Command::new(bin("softspin-record"))
         .args(args)
         .stderr(std::process::Stdio::null())
@@ -86,8 +148,14 @@ fn sigkill_mid_trial_keeps_finished_trials_and_rerun_completes_the_plan() {
         if size > 8_000_000 {
             break;
         }
-        assert!(started.elapsed() < Duration::from_secs(120), "trial b never got going");
-        assert!(child.try_wait().unwrap().is_none(), "recorder exited before the kill");
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "trial b never got going"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "recorder exited before the kill"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
     child.kill().unwrap(); // SIGKILL
@@ -96,8 +164,16 @@ fn sigkill_mid_trial_keeps_finished_trials_and_rerun_completes_the_plan() {
     let finished = out_dir.join("a.mcap");
     let before = std::fs::read(&finished).unwrap();
     let msgs = messages(&finished);
-    assert_eq!(msgs.iter().filter(|m| m.0 == "/camera/color/image_raw").count(), 120);
-    assert!(!out_dir.join("b.mcap").exists(), "an unfinished trial must not look finished");
+    assert_eq!(
+        msgs.iter()
+            .filter(|m| m.0 == "/camera/color/image_raw")
+            .count(),
+        120
+    );
+    assert!(
+        !out_dir.join("b.mcap").exists(),
+        "an unfinished trial must not look finished"
+    );
 
     // The partial file's flushed chunks still read, up to where the crash cut it.
     let bytes = std::fs::read(&partial).unwrap();
@@ -109,15 +185,27 @@ fn sigkill_mid_trial_keeps_finished_trials_and_rerun_completes_the_plan() {
             Err(_) => break,
         }
     }
-    assert!(frames >= 5, "only {frames} frames readable from the partial trial");
+    assert!(
+        frames >= 5,
+        "only {frames} frames readable from the partial trial"
+    );
 
     let o = run("softspin-record", &args);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("skipped"), "{}", stderr(&o));
-    assert_eq!(std::fs::read(&finished).unwrap(), before, "a finished trial was rewritten");
+    assert_eq!(
+        std::fs::read(&finished).unwrap(),
+        before,
+        "a finished trial was rewritten"
+    );
     for name in ["b.mcap", "c.mcap"] {
         let msgs = messages(&out_dir.join(name));
-        assert_eq!(msgs.iter().filter(|m| m.0 == "/camera/depth/image_raw").count(), 120);
+        assert_eq!(
+            msgs.iter()
+                .filter(|m| m.0 == "/camera/depth/image_raw")
+                .count(),
+            120
+        );
     }
     assert!(!partial.exists(), "the stale partial file was left behind");
 }
@@ -129,28 +217,55 @@ fn malformed_plan_is_refused_naming_the_file() {
     std::fs::write(&plan, "{\"campaign\": \"x\", \"candidates\": [").unwrap();
     let o = run(
         "softspin-record",
-        &["run", "--object", "pen1", "--plan", plan.to_str().unwrap(), "--out",
-          dir.path().join("t").to_str().unwrap()],
+        &[
+            "run",
+            "--object",
+            "pen1",
+            "--plan",
+            plan.to_str().unwrap(),
+            "--out",
+            dir.path().join("t").to_str().unwrap(),
+        ],
     );
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
-    assert!(e.contains("broken.json") && e.contains("not a valid plan"), "{e}");
-    assert!(!dir.path().join("t").exists(), "nothing should be written for a bad plan");
+    assert!(
+        e.contains("broken.json") && e.contains("not a valid plan"),
+        "{e}"
+    );
+    assert!(
+        !dir.path().join("t").exists(),
+        "nothing should be written for a bad plan"
+    );
 }
 
 #[test]
 fn action_outside_bounds_is_refused_naming_the_parameter() {
     let dir = tempfile::tempdir().unwrap();
     let plan = dir.path().join("plan.json");
-    write_plan(&plan, "pen1", &[("ok", INITIAL, 0.1, 0.0), ("bad", INITIAL, 0.1, 55.0)]);
+    write_plan(
+        &plan,
+        "pen1",
+        &[("ok", INITIAL, 0.1, 0.0), ("bad", INITIAL, 0.1, 55.0)],
+    );
     let o = run(
         "softspin-record",
-        &["run", "--object", "pen1", "--plan", plan.to_str().unwrap(), "--out",
-          dir.path().join("t").to_str().unwrap()],
+        &[
+            "run",
+            "--object",
+            "pen1",
+            "--plan",
+            plan.to_str().unwrap(),
+            "--out",
+            dir.path().join("t").to_str().unwrap(),
+        ],
     );
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
-    assert!(e.contains("candidate bad") && e.contains("grasp_offset_mm = 55"), "{e}");
+    assert!(
+        e.contains("candidate bad") && e.contains("grasp_offset_mm = 55"),
+        "{e}"
+    );
     assert!(e.contains("[-40, 40]"), "{e}");
 }
 
@@ -161,8 +276,15 @@ fn plan_for_another_object_is_refused() {
     write_plan(&plan, "pen3", &[("c", INITIAL, 0.1, 0.0)]);
     let o = run(
         "softspin-record",
-        &["run", "--object", "pen1", "--plan", plan.to_str().unwrap(), "--out",
-          dir.path().join("t").to_str().unwrap()],
+        &[
+            "run",
+            "--object",
+            "pen1",
+            "--plan",
+            plan.to_str().unwrap(),
+            "--out",
+            dir.path().join("t").to_str().unwrap(),
+        ],
     );
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("\"pen3\""), "{}", stderr(&o));
@@ -178,27 +300,55 @@ fn unwritable_output_folder_is_reported() {
     let out = blocker.join("trials");
     let o = run(
         "softspin-record",
-        &["run", "--object", "pen1", "--plan", plan.to_str().unwrap(), "--out",
-          out.to_str().unwrap()],
+        &[
+            "run",
+            "--object",
+            "pen1",
+            "--plan",
+            plan.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
     );
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
-    assert!(e.contains("output folder") && e.contains("a-file/trials"), "{e}");
+    assert!(
+        e.contains("output folder") && e.contains("a-file/trials"),
+        "{e}"
+    );
 }
 
 #[test]
 fn full_disk_mid_trial_fails_cleanly_and_keeps_earlier_trials() {
     let dir = tempfile::tempdir().unwrap();
     let plan = dir.path().join("plan.json");
-    write_plan(&plan, "pen1", &[("first", INITIAL, 0.1, 0.0), ("second", INITIAL, 0.2, 0.0)]);
+    write_plan(
+        &plan,
+        "pen1",
+        &[("first", INITIAL, 0.1, 0.0), ("second", INITIAL, 0.2, 0.0)],
+    );
     let out = dir.path().join("trials");
     let out_s = out.to_str().unwrap();
     let plan_s = plan.to_str().unwrap();
     // Record the first trial normally, then make the file-size limit fail the second one
     // the way a full disk does (the write returns an error; SIGXFSZ is ignored).
-    write_plan(&dir.path().join("one.json"), "pen1", &[("first", INITIAL, 0.1, 0.0)]);
-    let o = run("softspin-record", &["run", "--object", "pen1", "--plan",
-        dir.path().join("one.json").to_str().unwrap(), "--out", out_s]);
+    write_plan(
+        &dir.path().join("one.json"),
+        "pen1",
+        &[("first", INITIAL, 0.1, 0.0)],
+    );
+    let o = run(
+        "softspin-record",
+        &[
+            "run",
+            "--object",
+            "pen1",
+            "--plan",
+            dir.path().join("one.json").to_str().unwrap(),
+            "--out",
+            out_s,
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let first = std::fs::read(out.join("first.mcap")).unwrap();
     let script = format!(
@@ -211,7 +361,10 @@ fn full_disk_mid_trial_fails_cleanly_and_keeps_earlier_trials() {
     assert!(e.contains("second.mcap.partial"), "{e}");
     assert_eq!(std::fs::read(out.join("first.mcap")).unwrap(), first);
     assert!(!out.join("second.mcap").exists());
-    assert!(!out.join("second.mcap.partial").exists(), "damaged partial file left behind");
+    assert!(
+        !out.join("second.mcap.partial").exists(),
+        "damaged partial file left behind"
+    );
 }
 
 #[test]
@@ -223,12 +376,27 @@ fn same_seed_same_plan_gives_byte_identical_payloads() {
     let mut runs = Vec::new();
     for (name, seed) in [("one", "5"), ("two", "5"), ("other", "6")] {
         let out = dir.path().join(name);
-        let o = run("softspin-record", &["run", "--object", "pen1", "--plan",
-            plan.to_str().unwrap(), "--out", out.to_str().unwrap(), "--seed", seed]);
+        let o = run(
+            "softspin-record",
+            &[
+                "run",
+                "--object",
+                "pen1",
+                "--plan",
+                plan.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--seed",
+                seed,
+            ],
+        );
         assert!(o.status.success(), "{}", stderr(&o));
         runs.push(messages(&out.join("x.mcap")));
     }
     assert!(runs[0].len() > 1000);
     assert!(runs[0] == runs[1], "same seed, different payloads");
-    assert!(runs[0] != runs[2], "a different seed should change the noise");
+    assert!(
+        runs[0] != runs[2],
+        "a different seed should change the noise"
+    );
 }

@@ -33,9 +33,21 @@ fn held_object_stays_put_without_a_push() {
                 .sqrt()
                     * 1e3;
                 let turned_deg = (b.yaw_rad - start.yaw_rad).abs().to_degrees();
-                assert!(b.supported, "{} at g={grasp_mm} fell without a push", obj.name);
-                assert!(moved_mm < 0.5, "{} at g={grasp_mm} moved {moved_mm} mm", obj.name);
-                assert!(turned_deg < 0.5, "{} at g={grasp_mm} turned {turned_deg} deg", obj.name);
+                assert!(
+                    b.supported,
+                    "{} at g={grasp_mm} fell without a push",
+                    obj.name
+                );
+                assert!(
+                    moved_mm < 0.5,
+                    "{} at g={grasp_mm} moved {moved_mm} mm",
+                    obj.name
+                );
+                assert!(
+                    turned_deg < 0.5,
+                    "{} at g={grasp_mm} turned {turned_deg} deg",
+                    obj.name
+                );
             }
         }
     }
@@ -73,7 +85,11 @@ fn energy_never_grows_without_input() {
             );
             e_prev = e;
         }
-        assert!(e_prev < e0, "{}: the spin should lose energy to friction", obj.name);
+        assert!(
+            e_prev < e0,
+            "{}: the spin should lose energy to friction",
+            obj.name
+        );
     }
 }
 
@@ -96,15 +112,23 @@ fn same_seed_gives_the_same_trajectory_bit_for_bit() {
     let a = trajectory(11);
     let b = trajectory(11);
     assert!(a == b, "same seed, different trajectories");
-    assert!(a != trajectory(12), "the seed should change the trial's noise");
-    assert!(a.last().unwrap().yaw_rad.abs() > 1.0, "the spin should have turned the pen");
+    assert!(
+        a != trajectory(12),
+        "the seed should change the trial's noise"
+    );
+    assert!(
+        a.last().unwrap().yaw_rad.abs() > 1.0,
+        "the spin should have turned the pen"
+    );
 }
 
 #[test]
 fn hand_crafted_initial_action_fails_on_every_pen() {
     for name in ["pen1", "pen2", "pen3"] {
         let obj = objects::by_name(name).unwrap();
-        let wins = (0..10).filter(|&s| evaluate(&obj, &Action::INITIAL, s).success).count();
+        let wins = (0..10)
+            .filter(|&s| evaluate(&obj, &Action::INITIAL, s).success)
+            .count();
         assert_eq!(wins, 0, "the initial action spun {name} {wins}/10 times");
     }
 }

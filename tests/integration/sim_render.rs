@@ -7,7 +7,10 @@ use softspin_recorder::sim::view::{INTRINSICS, camera_from_hand, project, scene}
 use softspin_recorder::sim::{SimRig, objects};
 
 /// A spinning pen 1 trial's frames and ground truth, straight from the rig.
-fn frames_and_truth() -> (Vec<softspin_recorder::rig::RgbdFrame>, Vec<softspin_recorder::rig::FrameTruth>) {
+fn frames_and_truth() -> (
+    Vec<softspin_recorder::rig::RgbdFrame>,
+    Vec<softspin_recorder::rig::FrameTruth>,
+) {
     let mut rig = SimRig::new(objects::pen1(), 21, true);
     rig.grasp(0.0).unwrap();
     rig.command(&[0.0; 6]).unwrap();
@@ -28,7 +31,11 @@ fn blob_centroid(rgb: &[u8], red: bool) -> (f64, f64, usize) {
     let (mut su, mut sv, mut n) = (0.0, 0.0, 0usize);
     for (i, px) in rgb.chunks_exact(3).enumerate() {
         let (r, g, b) = (px[0] as i32, px[1] as i32, px[2] as i32);
-        let hit = if red { r > 120 && r > 2 * g && r > 2 * b } else { g > 110 && g > 2 * r && g > 2 * b };
+        let hit = if red {
+            r > 120 && r > 2 * g && r > 2 * b
+        } else {
+            g > 110 && g > 2 * r && g > 2 * b
+        };
         if hit {
             su += (i % 640) as f64 + 0.5;
             sv += (i / 640) as f64 + 0.5;
@@ -53,7 +60,12 @@ fn markers_and_object_appear_where_the_pose_projects_them() {
                 continue;
             }
             let err = ((u - expect[0]).powi(2) + (v - expect[1]).powi(2)).sqrt();
-            assert!(err <= 2.0, "frame {}: marker {} px off ({n} px blob)", t.sequence, err);
+            assert!(
+                err <= 2.0,
+                "frame {}: marker {} px off ({n} px blob)",
+                t.sequence,
+                err
+            );
             checked += 1;
         }
         // Every mask pixel lies on the object: within its radius (plus the markers) of the
@@ -71,7 +83,11 @@ fn markers_and_object_appear_where_the_pose_projects_them() {
             let (u, v) = ((i % 640) as f64 + 0.5, (i / 640) as f64 + 0.5);
             let s = (((u - a[0]) * dx + (v - a[1]) * dy) / len2).clamp(-0.1, 1.1);
             let d = ((u - a[0] - s * dx).powi(2) + (v - a[1] - s * dy).powi(2)).sqrt();
-            assert!(d < 25.0, "frame {}: mask pixel {d} px from the object's axis", t.sequence);
+            assert!(
+                d < 25.0,
+                "frame {}: mask pixel {d} px from the object's axis",
+                t.sequence
+            );
         }
         assert!(on > 1000, "frame {}: only {on} mask pixels", t.sequence);
     }
@@ -103,7 +119,10 @@ fn depth_of_object_pixels_matches_the_pose_within_the_noise_model() {
     let px = project(cam, &INTRINSICS);
     let idx = (px[1] as usize) * 640 + px[0] as usize;
     let expected_mm = cam[2] * 1e3;
-    assert!(clean.object_mask[idx], "the pen's centre is not in its mask");
+    assert!(
+        clean.object_mask[idx],
+        "the pen's centre is not in its mask"
+    );
     assert!(
         (f64::from(clean.depth_mm[idx]) - expected_mm).abs() <= 1.0,
         "clean depth {} mm, pose says {expected_mm:.1} mm",
@@ -129,8 +148,14 @@ fn depth_of_object_pixels_matches_the_pose_within_the_noise_model() {
         }
     }
     assert!(n > 2000, "only {n} object pixels");
-    assert!(outliers * 200 <= n, "{outliers} of {n} object pixels beyond 4 sigma");
-    assert!(invalid > 0, "the sensor model should drop some pixels (edges, random)");
+    assert!(
+        outliers * 200 <= n,
+        "{outliers} of {n} object pixels beyond 4 sigma"
+    );
+    assert!(
+        invalid > 0,
+        "the sensor model should drop some pixels (edges, random)"
+    );
     assert!(invalid * 5 < n, "{invalid} of {n} object pixels invalid");
     let _ = rig.name();
 }

@@ -1,31 +1,38 @@
-//! The landscape is the paper's problem: a search over the action space on ground truth finds
-//! reliable spins for every object, with grasp points that follow the centre of mass.
+//! The landscape is the paper's problem: a grid search over the action space on ground truth
+//! finds reliable spins for every object, with grasp points that follow the centre of mass, and
+//! the screwdriver is the hardest.
 
-use rayon::prelude::*;
 use softspin_recorder::sim::objects;
-use softspin_recorder::sim::search::{SearchConfig, search, successes};
-
-/// Best of several independent searches, judged on held-out seeds 0..10 (the search itself
-/// scores candidates on seeds from 1000 on).
-fn best_action(name: &str) -> (softspin_recorder::action::Action, usize) {
-    let obj = objects::by_name(name).unwrap();
-    let found: Vec<_> = (1..=8u64)
-        .into_par_iter()
-        .map(|rs| {
-            let r = search(&obj, &SearchConfig { rng_seed: rs, ..Default::default() });
-            (r.action, successes(&obj, &r.action, 0, 10))
-        })
-        .collect();
-    found.into_iter().max_by_key(|(_, k)| *k).unwrap()
-}
+use softspin_recorder::sim::search::{Grid, grid_search};
 
 #[test]
-fn search_finds_reliable_spins_and_grasps_follow_the_centre_of_mass() {
+fn grid_search_finds_reliable_spins_and_grasps_follow_the_centre_of_mass() {
     let mut grasp = std::collections::BTreeMap::new();
-    for (name, need) in [("pen1", 9), ("pen2", 9), ("pen3", 9), ("brush", 9), ("screwdriver", 5)] {
-        let (action, wins) = best_action(name);
-        assert!(wins >= need, "{name}: best action found spins {wins}/10: {action:?}");
+    let mut reliable = std::collections::BTreeMap::new();
+    for (name, need) in [
+        ("pen1", 9),
+        ("pen2", 9),
+        ("pen3", 9),
+        ("brush", 9),
+        ("screwdriver", 5),
+    ] {
+        let obj = objects::by_name(name).unwrap();
+        let r = grid_search(&obj, &Grid::default(), 2, 30);
+        let (action, wins) = r.best;
+        assert!(
+            wins >= need,
+            "{name}: best grid action spins {wins}/10: {action:?}"
+        );
         grasp.insert(name, action.grasp_offset_mm);
+        reliable.insert(name, r.checked.iter().filter(|(_, k)| *k >= 9).count());
     }
-    assert!(grasp["pen2"] > 0.0 && grasp["pen3"] < 0.0, "grasp offsets {grasp:?}");
+    assert!(
+        grasp["pen2"] > 0.0 && grasp["pen3"] < 0.0,
+        "best grasp offsets {grasp:?}"
+    );
+    let hardest = reliable.iter().min_by_key(|(_, n)| **n).unwrap();
+    assert_eq!(
+        *hardest.0, "screwdriver",
+        "reliable actions per object: {reliable:?}"
+    );
 }

@@ -1,7 +1,9 @@
 //! Benchmarks of the recorder (run on demand, prints figures):
 //! `raw-write`: MB/s of raw 640x480 RGB-D frames written to MCAP on one core, as a multiple of
 //! the camera's data rate, and the compression ratio;
-//! `trial`: wall time to simulate and record one 4-second trial (120 frames).
+//! `trial`: wall time to simulate and record one 4-second trial (120 frames);
+//! `search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every
+//! object, with the trials each needed.
 
 use std::time::Instant;
 
@@ -9,6 +11,7 @@ use softspin_recorder::action::Action;
 use softspin_recorder::procedure::{TrialInfo, record_trial};
 use softspin_recorder::rig::RgbdFrame;
 use softspin_recorder::schedule::Timeline;
+use softspin_recorder::sim::search::{Grid, SearchConfig, grid_search, successes};
 use softspin_recorder::sim::{SimRig, objects, view::INTRINSICS};
 use softspin_recorder::trial_writer::TrialWriter;
 
@@ -20,6 +23,9 @@ fn main() -> anyhow::Result<()> {
     }
     if what == "trial" || what == "all" {
         trial(&dir)?;
+    }
+    if what == "search" || what == "all" {
+        search();
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
@@ -56,7 +62,10 @@ fn raw_write(dir: &std::path::Path) -> anyhow::Result<()> {
             depth_mm,
         })
         .collect();
-    let raw_bytes: usize = frames.iter().map(|f| f.rgb.len() + 2 * f.depth_mm.len()).sum();
+    let raw_bytes: usize = frames
+        .iter()
+        .map(|f| f.rgb.len() + 2 * f.depth_mm.len())
+        .sum();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     let mut best = f64::INFINITY;
     let mut size = 0u64;
@@ -77,9 +86,21 @@ fn raw_write(dir: &std::path::Path) -> anyhow::Result<()> {
     }
     let mbps = raw_bytes as f64 / 1e6 / best;
     let camera_mbps = 640.0 * 480.0 * 5.0 * 30.0 / 1e6;
-    println!("raw-write: {} frames, {:.1} MB raw, best of 3: {:.3} s", frames.len(), raw_bytes as f64 / 1e6, best);
-    println!("raw-write: {mbps:.0} MB/s on one core = {:.1}x the camera's {camera_mbps:.1} MB/s", mbps / camera_mbps);
-    println!("raw-write: file {:.1} MB, compression ratio {:.2}", size as f64 / 1e6, raw_bytes as f64 / size as f64);
+    println!(
+        "raw-write: {} frames, {:.1} MB raw, best of 3: {:.3} s",
+        frames.len(),
+        raw_bytes as f64 / 1e6,
+        best
+    );
+    println!(
+        "raw-write: {mbps:.0} MB/s on one core = {:.1}x the camera's {camera_mbps:.1} MB/s",
+        mbps / camera_mbps
+    );
+    println!(
+        "raw-write: file {:.1} MB, compression ratio {:.2}",
+        size as f64 / 1e6,
+        raw_bytes as f64 / size as f64
+    );
     Ok(())
 }
 
@@ -97,7 +118,12 @@ fn trial(dir: &std::path::Path) -> anyhow::Result<()> {
             seed: rep,
         };
         let t = Instant::now();
-        record_trial(&mut rig, &info, &Timeline::default(), &dir.join(format!("t{rep}.mcap")))?;
+        record_trial(
+            &mut rig,
+            &info,
+            &Timeline::default(),
+            &dir.join(format!("t{rep}.mcap")),
+        )?;
         times.push(t.elapsed().as_secs_f64());
     }
     times.sort_by(f64::total_cmp);
@@ -109,4 +135,50 @@ fn trial(dir: &std::path::Path) -> anyhow::Result<()> {
         times[times.len() - 1]
     );
     Ok(())
+}
+
+/// Grid search and (1+1)-ES restarts per object, with budgets and results.
+fn search() {
+    println!(
+        "search: object, centre of mass (mm towards green), grid best (successes/10, g mm), grid points >= 9/10 among the 30 re-checked, trials; (1+1)-ES: best of 8 restarts from the initial action"
+    );
+    for name in ["pen1", "pen2", "pen3", "brush", "screwdriver"] {
+        let Some(obj) = objects::by_name(name) else {
+            continue;
+        };
+        let com_mm = obj.mass_properties().com_u_m * 1e3 * if obj.flipped { -1.0 } else { 1.0 };
+        let t = Instant::now();
+        let g = grid_search(&obj, &Grid::default(), 2, 30);
+        let reliable = g.checked.iter().filter(|(_, k)| *k >= 9).count();
+        let grid_secs = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let mut best = (0usize, softspin_recorder::action::Action::INITIAL);
+        let mut es_trials = 0;
+        for rs in 1..=8 {
+            let r = softspin_recorder::sim::search::search(
+                &obj,
+                &SearchConfig {
+                    rng_seed: rs,
+                    ..Default::default()
+                },
+            );
+            es_trials += r.trials;
+            let k = successes(&obj, &r.action, 0, 10);
+            es_trials += 10;
+            if k > best.0 {
+                best = (k, r.action);
+            }
+        }
+        println!(
+            "search: {name:11} com {com_mm:+6.1} | grid {:2}/10 at g {:+5.1}, {reliable:2} reliable, {} trials ({grid_secs:.1} s) | ES {:2}/10 at g {:+5.1} s {:?} d {:.2}, {es_trials} trials ({:.1} s)",
+            g.best.1,
+            g.best.0.grasp_offset_mm,
+            g.trials,
+            best.0,
+            best.1.grasp_offset_mm,
+            best.1.servo_deltas_deg.map(|v| (v * 10.0).round() / 10.0),
+            best.1.catch_delay_secs,
+            t.elapsed().as_secs_f64()
+        );
+    }
 }

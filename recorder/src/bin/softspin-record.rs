@@ -80,7 +80,13 @@ enum Command {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { rig: RigKind::Sim, object, plan, out, seed } => {
+        Command::Run {
+            rig: RigKind::Sim,
+            object,
+            plan,
+            out,
+            seed,
+        } => {
             let p = Plan::load(&plan)?;
             if p.object != object {
                 bail!(
@@ -104,8 +110,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     started.elapsed().as_secs_f64()
                 );
             })?;
-            let recorded =
-                statuses.iter().filter(|s| matches!(s, TrialStatus::Recorded(_))).count();
+            let recorded = statuses
+                .iter()
+                .filter(|s| matches!(s, TrialStatus::Recorded(_)))
+                .count();
             eprintln!(
                 "{recorded} trial(s) recorded, {} skipped, in {}",
                 total - recorded,
@@ -113,9 +121,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Command::InitPlan { object, campaign, trials, action, out } => {
+        Command::InitPlan {
+            object,
+            campaign,
+            trials,
+            action,
+            out,
+        } => {
             if !OBJECTS.contains(&object.as_str()) {
-                bail!("unknown object {object:?}; expected one of {}", OBJECTS.join(", "));
+                bail!(
+                    "unknown object {object:?}; expected one of {}",
+                    OBJECTS.join(", ")
+                );
             }
             let action = match action {
                 None => Action::INITIAL,
@@ -132,12 +149,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 object,
                 space: SearchSpace::Full,
                 candidates: (0..trials.max(1))
-                    .map(|i| Candidate { id: format!("t{i:03}"), action })
+                    .map(|i| Candidate {
+                        id: format!("t{i:03}"),
+                        action,
+                    })
                     .collect(),
             };
             plan.validate(&out)?;
             plan.save(&out)?;
-            eprintln!("wrote {} with {} candidate(s)", out.display(), plan.candidates.len());
+            eprintln!(
+                "wrote {} with {} candidate(s)",
+                out.display(),
+                plan.candidates.len()
+            );
             Ok(())
         }
         Command::ContactSheet { trial, out, every } => {

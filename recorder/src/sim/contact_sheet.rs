@@ -55,7 +55,11 @@ pub fn write_contact_sheet(
     let (w, h) = (width as usize, height as usize);
     for (index, f) in frames.iter().enumerate() {
         if f.rgb.len() != w * h * 3 || f.depth_mm.len() != w * h {
-            return Err(SheetError::Size { index, width, height });
+            return Err(SheetError::Size {
+                index,
+                width,
+                height,
+            });
         }
     }
     let s = scale as usize;

@@ -102,7 +102,11 @@ impl ObjectSpec {
         for p in &self.point_masses {
             inertia += p.mass_kg * (p.u_m - com).powi(2);
         }
-        MassProperties { mass_kg: m, com_u_m: com, inertia_perp_kgm2: inertia }
+        MassProperties {
+            mass_kg: m,
+            com_u_m: com,
+            inertia_perp_kgm2: inertia,
+        }
     }
 }
 
@@ -112,8 +116,18 @@ const PEN_BLUE: [f32; 3] = [0.08, 0.16, 0.55];
 /// (cartridge and cap) so that its own centre of mass sits 16 mm towards the green end.
 fn pen_body() -> Vec<Piece> {
     vec![
-        Piece { u0_m: -0.152, u1_m: 0.0, radius_m: 0.00425, mass_kg: 0.01023 },
-        Piece { u0_m: 0.0, u1_m: 0.152, radius_m: 0.00425, mass_kg: 0.01577 },
+        Piece {
+            u0_m: -0.152,
+            u1_m: 0.0,
+            radius_m: 0.00425,
+            mass_kg: 0.01023,
+        },
+        Piece {
+            u0_m: 0.0,
+            u1_m: 0.152,
+            radius_m: 0.00425,
+            mass_kg: 0.01577,
+        },
     ]
 }
 
@@ -124,7 +138,10 @@ pub fn pen1() -> ObjectSpec {
         name: "pen1",
         length_m: 0.304,
         pieces: pen_body(),
-        point_masses: vec![PointMass { u_m: -0.035, mass_kg: 0.012 }],
+        point_masses: vec![PointMass {
+            u_m: -0.035,
+            mass_kg: 0.012,
+        }],
         marker_u_m: [-0.138, 0.138],
         marker_radius_m: 0.006,
         flipped: false,
@@ -134,12 +151,20 @@ pub fn pen1() -> ObjectSpec {
 
 /// Pen 2: pen 1 without the weight near the red end: 26 g, centre of mass 16 mm towards green.
 pub fn pen2() -> ObjectSpec {
-    ObjectSpec { name: "pen2", point_masses: Vec::new(), ..pen1() }
+    ObjectSpec {
+        name: "pen2",
+        point_masses: Vec::new(),
+        ..pen1()
+    }
 }
 
 /// Pen 3: pen 2 placed the other way round, so its centre of mass is on the other side.
 pub fn pen3() -> ObjectSpec {
-    ObjectSpec { name: "pen3", flipped: true, ..pen2() }
+    ObjectSpec {
+        name: "pen3",
+        flipped: true,
+        ..pen2()
+    }
 }
 
 /// Brush: 352 mm, 42 g, thickness 6.7 to 21.3 mm; a thin handle and a heavy head at the green
@@ -149,9 +174,24 @@ pub fn brush() -> ObjectSpec {
         name: "brush",
         length_m: 0.352,
         pieces: vec![
-            Piece { u0_m: -0.176, u1_m: -0.100, radius_m: 0.00335, mass_kg: 0.004 },
-            Piece { u0_m: -0.100, u1_m: 0.040, radius_m: 0.0050, mass_kg: 0.020 },
-            Piece { u0_m: 0.040, u1_m: 0.176, radius_m: 0.01065, mass_kg: 0.018 },
+            Piece {
+                u0_m: -0.176,
+                u1_m: -0.100,
+                radius_m: 0.00335,
+                mass_kg: 0.004,
+            },
+            Piece {
+                u0_m: -0.100,
+                u1_m: 0.040,
+                radius_m: 0.0050,
+                mass_kg: 0.020,
+            },
+            Piece {
+                u0_m: 0.040,
+                u1_m: 0.176,
+                radius_m: 0.01065,
+                mass_kg: 0.018,
+            },
         ],
         point_masses: Vec::new(),
         marker_u_m: [-0.160, 0.160],
@@ -168,9 +208,24 @@ pub fn screwdriver() -> ObjectSpec {
         name: "screwdriver",
         length_m: 0.216,
         pieces: vec![
-            Piece { u0_m: -0.108, u1_m: 0.025, radius_m: 0.0038, mass_kg: 0.015 },
-            Piece { u0_m: 0.025, u1_m: 0.100, radius_m: 0.0205, mass_kg: 0.021 },
-            Piece { u0_m: 0.100, u1_m: 0.108, radius_m: 0.012, mass_kg: 0.002 },
+            Piece {
+                u0_m: -0.108,
+                u1_m: 0.025,
+                radius_m: 0.0038,
+                mass_kg: 0.015,
+            },
+            Piece {
+                u0_m: 0.025,
+                u1_m: 0.100,
+                radius_m: 0.0205,
+                mass_kg: 0.021,
+            },
+            Piece {
+                u0_m: 0.100,
+                u1_m: 0.108,
+                radius_m: 0.012,
+                mass_kg: 0.002,
+            },
         ],
         point_masses: Vec::new(),
         marker_u_m: [-0.098, 0.104],
@@ -203,7 +258,11 @@ mod tests {
         assert!((p1.mass_kg - 0.038).abs() < 1e-6);
         assert!((p2.mass_kg - 0.026).abs() < 1e-6);
         assert!(p1.com_u_m.abs() < 0.001, "pen 1 balanced: {}", p1.com_u_m);
-        assert!(p2.com_u_m > 0.010, "pen 2 heavier towards green: {}", p2.com_u_m);
+        assert!(
+            p2.com_u_m > 0.010,
+            "pen 2 heavier towards green: {}",
+            p2.com_u_m
+        );
         assert!((brush().mass_properties().mass_kg - 0.042).abs() < 1e-6);
         assert!((screwdriver().mass_properties().mass_kg - 0.038).abs() < 1e-6);
         assert!(screwdriver().mass_properties().com_u_m > 0.015);

@@ -147,10 +147,17 @@ impl Physics {
         latency_secs: f64,
     ) -> Physics {
         let mass = object.mass_properties();
-        let yaw0 = if object.flipped { std::f64::consts::PI } else { 0.0 } + yaw_error_rad;
+        let yaw0 = if object.flipped {
+            std::f64::consts::PI
+        } else {
+            0.0
+        } + yaw_error_rad;
         let dir = [yaw0.cos(), yaw0.sin()];
         let centre = [-grasp_offset_m, lateral_error_m];
-        let com = [centre[0] + dir[0] * mass.com_u_m, centre[1] + dir[1] * mass.com_u_m];
+        let com = [
+            centre[0] + dir[0] * mass.com_u_m,
+            centre[1] + dir[1] * mass.com_u_m,
+        ];
         // Axial coordinate (geometric) under the pad centre.
         let u_pad = -(centre[0] * dir[0] + centre[1] * dir[1]);
         let r_pad = hand_params.pad_radius_m;
@@ -164,7 +171,11 @@ impl Physics {
             let r = object.radius_at(u);
             let dz = axis_z - hand_params.side_finger_z_m;
             let reach2 = (hand_params.tip_radius_m + r).powi(2) - dz * dz;
-            let y = if reach2 > 0.0 { y_axis + reach2.sqrt() - 0.0005 } else { y_axis + 0.012 };
+            let y = if reach2 > 0.0 {
+                y_axis + reach2.sqrt() - 0.0005
+            } else {
+                y_axis + 0.012
+            };
             home[i] = [x, y, hand_params.side_finger_z_m];
         }
         home[2] = [0.0, 0.0, 0.0];
@@ -187,7 +198,15 @@ impl Physics {
             stick_pad_m: [0.0, 0.0],
             stick_yaw_rad: yaw0,
         };
-        Physics { object, mass, hand_params, contact, hand, body, time_secs: 0.0 }
+        Physics {
+            object,
+            mass,
+            hand_params,
+            contact,
+            hand,
+            body,
+            time_secs: 0.0,
+        }
     }
 
     /// Unit vector of the body's +u axis in the hand plane.
@@ -233,7 +252,8 @@ impl Physics {
             let anchor = [pad[0] + b.stick_pad_m[0], pad[1] + b.stick_pad_m[1]];
             let d2 = (stuck[0] - anchor[0]).powi(2) + (stuck[1] - anchor[1]).powi(2);
             elastic += 0.5 * self.contact.pad_stiffness_npm * d2;
-            elastic += 0.5 * self.contact.pad_torsion_nmprad * (b.yaw_rad - b.stick_yaw_rad).powi(2);
+            elastic +=
+                0.5 * self.contact.pad_torsion_nmprad * (b.yaw_rad - b.stick_yaw_rad).powi(2);
         }
         0.5 * m * v2
             + 0.5 * i * (b.yaw_rate_radps.powi(2) + b.tilt_rate_radps.powi(2))
@@ -244,10 +264,14 @@ impl Physics {
     /// Advances the simulation by one [`STEP_SECS`] step.
     pub fn step(&mut self) {
         let dt = STEP_SECS;
-        let prev_tips: Vec<[f64; 3]> = (0..3).map(|f| self.hand.tip_m(&self.hand_params, f)).collect();
+        let prev_tips: Vec<[f64; 3]> = (0..3)
+            .map(|f| self.hand.tip_m(&self.hand_params, f))
+            .collect();
         self.time_secs += dt;
         self.hand.step(&self.hand_params, self.time_secs, dt);
-        let tips: Vec<[f64; 3]> = (0..3).map(|f| self.hand.tip_m(&self.hand_params, f)).collect();
+        let tips: Vec<[f64; 3]> = (0..3)
+            .map(|f| self.hand.tip_m(&self.hand_params, f))
+            .collect();
         let tip_vel: Vec<[f64; 3]> = (0..3)
             .map(|f| {
                 [
@@ -290,7 +314,9 @@ impl Physics {
         let s_lo = (s_pad - chord).max(-half - self.mass.com_u_m);
         let s_hi = (s_pad + chord).min(half - self.mass.com_u_m);
         self.body.axis_z_m = pad[2]
-            + self.object.max_radius_over(s_lo + self.mass.com_u_m, s_hi + self.mass.com_u_m);
+            + self
+                .object
+                .max_radius_over(s_lo + self.mass.com_u_m, s_hi + self.mass.com_u_m);
 
         let mut force = [0.0f64, 0.0];
         let mut torque = 0.0f64;
@@ -342,7 +368,10 @@ impl Physics {
             let r = rot(self.body.stick_body_m, self.body.yaw_rad);
             [com[0] + r[0], com[1] + r[1]]
         };
-        let anchor = [pad[0] + self.body.stick_pad_m[0], pad[1] + self.body.stick_pad_m[1]];
+        let anchor = [
+            pad[0] + self.body.stick_pad_m[0],
+            pad[1] + self.body.stick_pad_m[1],
+        ];
         let lever = [stuck_world[0] - com[0], stuck_world[1] - com[1]];
         let v_pt = [
             self.body.vel_mps[0] - self.body.yaw_rate_radps * lever[1],
@@ -367,7 +396,10 @@ impl Physics {
         if f_axial.abs() > self.contact.pad_mu_static * normal {
             // Axial slip: re-stick under the pad with the spring at the kinetic limit.
             let fa = f_axial.signum() * self.contact.pad_mu_kinetic * normal;
-            fp = [fa * dir[0] - f_lateral * dir[1], fa * dir[1] + f_lateral * dir[0]];
+            fp = [
+                fa * dir[0] - f_lateral * dir[1],
+                fa * dir[1] + f_lateral * dir[0],
+            ];
             let slip_axial = -fa / k;
             let slip_lateral = -f_lateral / k;
             let on_axis = [dir[0] * s_pad, dir[1] * s_pad];
@@ -389,7 +421,8 @@ impl Physics {
         // Torsion: the silicone around the groove twists with the object (weak elastic stick)
         // and dissipates (hysteresis, viscous).
         let tmax = self.contact.pad_mu_static * normal * chord * 0.5;
-        let mut tp = -self.contact.pad_torsion_nmprad * (self.body.yaw_rad - self.body.stick_yaw_rad);
+        let mut tp =
+            -self.contact.pad_torsion_nmprad * (self.body.yaw_rad - self.body.stick_yaw_rad);
         if tp.abs() > tmax {
             tp = tp.signum() * tmax;
             self.body.stick_yaw_rad = self.body.yaw_rad + tp / self.contact.pad_torsion_nmprad;
@@ -465,14 +498,22 @@ impl Physics {
         // Axis dips by tilt on the tilt side.
         let ax = [d[0] * cp, d[1] * cp, -b.tilt_side * sp];
         let up = [d[0] * b.tilt_side * sp, d[1] * b.tilt_side * sp, cp];
-        let s_pad = if b.supported { self.pad_axial_from_com() } else { 0.0 };
+        let s_pad = if b.supported {
+            self.pad_axial_from_com()
+        } else {
+            0.0
+        };
         let z_com = if b.supported {
             b.axis_z_m - b.tilt_side * (0.0 - s_pad) * sp
         } else {
             b.axis_z_m
         };
         let cu = self.mass.com_u_m;
-        let origin = [b.com_m[0] - ax[0] * cu, b.com_m[1] - ax[1] * cu, z_com - ax[2] * cu];
+        let origin = [
+            b.com_m[0] - ax[0] * cu,
+            b.com_m[1] - ax[1] * cu,
+            z_com - ax[2] * cu,
+        ];
         (origin, ax, up)
     }
 }

@@ -38,7 +38,7 @@ impl TrialNoise {
     /// Draws the trial's noise from its seed: placement 1 mm along and 0.5 mm across the
     /// axis, 0.5 degrees of yaw, 5 % friction, latency 8 +- 2 ms (standard deviations).
     pub fn draw(seed: u64) -> TrialNoise {
-        let mut rng = SplitMix64::new(seed ^ 0x5EED_0F_71A1);
+        let mut rng = SplitMix64::new(seed ^ 0x005E_ED0F_71A1);
         TrialNoise {
             placement_axial_m: 0.001 * rng.normal(),
             placement_lateral_m: 0.0005 * rng.normal(),
@@ -113,7 +113,11 @@ impl SimRig {
         let (origin, ax, up) = p.object_frame();
         let x = camera_from_hand_dir(ax);
         let z = camera_from_hand_dir(up);
-        let y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]];
+        let y = [
+            z[1] * x[2] - z[2] * x[1],
+            z[2] * x[0] - z[0] * x[2],
+            z[0] * x[1] - z[1] * x[0],
+        ];
         let markers = marker_centres(p);
         self.truth.push(FrameTruth {
             time_ns,
@@ -129,7 +133,12 @@ impl SimRig {
             green_px: project(camera_from_hand(markers[1]), &INTRINSICS),
             mask_runs: encode_mask_runs(&frame.object_mask),
         });
-        self.frames.push(RgbdFrame { time_ns, sequence: k, rgb: frame.rgb, depth_mm: frame.depth_mm });
+        self.frames.push(RgbdFrame {
+            time_ns,
+            sequence: k,
+            rgb: frame.rgb,
+            depth_mm: frame.depth_mm,
+        });
     }
 
     /// The outcome so far: rotation since the grasp, and whether the object is still held.
@@ -156,16 +165,36 @@ pub fn quat_from_axes(x: [f64; 3], y: [f64; 3], z: [f64; 3]) -> [f64; 4] {
     let tr = m00 + m11 + m22;
     let q = if tr > 0.0 {
         let s = (tr + 1.0).sqrt() * 2.0;
-        [(y[2] - z[1]) / s, (z[0] - x[2]) / s, (x[1] - y[0]) / s, 0.25 * s]
+        [
+            (y[2] - z[1]) / s,
+            (z[0] - x[2]) / s,
+            (x[1] - y[0]) / s,
+            0.25 * s,
+        ]
     } else if m00 > m11 && m00 > m22 {
         let s = (1.0 + m00 - m11 - m22).sqrt() * 2.0;
-        [0.25 * s, (y[0] + x[1]) / s, (z[0] + x[2]) / s, (y[2] - z[1]) / s]
+        [
+            0.25 * s,
+            (y[0] + x[1]) / s,
+            (z[0] + x[2]) / s,
+            (y[2] - z[1]) / s,
+        ]
     } else if m11 > m22 {
         let s = (1.0 + m11 - m00 - m22).sqrt() * 2.0;
-        [(y[0] + x[1]) / s, 0.25 * s, (z[1] + y[2]) / s, (z[0] - x[2]) / s]
+        [
+            (y[0] + x[1]) / s,
+            0.25 * s,
+            (z[1] + y[2]) / s,
+            (z[0] - x[2]) / s,
+        ]
     } else {
         let s = (1.0 + m22 - m00 - m11).sqrt() * 2.0;
-        [(z[0] + x[2]) / s, (z[1] + y[2]) / s, 0.25 * s, (x[1] - y[0]) / s]
+        [
+            (z[0] + x[2]) / s,
+            (z[1] + y[2]) / s,
+            0.25 * s,
+            (x[1] - y[0]) / s,
+        ]
     };
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
@@ -224,7 +253,10 @@ impl Hand for SimRig {
                 p.hand.command(t, targets_deg);
                 Ok(())
             }
-            None => Err(RigError::Device { device: "hand", message: "commanded before grasp".into() }),
+            None => Err(RigError::Device {
+                device: "hand",
+                message: "commanded before grasp".into(),
+            }),
         }
     }
 
@@ -235,7 +267,10 @@ impl Hand for SimRig {
             for i in 0..SERVO_COUNT {
                 // Current roughly proportional to the tracking error (load), milliamperes.
                 let err = (p.hand.goal_rad[i] - p.hand.servo_rad[i]).to_degrees();
-                out[i] = ServoSample { position_deg: deg[i], current_ma: 40.0 + 25.0 * err.abs() };
+                out[i] = ServoSample {
+                    position_deg: deg[i],
+                    current_ma: 40.0 + 25.0 * err.abs(),
+                };
             }
         }
         Ok(out)
@@ -269,7 +304,10 @@ impl Arm for SimRig {
     }
 
     fn world_from_hand(&mut self) -> Result<Transform, RigError> {
-        Ok(Transform { translation_m: [0.0; 3], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] })
+        Ok(Transform {
+            translation_m: [0.0; 3],
+            rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        })
     }
 }
 

@@ -20,7 +20,10 @@ pub enum Material {
 impl Material {
     /// True for surfaces that belong to the object (and so to its mask).
     pub fn is_object(self) -> bool {
-        matches!(self, Material::Object | Material::MarkerRed | Material::MarkerGreen)
+        matches!(
+            self,
+            Material::Object | Material::MarkerRed | Material::MarkerGreen
+        )
     }
 }
 

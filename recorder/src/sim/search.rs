@@ -1,13 +1,15 @@
-//! A simple search over the action space on the simulated rig's ground truth: an adaptive
-//! (1+1) evolution strategy from the hand-crafted initial action. It shows the landscape has
-//! the paper's solutions (the benchmark `softspin-record-bench search` and the tests use it);
-//! the real optimiser is CMA-ES in the analysis crate, which sees only the camera.
+//! Searches over the action space on the simulated rig's ground truth, to show the landscape
+//! holds the paper's solutions: a grid over the four parameters that decide a thumbaround (m1's
+//! retraction, m2's push, the catch delay and the grasp offset), and an adaptive (1+1)
+//! evolution strategy over all eight from the hand-crafted initial action. The benchmark
+//! `softspin-record-bench search` and the tests use them; the real optimiser is CMA-ES in the
+//! analysis crate, which sees only the camera.
 
 use rayon::prelude::*;
 
+use super::evaluate;
 use super::objects::ObjectSpec;
 use super::rng::SplitMix64;
-use super::evaluate;
 use crate::action::{Action, SearchSpace};
 
 /// Search settings.
@@ -75,8 +77,11 @@ pub fn search(object: &ObjectSpec, config: &SearchConfig) -> SearchResult {
     let (lo, hi) = config.space.bounds();
     let mut rng = SplitMix64::new(config.rng_seed);
     let mut x = Action::INITIAL.to_vector(config.space);
-    let mut step: Vec<f64> =
-        lo.iter().zip(&hi).map(|(l, h)| (h - l) * config.initial_step).collect();
+    let mut step: Vec<f64> = lo
+        .iter()
+        .zip(&hi)
+        .map(|(l, h)| (h - l) * config.initial_step)
+        .collect();
     let to_action = |v: &[f64]| Action::from_vector(v, config.space).unwrap_or(Action::INITIAL);
     let mut fx = score(object, &to_action(&x), config.seeds_per_candidate);
     let mut trials = config.seeds_per_candidate as usize;
@@ -102,5 +107,91 @@ pub fn search(object: &ObjectSpec, config: &SearchConfig) -> SearchResult {
             *s = s.clamp((h - l) * floor, (h - l) * 0.5);
         }
     }
-    SearchResult { action: to_action(&x), score: fx, trials }
+    SearchResult {
+        action: to_action(&x),
+        score: fx,
+        trials,
+    }
+}
+
+/// The grid: m1's retraction (servo 0), m2's push (servo 2), catch delay and grasp offset; the
+/// other four servos stay at the initial action's 0.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grid {
+    /// Servo 0 values, degrees.
+    pub m1_retract_deg: Vec<f64>,
+    /// Servo 2 values, degrees.
+    pub m2_push_deg: Vec<f64>,
+    /// Catch delays, seconds.
+    pub catch_delay_secs: Vec<f64>,
+    /// Grasp offsets, millimetres.
+    pub grasp_offset_mm: Vec<f64>,
+}
+
+impl Default for Grid {
+    fn default() -> Self {
+        Grid {
+            m1_retract_deg: vec![-20.0, -17.0, -14.0],
+            m2_push_deg: vec![12.0, 14.0, 16.0, 18.0, 20.0],
+            catch_delay_secs: vec![0.1, 0.2, 0.3, 0.4, 0.5],
+            grasp_offset_mm: (-8..=8).map(|i| f64::from(i) * 4.0).collect(),
+        }
+    }
+}
+
+/// Result of a grid search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridResult {
+    /// Best action and its successes out of 10 held-out trials.
+    pub best: (Action, usize),
+    /// Every re-checked action with its successes out of 10, best first.
+    pub checked: Vec<(Action, usize)>,
+    /// Grid points.
+    pub points: usize,
+    /// Trials simulated.
+    pub trials: usize,
+}
+
+/// Grid search: every point scored on `screen_seeds` trials, the best `recheck` points then
+/// judged by successes on 10 held-out trials (seeds 0..10).
+pub fn grid_search(
+    object: &ObjectSpec,
+    grid: &Grid,
+    screen_seeds: u64,
+    recheck: usize,
+) -> GridResult {
+    let mut points = Vec::new();
+    for &a1 in &grid.m1_retract_deg {
+        for &a2 in &grid.m2_push_deg {
+            for &d in &grid.catch_delay_secs {
+                for &g in &grid.grasp_offset_mm {
+                    let mut a = Action::INITIAL;
+                    a.servo_deltas_deg = [a1, 0.0, a2, 0.0, 0.0, 0.0];
+                    a.catch_delay_secs = d;
+                    a.grasp_offset_mm = g;
+                    points.push(a);
+                }
+            }
+        }
+    }
+    let mut scored: Vec<(f64, usize)> = points
+        .par_iter()
+        .enumerate()
+        .map(|(i, a)| (score(object, a, screen_seeds), i))
+        .collect();
+    // Best first; ties keep grid order so the result is deterministic.
+    scored.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+    let mut checked: Vec<(Action, usize)> = scored
+        .iter()
+        .take(recheck)
+        .map(|&(_, i)| (points[i], successes(object, &points[i], 0, 10)))
+        .collect();
+    checked.sort_by_key(|c| std::cmp::Reverse(c.1));
+    let best = checked.first().copied().unwrap_or((Action::INITIAL, 0));
+    GridResult {
+        best,
+        trials: points.len() * screen_seeds as usize + checked.len() * 10,
+        points: points.len(),
+        checked,
+    }
 }

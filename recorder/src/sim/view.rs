@@ -5,8 +5,14 @@ use super::scene::{Background, Capsule, Material, Scene, Sphere};
 use crate::rig::{Intrinsics, Transform};
 
 /// RealSense D435-like colour intrinsics at 640x480 (depth is aligned to colour).
-pub const INTRINSICS: Intrinsics =
-    Intrinsics { width: 640, height: 480, fx: 615.0, fy: 615.0, cx: 320.0, cy: 240.0 };
+pub const INTRINSICS: Intrinsics = Intrinsics {
+    width: 640,
+    height: 480,
+    fx: 615.0,
+    fy: 615.0,
+    cx: 320.0,
+    cy: 240.0,
+};
 
 /// Height of the camera's optical centre above m3's pad, metres; the camera looks straight
 /// down m3, so its z axis points at m3 and is parallel to it.
@@ -28,12 +34,18 @@ pub fn camera_from_hand_dir(d: [f64; 3]) -> [f64; 3] {
 /// `hand_from_camera` as a transform (the hand frame is the world frame of a simulated trial).
 pub fn world_from_camera() -> Transform {
     // Rotation diag(1, -1, -1) is 180 degrees about x: quaternion (1, 0, 0, 0).
-    Transform { translation_m: [0.0, 0.0, CAMERA_HEIGHT_M], rotation_xyzw: [1.0, 0.0, 0.0, 0.0] }
+    Transform {
+        translation_m: [0.0, 0.0, CAMERA_HEIGHT_M],
+        rotation_xyzw: [1.0, 0.0, 0.0, 0.0],
+    }
 }
 
 /// Projects a camera-frame point to pixels.
 pub fn project(p_cam: [f64; 3], k: &Intrinsics) -> [f64; 2] {
-    [k.fx * p_cam[0] / p_cam[2] + k.cx, k.fy * p_cam[1] / p_cam[2] + k.cy]
+    [
+        k.fx * p_cam[0] / p_cam[2] + k.cx,
+        k.fy * p_cam[1] / p_cam[2] + k.cy,
+    ]
 }
 
 const SILICONE: [f32; 3] = [0.80, 0.82, 0.78];
@@ -62,7 +74,11 @@ pub fn scene(physics: &Physics) -> Scene {
     let (origin, ax, _up) = physics.object_frame();
     let obj = &physics.object;
     let at = |u: f64| {
-        camera_from_hand([origin[0] + ax[0] * u, origin[1] + ax[1] * u, origin[2] + ax[2] * u])
+        camera_from_hand([
+            origin[0] + ax[0] * u,
+            origin[1] + ax[1] * u,
+            origin[2] + ax[2] * u,
+        ])
     };
     let last = obj.pieces.len().saturating_sub(1);
     for (i, p) in obj.pieces.iter().enumerate() {
@@ -80,8 +96,9 @@ pub fn scene(physics: &Physics) -> Scene {
         });
     }
     let markers = marker_centres(physics);
-    for (c, (mat, col)) in
-        markers.iter().zip([(Material::MarkerRed, RED), (Material::MarkerGreen, GREEN)])
+    for (c, (mat, col)) in markers
+        .iter()
+        .zip([(Material::MarkerRed, RED), (Material::MarkerGreen, GREEN)])
     {
         spheres.push(Sphere {
             center_m: camera_from_hand(*c),
@@ -98,7 +115,11 @@ pub fn scene(physics: &Physics) -> Scene {
         let bx = physics.hand.bend_rad[2 * f + 1];
         let by = -physics.hand.bend_rad[2 * f];
         let (dx, dy, dz) = super::hand::bend_offset(hp.finger_length_m * 0.5, bx * 0.5, by * 0.5);
-        let mid = [base[0] + dx, base[1] + dy, base[2] + hp.finger_length_m * 0.5 + dz];
+        let mid = [
+            base[0] + dx,
+            base[1] + dy,
+            base[2] + hp.finger_length_m * 0.5 + dz,
+        ];
         let (end, radius) = if f == 2 {
             ([tip[0], tip[1], tip[2] - hp.pad_radius_m], hp.pad_radius_m)
         } else {

@@ -1,9 +1,15 @@
 #!/usr/bin/env bash
 # The test command: installs what is missing, builds the binaries the CLI tests run, then runs
 # every test of the workspace in release mode (the one profile tests, benchmarks and the demo
-# share, so the dependency tree is built once).
+# share, so the dependency tree is built once). Ends with one line totalling every test binary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo build --release --workspace --bins
-cargo test --release --workspace
+log=$(mktemp)
+trap 'rm -f "$log"' EXIT
+status=0
+cargo test --release --workspace --lib --bins --tests 2>&1 | tee "$log" || status=$?
+awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
+     END { printf "softspin: %d passed, %d failed\n", p, f }' "$log"
+exit "$status"

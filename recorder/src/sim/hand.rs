@@ -41,7 +41,7 @@ impl Default for HandParams {
             tip_radius_m: 0.008,
             pad_radius_m: 0.009,
             side_finger_x_m: 0.045,
-            side_finger_z_m: -0.002,
+            side_finger_z_m: 0.0,
             servo_omega_radps: 35.0,
             servo_zeta: 0.8,
             servo_max_speed_radps: 6.0,

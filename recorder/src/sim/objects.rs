@@ -46,6 +46,9 @@ pub struct ObjectSpec {
     pub flipped: bool,
     /// Base colour of the body, linear RGB.
     pub color: [f32; 3],
+    /// How much less repeatably than a pen the object sits in its slot (scales the grasp
+    /// placement noise): irregular shapes seat worse.
+    pub placement_noise_scale: f64,
 }
 
 /// Mass properties derived from an [`ObjectSpec`].
@@ -146,6 +149,7 @@ pub fn pen1() -> ObjectSpec {
         marker_radius_m: 0.006,
         flipped: false,
         color: PEN_BLUE,
+        placement_noise_scale: 1.0,
     }
 }
 
@@ -198,6 +202,7 @@ pub fn brush() -> ObjectSpec {
         marker_radius_m: 0.006,
         flipped: false,
         color: [0.45, 0.25, 0.10],
+        placement_noise_scale: 1.5,
     }
 }
 
@@ -232,6 +237,7 @@ pub fn screwdriver() -> ObjectSpec {
         marker_radius_m: 0.006,
         flipped: false,
         color: [0.85, 0.55, 0.05],
+        placement_noise_scale: 2.0,
     }
 }
 

@@ -13,6 +13,9 @@ use super::objects::{MassProperties, ObjectSpec};
 /// Standard gravity, m/s^2.
 pub const GRAVITY_MPS2: f64 = 9.81;
 
+/// Depth of the cage floor below m3's pad, metres: a dropped object ends up lying there.
+pub const FLOOR_DEPTH_M: f64 = 0.30;
+
 /// Contact and friction constants (some perturbed per trial).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ContactParams {
@@ -53,7 +56,7 @@ impl Default for ContactParams {
             pad_torsion_nmprad: 0.05,
             pad_groove_lateral_n: 5.0,
             pad_torsion_damping: 2.0e-4,
-            tip_stiffness_npm: 400.0,
+            tip_stiffness_npm: 550.0,
             tip_damping_nspm: 0.5,
             tip_mu: 0.8,
             tilt_drop_rad: 0.35,
@@ -220,8 +223,28 @@ impl Physics {
         if !b.supported {
             return b.axis_z_m;
         }
-        let s_pad = self.pad_axial_from_com();
-        b.axis_z_m - b.tilt_side * (s_from_com_m - s_pad) * b.tilt_rad.sin()
+        b.axis_z_m - b.tilt_side * (s_from_com_m - self.tilt_pivot_from_com()) * b.tilt_rad.sin()
+    }
+
+    /// Axial coordinate, from the centre of mass, of the pad edge the object tips about.
+    fn tilt_pivot_from_com(&self) -> f64 {
+        let pad = self.hand.tip_m(&self.hand_params, 2);
+        let d = self.axis_dir();
+        let rel = [pad[0] - self.body.com_m[0], pad[1] - self.body.com_m[1]];
+        let d_lat = cross(d, rel).abs();
+        let r = self.hand_params.pad_radius_m;
+        let chord = (r * r - d_lat * d_lat).max(0.0).sqrt();
+        self.pad_axial_from_com() + self.body.tilt_side * chord
+    }
+
+    /// Height of the centre of mass above the pad top, metres.
+    fn com_z(&self) -> f64 {
+        let b = &self.body;
+        if b.supported {
+            self.axis_z_at(0.0)
+        } else {
+            b.axis_z_m
+        }
     }
 
     /// Axial coordinate of the pad centre's projection onto the axis, from the centre of mass.
@@ -238,11 +261,12 @@ impl Physics {
         let m = self.mass.mass_kg;
         let i = self.mass.inertia_perp_kgm2;
         let v2 = b.vel_mps[0].powi(2) + b.vel_mps[1].powi(2) + b.vz_mps.powi(2);
-        let s_pad = self.pad_axial_from_com();
-        let z_com = if b.supported {
-            b.axis_z_m - b.tilt_side * (0.0 - s_pad) * b.tilt_rad.sin()
+        let z_com = self.com_z();
+        // While tipping, the object turns about the pad edge: its centre of mass moves too.
+        let tilt_inertia = if b.supported {
+            i + m * self.tilt_pivot_from_com().powi(2)
         } else {
-            b.axis_z_m
+            i
         };
         let mut elastic = 0.0;
         if b.supported {
@@ -256,7 +280,8 @@ impl Physics {
                 0.5 * self.contact.pad_torsion_nmprad * (b.yaw_rad - b.stick_yaw_rad).powi(2);
         }
         0.5 * m * v2
-            + 0.5 * i * (b.yaw_rate_radps.powi(2) + b.tilt_rate_radps.powi(2))
+            + 0.5 * i * b.yaw_rate_radps.powi(2)
+            + 0.5 * tilt_inertia * b.tilt_rate_radps.powi(2)
             + m * GRAVITY_MPS2 * z_com
             + elastic
     }
@@ -285,7 +310,18 @@ impl Physics {
         let m = self.mass.mass_kg;
         let inertia = self.mass.inertia_perp_kgm2;
         if !self.body.supported {
+            let rest_z = -FLOOR_DEPTH_M + self.object.max_radius_over(-1.0, 1.0);
             let b = &mut self.body;
+            if b.axis_z_m + (b.vz_mps - GRAVITY_MPS2 * dt) * dt <= rest_z {
+                // Lands in the cage this step: it lies still on the floor.
+                b.axis_z_m = rest_z;
+                b.vz_mps = 0.0;
+                b.vel_mps = [0.0, 0.0];
+                b.yaw_rate_radps = 0.0;
+                b.tilt_rad = 0.0;
+                b.tilt_rate_radps = 0.0;
+                return;
+            }
             b.vz_mps -= GRAVITY_MPS2 * dt;
             b.axis_z_m += b.vz_mps * dt;
             b.com_m[0] += b.vel_mps[0] * dt;
@@ -334,14 +370,15 @@ impl Physics {
             let dist = (dvec[0].powi(2) + dvec[1].powi(2)).sqrt().max(1e-9);
             let r = self.object.radius_at(s + self.mass.com_u_m);
             let dz = self.axis_z_at(s) - p[2];
-            let reach2 = (self.hand_params.tip_radius_m + r).powi(2) - dz * dz;
-            if reach2 <= 0.0 {
-                continue;
-            }
-            let pen = reach2.sqrt() - dist;
+            // 3D sphere-cylinder contact: penetration along the 3D normal; only its horizontal
+            // part (d / dist3 of the force) pushes the object in the plane, the rest presses
+            // it onto the pad.
+            let dist3 = (dist * dist + dz * dz).sqrt();
+            let pen = self.hand_params.tip_radius_m + r - dist3;
             if pen <= 0.0 {
                 continue;
             }
+            let horizontal = dist / dist3;
             let n = [dvec[0] / dist, dvec[1] / dist];
             let lever = [q[0] - com[0], q[1] - com[1]];
             let v_pt = [
@@ -350,16 +387,20 @@ impl Physics {
             ];
             let v_rel = [v_pt[0] - v_tip[0], v_pt[1] - v_tip[1]];
             let vn = v_rel[0] * n[0] + v_rel[1] * n[1];
-            let fn_ = (self.contact.tip_stiffness_npm * pen - self.contact.tip_damping_nspm * vn)
+            // Rate of change of the 3D penetration: horizontal approach and the tip's rise.
+            let pen_rate = -vn * horizontal + v_tip[2] * dz / dist3;
+            let fn3 = (self.contact.tip_stiffness_npm * pen
+                + self.contact.tip_damping_nspm * pen_rate)
                 .max(0.0);
+            let fn_ = fn3 * horizontal;
             let vt = [v_rel[0] - vn * n[0], v_rel[1] - vn * n[1]];
             let vt_norm = (vt[0].powi(2) + vt[1].powi(2) + TIP_SLIP_EPS_MPS.powi(2)).sqrt();
-            let ft = self.contact.tip_mu * fn_ / vt_norm;
+            let ft = self.contact.tip_mu * fn3 / vt_norm;
             let fc = [fn_ * n[0] - ft * vt[0], fn_ * n[1] - ft * vt[1]];
             force[0] += fc[0];
             force[1] += fc[1];
             torque += cross(lever, fc);
-            tilt_lock += self.contact.tip_mu * fn_ * (s - s_pad).abs();
+            tilt_lock += self.contact.tip_mu * fn3 * (s - s_pad).abs();
         }
 
         // Pad: elasto-plastic friction of the stuck point, and torsion.
@@ -473,11 +514,12 @@ impl Physics {
 
     fn fall(&mut self, reason: &'static str) {
         if self.body.supported {
-            // From here on `axis_z_m` is the centre of mass height (see `object_frame`).
-            let s_pad = self.pad_axial_from_com();
+            // From here on `axis_z_m` is the centre of mass height (see `object_frame`), and
+            // the centre of mass keeps the vertical speed the tipping gave it.
+            let z = self.com_z();
+            let lever = self.body.tilt_side * self.tilt_pivot_from_com();
             let b = &mut self.body;
-            let lever = b.tilt_side * s_pad;
-            b.axis_z_m += lever * b.tilt_rad.sin();
+            b.axis_z_m = z;
             b.vz_mps = lever * b.tilt_rad.cos() * b.tilt_rate_radps;
         }
         let b = &mut self.body;
@@ -498,16 +540,7 @@ impl Physics {
         // Axis dips by tilt on the tilt side.
         let ax = [d[0] * cp, d[1] * cp, -b.tilt_side * sp];
         let up = [d[0] * b.tilt_side * sp, d[1] * b.tilt_side * sp, cp];
-        let s_pad = if b.supported {
-            self.pad_axial_from_com()
-        } else {
-            0.0
-        };
-        let z_com = if b.supported {
-            b.axis_z_m - b.tilt_side * (0.0 - s_pad) * sp
-        } else {
-            b.axis_z_m
-        };
+        let z_com = self.com_z();
         let cu = self.mass.com_u_m;
         let origin = [
             b.com_m[0] - ax[0] * cu,

@@ -283,13 +283,14 @@ impl Arm for SimRig {
         contact.pad_mu_static *= self.noise.friction_scale;
         contact.pad_mu_kinetic *= self.noise.friction_scale;
         contact.tip_mu *= self.noise.friction_scale;
+        let k = self.object.placement_noise_scale;
         self.physics = Some(Physics::new(
             self.object.clone(),
             HandParams::default(),
             contact,
-            grasp_offset_mm * 1e-3 + self.noise.placement_axial_m,
-            self.noise.placement_lateral_m,
-            self.noise.yaw_error_rad,
+            grasp_offset_mm * 1e-3 + self.noise.placement_axial_m * k,
+            self.noise.placement_lateral_m * k,
+            self.noise.yaw_error_rad * k,
             self.noise.latency_secs,
         ));
         Ok(())

@@ -1,6 +1,6 @@
 //! The simulated camera: where it looks from, and the scene it sees at an instant.
 
-use super::physics::Physics;
+use super::physics::{FLOOR_DEPTH_M, Physics};
 use super::scene::{Background, Capsule, Material, Scene, Sphere};
 use crate::rig::{Intrinsics, Transform};
 
@@ -17,9 +17,6 @@ pub const INTRINSICS: Intrinsics = Intrinsics {
 /// Height of the camera's optical centre above m3's pad, metres; the camera looks straight
 /// down m3, so its z axis points at m3 and is parallel to it.
 pub const CAMERA_HEIGHT_M: f64 = 0.42;
-
-/// Height of the cage floor below the pad, metres (the background).
-pub const FLOOR_DEPTH_M: f64 = 0.30;
 
 /// Hand frame point to camera optical frame (`x` right, `y` down, `z` forward).
 pub fn camera_from_hand(p: [f64; 3]) -> [f64; 3] {

@@ -87,12 +87,13 @@ pub struct OutOfBounds {
 }
 
 impl Action {
-    /// The hand-crafted initial action: a moderate push by m2, m1 pulled back a little, a short
-    /// catch delay and a centre grasp. It is the CMA-ES starting mean, and (as in the paper) it
-    /// does not spin any of the pens.
+    /// The hand-crafted initial action: m2 pushes, m1 pulls back out of the way, m3 holds still,
+    /// a quarter-second catch delay and a centre grasp. It is the CMA-ES starting mean, and (as
+    /// in the paper) it does not spin any of the pens: m1 and m2 do not get far enough out of
+    /// the object's way.
     pub const INITIAL: Action = Action {
-        servo_deltas_deg: [-8.0, 0.0, 10.0, 0.0, 0.0, 0.0],
-        catch_delay_secs: 0.15,
+        servo_deltas_deg: [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0],
+        catch_delay_secs: 0.25,
         grasp_offset_mm: 0.0,
     };
 

@@ -6,7 +6,8 @@ use std::time::{Duration, Instant};
 
 use crate::common::*;
 
-const INITIAL: [f64; 6] = [-8.0, 0.0, 10.0, 0.0, 0.0, 0.0];
+/// The hand-crafted initial action's servo deltas.
+const INITIAL: [f64; 6] = [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0];
 
 #[test]
 fn recorder_depends_on_no_heavy_crate() {

@@ -3,7 +3,10 @@
 //! the camera's data rate, and the compression ratio;
 //! `trial`: wall time to simulate and record one 4-second trial (120 frames);
 //! `search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every
-//! object, with the trials each needed.
+//! object, with the trials each needed;
+//! `ground-truth OBJECT SEED`: reads actions (JSON, one per line) on stdin and prints each one's
+//! true outcome and a ground-truth reward (rotation while held minus the fraction of the trial
+//! spent dropped) as JSON lines, so an external optimiser (e.g. pycma) can probe the landscape.
 
 use std::time::Instant;
 
@@ -17,6 +20,9 @@ use softspin_recorder::trial_writer::TrialWriter;
 
 fn main() -> anyhow::Result<()> {
     let what = std::env::args().nth(1).unwrap_or_else(|| "all".into());
+    if what == "ground-truth" {
+        return ground_truth();
+    }
     let dir = tempdir()?;
     if what == "raw-write" || what == "all" {
         raw_write(&dir)?;
@@ -181,4 +187,27 @@ fn search() {
             t.elapsed().as_secs_f64()
         );
     }
+}
+
+/// Ground-truth outcomes of actions read from stdin (see the module docs).
+fn ground_truth() -> anyhow::Result<()> {
+    use std::io::BufRead;
+    let args: Vec<String> = std::env::args().collect();
+    let name = args.get(2).map(String::as_str).unwrap_or("pen1");
+    let seed: u64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(0);
+    let obj = objects::by_name(name).ok_or_else(|| anyhow::anyhow!("unknown object {name}"))?;
+    for (i, line) in std::io::stdin().lock().lines().enumerate() {
+        let action: softspin_recorder::action::Action = serde_json::from_str(&line?)?;
+        let o = softspin_recorder::sim::evaluate(&obj, &action, seed + i as u64);
+        let dropped_fraction = o
+            .drop_time_secs
+            .map_or(0.0, |t| ((4.0 - t) / 4.0).clamp(0.0, 1.0));
+        let reward = o.held_rotation_turns - dropped_fraction;
+        println!(
+            "{}",
+            serde_json::json!({"reward": reward, "success": o.success,
+                "held_rotation_turns": o.held_rotation_turns, "dropped": o.dropped})
+        );
+    }
+    Ok(())
 }

@@ -12,9 +12,10 @@ use crate::rig::{
     ServoSample, Transform,
 };
 
-/// Rotation that counts as "one full turn": m1 catches the object where it started, so a
-/// complete revolution ends a few degrees short of 360 against m1's compliant tip.
-pub const SUCCESS_MIN_TURNS: f64 = 0.95;
+/// Rotation that counts as "one full turn": the object comes all the way round and is
+/// stopped where it started by m1 (or by m2's lowered tip just before), a few tens of degrees
+/// short of 360 against their compliant tips.
+pub const SUCCESS_MIN_TURNS: f64 = 0.9;
 
 /// Camera frame rate, frames per second.
 pub const FPS: f64 = 30.0;

@@ -1,2 +1,4 @@
-//! Offline analysis of recorded trials. Scoring, CMA-ES and visualisation land here in their
-//! own issues; for now the crate holds the binary's skeleton.
+//! Offline analysis of recorded trials. Today: inspecting a trial file. Scoring, CMA-ES and
+//! Rerun visualisation land here in their own issues.
+
+pub mod inspect;

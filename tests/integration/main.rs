@@ -5,6 +5,7 @@
 // Test helpers panic on failure by design: a failed set-up step is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod analysis_cli;
 mod common;
 mod recorder_cli;
 mod sim_physics;

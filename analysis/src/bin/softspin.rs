@@ -1,12 +1,80 @@
-//! `softspin`: offline analysis of recorded trials (subcommands land with their issues).
+//! `softspin`: offline analysis of recorded trials.
 
-use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
 
-/// Offline analysis of softspin trials: score, optimise, visualise.
+use clap::{Parser, Subcommand};
+use softspin_analysis::inspect::inspect;
+
+/// Offline analysis of softspin trials. `inspect` works today; `score`, `optimize`,
+/// `campaign`, `eval`, `viz` and `report` land with their issues.
 #[derive(Parser, Debug)]
-#[command(version, about)]
-struct Cli {}
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
 
-fn main() {
-    let _cli = Cli::parse();
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Print a trial file's topics, message counts, duration and metadata.
+    Inspect {
+        /// Trial file (`.mcap`, or an unfinished `.mcap.partial`).
+        file: PathBuf,
+    },
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Inspect { file } => {
+            let info = inspect(&file)?;
+            println!("{}", file.display());
+            println!(
+                "  {}, {:.3} s of messages",
+                if info.complete {
+                    "complete (summary present)"
+                } else {
+                    "UNFINISHED: no summary"
+                },
+                info.duration_secs()
+            );
+            if let Some(why) = &info.truncated {
+                println!("  readable up to a cut: {why}");
+            }
+            println!("  {:<28} {:<28} {:>9}", "topic", "schema", "messages");
+            for (topic, t) in &info.topics {
+                println!("  {topic:<28} {:<28} {:>9}", t.schema, t.messages);
+            }
+            match &info.metadata {
+                Some(m) => {
+                    println!(
+                        "  trial {} (object {}, generation {}, candidate {})",
+                        m.trial_id, m.object, m.generation, m.candidate_id
+                    );
+                    println!(
+                        "  rig {}, seed {}, {}, {} frames at {} fps, {} dropped",
+                        m.rig, m.seed, m.software_version, m.frame_count, m.fps, m.dropped_frames
+                    );
+                    if let Some(a) = &m.action {
+                        println!(
+                            "  action: s = {:?} deg, d = {} s, g = {} mm",
+                            a.servo_deltas_deg, a.catch_delay_secs, a.grasp_offset_mm
+                        );
+                    }
+                }
+                None => println!("  no /trial/metadata message"),
+            }
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

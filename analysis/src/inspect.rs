@@ -108,10 +108,10 @@ pub fn inspect(path: &Path) -> Result<TrialInfo, InspectError> {
         // Only the metadata messages are decoded: the index finds them.
         let stream = mcap::MessageStream::new(&bytes).map_err(|e| not_mcap(e.to_string()))?;
         for m in stream.flatten() {
-            if m.channel.topic == topics::METADATA.name {
-                if let Ok(meta) = TrialMetadata::decode(&*m.data) {
-                    info.metadata = Some(meta);
-                }
+            if m.channel.topic == topics::METADATA.name
+                && let Ok(meta) = TrialMetadata::decode(&*m.data)
+            {
+                info.metadata = Some(meta);
             }
         }
         return Ok(info);
@@ -138,10 +138,10 @@ pub fn inspect(path: &Path) -> Result<TrialInfo, InspectError> {
                         messages: 0,
                     })
                     .messages += 1;
-                if m.channel.topic == topics::METADATA.name {
-                    if let Ok(meta) = TrialMetadata::decode(&*m.data) {
-                        info.metadata = Some(meta);
-                    }
+                if m.channel.topic == topics::METADATA.name
+                    && let Ok(meta) = TrialMetadata::decode(&*m.data)
+                {
+                    info.metadata = Some(meta);
                 }
             }
             Err(e) => {

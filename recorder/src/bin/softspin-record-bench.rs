@@ -175,6 +175,15 @@ fn search() {
                 best = (k, r.action);
             }
         }
+        let mut profile = String::new();
+        for gi in -8..=8 {
+            let mut a = g.best.0;
+            a.grasp_offset_mm = f64::from(gi) * 4.0;
+            profile.push_str(&format!(" {}", successes(&obj, &a, 0, 10)));
+        }
+        println!(
+            "search: {name:11} successes/10 of the grid's best s and d at g = -32, -28 .. +32 mm:{profile}"
+        );
         println!(
             "search: {name:11} com {com_mm:+6.1} | grid {:2}/10 at g {:+5.1}, {reliable:2} reliable, {} trials ({grid_secs:.1} s) | ES {:2}/10 at g {:+5.1} s {:?} d {:.2}, {es_trials} trials ({:.1} s)",
             g.best.1,

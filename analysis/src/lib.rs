@@ -1,4 +1,5 @@
-//! Offline analysis of recorded trials. Today: inspecting a trial file. Scoring, CMA-ES and
-//! Rerun visualisation land here in their own issues.
+//! Offline analysis of recorded trials. Today: inspecting a trial file and the CMA-ES
+//! optimiser. Scoring, the learning loop and Rerun visualisation land here in their own issues.
 
+pub mod cmaes;
 pub mod inspect;

@@ -1,0 +1,268 @@
+//! Reads a recorded trial: calibration, metadata, and the colour and depth frames paired by
+//! time, from a finished file or, by streaming, from the readable part of a cut one.
+
+use std::path::{Path, PathBuf};
+
+use prost::Message;
+use softspin_schemas::foxglove::{CameraCalibration, RawImage};
+use softspin_schemas::softspin::TrialMetadata;
+use softspin_schemas::topics;
+
+/// Why a trial could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// Trial file.
+        path: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// Not an MCAP file.
+    #[error("{path} is not an MCAP file ({message})")]
+    NotMcap {
+        /// Trial file.
+        path: PathBuf,
+        /// What the reader said.
+        message: String,
+    },
+    /// A topic the scoring needs is absent.
+    #[error(
+        "{path} has no {topic} messages; record it with softspin-record (or check the rig's camera driver)"
+    )]
+    MissingTopic {
+        /// Trial file.
+        path: PathBuf,
+        /// The topic.
+        topic: &'static str,
+    },
+    /// A message does not decode or has the wrong layout.
+    #[error("{path}: bad {topic} message: {message}")]
+    BadMessage {
+        /// Trial file.
+        path: PathBuf,
+        /// The topic.
+        topic: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Pinhole intrinsics of the aligned images, pixels. Pixel `(u, v)` covers
+/// `[u, u + 1) x [v, v + 1)`, so its centre is at `u + 0.5`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Calibration {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Focal length x, pixels.
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+}
+
+/// One RGB-D frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Frame index in the trial, from 0.
+    pub index: u32,
+    /// Capture time, nanoseconds from the trial start.
+    pub time_ns: u64,
+    /// `rgb8` pixels.
+    pub rgb: Vec<u8>,
+    /// Depth, millimetres, 0 = invalid.
+    pub depth_mm: Vec<u16>,
+}
+
+/// A trial opened for reading.
+pub struct Trial {
+    path: PathBuf,
+    bytes: Vec<u8>,
+    /// Camera intrinsics.
+    pub calibration: Calibration,
+    /// The last metadata message (the complete one in a finished trial).
+    pub metadata: Option<TrialMetadata>,
+    /// The file has a summary (the recording finished).
+    pub complete: bool,
+}
+
+fn decode<M: Message + Default>(
+    path: &Path,
+    topic: &'static str,
+    data: &[u8],
+) -> Result<M, ReadError> {
+    M::decode(data).map_err(|e| ReadError::BadMessage {
+        path: path.into(),
+        topic,
+        message: e.to_string(),
+    })
+}
+
+impl Trial {
+    /// Opens a trial: checks it is MCAP and reads its calibration and metadata.
+    pub fn open(path: &Path) -> Result<Trial, ReadError> {
+        let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+            path: path.into(),
+            source,
+        })?;
+        if !bytes.starts_with(mcap::MAGIC) {
+            return Err(ReadError::NotMcap {
+                path: path.into(),
+                message: "no MCAP magic".into(),
+            });
+        }
+        let complete = matches!(mcap::Summary::read(&bytes), Ok(Some(_)));
+        let mut calibration = None;
+        let mut metadata = None;
+        let stream = mcap::MessageStream::new(&bytes).map_err(|e| ReadError::NotMcap {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
+        for m in stream {
+            let Ok(m) = m else { break };
+            let topic = m.channel.topic.as_str();
+            if topic == topics::CALIBRATION.name && calibration.is_none() {
+                let c: CameraCalibration = decode(path, topics::CALIBRATION.name, &m.data)?;
+                if c.k.len() != 9 || c.width == 0 || c.height == 0 {
+                    return Err(ReadError::BadMessage {
+                        path: path.into(),
+                        topic: topics::CALIBRATION.name,
+                        message: format!(
+                            "K has {} entries, image {}x{}",
+                            c.k.len(),
+                            c.width,
+                            c.height
+                        ),
+                    });
+                }
+                calibration = Some(Calibration {
+                    width: c.width,
+                    height: c.height,
+                    fx: c.k[0],
+                    fy: c.k[4],
+                    cx: c.k[2],
+                    cy: c.k[5],
+                });
+            } else if topic == topics::METADATA.name {
+                metadata = Some(decode(path, topics::METADATA.name, &m.data)?);
+            }
+        }
+        let calibration = calibration.ok_or(ReadError::MissingTopic {
+            path: path.into(),
+            topic: topics::CALIBRATION.name,
+        })?;
+        Ok(Trial {
+            path: path.into(),
+            bytes,
+            calibration,
+            metadata,
+            complete,
+        })
+    }
+
+    /// The trial's file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Colour and depth frames paired by capture time, in order. A cut file yields the frames
+    /// before the cut; a frame whose depth (or colour) is missing is skipped.
+    pub fn frames(&self) -> Result<Vec<Frame>, ReadError> {
+        let path = self.path.as_path();
+        let (w, h) = (self.calibration.width, self.calibration.height);
+        let stream = mcap::MessageStream::new(&self.bytes).map_err(|e| ReadError::NotMcap {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
+        let mut frames = Vec::new();
+        let mut color: Option<(u64, Vec<u8>)> = None;
+        let mut depth: Option<(u64, Vec<u16>)> = None;
+        let mut saw_color = false;
+        let mut saw_depth = false;
+        for m in stream {
+            let Ok(m) = m else { break };
+            let topic = m.channel.topic.as_str();
+            if topic == topics::COLOR.name {
+                saw_color = true;
+                let img: RawImage = decode(path, topics::COLOR.name, &m.data)?;
+                if img.encoding != "rgb8"
+                    || img.width != w
+                    || img.height != h
+                    || img.data.len() != (w * h * 3) as usize
+                {
+                    return Err(ReadError::BadMessage {
+                        path: path.into(),
+                        topic: topics::COLOR.name,
+                        message: format!(
+                            "{}x{} {} with {} bytes",
+                            img.width,
+                            img.height,
+                            img.encoding,
+                            img.data.len()
+                        ),
+                    });
+                }
+                color = Some((m.log_time, img.data));
+            } else if topic == topics::DEPTH.name {
+                saw_depth = true;
+                let img: RawImage = decode(path, topics::DEPTH.name, &m.data)?;
+                if img.encoding != "16UC1"
+                    || img.width != w
+                    || img.height != h
+                    || img.data.len() != (w * h * 2) as usize
+                {
+                    return Err(ReadError::BadMessage {
+                        path: path.into(),
+                        topic: topics::DEPTH.name,
+                        message: format!(
+                            "{}x{} {} with {} bytes",
+                            img.width,
+                            img.height,
+                            img.encoding,
+                            img.data.len()
+                        ),
+                    });
+                }
+                let d = img
+                    .data
+                    .chunks_exact(2)
+                    .map(|b| u16::from_le_bytes([b[0], b[1]]))
+                    .collect();
+                depth = Some((m.log_time, d));
+            } else {
+                continue;
+            }
+            if let (Some((tc, _)), Some((td, _))) = (&color, &depth)
+                && tc == td
+            {
+                let (t, rgb) = color.take().unwrap_or_default();
+                let (_, depth_mm) = depth.take().unwrap_or_default();
+                frames.push(Frame {
+                    index: frames.len() as u32,
+                    time_ns: t,
+                    rgb,
+                    depth_mm,
+                });
+            }
+        }
+        if !saw_color {
+            return Err(ReadError::MissingTopic {
+                path: path.into(),
+                topic: topics::COLOR.name,
+            });
+        }
+        if !saw_depth {
+            return Err(ReadError::MissingTopic {
+                path: path.into(),
+                topic: topics::DEPTH.name,
+            });
+        }
+        Ok(frames)
+    }
+}

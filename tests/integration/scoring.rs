@@ -1,0 +1,282 @@
+//! The scoring pipeline's geometry and reward: a hand-computed example, and accuracy against
+//! the simulator's ground truth with the segmentation taken from the ground truth too (so the
+//! point cloud, box, PCA, orientation and unwrapping are measured on their own; the ONNX
+//! segmenter's accuracy is its own issue's test).
+
+use std::f64::consts::{PI, TAU};
+use std::path::Path;
+
+use prost::Message;
+use softspin_analysis::config::ScoreConfig;
+use softspin_analysis::pipeline::score_frames;
+use softspin_analysis::reward::{FrameState, reward, wrap};
+use softspin_analysis::segment::{SegmentError, Segmenter};
+use softspin_analysis::trial_reader::{Frame, Trial};
+use softspin_schemas::softspin::sim::{ObjectMask, ObjectState, TrialOutcome};
+
+use crate::common::*;
+
+#[test]
+fn reward_matches_a_hand_computed_example_with_wrap_around_and_drops() {
+    let deg = |d: f64| d.to_radians();
+    // theta_z: 170, -170 (+20 across the wrap), -150 (+20), dropped frame with a wild
+    // estimate, then -110 (+40 from the last estimate), and a frame with no estimate.
+    let s = |held, th: Option<f64>| FrameState {
+        held,
+        theta_z_rad: th.map(deg),
+    };
+    let states = [
+        s(true, Some(170.0)),
+        s(true, Some(-170.0)),
+        s(true, Some(-150.0)),
+        s(false, Some(10.0)),
+        s(true, Some(-110.0)),
+        s(false, None),
+    ];
+    let t = reward(&states, 0.5, 0.9);
+    // Counted: +20 (t=1), +20 (t=2); t=3 not held (its +160 is not counted); t=4 held:
+    // wrap(-110 - 10) = -120; total 20 + 20 - 120 = -80 degrees.
+    let r_rot = -80.0 / 360.0;
+    let p_fall = 2.0 / 6.0;
+    assert!((t.r_rot - r_rot).abs() < 1e-12, "r_rot {}", t.r_rot);
+    assert!((t.p_fall - p_fall).abs() < 1e-12, "p_fall {}", t.p_fall);
+    assert!((t.reward - (r_rot - 0.5 * p_fall)).abs() < 1e-12);
+    assert!(!t.success);
+    let unwrapped: Vec<Option<f64>> = t
+        .theta_z_unwrapped_rad
+        .iter()
+        .map(|u| u.map(f64::to_degrees))
+        .collect();
+    let expect = [
+        Some(0.0),
+        Some(20.0),
+        Some(40.0),
+        Some(200.0),
+        Some(80.0),
+        None,
+    ];
+    for (u, e) in unwrapped.iter().zip(expect) {
+        match (u, e) {
+            (Some(a), Some(b)) => assert!((a - b).abs() < 1e-9, "{unwrapped:?}"),
+            (None, None) => {}
+            _ => panic!("{unwrapped:?}"),
+        }
+    }
+    assert!((wrap(PI) - PI).abs() < 1e-15 && (wrap(-PI) - PI).abs() < 1e-15);
+    // A full held turn in 10-degree steps is a success.
+    let turn: Vec<FrameState> = (0..=37)
+        .map(|i| s(true, Some(10.0 * f64::from(i))))
+        .collect();
+    let t = reward(&turn, 1.0, 0.9);
+    assert!((t.r_rot - 370.0 / 360.0).abs() < 1e-9, "r_rot {}", t.r_rot);
+    assert!(t.success && t.p_fall == 0.0);
+}
+
+/// Ground-truth masks from the trial's `/sim/object_mask` topic.
+struct GroundTruthMasks {
+    masks: Vec<Vec<bool>>,
+    next: usize,
+}
+
+impl GroundTruthMasks {
+    fn new(path: &Path) -> Self {
+        let mut masks = Vec::new();
+        for (topic, _, data) in messages(path) {
+            if topic == "/sim/object_mask" {
+                let m = ObjectMask::decode(&*data).unwrap();
+                let n = (m.width * m.height) as usize;
+                let mut v = Vec::with_capacity(n);
+                for (k, run) in m.runs.iter().enumerate() {
+                    v.extend(std::iter::repeat_n(k % 2 == 1, *run as usize));
+                }
+                masks.push(v);
+            }
+        }
+        GroundTruthMasks { masks, next: 0 }
+    }
+}
+
+impl Segmenter for GroundTruthMasks {
+    fn prompt(&mut self, frame: &Frame, _points: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
+        self.next = 0;
+        self.propagate(frame)
+    }
+    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
+        let m = self.masks.get(self.next).cloned();
+        self.next += 1;
+        m.ok_or(SegmentError {
+            frame: frame.index,
+            message: "no ground-truth mask".into(),
+        })
+    }
+}
+
+#[test]
+fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
+    let dir = tempfile::tempdir().unwrap();
+    let cands: Vec<(String, &str, [f64; 6], f64, f64)> = vec![
+        (
+            "s1".into(),
+            "pen1",
+            [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0],
+            0.4,
+            0.0,
+        ),
+        (
+            "s2".into(),
+            "pen2",
+            [-17.0, 0.0, 18.0, 0.0, 0.0, 0.0],
+            0.5,
+            24.0,
+        ),
+        (
+            "s3".into(),
+            "pen3",
+            [-17.0, 0.0, 18.0, 0.0, 0.0, 0.0],
+            0.5,
+            -8.0,
+        ),
+        (
+            "s4".into(),
+            "brush",
+            [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0],
+            0.5,
+            28.0,
+        ),
+        (
+            "d1".into(),
+            "pen2",
+            [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+        ),
+        (
+            "d2".into(),
+            "screwdriver",
+            [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0],
+            0.1,
+            -20.0,
+        ),
+        (
+            "p1".into(),
+            "pen1",
+            [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0],
+            0.25,
+            0.0,
+        ),
+        (
+            "p2".into(),
+            "screwdriver",
+            [-14.0, 0.0, 20.0, 0.0, 0.0, 0.0],
+            0.1,
+            16.0,
+        ),
+    ];
+    let mut theta_errors_deg = Vec::new();
+    let mut labels = (0, 0);
+    let mut kinds = (0, 0, 0);
+    for (id, object, s, d, g) in &cands {
+        let plan = dir.path().join(format!("{id}.json"));
+        write_plan(&plan, object, &[(id, *s, *d, *g)]);
+        let out = dir.path().join("t");
+        let o = run(
+            "softspin-record",
+            &[
+                "run",
+                "--object",
+                object,
+                "--plan",
+                plan.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--seed",
+                "17",
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        let path = out.join(format!("{id}.mcap"));
+        let trial = Trial::open(&path).unwrap();
+        let frames = trial.frames().unwrap();
+        assert_eq!(frames.len(), 120);
+        let mut seg = GroundTruthMasks::new(&path);
+        let score = score_frames(
+            &frames,
+            &trial.calibration,
+            &[],
+            &mut seg,
+            &ScoreConfig::default(),
+        )
+        .unwrap();
+        let mut truth = Vec::new();
+        let mut outcome = None;
+        for (topic, _, data) in messages(&path) {
+            if topic == "/sim/object_state" {
+                truth.push(ObjectState::decode(&*data).unwrap());
+            } else if topic == "/sim/outcome" {
+                outcome = Some(TrialOutcome::decode(&*data).unwrap());
+            }
+        }
+        let outcome = outcome.unwrap();
+        // The paper's indicator counts a frame while the object is near the fingers: the
+        // truth to compare r_rot with is the true rotation over the frames whose true pose is
+        // inside the fingertip box (a falling object stays in it for a frame or two).
+        let bx = ScoreConfig::default().fingertip_box;
+        let mut truth_r_rot = 0.0;
+        for (t_prev, t_now) in truth.iter().zip(truth.iter().skip(1)) {
+            let c = t_now
+                .camera_from_object
+                .as_ref()
+                .unwrap()
+                .position
+                .as_ref()
+                .unwrap();
+            if bx.contains([c.x, c.y, c.z]) {
+                truth_r_rot += (t_now.theta_z_unwrapped_rad - t_prev.theta_z_unwrapped_rad) / TAU;
+            }
+        }
+        for (row, t) in score.rows.iter().zip(&truth) {
+            if t.supported {
+                assert!(
+                    row.held,
+                    "{id} frame {}: held in truth, {} points",
+                    row.frame, row.points
+                );
+                let est = row.theta_z_unwrapped_rad.unwrap();
+                theta_errors_deg.push((est - t.theta_z_unwrapped_rad).to_degrees().abs());
+            }
+        }
+        let turn_err = (score.terms.r_rot - truth_r_rot).abs();
+        assert!(
+            turn_err <= 0.05,
+            "{id}: r_rot {} vs truth {truth_r_rot}",
+            score.terms.r_rot
+        );
+        labels.0 += 1;
+        if score.terms.success == outcome.success {
+            labels.1 += 1;
+        }
+        if outcome.success {
+            kinds.0 += 1;
+        } else if outcome.dropped {
+            kinds.1 += 1;
+        } else {
+            kinds.2 += 1;
+        }
+    }
+    assert!(
+        kinds.0 >= 2 && kinds.1 >= 1 && kinds.2 >= 1,
+        "(success, drop, partial) = {kinds:?}"
+    );
+    assert_eq!(
+        labels.0, labels.1,
+        "success labels agree on {} of {}",
+        labels.1, labels.0
+    );
+    theta_errors_deg.sort_by(f64::total_cmp);
+    let median = theta_errors_deg[theta_errors_deg.len() / 2];
+    let p95 = theta_errors_deg[theta_errors_deg.len() * 95 / 100];
+    assert!(
+        median <= 2.0 && p95 <= 5.0,
+        "theta_z error median {median:.2} p95 {p95:.2} degrees"
+    );
+}

@@ -183,9 +183,11 @@ pub fn record_trial<R: Rig>(
             w.write(topics::ARM_POSE, t, &pose)?;
             w.write_transform(t, "world", "hand", &hand)?;
         }
+        // Frames from 0 up to, not including, the end: 4 s at 30 fps is 120 frames.
         let new_frames = rig.poll_frames().map_err(rig_err)?;
-        let truths = rig.take_frame_truth();
-        for frame in new_frames {
+        let mut truths = rig.take_frame_truth();
+        truths.retain(|t| t.time_ns < end_ns);
+        for frame in new_frames.into_iter().filter(|f| f.time_ns < end_ns) {
             if let Some(prev) = last_seq {
                 dropped += frame.sequence.saturating_sub(prev + 1);
             }

@@ -9,6 +9,7 @@ mod analysis_cli;
 mod cmaes;
 mod common;
 mod recorder_cli;
+mod score_cli;
 mod scoring;
 mod sim_physics;
 mod sim_render;

@@ -3,11 +3,16 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use softspin_analysis::config::ScoreConfig;
 use softspin_analysis::inspect::inspect;
+use softspin_analysis::score::{find_trials, score_all};
+use softspin_analysis::tables::{frames_frame, trials_frame, write_table};
 
-/// Offline analysis of softspin trials. `inspect` works today; `score`, `optimize`,
-/// `campaign`, `eval`, `viz` and `report` land with their issues.
+/// Offline analysis of softspin trials: `inspect` a trial, `score` trials into tables.
+/// `optimize`, `campaign`, `eval`, `viz` and `report` land with their issues.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Cli {
@@ -17,6 +22,32 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
+    /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when
+    /// any trial failed.
+    Score {
+        /// Trial files or folders (searched recursively for `.mcap` files).
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+        /// Per-trial table (`.parquet`, or `.csv`).
+        #[arg(long)]
+        out: PathBuf,
+        /// Per-frame table (`.parquet`, or `.csv`).
+        #[arg(long)]
+        frames: Option<PathBuf>,
+        /// Scoring settings (TOML: lambda, n_points, success_min_turns, fingertip_box).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Trials scored in parallel.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Folder of cached masks: re-scoring with other settings skips segmentation.
+        #[arg(long, default_value = ".softspin-cache")]
+        cache: PathBuf,
+        /// Do not read or write the mask cache.
+        #[arg(long)]
+        no_cache: bool,
+    },
     /// Print a trial file's topics, message counts, duration and metadata.
     Inspect {
         /// Trial file (`.mcap`, or an unfinished `.mcap.partial`).
@@ -24,8 +55,65 @@ enum Command {
     },
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
+fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
+        Command::Score {
+            paths,
+            out,
+            frames,
+            config,
+            jobs,
+            cache,
+            no_cache,
+        } => {
+            let config = match config {
+                Some(p) => ScoreConfig::load(&p)?,
+                None => ScoreConfig::default(),
+            };
+            let trials = find_trials(&paths)?;
+            if trials.is_empty() {
+                anyhow::bail!("no .mcap trial files under {paths:?}");
+            }
+            let bar = ProgressBar::new(trials.len() as u64);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} trials {elapsed} (eta {eta}) {msg}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let cache_dir = (!no_cache).then_some(cache.as_path());
+            let results = score_all(&trials, &config, cache_dir, jobs, &|r| {
+                bar.inc(1);
+                if let Some(e) = &r.row.error {
+                    bar.println(format!("failed: {e}"));
+                }
+            })?;
+            bar.finish_and_clear();
+            let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
+            let mut df = trials_frame(&rows).context("building the trials table")?;
+            write_table(&mut df, &out)?;
+            if let Some(fpath) = &frames {
+                let per: Vec<_> = results
+                    .iter()
+                    .map(|r| (r.row.trial_id.clone(), r.frames.clone()))
+                    .collect();
+                let mut df = frames_frame(&per).context("building the frames table")?;
+                write_table(&mut df, fpath)?;
+            }
+            let failed = results.iter().filter(|r| r.row.error.is_some()).count();
+            let cached = results.iter().filter(|r| r.masks_from_cache).count();
+            let wins = results
+                .iter()
+                .filter(|r| r.row.success == Some(true))
+                .count();
+            eprintln!(
+                "scored {} trial(s): {wins} successes, {failed} failed; masks: {} segmented, {cached} from cache; wrote {}",
+                results.len(),
+                results.len() - failed - cached,
+                out.display()
+            );
+            Ok(failed == 0)
+        }
         Command::Inspect { file } => {
             let info = inspect(&file)?;
             println!("{}", file.display());
@@ -64,14 +152,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
                 None => println!("  no /trial/metadata message"),
             }
-            Ok(())
+            Ok(true)
         }
     }
 }
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

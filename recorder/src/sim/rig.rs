@@ -210,7 +210,8 @@ impl Clock for SimRig {
         let step_ns = (STEP_SECS * 1e9).round() as u64;
         loop {
             let frame_ns = Self::frame_time_ns(self.next_frame);
-            if frame_ns <= self.time_ns && frame_ns <= time_ns {
+            // The camera starts with the trial, once the object is in the hand.
+            if frame_ns <= self.time_ns && frame_ns <= time_ns && self.physics.is_some() {
                 let k = self.next_frame;
                 self.next_frame += 1;
                 self.capture(k);
@@ -294,7 +295,8 @@ impl Arm for SimRig {
             self.noise.yaw_error_rad * k,
             self.noise.latency_secs,
         ));
-        Ok(())
+        // The frame due now (the trial's first, at t = 0) shows the grasped object.
+        self.sleep_until_ns(self.time_ns)
     }
 
     fn move_to_pre_spin(&mut self) -> Result<(), RigError> {

@@ -1,18 +1,33 @@
 #!/usr/bin/env bash
-# The main job on the simulated rig: one generation of 13 trials of pen 2 recorded to MCAP,
-# and a contact sheet of the first trial. Scoring, CMA-ES and Rerun join this script as their
-# issues land. Usage: scripts/demo.sh [OUT_DIR] (default: out/demo).
+# The main job on the simulated rig: a short learning campaign on pen 2. For each of
+# GENERATIONS generations of 13 candidates: record the trials to MCAP, score them, and let
+# CMA-ES write the next plan; then a contact sheet of the best trial. The Rerun view joins
+# this script with its issue. Usage: scripts/demo.sh [OUT_DIR] [GENERATIONS] (default:
+# out/demo, 2). Running it again continues where it stopped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-out/demo}
+GENERATIONS=${2:-2}
 scripts/setup.sh
 cargo build --release --workspace --bins
-REC=target/release/softspin-record
-if [ -n "${CARGO_TARGET_DIR:-}" ]; then REC="$CARGO_TARGET_DIR/release/softspin-record"; fi
+BIN=${CARGO_TARGET_DIR:-target}/release
+CAMPAIGN="$OUT/pen2-full"
 mkdir -p "$OUT"
-[ -f "$OUT/plan.json" ] || "$REC" init-plan --object pen2 --campaign demo --trials 13 --out "$OUT/plan.json"
-"$REC" run --rig sim --object pen2 --plan "$OUT/plan.json" --out "$OUT/trials" --seed 1
-"$REC" contact-sheet "$OUT/trials/t000.mcap" --out "$OUT/t000-contact-sheet.png"
+[ -f "$CAMPAIGN/state.json" ] || "$BIN/softspin" optimize init --object pen2 --space full --out "$CAMPAIGN"
+for ((g = 0; g < GENERATIONS; g++)); do
+  GEN=$(printf '%s/gen%03d' "$CAMPAIGN" "$g")
+  echo "demo: generation $g"
+  "$BIN/softspin-record" run --rig sim --object pen2 --plan "$GEN/plan.json" --out "$GEN/trials" --seed 1
+  "$BIN/softspin" score "$GEN/trials" --out "$GEN/scores.parquet" --frames "$GEN/frames.parquet" \
+    --cache "$OUT/cache" || true   # failed trials are rows with errors; the step refuses them
+  [ -f "$(printf '%s/gen%03d/plan.json' "$CAMPAIGN" $((g + 1)))" ] || "$BIN/softspin" optimize step "$CAMPAIGN"
+done
+BEST=$(python3 -c "import json,sys; b=json.load(open(sys.argv[1])); print(f\"{b['candidate']} (generation {b['generation']}, reward {b['reward']:.3f})\")" "$CAMPAIGN/best.json")
+BEST_ID=$(python3 -c "import json,sys; b=json.load(open(sys.argv[1])); print(b['candidate'], b['generation'])" "$CAMPAIGN/best.json")
+read -r ID G <<<"$BEST_ID"
+TRIAL=$(printf '%s/gen%03d/trials/%s.mcap' "$CAMPAIGN" "$G" "$ID")
+"$BIN/softspin-record" contact-sheet "$TRIAL" --out "$OUT/best-contact-sheet.png"
 echo
-echo "demo: trials in $OUT/trials (open them in Foxglove, or with Python's mcap package);"
-echo "demo: contact sheet of the first trial in $OUT/t000-contact-sheet.png"
+echo "demo: campaign in $CAMPAIGN; best so far: $BEST"
+echo "demo: scores per generation in $CAMPAIGN/gen*/scores.parquet (polars.read_parquet)"
+echo "demo: best trial $TRIAL (open in Foxglove); contact sheet $OUT/best-contact-sheet.png"

@@ -3,6 +3,7 @@
 //! optimiser. Marker detection, the ONNX segmenter, tables, the learning loop and Rerun
 //! visualisation land here in their own issues.
 
+pub mod campaign;
 pub mod cloud;
 pub mod cmaes;
 pub mod config;

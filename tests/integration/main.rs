@@ -8,6 +8,7 @@
 mod analysis_cli;
 mod cmaes;
 mod common;
+mod optimize_cli;
 mod recorder_cli;
 mod score_cli;
 mod scoring;

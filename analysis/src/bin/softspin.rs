@@ -6,13 +6,15 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use softspin_analysis::campaign::{self, CampaignSettings};
 use softspin_analysis::config::ScoreConfig;
 use softspin_analysis::inspect::inspect;
 use softspin_analysis::score::{find_trials, score_all};
 use softspin_analysis::tables::{frames_frame, trials_frame, write_table};
 
-/// Offline analysis of softspin trials: `inspect` a trial, `score` trials into tables.
-/// `optimize`, `campaign`, `eval`, `viz` and `report` land with their issues.
+/// Offline analysis of softspin trials: `inspect` a trial, `score` trials into tables,
+/// `optimize` the action with CMA-ES one generation at a time. `campaign`, `eval`, `viz` and
+/// `report` land with their issues.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Cli {
@@ -21,7 +23,46 @@ struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
+enum OptimizeCommand {
+    /// Start a campaign: CMA-ES from the hand-crafted initial action; writes generation 0's
+    /// plan (record it with `softspin-record run --plan CAMPAIGN/gen000/plan.json`).
+    Init {
+        /// Object to learn.
+        #[arg(long)]
+        object: String,
+        /// `full` searches (s, d, g); `sd` keeps the grasp at the centre.
+        #[arg(long, value_parser = ["full", "sd"], default_value = "full")]
+        space: String,
+        /// Candidates per generation (the paper: 13).
+        #[arg(long, default_value_t = 13)]
+        popsize: usize,
+        /// Initial step size, as a fraction of each parameter's range.
+        #[arg(long, default_value_t = 0.15)]
+        sigma: f64,
+        /// Optimiser seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Campaign folder (its name is the campaign's name).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Tell the pending generation's scores and write the next generation's plan.
+    Step {
+        /// Campaign folder.
+        campaign: PathBuf,
+        /// Scores table (default: CAMPAIGN/genNNN/scores.parquet of the pending generation).
+        #[arg(long)]
+        scores: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand, Debug)]
 enum Command {
+    /// CMA-ES over the action, one generation at a time.
+    Optimize {
+        #[command(subcommand)]
+        command: OptimizeCommand,
+    },
     /// Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
     /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when
     /// any trial failed.
@@ -57,6 +98,69 @@ enum Command {
 
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
+        Command::Optimize {
+            command:
+                OptimizeCommand::Init {
+                    object,
+                    space,
+                    popsize,
+                    sigma,
+                    seed,
+                    out,
+                },
+        } => {
+            if !softspin_recorder::plan::OBJECTS.contains(&object.as_str()) {
+                anyhow::bail!(
+                    "unknown object {object:?}; expected one of {}",
+                    softspin_recorder::plan::OBJECTS.join(", ")
+                );
+            }
+            let name = out
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .filter(|n| softspin_recorder::plan::is_valid_id(n))
+                .with_context(|| {
+                    format!(
+                        "campaign folder {} must end in a name of letters, digits, '-' or '_'",
+                        out.display()
+                    )
+                })?;
+            let space = if space == "sd" {
+                softspin_recorder::action::SearchSpace::Sd
+            } else {
+                softspin_recorder::action::SearchSpace::Full
+            };
+            let settings = CampaignSettings {
+                name,
+                object,
+                space,
+                popsize,
+                sigma0: sigma,
+                seed,
+            };
+            let plan = campaign::init(&out, &settings)?;
+            eprintln!(
+                "campaign {}: generation 0's plan is {}",
+                out.display(),
+                plan.display()
+            );
+            Ok(true)
+        }
+        Command::Optimize {
+            command:
+                OptimizeCommand::Step {
+                    campaign: dir,
+                    scores,
+                },
+        } => {
+            let plan = campaign::step(&dir, scores.as_deref())?;
+            eprintln!(
+                "campaign {}: next plan is {}",
+                dir.display(),
+                plan.display()
+            );
+            Ok(true)
+        }
         Command::Score {
             paths,
             out,

@@ -1,0 +1,343 @@
+//! A learning campaign on disk: its settings, the CMA-ES state, one folder per generation
+//! (plan, trials, scores) and the best action so far. `init` writes generation 0's plan;
+//! `step` tells a generation's scores and writes the next plan. Every file is written
+//! atomically and the state last, so a killed step is simply run again.
+//!
+//! ```text
+//! CAMPAIGN/campaign.json        object, space, population, step size, seed
+//! CAMPAIGN/state.json           CMA-ES state (random generator included)
+//! CAMPAIGN/best.json            best action so far and its reward
+//! CAMPAIGN/gen000/plan.json     the generation's candidates (softspin-record run --plan)
+//! CAMPAIGN/gen000/trials/       the recorded trials
+//! CAMPAIGN/gen000/scores.parquet  softspin score output
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use polars::prelude::*;
+use serde::{Deserialize, Serialize};
+use softspin_recorder::action::{Action, SearchSpace};
+use softspin_recorder::atomic_file::write_atomically;
+use softspin_recorder::plan::{Candidate, Plan};
+
+use crate::cmaes::{Cmaes, CmaesConfig};
+
+/// The campaign's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CampaignSettings {
+    /// Campaign name (the folder's name).
+    pub name: String,
+    /// Object being learnt.
+    pub object: String,
+    /// Search space.
+    pub space: SearchSpace,
+    /// Population per generation.
+    pub popsize: usize,
+    /// Initial step size as a fraction of each parameter's range.
+    pub sigma0: f64,
+    /// Seed of the optimiser.
+    pub seed: u64,
+}
+
+/// The best action seen so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    /// Its action.
+    pub action: Action,
+    /// Its reward.
+    pub reward: f64,
+    /// Generation and candidate it came from.
+    pub generation: u32,
+    /// Candidate id.
+    pub candidate: String,
+}
+
+/// Why a campaign operation was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum CampaignError {
+    /// `init` into a folder that already holds a campaign.
+    #[error("{0} already holds a campaign (state.json); pick another folder, nothing was changed")]
+    Exists(PathBuf),
+    /// A campaign file is missing or unreadable.
+    #[error("cannot read {path}: {message}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// A file could not be written.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// The scores do not belong to this campaign's pending generation.
+    #[error("{path}: {problem}")]
+    Scores {
+        /// Scores file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
+    /// The plan on disk is not the optimiser's.
+    #[error(
+        "{path}: {problem}; restore it (the optimiser's plan is in state.json) instead of editing it"
+    )]
+    PlanEdited {
+        /// Plan file.
+        path: PathBuf,
+        /// What differs.
+        problem: String,
+    },
+    /// The optimiser refused.
+    #[error(transparent)]
+    Cmaes(#[from] crate::cmaes::CmaesError),
+}
+
+/// Folder of generation `g`.
+pub fn generation_dir(campaign: &Path, g: u64) -> PathBuf {
+    campaign.join(format!("gen{g:03}"))
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), CampaignError> {
+    let mut text = serde_json::to_string_pretty(value).map_err(|e| CampaignError::Write {
+        path: path.into(),
+        source: std::io::Error::other(e),
+    })?;
+    text.push('\n');
+    write_atomically(path, text.as_bytes()).map_err(|source| CampaignError::Write {
+        path: path.into(),
+        source,
+    })
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CampaignError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CampaignError::Read {
+        path: path.into(),
+        message: e.to_string(),
+    })?;
+    serde_json::from_str(&text).map_err(|e| CampaignError::Read {
+        path: path.into(),
+        message: e.to_string(),
+    })
+}
+
+fn plan_from(settings: &CampaignSettings, es: &Cmaes, generation: u64) -> Plan {
+    Plan {
+        campaign: settings.name.clone(),
+        generation: generation as u32,
+        object: settings.object.clone(),
+        space: settings.space,
+        candidates: es
+            .pending()
+            .iter()
+            .map(|c| Candidate {
+                id: c.id.clone(),
+                action: Action::from_vector(&c.x, settings.space).unwrap_or(Action::INITIAL),
+            })
+            .collect(),
+    }
+}
+
+/// Creates a campaign in `dir` and writes generation 0's plan; returns the plan's path.
+pub fn init(dir: &Path, settings: &CampaignSettings) -> Result<PathBuf, CampaignError> {
+    if dir.join("state.json").exists() {
+        return Err(CampaignError::Exists(dir.into()));
+    }
+    let (lo, hi) = settings.space.bounds();
+    let mut config = CmaesConfig::new(Action::INITIAL.to_vector(settings.space), settings.sigma0);
+    config.bounds = Some((lo, hi));
+    config.popsize = Some(settings.popsize);
+    config.seed = settings.seed;
+    config.max_generations = 1000;
+    let mut es = Cmaes::new(config)?;
+    es.ask()?;
+    let gen_dir = generation_dir(dir, 0);
+    std::fs::create_dir_all(&gen_dir).map_err(|source| CampaignError::Write {
+        path: gen_dir.clone(),
+        source,
+    })?;
+    write_json(&dir.join("campaign.json"), settings)?;
+    let plan_path = gen_dir.join("plan.json");
+    write_json(&plan_path, &plan_from(settings, &es, 0))?;
+    let state = es.to_json().map_err(|e| CampaignError::Write {
+        path: dir.join("state.json"),
+        source: std::io::Error::other(e),
+    })?;
+    write_atomically(&dir.join("state.json"), state.as_bytes()).map_err(|source| {
+        CampaignError::Write {
+            path: dir.join("state.json"),
+            source,
+        }
+    })?;
+    Ok(plan_path)
+}
+
+/// Rewards of a generation from a scores table, by candidate id.
+fn read_rewards(
+    path: &Path,
+    settings: &CampaignSettings,
+    generation: u64,
+) -> Result<Vec<(String, f64)>, CampaignError> {
+    let bad = |problem: String| CampaignError::Scores {
+        path: path.into(),
+        problem,
+    };
+    let file = std::fs::File::open(path).map_err(|e| {
+        bad(format!(
+            "cannot open ({e}); run `softspin score` on the generation's trials first"
+        ))
+    })?;
+    let df = ParquetReader::new(file)
+        .finish()
+        .map_err(|e| bad(format!("not a scores table: {e}")))?;
+    let col = |name: &str| {
+        df.column(name)
+            .map_err(|_| bad(format!("no column {name:?}")))
+    };
+    let cand = col("candidate")?
+        .str()
+        .map_err(|e| bad(e.to_string()))?
+        .clone();
+    let object = col("object")?
+        .str()
+        .map_err(|e| bad(e.to_string()))?
+        .clone();
+    let campaign = col("campaign")?
+        .str()
+        .map_err(|e| bad(e.to_string()))?
+        .clone();
+    let gen_col = col("generation")?
+        .u32()
+        .map_err(|e| bad(e.to_string()))?
+        .clone();
+    let reward = col("reward")?
+        .f64()
+        .map_err(|e| bad(e.to_string()))?
+        .clone();
+    let error = col("error")?.str().map_err(|e| bad(e.to_string()))?.clone();
+    let mut out = Vec::new();
+    for i in 0..df.height() {
+        let id = cand.get(i).unwrap_or("");
+        if let Some(e) = error.get(i) {
+            return Err(bad(format!(
+                "trial {id} failed to score ({e}); re-record or re-score it"
+            )));
+        }
+        if object.get(i) != Some(settings.object.as_str()) {
+            return Err(bad(format!(
+                "trial {id} is of object {:?}, this campaign learns {:?}",
+                object.get(i).unwrap_or(""),
+                settings.object
+            )));
+        }
+        if campaign.get(i) != Some(settings.name.as_str())
+            || gen_col.get(i) != Some(generation as u32)
+        {
+            return Err(bad(format!(
+                "trial {id} belongs to campaign {:?} generation {:?}, not {:?} generation {generation}",
+                campaign.get(i).unwrap_or(""),
+                gen_col.get(i),
+                settings.name
+            )));
+        }
+        let r = reward
+            .get(i)
+            .ok_or_else(|| bad(format!("trial {id} has no reward")))?;
+        out.push((id.to_string(), r));
+    }
+    Ok(out)
+}
+
+/// Tells generation `g`'s scores (from `scores`, or `gen{g}/scores.parquet`) and writes the
+/// next plan; returns its path.
+pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError> {
+    let settings: CampaignSettings = read_json(&dir.join("campaign.json"))?;
+    let state_path = dir.join("state.json");
+    let text = std::fs::read_to_string(&state_path).map_err(|e| CampaignError::Read {
+        path: state_path.clone(),
+        message: e.to_string(),
+    })?;
+    let mut es = Cmaes::from_json(&text).map_err(|e| CampaignError::Read {
+        path: state_path.clone(),
+        message: e.to_string(),
+    })?;
+    let g = es.generation();
+    let gen_dir = generation_dir(dir, g);
+    let plan_path = gen_dir.join("plan.json");
+    let plan = Plan::load(&plan_path).map_err(|e| CampaignError::Read {
+        path: plan_path.clone(),
+        message: e.to_string(),
+    })?;
+    let expected = plan_from(&settings, &es, g);
+    if plan != expected {
+        let problem = if plan.candidates.len() != expected.candidates.len() {
+            format!(
+                "{} candidates, the optimiser asked for {}",
+                plan.candidates.len(),
+                expected.candidates.len()
+            )
+        } else {
+            let diff = plan
+                .candidates
+                .iter()
+                .zip(&expected.candidates)
+                .find(|(a, b)| a != b)
+                .map(|(a, _)| a.id.clone())
+                .unwrap_or_else(|| "the header".into());
+            format!("candidate {diff} differs from what the optimiser asked for")
+        };
+        return Err(CampaignError::PlanEdited {
+            path: plan_path,
+            problem,
+        });
+    }
+    let scores_path = scores
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| gen_dir.join("scores.parquet"));
+    let rewards = read_rewards(&scores_path, &settings, g)?;
+    let told: Vec<(String, f64)> = rewards.iter().map(|(id, r)| (id.clone(), -r)).collect();
+    es.tell(&told).map_err(|e| CampaignError::Scores {
+        path: scores_path.clone(),
+        problem: e.to_string(),
+    })?;
+    // Best so far.
+    let best_path = dir.join("best.json");
+    let mut best: Option<Best> = read_json(&best_path).ok();
+    for (id, r) in &rewards {
+        if best.as_ref().is_none_or(|b| *r > b.reward)
+            && let Some(c) = plan.candidates.iter().find(|c| &c.id == id)
+        {
+            best = Some(Best {
+                action: c.action,
+                reward: *r,
+                generation: g as u32,
+                candidate: id.clone(),
+            });
+        }
+    }
+    es.ask()?;
+    let next_dir = generation_dir(dir, g + 1);
+    std::fs::create_dir_all(&next_dir).map_err(|source| CampaignError::Write {
+        path: next_dir.clone(),
+        source,
+    })?;
+    let next_plan = next_dir.join("plan.json");
+    write_json(&next_plan, &plan_from(&settings, &es, g + 1))?;
+    if let Some(b) = &best {
+        write_json(&best_path, b)?;
+    }
+    let state = es.to_json().map_err(|e| CampaignError::Write {
+        path: state_path.clone(),
+        source: std::io::Error::other(e),
+    })?;
+    write_atomically(&state_path, state.as_bytes()).map_err(|source| CampaignError::Write {
+        path: state_path.clone(),
+        source,
+    })?;
+    Ok(next_plan)
+}

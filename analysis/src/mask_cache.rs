@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use sha2::{Digest, Sha256};
+use softspin_recorder::sim::render::{decode_mask_runs, encode_mask_runs};
 
 /// Identity of the segmenter whose masks are cached (bump when its output changes).
 pub const SEGMENTER_ID: &str = "region-v1";
@@ -22,24 +23,6 @@ fn path_for(dir: &Path, key: &str) -> PathBuf {
     dir.join(format!("{key}.masks"))
 }
 
-/// Run-length encodes a mask (alternating runs, background first).
-fn runs(mask: &[bool]) -> Vec<u32> {
-    let mut out = Vec::new();
-    let mut cur = false;
-    let mut n = 0u32;
-    for &m in mask {
-        if m == cur {
-            n += 1;
-        } else {
-            out.push(n);
-            cur = m;
-            n = 1;
-        }
-    }
-    out.push(n);
-    out
-}
-
 /// Loads cached masks; `None` when absent or unreadable (then they are computed again).
 pub fn load(dir: &Path, key: &str, pixels: usize) -> Option<Vec<Vec<bool>>> {
     let bytes = std::fs::read(path_for(dir, key)).ok()?;
@@ -53,15 +36,8 @@ pub fn load(dir: &Path, key: &str, pixels: usize) -> Option<Vec<Vec<bool>>> {
     let mut out = Vec::with_capacity(frames);
     for _ in 0..frames {
         let n = words.next()? as usize;
-        let mut mask = Vec::with_capacity(pixels);
-        for k in 0..n {
-            let run = words.next()? as usize;
-            mask.extend(std::iter::repeat_n(k % 2 == 1, run));
-        }
-        if mask.len() != pixels {
-            return None;
-        }
-        out.push(mask);
+        let runs: Vec<u32> = words.by_ref().take(n).collect();
+        out.push(decode_mask_runs(&runs, pixels)?);
     }
     Some(out)
 }
@@ -71,7 +47,7 @@ pub fn store(dir: &Path, key: &str, masks: &[Vec<bool>]) -> std::io::Result<()> 
     std::fs::create_dir_all(dir)?;
     let mut words = vec![0x534B_534Du32, masks.len() as u32];
     for m in masks {
-        let r = runs(m);
+        let r = encode_mask_runs(m);
         words.push(r.len() as u32);
         words.extend(r);
     }

@@ -190,31 +190,15 @@ pub fn write_table(df: &mut DataFrame, path: &Path) -> Result<(), TableError> {
         path: path.into(),
         message,
     };
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut file = std::fs::File::create(&tmp).map_err(|e| err(e.to_string()))?;
-        if name.ends_with(".csv") {
-            CsvWriter::new(&mut file)
-                .finish(df)
-                .map_err(|e| err(e.to_string()))?;
-        } else {
-            ParquetWriter::new(&mut file)
-                .finish(df)
-                .map_err(|e| err(e.to_string()))?;
-        }
-        file.sync_all().map_err(|e| err(e.to_string()))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    let mut bytes = Vec::new();
+    if path.extension().is_some_and(|e| e == "csv") {
+        CsvWriter::new(&mut bytes)
+            .finish(df)
+            .map_err(|e| err(e.to_string()))?;
+    } else {
+        ParquetWriter::new(&mut bytes)
+            .finish(df)
+            .map_err(|e| err(e.to_string()))?;
     }
-    result
+    softspin_recorder::atomic_file::write_atomically(path, &bytes).map_err(|e| err(e.to_string()))
 }

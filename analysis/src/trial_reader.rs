@@ -104,6 +104,37 @@ fn decode<M: Message + Default>(
     })
 }
 
+/// Decodes a `RawImage` and checks its encoding and size against the calibration.
+fn decode_image(
+    path: &Path,
+    topic: &'static str,
+    data: &[u8],
+    encoding: &str,
+    bytes_per_pixel: u32,
+    w: u32,
+    h: u32,
+) -> Result<RawImage, ReadError> {
+    let img: RawImage = decode(path, topic, data)?;
+    if img.encoding != encoding
+        || img.width != w
+        || img.height != h
+        || img.data.len() != (w * h * bytes_per_pixel) as usize
+    {
+        return Err(ReadError::BadMessage {
+            path: path.into(),
+            topic,
+            message: format!(
+                "{}x{} {} with {} bytes, calibration says {w}x{h} {encoding}",
+                img.width,
+                img.height,
+                img.encoding,
+                img.data.len()
+            ),
+        });
+    }
+    Ok(img)
+}
+
 impl Trial {
     /// Opens a trial: checks it is MCAP and reads its calibration and metadata.
     pub fn open(path: &Path) -> Result<Trial, ReadError> {
@@ -190,45 +221,11 @@ impl Trial {
             let topic = m.channel.topic.as_str();
             if topic == topics::COLOR.name {
                 saw_color = true;
-                let img: RawImage = decode(path, topics::COLOR.name, &m.data)?;
-                if img.encoding != "rgb8"
-                    || img.width != w
-                    || img.height != h
-                    || img.data.len() != (w * h * 3) as usize
-                {
-                    return Err(ReadError::BadMessage {
-                        path: path.into(),
-                        topic: topics::COLOR.name,
-                        message: format!(
-                            "{}x{} {} with {} bytes",
-                            img.width,
-                            img.height,
-                            img.encoding,
-                            img.data.len()
-                        ),
-                    });
-                }
+                let img = decode_image(path, topics::COLOR.name, &m.data, "rgb8", 3, w, h)?;
                 color = Some((m.log_time, img.data));
             } else if topic == topics::DEPTH.name {
                 saw_depth = true;
-                let img: RawImage = decode(path, topics::DEPTH.name, &m.data)?;
-                if img.encoding != "16UC1"
-                    || img.width != w
-                    || img.height != h
-                    || img.data.len() != (w * h * 2) as usize
-                {
-                    return Err(ReadError::BadMessage {
-                        path: path.into(),
-                        topic: topics::DEPTH.name,
-                        message: format!(
-                            "{}x{} {} with {} bytes",
-                            img.width,
-                            img.height,
-                            img.encoding,
-                            img.data.len()
-                        ),
-                    });
-                }
+                let img = decode_image(path, topics::DEPTH.name, &m.data, "16UC1", 2, w, h)?;
                 let d = img
                     .data
                     .chunks_exact(2)

@@ -3,6 +3,9 @@
 //! sigma0 = 0.5), Rosenbrock (x0 = 0, sigma0 = 0.5) and ellipsoid (condition 1e6, x0 = 1,
 //! sigma0 = 0.5) to f <= 1e-8, median evaluations over SEEDS runs (default 25). pycma runs in
 //! the project's venv (`.venv/bin/python tests/python/pycma_bench.py`).
+//! `score [TRIALS]`: frames per second of `softspin score`'s pipeline with segmentation and
+//! from the mask cache, over TRIALS simulated trials (default 8) with 2 jobs, and the peak
+//! resident memory.
 
 use std::process::Command;
 
@@ -67,8 +70,11 @@ fn median(mut v: Vec<u64>) -> f64 {
 
 fn main() -> anyhow::Result<()> {
     let what = std::env::args().nth(1).unwrap_or_else(|| "cmaes".into());
+    if what == "score" {
+        return score_bench();
+    }
     if what != "cmaes" {
-        anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]`");
+        anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]` or `score [TRIALS]`");
     }
     let seeds: u64 = std::env::args()
         .nth(2)
@@ -110,5 +116,73 @@ fn main() -> anyhow::Result<()> {
             ours_med / theirs
         );
     }
+    Ok(())
+}
+
+/// Peak resident memory of this process, megabytes (Linux `VmHWM`).
+fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|v| v.parse::<f64>().ok())
+            })
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// Scoring throughput with and without the mask cache.
+fn score_bench() -> anyhow::Result<()> {
+    use softspin_analysis::config::ScoreConfig;
+    use softspin_analysis::score::score_all;
+    use softspin_recorder::plan::{Candidate, Plan};
+    use softspin_recorder::record_plan::record_plan_sim;
+    let n: usize = std::env::args()
+        .nth(2)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(8);
+    let dir = std::env::temp_dir().join(format!("softspin-score-bench-{}", std::process::id()));
+    let mut action = softspin_recorder::action::Action::INITIAL;
+    action.servo_deltas_deg = [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0];
+    action.catch_delay_secs = 0.4;
+    let plan = Plan {
+        campaign: "bench".into(),
+        generation: 0,
+        object: "pen1".into(),
+        space: softspin_recorder::action::SearchSpace::Full,
+        candidates: (0..n)
+            .map(|i| Candidate {
+                id: format!("t{i:03}"),
+                action,
+            })
+            .collect(),
+    };
+    record_plan_sim(&plan, &dir.join("trials"), 1, |_, _| {})?;
+    let trials: Vec<_> = (0..n)
+        .map(|i| dir.join("trials").join(format!("t{i:03}.mcap")))
+        .collect();
+    let config = ScoreConfig::default();
+    let cache = dir.join("cache");
+    let frames = (n * 120) as f64;
+    let t = std::time::Instant::now();
+    let a = score_all(&trials, &config, Some(&cache), 2, &|_| {})?;
+    let with_model = t.elapsed().as_secs_f64();
+    let t = std::time::Instant::now();
+    let b = score_all(&trials, &config, Some(&cache), 2, &|_| {})?;
+    let cached = t.elapsed().as_secs_f64();
+    let failed = a.iter().chain(&b).filter(|r| r.row.error.is_some()).count();
+    println!(
+        "score: {n} trials x 120 frames, 2 jobs, region segmenter (no ONNX model yet); {failed} failed"
+    );
+    println!(
+        "score: with segmentation {:.0} frames/s ({with_model:.2} s); from the mask cache {:.0} frames/s ({cached:.2} s)",
+        frames / with_model,
+        frames / cached
+    );
+    println!("score: peak resident memory {:.0} MB", peak_rss_mb());
+    let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

@@ -341,3 +341,143 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
     })?;
     Ok(next_plan)
 }
+
+/// One generation's summary, for progress output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GenerationSummary {
+    /// Generation index.
+    pub generation: u64,
+    /// Best reward in the generation.
+    pub best_reward: f64,
+    /// Mean reward.
+    pub mean_reward: f64,
+    /// Trials labelled successful.
+    pub successes: usize,
+    /// Trials.
+    pub trials: usize,
+    /// Step size after the update.
+    pub sigma: f64,
+}
+
+/// Why the learning loop stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    /// The campaign refused.
+    #[error(transparent)]
+    Campaign(#[from] CampaignError),
+    /// Recording failed.
+    #[error(transparent)]
+    Record(#[from] softspin_recorder::record_plan::RecordError),
+    /// Scoring or its tables failed.
+    #[error("scoring generation {generation}: {message}")]
+    Score {
+        /// Generation.
+        generation: u64,
+        /// What failed.
+        message: String,
+    },
+    /// The folder holds a campaign with other settings.
+    #[error("{path} holds a campaign for {found}, not {wanted}; use another folder")]
+    Mismatch {
+        /// Campaign folder.
+        path: PathBuf,
+        /// What it holds.
+        found: String,
+        /// What was asked for.
+        wanted: String,
+    },
+}
+
+/// Runs the learning loop on the simulated rig until `generations` generations are told:
+/// record each generation's plan, score it, step. Everything on disk is reused, so a killed
+/// run started again ends with the same state as an uninterrupted one.
+pub fn run_sim(
+    dir: &Path,
+    settings: &CampaignSettings,
+    generations: u64,
+    record_seed: u64,
+    jobs: usize,
+    on_generation: &mut dyn FnMut(&GenerationSummary),
+) -> Result<(), LoopError> {
+    if dir.join("state.json").exists() {
+        let found: CampaignSettings = read_json(&dir.join("campaign.json"))?;
+        if found.object != settings.object || found.space != settings.space {
+            return Err(LoopError::Mismatch {
+                path: dir.into(),
+                found: format!("{} in the {:?} space", found.object, found.space),
+                wanted: format!("{} in the {:?} space", settings.object, settings.space),
+            });
+        }
+    } else {
+        init(dir, settings)?;
+    }
+    let config = crate::config::ScoreConfig::default();
+    loop {
+        let state_path = dir.join("state.json");
+        let text = std::fs::read_to_string(&state_path).map_err(|e| CampaignError::Read {
+            path: state_path.clone(),
+            message: e.to_string(),
+        })?;
+        let es = Cmaes::from_json(&text).map_err(|e| CampaignError::Read {
+            path: state_path.clone(),
+            message: e.to_string(),
+        })?;
+        let g = es.generation();
+        if g >= generations {
+            return Ok(());
+        }
+        let gen_dir = generation_dir(dir, g);
+        let plan_path = gen_dir.join("plan.json");
+        let plan = Plan::load(&plan_path).map_err(|e| CampaignError::Read {
+            path: plan_path.clone(),
+            message: e.to_string(),
+        })?;
+        let trials_dir = gen_dir.join("trials");
+        softspin_recorder::record_plan::record_plan_sim(
+            &plan,
+            &trials_dir,
+            record_seed,
+            |_, _| {},
+        )?;
+        let trials: Vec<PathBuf> = plan
+            .candidates
+            .iter()
+            .map(|c| softspin_recorder::record_plan::trial_path(&trials_dir, &c.id))
+            .collect();
+        let score_err = |message: String| LoopError::Score {
+            generation: g,
+            message,
+        };
+        let results =
+            crate::score::score_all(&trials, &config, Some(&dir.join("cache")), jobs, &|_| {})
+                .map_err(|e| score_err(e.to_string()))?;
+        let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
+        let mut df = crate::tables::trials_frame(&rows).map_err(|e| score_err(e.to_string()))?;
+        crate::tables::write_table(&mut df, &gen_dir.join("scores.parquet"))
+            .map_err(|e| score_err(e.to_string()))?;
+        let per: Vec<_> = results
+            .iter()
+            .map(|r| (r.row.trial_id.clone(), r.frames.clone()))
+            .collect();
+        let mut df = crate::tables::frames_frame(&per).map_err(|e| score_err(e.to_string()))?;
+        crate::tables::write_table(&mut df, &gen_dir.join("frames.parquet"))
+            .map_err(|e| score_err(e.to_string()))?;
+        step(dir, None)?;
+        let rewards: Vec<f64> = rows.iter().filter_map(|r| r.reward).collect();
+        let text = std::fs::read_to_string(&state_path).map_err(|e| CampaignError::Read {
+            path: state_path.clone(),
+            message: e.to_string(),
+        })?;
+        let sigma = Cmaes::from_json(&text)
+            .map(|e| e.sigma())
+            .unwrap_or(f64::NAN);
+        on_generation(&GenerationSummary {
+            generation: g,
+            best_reward: rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            mean_reward: rewards.iter().sum::<f64>() / rewards.len().max(1) as f64,
+            successes: rows.iter().filter(|r| r.success == Some(true)).count(),
+            trials: rows.len(),
+            sigma,
+        });
+    }
+}

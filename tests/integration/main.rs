@@ -6,6 +6,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod analysis_cli;
+mod campaign_cli;
 mod cmaes;
 mod common;
 mod optimize_cli;

@@ -58,6 +58,37 @@ enum OptimizeCommand {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The learning loop on the simulated rig: record, score and step each generation. Killed
+    /// and run again, it continues and ends as an uninterrupted run would.
+    Campaign {
+        /// Rig to record on.
+        #[arg(long, value_parser = ["sim"], default_value = "sim")]
+        rig: String,
+        /// Object to learn.
+        #[arg(long)]
+        object: String,
+        /// Generations to run (the paper: 10).
+        #[arg(long, default_value_t = 10)]
+        generations: u64,
+        /// `full` searches (s, d, g); `sd` keeps the grasp at the centre.
+        #[arg(long, value_parser = ["full", "sd"], default_value = "full")]
+        space: String,
+        /// Candidates per generation.
+        #[arg(long, default_value_t = 13)]
+        popsize: usize,
+        /// Initial step size, as a fraction of each parameter's range.
+        #[arg(long, default_value_t = 0.15)]
+        sigma: f64,
+        /// Seed of the optimiser and of the simulated rig's noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Trials scored in parallel.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Campaign folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// CMA-ES over the action, one generation at a time.
     Optimize {
         #[command(subcommand)]
@@ -98,6 +129,63 @@ enum Command {
 
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
+        Command::Campaign {
+            rig: _,
+            object,
+            generations,
+            space,
+            popsize,
+            sigma,
+            seed,
+            jobs,
+            out,
+        } => {
+            if !softspin_recorder::plan::OBJECTS.contains(&object.as_str()) {
+                anyhow::bail!(
+                    "unknown object {object:?}; expected one of {}",
+                    softspin_recorder::plan::OBJECTS.join(", ")
+                );
+            }
+            let name = out
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .filter(|n| softspin_recorder::plan::is_valid_id(n))
+                .with_context(|| {
+                    format!(
+                        "campaign folder {} must end in a name of letters, digits, '-' or '_'",
+                        out.display()
+                    )
+                })?;
+            let space = if space == "sd" {
+                softspin_recorder::action::SearchSpace::Sd
+            } else {
+                softspin_recorder::action::SearchSpace::Full
+            };
+            let settings = CampaignSettings {
+                name,
+                object,
+                space,
+                popsize,
+                sigma0: sigma,
+                seed,
+            };
+            eprintln!(
+                "{:>4} {:>8} {:>8} {:>9} {:>8}",
+                "gen", "best", "mean", "successes", "sigma"
+            );
+            campaign::run_sim(&out, &settings, generations, seed, jobs, &mut |s| {
+                eprintln!(
+                    "{:>4} {:>8.3} {:>8.3} {:>5}/{:<3} {:>8.4}",
+                    s.generation, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
+                );
+            })?;
+            eprintln!(
+                "campaign {} done; best action in {}",
+                out.display(),
+                out.join("best.json").display()
+            );
+            Ok(true)
+        }
         Command::Optimize {
             command:
                 OptimizeCommand::Init {

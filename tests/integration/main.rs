@@ -9,6 +9,7 @@ mod analysis_cli;
 mod campaign_cli;
 mod cmaes;
 mod common;
+mod eval_cli;
 mod optimize_cli;
 mod recorder_cli;
 mod score_cli;

@@ -58,6 +58,47 @@ enum OptimizeCommand {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Regenerate the paper's Table I on the simulated rig (runs eight campaigns and fourteen
+    /// evaluations; resumable) and write OUT/table1.md.
+    Table1 {
+        /// Folder for the campaigns, evaluations and the table.
+        #[arg(long)]
+        out: PathBuf,
+        /// Generations per campaign.
+        #[arg(long, default_value_t = 10)]
+        generations: u64,
+        /// Trials per evaluation.
+        #[arg(long, default_value_t = 10)]
+        trials: usize,
+        /// Seed of the optimisers and the rig.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Evaluate an action: record TRIALS trials on the simulated rig, score them, and report
+    /// successes (by the analysis label and by ground truth) with 95% Wilson intervals.
+    Eval {
+        /// Rig to record on.
+        #[arg(long, value_parser = ["sim"], default_value = "sim")]
+        rig: String,
+        /// Object in the slot.
+        #[arg(long)]
+        object: String,
+        /// `best` (a campaign's best action; needs --campaign) or an action JSON file.
+        #[arg(long)]
+        action: String,
+        /// Campaign folder whose best.json `--action best` reads.
+        #[arg(long)]
+        campaign: Option<PathBuf>,
+        /// Trials to run.
+        #[arg(long, default_value_t = 10)]
+        trials: usize,
+        /// Seed of the simulated rig's noise.
+        #[arg(long, default_value_t = 1000)]
+        seed: u64,
+        /// Folder for the evaluation's trials (default: CAMPAIGN/eval-OBJECT or eval-OBJECT).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The learning loop on the simulated rig: record, score and step each generation. Killed
     /// and run again, it continues and ends as an uninterrupted run would.
     Campaign {
@@ -129,6 +170,77 @@ enum Command {
 
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
+        Command::Table1 {
+            out,
+            generations,
+            trials,
+            seed,
+        } => {
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("cannot create {}", out.display()))?;
+            let (rows, firsts) =
+                softspin_analysis::table1::run(&out, generations, trials, seed, &mut |m| {
+                    eprintln!("{m}")
+                })?;
+            let md = softspin_analysis::table1::markdown(&rows, &firsts, generations);
+            let path = out.join("table1.md");
+            softspin_recorder::atomic_file::write_atomically(&path, md.as_bytes())
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            print!("{md}");
+            Ok(true)
+        }
+        Command::Eval {
+            rig: _,
+            object,
+            action,
+            campaign: campaign_dir,
+            trials,
+            seed,
+            out,
+        } => {
+            let act: softspin_recorder::action::Action = if action == "best" {
+                let dir = campaign_dir
+                    .as_ref()
+                    .context("--action best needs --campaign DIR")?;
+                let path = dir.join("best.json");
+                let text = std::fs::read_to_string(&path).with_context(|| {
+                    format!("cannot read {}: run the campaign first", path.display())
+                })?;
+                let best: campaign::Best = serde_json::from_str(&text)
+                    .with_context(|| format!("{} is not a best-action file", path.display()))?;
+                best.action
+            } else {
+                let text = std::fs::read_to_string(&action)
+                    .with_context(|| format!("cannot read action file {action}"))?;
+                serde_json::from_str(&text)
+                    .with_context(|| format!("{action} is not a valid action"))?
+            };
+            act.validate().with_context(|| format!("action {action}"))?;
+            let name = format!("eval-{object}");
+            let out = out.unwrap_or_else(|| match &campaign_dir {
+                Some(d) => d.join(&name),
+                None => PathBuf::from(&name),
+            });
+            let e = softspin_analysis::evaluate::evaluate_sim(
+                &out, &name, &object, &act, trials, seed, 2,
+            )?;
+            let (l0, l1) =
+                softspin_analysis::evaluate::wilson_interval(e.label_successes, e.trials);
+            let (t0, t1) =
+                softspin_analysis::evaluate::wilson_interval(e.truth_successes, e.trials);
+            println!(
+                "{object}: {} / {} by the analysis label (95% Wilson {:.2}..{:.2})",
+                e.label_successes, e.trials, l0, l1
+            );
+            println!(
+                "{object}: {} / {} by ground truth (95% Wilson {:.2}..{:.2})",
+                e.truth_successes, e.trials, t0, t1
+            );
+            if e.failed > 0 {
+                println!("{object}: {} trial(s) failed to score", e.failed);
+            }
+            Ok(e.failed == 0)
+        }
         Command::Campaign {
             rig: _,
             object,

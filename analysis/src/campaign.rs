@@ -143,6 +143,28 @@ fn plan_from(settings: &CampaignSettings, es: &Cmaes, generation: u64) -> Plan {
     }
 }
 
+/// The CMA-ES state saved in `dir/state.json`.
+fn load_state(dir: &Path) -> Result<Cmaes, CampaignError> {
+    let path = dir.join("state.json");
+    let read = |message: String| CampaignError::Read {
+        path: path.clone(),
+        message,
+    };
+    let text = std::fs::read_to_string(&path).map_err(|e| read(e.to_string()))?;
+    Cmaes::from_json(&text).map_err(|e| read(e.to_string()))
+}
+
+/// Writes `dir/state.json` atomically.
+fn save_state(dir: &Path, es: &Cmaes) -> Result<(), CampaignError> {
+    let path = dir.join("state.json");
+    let state = es.to_json().map_err(|e| CampaignError::Write {
+        path: path.clone(),
+        source: std::io::Error::other(e),
+    })?;
+    write_atomically(&path, state.as_bytes())
+        .map_err(|source| CampaignError::Write { path, source })
+}
+
 /// Creates a campaign in `dir` and writes generation 0's plan; returns the plan's path.
 pub fn init(dir: &Path, settings: &CampaignSettings) -> Result<PathBuf, CampaignError> {
     if dir.join("state.json").exists() {
@@ -164,16 +186,7 @@ pub fn init(dir: &Path, settings: &CampaignSettings) -> Result<PathBuf, Campaign
     write_json(&dir.join("campaign.json"), settings)?;
     let plan_path = gen_dir.join("plan.json");
     write_json(&plan_path, &plan_from(settings, &es, 0))?;
-    let state = es.to_json().map_err(|e| CampaignError::Write {
-        path: dir.join("state.json"),
-        source: std::io::Error::other(e),
-    })?;
-    write_atomically(&dir.join("state.json"), state.as_bytes()).map_err(|source| {
-        CampaignError::Write {
-            path: dir.join("state.json"),
-            source,
-        }
-    })?;
+    save_state(dir, &es)?;
     Ok(plan_path)
 }
 
@@ -257,15 +270,7 @@ fn read_rewards(
 /// next plan; returns its path.
 pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError> {
     let settings: CampaignSettings = read_json(&dir.join("campaign.json"))?;
-    let state_path = dir.join("state.json");
-    let text = std::fs::read_to_string(&state_path).map_err(|e| CampaignError::Read {
-        path: state_path.clone(),
-        message: e.to_string(),
-    })?;
-    let mut es = Cmaes::from_json(&text).map_err(|e| CampaignError::Read {
-        path: state_path.clone(),
-        message: e.to_string(),
-    })?;
+    let mut es = load_state(dir)?;
     let g = es.generation();
     let gen_dir = generation_dir(dir, g);
     let plan_path = gen_dir.join("plan.json");
@@ -331,14 +336,7 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
     if let Some(b) = &best {
         write_json(&best_path, b)?;
     }
-    let state = es.to_json().map_err(|e| CampaignError::Write {
-        path: state_path.clone(),
-        source: std::io::Error::other(e),
-    })?;
-    write_atomically(&state_path, state.as_bytes()).map_err(|source| CampaignError::Write {
-        path: state_path.clone(),
-        source,
-    })?;
+    save_state(dir, &es)?;
     Ok(next_plan)
 }
 
@@ -413,16 +411,7 @@ pub fn run_sim(
     }
     let config = crate::config::ScoreConfig::default();
     loop {
-        let state_path = dir.join("state.json");
-        let text = std::fs::read_to_string(&state_path).map_err(|e| CampaignError::Read {
-            path: state_path.clone(),
-            message: e.to_string(),
-        })?;
-        let es = Cmaes::from_json(&text).map_err(|e| CampaignError::Read {
-            path: state_path.clone(),
-            message: e.to_string(),
-        })?;
-        let g = es.generation();
+        let g = load_state(dir)?.generation();
         if g >= generations {
             return Ok(());
         }
@@ -464,13 +453,7 @@ pub fn run_sim(
             .map_err(|e| score_err(e.to_string()))?;
         step(dir, None)?;
         let rewards: Vec<f64> = rows.iter().filter_map(|r| r.reward).collect();
-        let text = std::fs::read_to_string(&state_path).map_err(|e| CampaignError::Read {
-            path: state_path.clone(),
-            message: e.to_string(),
-        })?;
-        let sigma = Cmaes::from_json(&text)
-            .map(|e| e.sigma())
-            .unwrap_or(f64::NAN);
+        let sigma = load_state(dir)?.sigma();
         on_generation(&GenerationSummary {
             generation: g,
             best_reward: rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max),

@@ -168,6 +168,47 @@ enum Command {
     },
 }
 
+/// Campaign settings from the command line; the folder's name is the campaign's name.
+fn campaign_settings(
+    object: String,
+    space: &str,
+    popsize: usize,
+    sigma0: f64,
+    seed: u64,
+    out: &std::path::Path,
+) -> anyhow::Result<CampaignSettings> {
+    let objects = softspin_recorder::plan::OBJECTS;
+    if !objects.contains(&object.as_str()) {
+        anyhow::bail!(
+            "unknown object {object:?}; expected one of {}",
+            objects.join(", ")
+        );
+    }
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .filter(|n| softspin_recorder::plan::is_valid_id(n))
+        .with_context(|| {
+            format!(
+                "campaign folder {} must end in a name of letters, digits, '-' or '_'",
+                out.display()
+            )
+        })?;
+    let space = if space == "sd" {
+        softspin_recorder::action::SearchSpace::Sd
+    } else {
+        softspin_recorder::action::SearchSpace::Full
+    };
+    Ok(CampaignSettings {
+        name,
+        object,
+        space,
+        popsize,
+        sigma0,
+        seed,
+    })
+}
+
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
         Command::Table1 {
@@ -252,35 +293,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             jobs,
             out,
         } => {
-            if !softspin_recorder::plan::OBJECTS.contains(&object.as_str()) {
-                anyhow::bail!(
-                    "unknown object {object:?}; expected one of {}",
-                    softspin_recorder::plan::OBJECTS.join(", ")
-                );
-            }
-            let name = out
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .filter(|n| softspin_recorder::plan::is_valid_id(n))
-                .with_context(|| {
-                    format!(
-                        "campaign folder {} must end in a name of letters, digits, '-' or '_'",
-                        out.display()
-                    )
-                })?;
-            let space = if space == "sd" {
-                softspin_recorder::action::SearchSpace::Sd
-            } else {
-                softspin_recorder::action::SearchSpace::Full
-            };
-            let settings = CampaignSettings {
-                name,
-                object,
-                space,
-                popsize,
-                sigma0: sigma,
-                seed,
-            };
+            let settings = campaign_settings(object, &space, popsize, sigma, seed, &out)?;
             eprintln!(
                 "{:>4} {:>8} {:>8} {:>9} {:>8}",
                 "gen", "best", "mean", "successes", "sigma"
@@ -309,35 +322,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     out,
                 },
         } => {
-            if !softspin_recorder::plan::OBJECTS.contains(&object.as_str()) {
-                anyhow::bail!(
-                    "unknown object {object:?}; expected one of {}",
-                    softspin_recorder::plan::OBJECTS.join(", ")
-                );
-            }
-            let name = out
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .filter(|n| softspin_recorder::plan::is_valid_id(n))
-                .with_context(|| {
-                    format!(
-                        "campaign folder {} must end in a name of letters, digits, '-' or '_'",
-                        out.display()
-                    )
-                })?;
-            let space = if space == "sd" {
-                softspin_recorder::action::SearchSpace::Sd
-            } else {
-                softspin_recorder::action::SearchSpace::Full
-            };
-            let settings = CampaignSettings {
-                name,
-                object,
-                space,
-                popsize,
-                sigma0: sigma,
-                seed,
-            };
+            let settings = campaign_settings(object, &space, popsize, sigma, seed, &out)?;
             let plan = campaign::init(&out, &settings)?;
             eprintln!(
                 "campaign {}: generation 0's plan is {}",

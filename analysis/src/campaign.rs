@@ -165,18 +165,24 @@ fn save_state(dir: &Path, es: &Cmaes) -> Result<(), CampaignError> {
         .map_err(|source| CampaignError::Write { path, source })
 }
 
-/// Creates a campaign in `dir` and writes generation 0's plan; returns the plan's path.
-pub fn init(dir: &Path, settings: &CampaignSettings) -> Result<PathBuf, CampaignError> {
-    if dir.join("state.json").exists() {
-        return Err(CampaignError::Exists(dir.into()));
-    }
+/// The optimiser a campaign with `settings` starts from (before generation 0's `ask`);
+/// `softspin viz` replays it to recover the mean and step size of every generation.
+pub fn initial_optimiser(settings: &CampaignSettings) -> Result<Cmaes, CampaignError> {
     let (lo, hi) = settings.space.bounds();
     let mut config = CmaesConfig::new(Action::INITIAL.to_vector(settings.space), settings.sigma0);
     config.bounds = Some((lo, hi));
     config.popsize = Some(settings.popsize);
     config.seed = settings.seed;
     config.max_generations = 1000;
-    let mut es = Cmaes::new(config)?;
+    Ok(Cmaes::new(config)?)
+}
+
+/// Creates a campaign in `dir` and writes generation 0's plan; returns the plan's path.
+pub fn init(dir: &Path, settings: &CampaignSettings) -> Result<PathBuf, CampaignError> {
+    if dir.join("state.json").exists() {
+        return Err(CampaignError::Exists(dir.into()));
+    }
+    let mut es = initial_optimiser(settings)?;
     es.ask()?;
     let gen_dir = generation_dir(dir, 0);
     std::fs::create_dir_all(&gen_dir).map_err(|source| CampaignError::Write {
@@ -386,6 +392,40 @@ pub enum LoopError {
     },
 }
 
+/// Which trial files a loop keeps once they are scored (the tables keep every score). A
+/// simulated trial is about 85 MB, so a Table I run keeps only what people look at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum KeepTrials {
+    /// Every trial.
+    #[default]
+    All,
+    /// The best-rewarded trial of each generation (or evaluation).
+    Best,
+    /// None.
+    None,
+}
+
+/// Deletes the scored trial files that `keep` does not keep. A file that cannot be deleted
+/// only costs disk space.
+pub fn prune_trials(trials: &[PathBuf], rewards: &[Option<f64>], keep: KeepTrials) {
+    let best = rewards
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.map(|r| (i, r)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i);
+    for (i, t) in trials.iter().enumerate() {
+        let drop = match keep {
+            KeepTrials::All => false,
+            KeepTrials::Best => Some(i) != best,
+            KeepTrials::None => true,
+        };
+        if drop {
+            let _ = std::fs::remove_file(t);
+        }
+    }
+}
+
 /// Runs the learning loop on the simulated rig until `generations` generations are told:
 /// record each generation's plan, score it, step. Everything on disk is reused, so a killed
 /// run started again ends with the same state as an uninterrupted one.
@@ -395,6 +435,7 @@ pub fn run_sim(
     generations: u64,
     record_seed: u64,
     jobs: usize,
+    keep: KeepTrials,
     on_generation: &mut dyn FnMut(&GenerationSummary),
 ) -> Result<(), LoopError> {
     if dir.join("state.json").exists() {
@@ -438,7 +479,14 @@ pub fn run_sim(
             message,
         };
         let results =
-            crate::score::score_all(&trials, &config, Some(&dir.join("cache")), jobs, &|_| {})
+            crate::score::score_all(
+                &trials,
+                &config,
+                Some(&dir.join("cache")),
+                &crate::score::default_segmenters(jobs),
+                jobs,
+                &|_| {},
+            )
                 .map_err(|e| score_err(e.to_string()))?;
         let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
         let mut df = crate::tables::trials_frame(&rows).map_err(|e| score_err(e.to_string()))?;
@@ -452,6 +500,9 @@ pub fn run_sim(
         crate::tables::write_table(&mut df, &gen_dir.join("frames.parquet"))
             .map_err(|e| score_err(e.to_string()))?;
         step(dir, None)?;
+        // After the step, so a killed run never needs these trials again.
+        let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
+        prune_trials(&trials, &all_rewards, keep);
         let rewards: Vec<f64> = rows.iter().filter_map(|r| r.reward).collect();
         let sigma = load_state(dir)?.sigma();
         on_generation(&GenerationSummary {

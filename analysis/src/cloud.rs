@@ -1,6 +1,7 @@
 //! Masked depth to a point cloud in the camera's optical frame, filtered by the fingertip box.
 
 use crate::config::FingertipBox;
+use crate::segmented::SegmentedFrame;
 use crate::trial_reader::{Calibration, Frame};
 
 /// The object's points in one frame.
@@ -20,14 +21,24 @@ pub fn masked_cloud(
     k: &Calibration,
     fingertip_box: &FingertipBox,
 ) -> Cloud {
-    let w = k.width as usize;
+    segmented_cloud(&SegmentedFrame::new(frame, mask), k, fingertip_box)
+}
+
+/// [`masked_cloud`] of a frame already reduced to its masked pixels.
+pub fn segmented_cloud(
+    seg: &SegmentedFrame,
+    k: &Calibration,
+    fingertip_box: &FingertipBox,
+) -> Cloud {
+    let w = k.width.max(1) as usize;
     let mut kept_m = Vec::new();
     let mut masked_points = 0;
-    for (i, (&m, &d)) in mask.iter().zip(&frame.depth_mm).enumerate() {
-        if !m || d == 0 {
+    for (&i, &d) in seg.pixels.iter().zip(&seg.depth_mm) {
+        if d == 0 {
             continue;
         }
         masked_points += 1;
+        let i = i as usize;
         let z = f64::from(d) * 1e-3;
         let (u, v) = ((i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
         let p = [(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z];

@@ -62,6 +62,7 @@ pub fn evaluate_sim(
     trials: usize,
     seed: u64,
     jobs: usize,
+    keep: crate::campaign::KeepTrials,
 ) -> Result<Evaluation, LoopError> {
     let plan = Plan {
         campaign: name.into(),
@@ -86,6 +87,7 @@ pub fn evaluate_sim(
         &paths,
         &ScoreConfig::default(),
         Some(&dir.join("cache")),
+        &crate::score::default_segmenters(jobs),
         jobs,
         &|_| {},
     )
@@ -93,16 +95,19 @@ pub fn evaluate_sim(
         generation: 0,
         message: e.to_string(),
     })?;
+    let truth_successes = paths
+        .iter()
+        .filter(|p| truth_success(p) == Some(true))
+        .count();
+    let rewards: Vec<Option<f64>> = results.iter().map(|r| r.row.reward).collect();
+    crate::campaign::prune_trials(&paths, &rewards, keep);
     Ok(Evaluation {
         trials,
         label_successes: results
             .iter()
             .filter(|r| r.row.success == Some(true))
             .count(),
-        truth_successes: paths
-            .iter()
-            .filter(|p| truth_success(p) == Some(true))
-            .count(),
+        truth_successes,
         failed: results.iter().filter(|r| r.row.error.is_some()).count(),
     })
 }

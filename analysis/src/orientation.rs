@@ -4,6 +4,7 @@
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
+use crate::segmented::{GREEN_MARKER, RED_MARKER, SegmentedFrame};
 use crate::trial_reader::{Calibration, Frame};
 
 /// The principal axis of a cloud.
@@ -63,20 +64,20 @@ pub fn marker_pixels(
     mask: &[bool],
     width: u32,
 ) -> (Option<[f64; 2]>, Option<[f64; 2]>) {
-    let w = width as usize;
+    marker_centroids(&SegmentedFrame::new(frame, mask), width)
+}
+
+/// [`marker_pixels`] of a frame already reduced to its masked pixels.
+pub fn marker_centroids(seg: &SegmentedFrame, width: u32) -> (Option<[f64; 2]>, Option<[f64; 2]>) {
+    let w = width.max(1) as usize;
     let mut sums = [[0.0f64; 3]; 2];
-    for (i, (&m, px)) in mask.iter().zip(frame.rgb.chunks_exact(3)).enumerate() {
-        if !m {
-            continue;
-        }
-        let (r, g, b) = (i32::from(px[0]), i32::from(px[1]), i32::from(px[2]));
-        let k = if r > 120 && r > 2 * g && r > 2 * b {
-            0
-        } else if g > 110 && g > 2 * r && g > 2 * b {
-            1
-        } else {
-            continue;
+    for (&i, &class) in seg.pixels.iter().zip(&seg.marker) {
+        let k = match class {
+            RED_MARKER => 0,
+            GREEN_MARKER => 1,
+            _ => continue,
         };
+        let i = i as usize;
         sums[k][0] += (i % w) as f64 + 0.5;
         sums[k][1] += (i / w) as f64 + 0.5;
         sums[k][2] += 1.0;

@@ -3,17 +3,20 @@
 //! into a row that says what went wrong, so one bad file never stops a batch.
 
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 use rayon::prelude::*;
 
 use crate::config::ScoreConfig;
 use crate::markers::find_markers;
-use crate::mask_cache::{self, SEGMENTER_ID};
-use crate::pipeline::{FrameRow, score_frames};
+use crate::pipeline::{Accumulator, FrameRow, TrialScore, score_segmented};
 use crate::region_segmenter::RegionSegmenter;
-use crate::segment::{SegmentError, Segmenter};
+use crate::sam_segmenter::{RuntimeOptions, SamModel};
+use crate::segment::Segmenter;
+use crate::segment_cache::{self, CachedHeader, cache_key, sha256_hex};
+use crate::segmented::SegmentedFrame;
 use crate::tables::TrialRow;
-use crate::trial_reader::{Frame, Trial};
+use crate::trial_reader::{ReadError, Trial};
 
 /// One scored (or failed) trial.
 #[derive(Debug, Clone, PartialEq)]
@@ -22,7 +25,7 @@ pub struct TrialResult {
     pub row: TrialRow,
     /// Per-frame rows (empty on failure).
     pub frames: Vec<FrameRow>,
-    /// The masks came from the cache: no segmentation ran.
+    /// The segmentation came from the cache: no model ran and the trial file was not read.
     pub masks_from_cache: bool,
 }
 
@@ -70,42 +73,107 @@ pub fn find_trials(paths: &[PathBuf]) -> Result<Vec<PathBuf>, FindError> {
     Ok(out)
 }
 
-/// A segmenter replaying cached masks.
-struct Replay(std::vec::IntoIter<Vec<bool>>);
+/// Identity of the model-free region segmenter's output (bump when it changes).
+pub const REGION_SEGMENTER_ID: &str = "region-v1";
 
-impl Segmenter for Replay {
-    fn prompt(&mut self, frame: &Frame, _: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
-        self.propagate(frame)
+/// Which segmenter scores trials.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub enum SegmenterSpec {
+    /// The ONNX model shipped with softspin (built into the binary).
+    #[default]
+    Shipped,
+    /// A user's ONNX model, by its manifest.
+    Manifest(PathBuf),
+    /// The model-free region-growing segmenter (no ONNX Runtime needed).
+    Region,
+}
+
+/// The segmenters of a batch: the model is loaded once, on first need, and each trial gets
+/// its own instance (sessions are per trial, so trials run in parallel).
+#[derive(Debug, Default)]
+pub struct Segmenters {
+    spec: SegmenterSpec,
+    runtime: RuntimeOptions,
+    model: OnceLock<Result<SamModel, String>>,
+}
+
+impl Segmenters {
+    /// Segmenters of `spec`, run with `runtime`.
+    pub fn new(spec: SegmenterSpec, runtime: RuntimeOptions) -> Segmenters {
+        Segmenters {
+            spec,
+            runtime,
+            model: OnceLock::new(),
+        }
     }
-    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
-        self.0.next().ok_or(SegmentError {
-            frame: frame.index,
-            message: "cache ran out of masks".into(),
+
+    /// The ONNX model (loaded and hashed; ONNX Runtime itself loads with the first segmenter).
+    pub fn model(&self) -> Result<Option<&SamModel>, String> {
+        let load = || match &self.spec {
+            SegmenterSpec::Shipped => SamModel::shipped(&self.runtime).map_err(|e| e.to_string()),
+            SegmenterSpec::Manifest(p) => {
+                SamModel::load(p, &self.runtime).map_err(|e| e.to_string())
+            }
+            SegmenterSpec::Region => Err(String::new()),
+        };
+        match self.spec {
+            SegmenterSpec::Region => Ok(None),
+            _ => self.model.get_or_init(load).as_ref().map(Some).map_err(Clone::clone),
+        }
+    }
+
+    /// Identity of the segmenter's output, for the cache key.
+    pub fn id(&self) -> Result<String, String> {
+        Ok(match self.model()? {
+            Some(m) => m.id().to_string(),
+            None => REGION_SEGMENTER_ID.to_string(),
         })
     }
+
+    /// A fresh segmenter for one trial of `width x height` frames.
+    pub fn make(&self, width: u32, height: u32) -> Result<Box<dyn Segmenter>, String> {
+        match self.model()? {
+            Some(m) => Ok(Box::new(
+                m.segmenter(width, height).map_err(|e| e.to_string())?,
+            )),
+            None => Ok(Box::new(RegionSegmenter::new(width, height))),
+        }
+    }
+
+    /// Loads the model and ONNX Runtime now, so a missing runtime or a wrong model is one
+    /// clear error before a batch starts rather than one per trial.
+    pub fn check(&self) -> Result<(), String> {
+        if let Some(m) = self.model()? {
+            m.validate().map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
 }
 
-/// A segmenter that records what it returns (to fill the cache).
-struct Recording<'a> {
-    inner: &'a mut dyn Segmenter,
-    masks: Vec<Vec<bool>>,
+/// ONNX Runtime threads per session when `jobs` trials run at once on this machine.
+pub fn threads_per_job(jobs: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    (cores / jobs.max(1)).max(1)
 }
 
-impl Segmenter for Recording<'_> {
-    fn prompt(&mut self, frame: &Frame, p: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
-        let m = self.inner.prompt(frame, p)?;
-        self.masks.push(m.clone());
-        Ok(m)
-    }
-    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
-        let m = self.inner.propagate(frame)?;
-        self.masks.push(m.clone());
-        Ok(m)
-    }
+/// The default segmenters (the shipped ONNX model on the CPU) for `jobs` parallel trials.
+pub fn default_segmenters(jobs: usize) -> Segmenters {
+    Segmenters::new(
+        SegmenterSpec::Shipped,
+        RuntimeOptions {
+            threads: threads_per_job(jobs),
+            ..Default::default()
+        },
+    )
 }
 
 /// Scores one trial; never fails: problems become the row's `error`.
-pub fn score_trial(path: &Path, config: &ScoreConfig, cache_dir: Option<&Path>) -> TrialResult {
+pub fn score_trial(
+    path: &Path,
+    config: &ScoreConfig,
+    cache_dir: Option<&Path>,
+    segmenters: &Segmenters,
+) -> TrialResult {
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -115,13 +183,13 @@ pub fn score_trial(path: &Path, config: &ScoreConfig, cache_dir: Option<&Path>) 
         path: path.display().to_string(),
         ..Default::default()
     };
-    match score_inner(path, config, cache_dir, &mut row) {
+    match score_inner(path, config, cache_dir, segmenters, &mut row) {
         Ok((frames, from_cache)) => TrialResult {
             row,
             frames,
             masks_from_cache: from_cache,
         },
-        Err(e) => {
+        Err(Failure(e)) => {
             row.error = Some(e);
             TrialResult {
                 row,
@@ -132,13 +200,64 @@ pub fn score_trial(path: &Path, config: &ScoreConfig, cache_dir: Option<&Path>) 
     }
 }
 
+/// A trial's failure, as the message its row carries.
+struct Failure(String);
+
+impl From<ReadError> for Failure {
+    fn from(e: ReadError) -> Self {
+        Failure(e.to_string())
+    }
+}
+
+impl From<String> for Failure {
+    fn from(e: String) -> Self {
+        Failure(e)
+    }
+}
+
+fn fill_terms(row: &mut TrialRow, score: TrialScore) -> Vec<FrameRow> {
+    row.frame_count = score.rows.len() as u32;
+    row.r_rot_turns = Some(score.terms.r_rot);
+    row.p_fall = Some(score.terms.p_fall);
+    row.reward = Some(score.terms.reward);
+    row.success = Some(score.terms.success);
+    score.rows
+}
+
+fn from_cache(
+    dir: &Path,
+    content_sha256: &str,
+    segmenters: &Segmenters,
+    config: &ScoreConfig,
+    row: &mut TrialRow,
+) -> Option<Vec<FrameRow>> {
+    let id = segmenters.id().ok()?;
+    let (header, frames) = segment_cache::load(dir, &cache_key(content_sha256, &id))?;
+    if header.segmenter != id {
+        return None;
+    }
+    header.fill(row);
+    Some(fill_terms(
+        row,
+        score_segmented(&frames, &header.calibration(), config),
+    ))
+}
+
 fn score_inner(
     path: &Path,
     config: &ScoreConfig,
     cache_dir: Option<&Path>,
+    segmenters: &Segmenters,
     row: &mut TrialRow,
-) -> Result<(Vec<FrameRow>, bool), String> {
-    let trial = Trial::open(path).map_err(|e| e.to_string())?;
+) -> Result<(Vec<FrameRow>, bool), Failure> {
+    // An unchanged file already in the cache is scored without reading it.
+    if let Some(dir) = cache_dir
+        && let Some(hash) = segment_cache::known_content_hash(dir, path)
+        && let Some(rows) = from_cache(dir, &hash, segmenters, config, row)
+    {
+        return Ok((rows, true));
+    }
+    let trial = Trial::open(path)?;
     if let Some(m) = &trial.metadata {
         row.trial_id = m.trial_id.clone();
         row.object = m.object.clone();
@@ -155,72 +274,70 @@ fn score_inner(
             row.grasp_offset_mm = Some(a.grasp_offset_mm);
         }
     }
-    let frames = trial.frames().map_err(|e| e.to_string())?;
-    row.frame_count = frames.len() as u32;
-    let Some(first) = frames.first() else {
-        return Err(format!(
+    let content = cache_dir.map(|dir| {
+        let hash = sha256_hex(trial.bytes());
+        // A failed write only costs hashing the file again next time.
+        let _ = segment_cache::remember_content_hash(dir, path, &hash);
+        hash
+    });
+    if let (Some(dir), Some(hash)) = (cache_dir, &content)
+        && let Some(rows) = from_cache(dir, hash, segmenters, config, row)
+    {
+        return Ok((rows, true));
+    }
+
+    let k = trial.calibration;
+    let mut acc = Accumulator::new(k, config);
+    let mut segmenter: Option<Box<dyn Segmenter>> = None;
+    let mut kept: Vec<SegmentedFrame> = Vec::new();
+    let mut any_depth = false;
+    let mut frames = 0_usize;
+    trial.for_each_frame(&mut |frame| -> Result<(), Failure> {
+        frames += 1;
+        any_depth |= frame.depth_mm.iter().any(|d| *d != 0);
+        let mask = match segmenter.as_mut() {
+            None => {
+                let (red, green) = find_markers(&frame, k.width, k.height)
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                let mut s = segmenters
+                    .make(k.width, k.height)
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                let m = s
+                    .prompt(&frame, &[red.center_px, green.center_px])
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                segmenter = Some(s);
+                m
+            }
+            Some(s) => s
+                .propagate(&frame)
+                .map_err(|e| format!("{}: {e}", path.display()))?,
+        };
+        let seg = SegmentedFrame::new(&frame, &mask);
+        acc.push(&seg);
+        if cache_dir.is_some() {
+            kept.push(seg);
+        }
+        Ok(())
+    })?;
+    if frames == 0 {
+        return Err(Failure(format!(
             "{}: no complete colour and depth frame",
             path.display()
-        ));
-    };
-    if frames.iter().all(|f| f.depth_mm.iter().all(|d| *d == 0)) {
-        return Err(format!(
+        )));
+    }
+    if !any_depth {
+        return Err(Failure(format!(
             "{}: the depth images hold no valid reading (all zero)",
             path.display()
-        ));
+        )));
     }
-    let k = trial.calibration;
-    let pixels = (k.width * k.height) as usize;
-    let key = match cache_dir {
-        Some(_) => {
-            let bytes =
-                std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-            Some(mask_cache::cache_key(&bytes, SEGMENTER_ID))
-        }
-        None => None,
-    };
-    let cached = match (cache_dir, &key) {
-        (Some(dir), Some(key)) => {
-            mask_cache::load(dir, key, pixels).filter(|m| m.len() == frames.len())
-        }
-        _ => None,
-    };
-    let (score, from_cache) = match cached {
-        Some(masks) => {
-            let mut replay = Replay(masks.into_iter());
-            (
-                score_frames(&frames, &k, &[], &mut replay, config).map_err(|e| e.to_string())?,
-                true,
-            )
-        }
-        None => {
-            let (red, green) = find_markers(first, k.width, k.height)
-                .map_err(|e| format!("{}: {e}", path.display()))?;
-            let mut seg = RegionSegmenter::new(k.width, k.height);
-            let mut rec = Recording {
-                inner: &mut seg,
-                masks: Vec::new(),
-            };
-            let s = score_frames(
-                &frames,
-                &k,
-                &[red.center_px, green.center_px],
-                &mut rec,
-                config,
-            )
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-            if let (Some(dir), Some(key)) = (cache_dir, &key) {
-                // A failed cache write only costs a recompute next time.
-                let _ = mask_cache::store(dir, key, &rec.masks);
-            }
-            (s, false)
-        }
-    };
-    row.r_rot_turns = Some(score.terms.r_rot);
-    row.p_fall = Some(score.terms.p_fall);
-    row.reward = Some(score.terms.reward);
-    row.success = Some(score.terms.success);
-    Ok((score.rows, from_cache))
+    let rows = fill_terms(row, acc.finish());
+    if let (Some(dir), Some(hash), Ok(id)) = (cache_dir, &content, segmenters.id()) {
+        let header = CachedHeader::new(&id, &k, row);
+        // A failed cache write only costs a recompute next time.
+        let _ = segment_cache::store(dir, &cache_key(hash, &id), &header, &kept);
+    }
+    Ok((rows, false))
 }
 
 /// Scores every trial with `jobs` threads; `on_done` is called after each (progress).
@@ -228,6 +345,7 @@ pub fn score_all(
     trials: &[PathBuf],
     config: &ScoreConfig,
     cache_dir: Option<&Path>,
+    segmenters: &Segmenters,
     jobs: usize,
     on_done: &(dyn Fn(&TrialResult) + Sync),
 ) -> Result<Vec<TrialResult>, rayon::ThreadPoolBuildError> {
@@ -238,7 +356,7 @@ pub fn score_all(
         trials
             .par_iter()
             .map(|p| {
-                let r = score_trial(p, config, cache_dir);
+                let r = score_trial(p, config, cache_dir, segmenters);
                 on_done(&r);
                 r
             })

@@ -8,7 +8,7 @@ use std::path::Path;
 use polars::prelude::*;
 use softspin_recorder::action::{Action, SearchSpace};
 
-use crate::campaign::{self, Best, CampaignSettings, LoopError, generation_dir};
+use crate::campaign::{self, Best, CampaignSettings, KeepTrials, LoopError, generation_dir};
 use crate::evaluate::{Evaluation, evaluate_sim, wilson_interval};
 
 /// Per object of the full optimisation, the trial of its first labelled success.
@@ -79,6 +79,7 @@ pub fn run(
     generations: u64,
     trials: usize,
     seed: u64,
+    keep: KeepTrials,
     progress: &mut dyn FnMut(&str),
 ) -> Result<(Vec<Row>, FirstSuccesses), LoopError> {
     let pens = ["pen1", "pen2", "pen3"];
@@ -94,6 +95,7 @@ pub fn run(
             trials,
             eval_seed,
             2,
+            keep,
         )?;
         progress(&format!(
             "initialisation on {obj}: {}/{}",
@@ -121,7 +123,7 @@ pub fn run(
             sigma0: 0.15,
             seed,
         };
-        campaign::run_sim(&cdir, &settings, generations, seed, 2, &mut |s| {
+        campaign::run_sim(&cdir, &settings, generations, seed, 2, keep, &mut |s| {
             progress(&format!(
                 "{name} generation {}: best {:.3}, {} successes",
                 s.generation, s.best_reward, s.successes
@@ -132,7 +134,7 @@ pub fn run(
     for (i, obj) in pens.iter().enumerate() {
         let a = run_campaign(format!("sd-{obj}"), obj, SearchSpace::Sd, progress)?;
         let name = format!("sd-{obj}-eval");
-        let e = evaluate_sim(&dir.join(&name), &name, obj, &a, trials, eval_seed, 2)?;
+        let e = evaluate_sim(&dir.join(&name), &name, obj, &a, trials, eval_seed, 2, keep)?;
         progress(&format!(
             "(s,d) on {obj}: {}/{}",
             e.label_successes, e.trials
@@ -162,6 +164,7 @@ pub fn run(
             trials,
             eval_seed,
             2,
+            keep,
         )?;
         progress(&format!(
             "pen 1's optimum on {obj}: {}/{}",
@@ -178,7 +181,7 @@ pub fn run(
     let mut firsts = Vec::new();
     for (i, (obj, a)) in full_best.iter().enumerate() {
         let name = format!("full-{obj}-eval");
-        let e = evaluate_sim(&dir.join(&name), &name, obj, a, trials, eval_seed, 2)?;
+        let e = evaluate_sim(&dir.join(&name), &name, obj, a, trials, eval_seed, 2, keep)?;
         progress(&format!(
             "full on {obj}: {}/{}",
             e.label_successes, e.trials

@@ -49,6 +49,12 @@ pub enum ReadError {
     },
 }
 
+impl From<ReadError> for String {
+    fn from(e: ReadError) -> String {
+        e.to_string()
+    }
+}
+
 /// Pinhole intrinsics of the aligned images, pixels. Pixel `(u, v)` covers
 /// `[u, u + 1) x [v, v + 1)`, so its centre is at `u + 0.5`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -197,21 +203,40 @@ impl Trial {
         })
     }
 
+    /// The file's bytes (for its content hash).
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
     /// The trial's file.
     pub fn path(&self) -> &Path {
         &self.path
     }
 
-    /// Colour and depth frames paired by capture time, in order. A cut file yields the frames
-    /// before the cut; a frame whose depth (or colour) is missing is skipped.
+    /// Every complete colour and depth pair, in order (see [`Trial::for_each_frame`]).
     pub fn frames(&self) -> Result<Vec<Frame>, ReadError> {
+        let mut frames = Vec::new();
+        self.for_each_frame(&mut |f| {
+            frames.push(f);
+            Ok::<(), ReadError>(())
+        })?;
+        Ok(frames)
+    }
+
+    /// Streams the complete colour and depth pairs (same log time) in order, one frame in
+    /// memory at a time; a cut file yields what was flushed. `on_frame` may stop the stream
+    /// with its own error.
+    pub fn for_each_frame<E: From<ReadError>>(
+        &self,
+        on_frame: &mut dyn FnMut(Frame) -> Result<(), E>,
+    ) -> Result<(), E> {
         let path = self.path.as_path();
         let (w, h) = (self.calibration.width, self.calibration.height);
         let stream = mcap::MessageStream::new(&self.bytes).map_err(|e| ReadError::NotMcap {
             path: path.into(),
             message: e.to_string(),
         })?;
-        let mut frames = Vec::new();
+        let mut count = 0_u32;
         let mut color: Option<(u64, Vec<u8>)> = None;
         let mut depth: Option<(u64, Vec<u16>)> = None;
         let mut saw_color = false;
@@ -240,26 +265,29 @@ impl Trial {
             {
                 let (t, rgb) = color.take().unwrap_or_default();
                 let (_, depth_mm) = depth.take().unwrap_or_default();
-                frames.push(Frame {
-                    index: frames.len() as u32,
+                on_frame(Frame {
+                    index: count,
                     time_ns: t,
                     rgb,
                     depth_mm,
-                });
+                })?;
+                count += 1;
             }
         }
         if !saw_color {
             return Err(ReadError::MissingTopic {
                 path: path.into(),
                 topic: topics::COLOR.name,
-            });
+            }
+            .into());
         }
         if !saw_depth {
             return Err(ReadError::MissingTopic {
                 path: path.into(),
                 topic: topics::DEPTH.name,
-            });
+            }
+            .into());
         }
-        Ok(frames)
+        Ok(())
     }
 }

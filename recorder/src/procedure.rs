@@ -219,6 +219,7 @@ pub fn record_trial<R: Rig>(
                 width: k.width,
                 height: k.height,
                 runs: truth.mask_runs,
+                occluded_pixels: truth.occluded_pixels,
             };
             w.write(topics::SIM_OBJECT_MASK, t_f, &mask)?;
         }

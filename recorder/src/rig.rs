@@ -125,6 +125,8 @@ pub struct FrameTruth {
     pub green_px: [f64; 2],
     /// Object pixel mask, run-length encoded (alternating background/object, from background).
     pub mask_runs: Vec<u32>,
+    /// Object pixels hidden behind something nearer (fingers, the hand).
+    pub occluded_pixels: u32,
 }
 
 /// A trial's true outcome (simulated rig only).

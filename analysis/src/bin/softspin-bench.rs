@@ -6,6 +6,16 @@
 //! `score [TRIALS]`: frames per second of `softspin score`'s pipeline with segmentation and
 //! from the mask cache, over TRIALS simulated trials (default 8) with 2 jobs, and the peak
 //! resident memory.
+//! `segment [TRIALS]`: milliseconds per frame (encoder + decoder, one segmenter on 2 cores) of
+//! the shipped ONNX model and its mean IoU against the ground truth on TRIALS held-out
+//! simulated trials (default 10, rig seed 7_100_000: never used in training), over all frames,
+//! fast-spin frames and occluded frames.
+//! `accuracy [TRIALS]`: the whole pipeline with the shipped model against the ground truth on
+//! TRIALS simulated trials (default 100) of all five objects with varied actions: theta_z
+//! error median and 95th percentile over held frames, r_rot error per trial, success labels.
+//! `viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`
+//! (reading, scoring, logging, encoding and the atomic write; goal <= 2 s), beside scoring
+//! alone, and the file's size.
 
 use std::process::Command;
 
@@ -73,8 +83,17 @@ fn main() -> anyhow::Result<()> {
     if what == "score" {
         return score_bench();
     }
+    if what == "segment" {
+        return segment_bench();
+    }
+    if what == "accuracy" {
+        return accuracy_bench();
+    }
+    if what == "viz" {
+        return viz_bench();
+    }
     if what != "cmaes" {
-        anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]` or `score [TRIALS]`");
+        anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]`, `score [TRIALS]` or `viz`");
     }
     let seeds: u64 = std::env::args()
         .nth(2)
@@ -168,14 +187,16 @@ fn score_bench() -> anyhow::Result<()> {
     let cache = dir.join("cache");
     let frames = (n * 120) as f64;
     let t = std::time::Instant::now();
-    let a = score_all(&trials, &config, Some(&cache), 2, &|_| {})?;
+    let segmenters = softspin_analysis::score::default_segmenters(2);
+    segmenters.check().map_err(anyhow::Error::msg)?;
+    let a = score_all(&trials, &config, Some(&cache), &segmenters, 2, &|_| {})?;
     let with_model = t.elapsed().as_secs_f64();
     let t = std::time::Instant::now();
-    let b = score_all(&trials, &config, Some(&cache), 2, &|_| {})?;
+    let b = score_all(&trials, &config, Some(&cache), &segmenters, 2, &|_| {})?;
     let cached = t.elapsed().as_secs_f64();
     let failed = a.iter().chain(&b).filter(|r| r.row.error.is_some()).count();
     println!(
-        "score: {n} trials x 120 frames, 2 jobs, region segmenter (no ONNX model yet); {failed} failed"
+        "score: {n} trials x 120 frames, 2 jobs, the shipped ONNX segmenter; {failed} failed"
     );
     println!(
         "score: with segmentation {:.0} frames/s ({with_model:.2} s); from the mask cache {:.0} frames/s ({cached:.2} s)",
@@ -185,4 +206,225 @@ fn score_bench() -> anyhow::Result<()> {
     println!("score: peak resident memory {:.0} MB", peak_rss_mb());
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// Seconds to write a 120-frame trial's `.rrd` with `softspin viz`'s code.
+fn viz_bench() -> anyhow::Result<()> {
+    use softspin_analysis::config::ScoreConfig;
+    use softspin_analysis::viz;
+    use softspin_recorder::plan::{Candidate, Plan};
+    use softspin_recorder::record_plan::record_plan_sim;
+    let dir = std::env::temp_dir().join(format!("softspin-viz-bench-{}", std::process::id()));
+    let mut action = softspin_recorder::action::Action::INITIAL;
+    action.servo_deltas_deg = [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0];
+    action.catch_delay_secs = 0.4;
+    let plan = Plan {
+        campaign: "bench".into(),
+        generation: 0,
+        object: "pen1".into(),
+        space: softspin_recorder::action::SearchSpace::Full,
+        candidates: vec![Candidate {
+            id: "t000".into(),
+            action,
+        }],
+    };
+    let result = (|| -> anyhow::Result<()> {
+        record_plan_sim(&plan, &dir.join("trials"), 1, |_, _| {})?;
+        let trial = dir.join("trials").join("t000.mcap");
+        let config = ScoreConfig::default();
+        // Load the model and ONNX Runtime first: their start-up is not the visualisation's.
+        let segmenters = softspin_analysis::score::default_segmenters(1);
+        segmenters.check().map_err(anyhow::Error::msg)?;
+        let t = std::time::Instant::now();
+        let scored = softspin_analysis::score::score_trial(&trial, &config, None, &segmenters);
+        let score_secs = t.elapsed().as_secs_f64();
+        let out = dir.join("t000.rrd");
+        let t = std::time::Instant::now();
+        let o = viz::run(&viz::Request {
+            input: trial.clone(),
+            target: Some(viz::Target::File(out.clone())),
+            force: false,
+            config,
+            segmenters,
+        })?;
+        let viz_secs = t.elapsed().as_secs_f64();
+        let frames = o.trial.as_ref().map_or(0, |t| t.frames);
+        let mb = std::fs::metadata(&out).map_or(0.0, |m| m.len() as f64 / 1e6);
+        println!(
+            "viz: {frames}-frame trial to .rrd in {viz_secs:.2} s (goal <= 2 s); scoring alone {score_secs:.2} s{}; file {mb:.0} MB",
+            if scored.row.error.is_some() { " (failed)" } else { "" }
+        );
+        println!("viz: peak resident memory {:.0} MB", peak_rss_mb());
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+/// Records `n` trials of varied actions over the five objects (rig seed `seed`), including
+/// known spins, into `dir`; returns their paths.
+fn record_varied(dir: &std::path::Path, n: usize, seed: u64) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    use softspin_recorder::action::{Action, SearchSpace};
+    use softspin_recorder::plan::{Candidate, Plan};
+    use softspin_recorder::record_plan::{record_plan_sim, trial_path};
+    use softspin_recorder::sim::rng::SplitMix64;
+    let objects = ["pen1", "pen2", "pen3", "brush", "screwdriver"];
+    // Spins found by the simulator's search (recorder/SIMULATION.md), per object.
+    let spins: [([f64; 6], f64, f64); 5] = [
+        ([-20.0, 0.0, 14.0, 0.0, 0.0, 0.0], 0.4, 0.0),
+        ([-17.0, 0.0, 18.0, 0.0, 0.0, 0.0], 0.5, 24.0),
+        ([-17.0, 0.0, 18.0, 0.0, 0.0, 0.0], 0.5, -8.0),
+        ([-20.0, 0.0, 14.0, 0.0, 0.0, 0.0], 0.5, 28.0),
+        ([-14.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.1, 16.0),
+    ];
+    let mut rng = SplitMix64::new(seed);
+    let mut between = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+    let mut paths = Vec::new();
+    for (o, object) in objects.iter().enumerate() {
+        let count = n / objects.len() + usize::from(o < n % objects.len());
+        let candidates = (0..count)
+            .map(|i| {
+                let mut a = Action::INITIAL;
+                let (s, d, g) = spins[o];
+                match i % 3 {
+                    // A known spin, jittered.
+                    0 => {
+                        a.servo_deltas_deg = s;
+                        a.servo_deltas_deg[0] += between(-2.0, 2.0);
+                        a.servo_deltas_deg[2] = (s[2] + between(-2.0, 2.0)).min(20.0);
+                        a.catch_delay_secs = (d + between(-0.05, 0.05)).clamp(0.0, 0.5);
+                        a.grasp_offset_mm = g + between(-4.0, 4.0);
+                    }
+                    // Pushes hard enough to drop or partly spin.
+                    1 => {
+                        a.servo_deltas_deg = [
+                            between(-20.0, -10.0),
+                            between(-5.0, 5.0),
+                            between(10.0, 20.0),
+                            between(-5.0, 5.0),
+                            between(-5.0, 5.0),
+                            between(-5.0, 5.0),
+                        ];
+                        a.catch_delay_secs = between(0.0, 0.5);
+                        a.grasp_offset_mm = between(-30.0, 30.0);
+                    }
+                    // Anywhere in the bounds.
+                    _ => {
+                        for v in &mut a.servo_deltas_deg {
+                            *v = between(-20.0, 20.0);
+                        }
+                        a.catch_delay_secs = between(0.0, 0.5);
+                        a.grasp_offset_mm = between(-40.0, 40.0);
+                    }
+                }
+                Candidate {
+                    id: format!("{object}-{i:03}"),
+                    action: a,
+                }
+            })
+            .collect();
+        let plan = Plan {
+            campaign: "accuracy".into(),
+            generation: 0,
+            object: (*object).into(),
+            space: SearchSpace::Full,
+            candidates,
+        };
+        let out = dir.join(object);
+        record_plan_sim(&plan, &out, seed, |_, _| {})?;
+        paths.extend(plan.candidates.iter().map(|c| trial_path(&out, &c.id)));
+    }
+    Ok(paths)
+}
+
+/// Milliseconds per frame and held-out IoU of the shipped segmenter.
+fn segment_bench() -> anyhow::Result<()> {
+    use softspin_analysis::score::{SegmenterSpec, Segmenters};
+    use softspin_analysis::segmentation_accuracy::{measure_trial, report};
+    let n: usize = std::env::args().nth(2).map(|s| s.parse()).transpose()?.unwrap_or(10);
+    let dir = std::env::temp_dir().join(format!("softspin-segment-bench-{}", std::process::id()));
+    let result = (|| -> anyhow::Result<()> {
+        let paths = record_varied(&dir, n, 7_100_000)?;
+        let segmenters = Segmenters::new(
+            SegmenterSpec::Shipped,
+            softspin_analysis::sam_segmenter::RuntimeOptions {
+                threads: 2,
+                ..Default::default()
+            },
+        );
+        segmenters.check().map_err(anyhow::Error::msg)?;
+        let (mut frames, mut secs, mut count) = (Vec::new(), 0.0, 0usize);
+        for p in &paths {
+            let (f, s) = measure_trial(p, &segmenters).map_err(anyhow::Error::msg)?;
+            count += 120;
+            secs += s;
+            frames.extend(f);
+        }
+        let r = report(&frames);
+        println!("segment: shipped model, {n} held-out trials (rig seed 7100000), 2 ORT threads");
+        println!(
+            "segment: {:.2} ms per frame (encoder + decoder + resize, {count} frames)",
+            secs * 1e3 / count as f64
+        );
+        for (name, s) in [("all", r.all), ("fast-spin", r.fast_spin), ("occluded", r.occluded)] {
+            println!("segment: mean IoU {name:>9} frames {:.3} over {}", s.mean_iou, s.frames);
+        }
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+/// The whole pipeline against the ground truth on many trials.
+fn accuracy_bench() -> anyhow::Result<()> {
+    use softspin_analysis::config::ScoreConfig;
+    use softspin_analysis::score::{default_segmenters, score_all};
+    use softspin_analysis::scoring_accuracy::{compare, summarise};
+    let n: usize = std::env::args().nth(2).map(|s| s.parse()).transpose()?.unwrap_or(100);
+    let dir = std::env::temp_dir().join(format!("softspin-accuracy-bench-{}", std::process::id()));
+    let result = (|| -> anyhow::Result<()> {
+        let mut acc = Vec::new();
+        let mut failed = 0;
+        // In batches of 20 so the disk holds at most 20 trials at a time.
+        let config = ScoreConfig::default();
+        let segmenters = default_segmenters(2);
+        segmenters.check().map_err(anyhow::Error::msg)?;
+        let batches = n.div_ceil(20);
+        for b in 0..batches {
+            let m = (n - 20 * b).min(20);
+            let bdir = dir.join(format!("b{b:02}"));
+            let paths = record_varied(&bdir, m, 7_200_000 + b as u64)?;
+            let results = score_all(&paths, &config, None, &segmenters, 2, &|_| {})?;
+            for (p, r) in paths.iter().zip(&results) {
+                match compare(p, r, &config) {
+                    Ok(a) => acc.push(a),
+                    Err(e) => {
+                        failed += 1;
+                        eprintln!("accuracy: {e}");
+                    }
+                }
+            }
+            let _ = std::fs::remove_dir_all(&bdir);
+        }
+        let s = summarise(&acc);
+        println!(
+            "accuracy: {} trials ({} successes, {} drops, {} partial spins by the truth), {failed} failed to score",
+            s.trials, s.outcomes.0, s.outcomes.1, s.outcomes.2
+        );
+        println!(
+            "accuracy: theta_z error over held frames: median {:.2} deg, 95th percentile {:.2} deg",
+            s.theta_median_deg, s.theta_p95_deg
+        );
+        println!(
+            "accuracy: r_rot error: max {:.4} turn, {} trial(s) over 0.05",
+            s.r_rot_max_error_turns, s.r_rot_over_005
+        );
+        println!(
+            "accuracy: success label agrees with the truth on {:.1}% of trials",
+            100.0 * s.label_agreement
+        );
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    result
 }

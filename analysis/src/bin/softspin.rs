@@ -58,6 +58,35 @@ enum OptimizeCommand {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Write a report of one or more campaigns to OUT: learning curves, theta_z traces of the
+    /// initial and the best action (one fresh trial each on the simulated rig), success against
+    /// the grasp offset g, Table I with 95% Wilson intervals (with --table1) and the
+    /// sensitivity of labels and rewards to lambda and n (the campaigns re-scored on a grid).
+    /// Plots are PNG and SVG; OUT/index.md embeds them with the numbers behind them; the
+    /// tables made for it are in OUT/inputs/.
+    Report {
+        /// Campaign folders (`softspin campaign --out`); several are drawn in one plot.
+        #[arg(required = true)]
+        campaigns: Vec<PathBuf>,
+        /// Report folder (index.md, plots, inputs/).
+        #[arg(long)]
+        out: PathBuf,
+        /// Folder of a `softspin table1` run (its table1.json), or the table1.json itself.
+        #[arg(long)]
+        table1: Option<PathBuf>,
+        /// Seed of the simulated rig for the traced trials.
+        #[arg(long, default_value_t = 1000)]
+        seed: u64,
+        /// Trials scored in parallel.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Skip recording the traces of the initial and the best action.
+        #[arg(long)]
+        no_traces: bool,
+        /// Keep the traced trials' MCAP files (about 85 MB each) in OUT/inputs/NAME/trials.
+        #[arg(long)]
+        keep_trials: bool,
+    },
     /// Regenerate the paper's Table I on the simulated rig (runs eight campaigns and fourteen
     /// evaluations; resumable) and write OUT/table1.md.
     Table1 {
@@ -73,6 +102,10 @@ enum Command {
         /// Seed of the optimisers and the rig.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
+        /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
+        #[arg(long, value_enum, default_value = "best")]
+        keep_trials: campaign::KeepTrials,
     },
     /// Evaluate an action: record TRIALS trials on the simulated rig, score them, and report
     /// successes (by the analysis label and by ground truth) with 95% Wilson intervals.
@@ -98,6 +131,10 @@ enum Command {
         /// Folder for the evaluation's trials (default: CAMPAIGN/eval-OBJECT or eval-OBJECT).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
+        /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
+        #[arg(long, value_enum, default_value = "all")]
+        keep_trials: campaign::KeepTrials,
     },
     /// The learning loop on the simulated rig: record, score and step each generation. Killed
     /// and run again, it continues and ends as an uninterrupted run would.
@@ -129,11 +166,41 @@ enum Command {
         /// Campaign folder.
         #[arg(long)]
         out: PathBuf,
+        /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
+        /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
+        #[arg(long, value_enum, default_value = "all")]
+        keep_trials: campaign::KeepTrials,
     },
     /// CMA-ES over the action, one generation at a time.
     Optimize {
         #[command(subcommand)]
         command: OptimizeCommand,
+    },
+    /// Segment one trial with the ONNX model (markers on frame 0 as prompts, then mask
+    /// propagation) and write each frame's mask as OUT/mask_NNN.png; with --logits also the
+    /// low-resolution logits (OUT/logits_NNN.npy, numpy's format) and the decoder calls
+    /// (OUT/calls.json), so another runtime can repeat them.
+    Segment {
+        /// Trial file.
+        trial: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Only the first N frames.
+        #[arg(long)]
+        frames: Option<usize>,
+        /// Also write logits and decoder calls.
+        #[arg(long)]
+        logits: bool,
+        /// Model manifest (default: the shipped model).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// ONNX Runtime library (default: ORT_DYLIB_PATH, else the project's .venv).
+        #[arg(long)]
+        ort_lib: Option<PathBuf>,
+        /// Execution provider.
+        #[arg(long, value_enum, default_value = "cpu")]
+        device: softspin_analysis::onnx_runtime::Device,
     },
     /// Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
     /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when
@@ -160,6 +227,48 @@ enum Command {
         /// Do not read or write the mask cache.
         #[arg(long)]
         no_cache: bool,
+        #[command(flatten)]
+        segmenter: SegmenterArgs,
+    },
+    /// Visualise a trial or a campaign in Rerun: write an .rrd file (or --spawn a viewer).
+    ///
+    /// A trial (TRIAL.mcap): colour and depth frames under the camera's pinhole, the markers,
+    /// the mask over the colour frame, the segmented and box-filtered clouds, the fingertip
+    /// box and the PCA axis in 3D; theta_z (wrapped and unwrapped), points in the box and the
+    /// reward so far as plots, scored by the same pipeline as `softspin score` (so the values
+    /// equal its tables); servo goals and positions, the arm pose, the phases; and on
+    /// simulated trials the ground truth (mask, markers, axis, unwrapped theta_z, support)
+    /// beside the estimates. Timelines: `time` (from the trial start) and `frame`.
+    ///
+    /// A campaign folder (with campaign.json): every candidate's reward per generation, the
+    /// best and mean, successes, and the CMA-ES mean and step size of each generation
+    /// (replayed from the scores and checked against state.json), plus the best trial's view
+    /// as a second recording in the same file.
+    ///
+    /// The file opens laid out (`rerun FILE.rrd`; the viewer is in the venv that
+    /// scripts/setup.sh makes: .venv/bin/rerun). By default it is written next to the input
+    /// (TRIAL.rrd, CAMPAIGN/campaign.rrd), atomically; an existing file that softspin did not
+    /// write is never replaced without --force.
+    Viz {
+        /// A trial file (`.mcap`, or an unfinished `.mcap.partial`) or a campaign folder.
+        input: PathBuf,
+        /// Write the recording to this `.rrd` file (default: next to the input).
+        #[arg(long, conflicts_with = "spawn")]
+        out: Option<PathBuf>,
+        /// Stream to a new Rerun viewer instead of writing a file (`rerun` on PATH, or --viewer).
+        #[arg(long)]
+        spawn: bool,
+        /// The viewer executable for --spawn (e.g. .venv/bin/rerun).
+        #[arg(long, requires = "spawn")]
+        viewer: Option<PathBuf>,
+        /// Replace an existing output file even if softspin did not write it.
+        #[arg(long)]
+        force: bool,
+        /// Scoring settings, as for `softspin score --config` (lambda, n_points, ...).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        segmenter: SegmenterArgs,
     },
     /// Print a trial file's topics, message counts, duration and metadata.
     Inspect {
@@ -216,18 +325,52 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             generations,
             trials,
             seed,
+            keep_trials,
         } => {
             std::fs::create_dir_all(&out)
                 .with_context(|| format!("cannot create {}", out.display()))?;
             let (rows, firsts) =
-                softspin_analysis::table1::run(&out, generations, trials, seed, &mut |m| {
+                softspin_analysis::table1::run(&out, generations, trials, seed, keep_trials, &mut |m| {
                     eprintln!("{m}")
                 })?;
             let md = softspin_analysis::table1::markdown(&rows, &firsts, generations);
             let path = out.join("table1.md");
             softspin_recorder::atomic_file::write_atomically(&path, md.as_bytes())
                 .with_context(|| format!("cannot write {}", path.display()))?;
+            let result =
+                softspin_analysis::report_inputs::table1_result(&rows, &firsts, generations);
+            softspin_analysis::report_inputs::write_table1_json(&out, &result)?;
             print!("{md}");
+            Ok(true)
+        }
+        Command::Report {
+            campaigns,
+            out,
+            table1,
+            seed,
+            jobs,
+            no_traces,
+            keep_trials,
+        } => {
+            let options = softspin_analysis::report_inputs::Options {
+                seed,
+                jobs,
+                traces: !no_traces,
+                keep_trials,
+            };
+            let inputs = softspin_analysis::report_inputs::prepare(
+                &campaigns,
+                table1.as_deref(),
+                &out,
+                &options,
+                &mut |m| eprintln!("{m}"),
+            )?;
+            let report = softspin_notebooks::write_report(&inputs, &out)?;
+            eprintln!(
+                "wrote {} and {} plot(s) (PNG and SVG)",
+                report.index.display(),
+                report.plots.len()
+            );
             Ok(true)
         }
         Command::Eval {
@@ -238,6 +381,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             trials,
             seed,
             out,
+            keep_trials,
         } => {
             let act: softspin_recorder::action::Action = if action == "best" {
                 let dir = campaign_dir
@@ -263,7 +407,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 None => PathBuf::from(&name),
             });
             let e = softspin_analysis::evaluate::evaluate_sim(
-                &out, &name, &object, &act, trials, seed, 2,
+                &out, &name, &object, &act, trials, seed, 2, keep_trials,
             )?;
             let (l0, l1) =
                 softspin_analysis::evaluate::wilson_interval(e.label_successes, e.trials);
@@ -292,13 +436,14 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             seed,
             jobs,
             out,
+            keep_trials,
         } => {
             let settings = campaign_settings(object, &space, popsize, sigma, seed, &out)?;
             eprintln!(
                 "{:>4} {:>8} {:>8} {:>9} {:>8}",
                 "gen", "best", "mean", "successes", "sigma"
             );
-            campaign::run_sim(&out, &settings, generations, seed, jobs, &mut |s| {
+            campaign::run_sim(&out, &settings, generations, seed, jobs, keep_trials, &mut |s| {
                 eprintln!(
                     "{:>4} {:>8.3} {:>8.3} {:>5}/{:<3} {:>8.4}",
                     s.generation, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
@@ -346,6 +491,32 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             );
             Ok(true)
         }
+        Command::Segment {
+            trial,
+            out,
+            frames,
+            logits,
+            model,
+            ort_lib,
+            device,
+        } => {
+            use softspin_analysis::sam_segmenter::{RuntimeOptions, SamModel};
+            let options = RuntimeOptions {
+                library: ort_lib,
+                device,
+                threads: 0,
+            };
+            let model = match model {
+                Some(m) => SamModel::load(&m, &options)?,
+                None => SamModel::shipped(&options)?,
+            };
+            let s = softspin_analysis::segment_export::export(
+                &trial, &model, &out, frames, logits,
+            )
+            .map_err(anyhow::Error::msg)?;
+            eprintln!("segmented {} frame(s) into {}", s.frames, s.out.display());
+            Ok(true)
+        }
         Command::Score {
             paths,
             out,
@@ -354,11 +525,13 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             jobs,
             cache,
             no_cache,
+            segmenter,
         } => {
             let config = match config {
                 Some(p) => ScoreConfig::load(&p)?,
                 None => ScoreConfig::default(),
             };
+            let segmenters = segmenter.segmenters(jobs);
             let trials = find_trials(&paths)?;
             if trials.is_empty() {
                 anyhow::bail!("no .mcap trial files under {paths:?}");
@@ -371,7 +544,11 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
             );
             let cache_dir = (!no_cache).then_some(cache.as_path());
-            let results = score_all(&trials, &config, cache_dir, jobs, &|r| {
+            if no_cache {
+                // Every trial needs the model: fail once, clearly, if it cannot run.
+                segmenters.check().map_err(anyhow::Error::msg)?;
+            }
+            let results = score_all(&trials, &config, cache_dir, &segmenters, jobs, &|r| {
                 bar.inc(1);
                 if let Some(e) = &r.row.error {
                     bar.println(format!("failed: {e}"));
@@ -402,6 +579,35 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 out.display()
             );
             Ok(failed == 0)
+        }
+        Command::Viz {
+            input,
+            out,
+            spawn,
+            viewer,
+            force,
+            config,
+            segmenter,
+        } => {
+            use softspin_analysis::viz;
+            let config = match config {
+                Some(p) => ScoreConfig::load(&p)?,
+                None => ScoreConfig::default(),
+            };
+            let target = if spawn {
+                Some(viz::Target::Spawn(viewer))
+            } else {
+                out.map(viz::Target::File)
+            };
+            let outcome = viz::run(&viz::Request {
+                input,
+                target,
+                force,
+                config,
+                segmenters: segmenter.segmenters(1),
+            })?;
+            eprint!("{}", viz::describe(&outcome));
+            Ok(true)
         }
         Command::Inspect { file } => {
             let info = inspect(&file)?;
@@ -443,6 +649,54 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             }
             Ok(true)
         }
+    }
+}
+
+/// Which segmenter `softspin score` (and `softspin viz`) runs, and how.
+#[derive(Debug, clap::Args)]
+struct SegmenterArgs {
+    /// Segmenter: `onnx` (the SAM-style ONNX model; the shipped one unless --model) or
+    /// `region` (model-free region growing; needs no ONNX Runtime).
+    #[arg(long, value_enum, default_value = "onnx")]
+    segmenter: SegmenterKind,
+    /// Model manifest (TOML) of your own ONNX export, e.g. SAM 2's encoder and decoder; see
+    /// models/segmenter/softspin-seg.toml for the format. Default: the shipped model.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// ONNX Runtime library (libonnxruntime.so, 1.24 or newer). Default: ORT_DYLIB_PATH, else
+    /// the onnxruntime wheel in the project's .venv.
+    #[arg(long)]
+    ort_lib: Option<PathBuf>,
+    /// Execution provider: `cpu`, or `cuda` with a GPU build of ONNX Runtime.
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: softspin_analysis::onnx_runtime::Device,
+}
+
+/// `--segmenter` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SegmenterKind {
+    /// The ONNX model.
+    Onnx,
+    /// Region growing.
+    Region,
+}
+
+impl SegmenterArgs {
+    fn segmenters(&self, jobs: usize) -> softspin_analysis::score::Segmenters {
+        use softspin_analysis::score::{SegmenterSpec, Segmenters, threads_per_job};
+        let spec = match (self.segmenter, &self.model) {
+            (SegmenterKind::Region, _) => SegmenterSpec::Region,
+            (SegmenterKind::Onnx, Some(m)) => SegmenterSpec::Manifest(m.clone()),
+            (SegmenterKind::Onnx, None) => SegmenterSpec::Shipped,
+        };
+        Segmenters::new(
+            spec,
+            softspin_analysis::sam_segmenter::RuntimeOptions {
+                library: self.ort_lib.clone(),
+                device: self.device,
+                threads: threads_per_job(jobs),
+            },
+        )
     }
 }
 

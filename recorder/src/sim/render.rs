@@ -47,6 +47,9 @@ pub struct RenderedFrame {
     pub depth_mm: Vec<u16>,
     /// Row-major; true where the nearest hit's material is part of the object (no noise).
     pub object_mask: Vec<bool>,
+    /// Pixels whose ray meets the object behind something nearer (a finger, the hand): the
+    /// part of the object hidden from the camera.
+    pub occluded_object_pixels: u32,
 }
 
 /// Ambient term of the shading.
@@ -698,6 +701,7 @@ fn render_impl(
             rgb: Vec::new(),
             depth_mm: Vec::new(),
             object_mask: Vec::new(),
+            occluded_object_pixels: 0,
         };
     }
     let gamma = gamma_lut();
@@ -731,14 +735,21 @@ fn render_impl(
     let mut rgb = vec![0_u8; n * 3];
     let mut clean_z = vec![0.0_f64; n];
     let mut object_mask = vec![false; n];
+    let mut occluded_rows = vec![0_u32; h];
     rgb.par_chunks_mut(w * 3)
         .zip(clean_z.par_chunks_mut(w))
         .zip(object_mask.par_chunks_mut(w))
+        .zip(occluded_rows.par_iter_mut())
         .enumerate()
         .for_each_init(
-            || vec![HIT_PALETTE; w],
-            |hits, (v, ((rgb_row, z_row), mask_row))| {
-                render_row(&ctx, v, hits, rgb_row, z_row, mask_row);
+            || (vec![HIT_PALETTE; w], vec![false; w]),
+            |(hits, object_hit), (v, (((rgb_row, z_row), mask_row), occluded))| {
+                render_row(&ctx, v, hits, object_hit, rgb_row, z_row, mask_row);
+                *occluded = object_hit
+                    .iter()
+                    .zip(mask_row.iter())
+                    .filter(|&(&any, &visible)| any && !visible)
+                    .count() as u32;
             },
         );
 
@@ -750,6 +761,7 @@ fn render_impl(
         rgb,
         depth_mm,
         object_mask,
+        occluded_object_pixels: occluded_rows.iter().sum(),
     }
 }
 
@@ -758,13 +770,15 @@ fn render_row(
     ctx: &Context,
     v: usize,
     hits: &mut [u32],
+    object_hit: &mut [bool],
     rgb_row: &mut [u8],
     z_row: &mut [f64],
     mask_row: &mut [bool],
 ) {
     let dy = (v as f64 + 0.5 - ctx.cy) / ctx.fy;
     background_pass(ctx, dy, z_row, hits);
-    primitive_pass(ctx, v, dy, z_row, hits);
+    object_hit.fill(false);
+    primitive_pass(ctx, v, dy, z_row, hits, object_hit);
     color_pass(ctx, v, dy, hits, z_row, mask_row, rgb_row);
 }
 
@@ -791,8 +805,16 @@ fn background_pass(ctx: &Context, dy: f64, z_row: &mut [f64], hits: &mut [u32]) 
 }
 
 /// Nearer primitive hits of a row: each primitive whose footprint covers the row is tested
-/// over its column range only.
-fn primitive_pass(ctx: &Context, v: usize, dy: f64, z_row: &mut [f64], hits: &mut [u32]) {
+/// over its column range only. `object_hit` marks the pixels whose ray meets the object at
+/// any depth.
+fn primitive_pass(
+    ctx: &Context,
+    v: usize,
+    dy: f64,
+    z_row: &mut [f64],
+    hits: &mut [u32],
+    object_hit: &mut [bool],
+) {
     for (k, prim) in ctx.prims.iter().enumerate() {
         let Some((u0, u1)) = prim.footprint.columns(v, ctx.width) else {
             continue;
@@ -800,11 +822,12 @@ fn primitive_pass(ctx: &Context, v: usize, dy: f64, z_row: &mut [f64], hits: &mu
         for u in u0..=u1 {
             let d = [ctx.dxs[u], dy, 1.0];
             let dd = d[0] * d[0] + dy * dy + 1.0;
-            if let Some(t) = prim.shape.intersect(d, dd)
-                && (t < z_row[u] || hits[u] == HIT_PALETTE)
-            {
-                z_row[u] = t;
-                hits[u] = k as u32;
+            if let Some(t) = prim.shape.intersect(d, dd) {
+                object_hit[u] |= prim.is_object;
+                if t < z_row[u] || hits[u] == HIT_PALETTE {
+                    z_row[u] = t;
+                    hits[u] = k as u32;
+                }
             }
         }
     }

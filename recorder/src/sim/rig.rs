@@ -133,6 +133,7 @@ impl SimRig {
             red_px: project(camera_from_hand(markers[0]), &INTRINSICS),
             green_px: project(camera_from_hand(markers[1]), &INTRINSICS),
             mask_runs: encode_mask_runs(&frame.object_mask),
+            occluded_pixels: frame.occluded_object_pixels,
         });
         self.frames.push(RgbdFrame {
             time_ns,

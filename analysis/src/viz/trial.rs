@@ -1,0 +1,751 @@
+//! One trial as a Rerun recording: colour and depth frames under the camera's pinhole, the
+//! detected markers, the mask over the colour frame, the segmented and box-filtered clouds,
+//! the fingertip box and the PCA axis in 3D, theta_z, points and the running reward as
+//! plots, servo commands and the arm pose, and on simulated trials the ground truth beside
+//! the estimates. The estimates come from [`score_frames_observed`], the loop `softspin
+//! score` runs, so the plotted values equal the scoring tables'.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::time::Duration;
+
+use rerun::{RecordingStream, TimeColumn};
+
+use super::paths::*;
+use super::topics::{Pose, ServoSample, TrialTopics, read_topics};
+use super::{VizError, rerun_err};
+use crate::cloud::masked_cloud;
+use crate::config::{FingertipBox, ScoreConfig};
+use crate::markers::{Marker, find_markers};
+use crate::orientation::marker_pixels;
+use crate::pipeline::{FrameDetail, FrameRow, score_frames_observed};
+use crate::reward::{FrameState, reward};
+use crate::score::Segmenters;
+use crate::segment::{SegmentError, Segmenter};
+use crate::segment_cache;
+use crate::trial_reader::{Calibration, Frame, Trial};
+
+/// Half-length of the drawn axis arrows, metres.
+const AXIS_HALF_M: f32 = 0.07;
+/// Class ids of the segmentation images.
+const CLASS_ESTIMATE: u8 = 1;
+const CLASS_TRUTH: u8 = 2;
+
+const GREY: [u8; 3] = [150, 150, 150];
+const ORANGE: [u8; 3] = [255, 140, 0];
+const RED: [u8; 3] = [230, 40, 40];
+const GREEN: [u8; 3] = [40, 200, 60];
+const BLUE: [u8; 3] = [60, 130, 255];
+const PURPLE: [u8; 3] = [170, 90, 220];
+
+/// What was logged for a trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialView {
+    /// Trial id (metadata, or the file stem).
+    pub trial_id: String,
+    /// Frames logged.
+    pub frames: usize,
+    /// Reward, when scoring succeeded.
+    pub reward: Option<f64>,
+    /// Success label, when scoring succeeded.
+    pub success: Option<bool>,
+    /// Why scoring failed (the frames are still logged).
+    pub score_error: Option<String>,
+    /// Ground truth was present (simulated rig).
+    pub has_truth: bool,
+    /// The masks came from `softspin score`'s segment cache (no segmentation ran).
+    pub masks_from_cache: bool,
+}
+
+/// Most points drawn per cloud and frame; a larger cloud (a segmenter gone wrong) is drawn
+/// evenly subsampled, while the plotted counts stay exact.
+pub const MAX_DRAWN_POINTS: usize = 20_000;
+
+/// Every `ceil(len / MAX_DRAWN_POINTS)`-th point.
+fn drawn(points: &[[f64; 3]]) -> impl Iterator<Item = [f32; 3]> + '_ {
+    let step = points.len().div_ceil(MAX_DRAWN_POINTS).max(1);
+    points.iter().step_by(step).map(|p| f32x3(*p))
+}
+
+/// Replays masks from the segment cache.
+struct Replay(std::vec::IntoIter<Vec<bool>>);
+
+impl Segmenter for Replay {
+    fn prompt(&mut self, frame: &Frame, _: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
+        self.propagate(frame)
+    }
+    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
+        self.0.next().ok_or(SegmentError {
+            frame: frame.index,
+            message: "the segment cache ran out of masks".into(),
+        })
+    }
+}
+
+/// The trial's masks from `softspin score`'s segment cache in `dir`, when it holds this
+/// file's frames for this segmenter (read only: viz never writes the cache).
+fn cached_masks(
+    dir: &Path,
+    path: &Path,
+    trial: &Trial,
+    frames: usize,
+    segmenters: &Segmenters,
+) -> Option<Vec<Vec<bool>>> {
+    if !dir.is_dir() {
+        return None;
+    }
+    let id = segmenters.id().ok()?;
+    let hash = segment_cache::known_content_hash(dir, path)
+        .unwrap_or_else(|| segment_cache::sha256_hex(trial.bytes()));
+    let (header, segs) = segment_cache::load(dir, &segment_cache::cache_key(&hash, &id))?;
+    if header.segmenter != id || segs.len() != frames {
+        return None;
+    }
+    let k = trial.calibration;
+    let pixels = (k.width * k.height) as usize;
+    Some(segs.iter().map(|s| s.mask(pixels)).collect())
+}
+
+fn rgb(c: [u8; 3]) -> rerun::Color {
+    rerun::Color::from_rgb(c[0], c[1], c[2])
+}
+
+fn f32x3(p: [f64; 3]) -> [f32; 3] {
+    [p[0] as f32, p[1] as f32, p[2] as f32]
+}
+
+fn set_frame_time(rec: &RecordingStream, index: u32, time_ns: u64) {
+    rec.set_time_sequence(FRAME, i64::from(index));
+    rec.set_time(TIME, Duration::from_nanos(time_ns));
+}
+
+/// Sets only the `time` timeline (data not tied to a camera frame).
+fn set_time_only(rec: &RecordingStream, time_ns: u64) {
+    rec.reset_time();
+    rec.set_time(TIME, Duration::from_nanos(time_ns));
+}
+
+/// A scalar series sent as columns: times, optional frame indices, values.
+fn send_series(
+    rec: &RecordingStream,
+    entity: &str,
+    times_ns: &[u64],
+    frames: Option<&[u32]>,
+    values: &[f64],
+) -> Result<(), VizError> {
+    if values.is_empty() {
+        return Ok(());
+    }
+    let mut indexes = vec![TimeColumn::new_duration_nanos(
+        TIME,
+        times_ns.iter().map(|t| *t as i64),
+    )];
+    if let Some(f) = frames {
+        indexes.push(TimeColumn::new_sequence(
+            FRAME,
+            f.iter().map(|i| i64::from(*i)),
+        ));
+    }
+    let columns = rerun::Scalars::new(values.iter().copied())
+        .columns_of_unit_batches()
+        .map_err(rerun_err)?;
+    rec.send_columns(entity, indexes, columns)
+        .map_err(rerun_err)
+}
+
+/// The style of a plotted series (static).
+fn style(
+    rec: &RecordingStream,
+    entity: &str,
+    name: &str,
+    color: [u8; 3],
+    step: bool,
+) -> Result<(), VizError> {
+    let mut s = rerun::SeriesLines::new()
+        .with_names([name])
+        .with_colors([rgb(color)])
+        .with_widths([2.0]);
+    if step {
+        s = s.with_interpolation_mode(rerun::components::InterpolationMode::StepAfter);
+    }
+    rec.log_static(entity, &s).map_err(rerun_err)
+}
+
+/// The camera, pinhole, classes, box and series styles.
+fn log_static(
+    rec: &RecordingStream,
+    k: &Calibration,
+    topics: &TrialTopics,
+    config: &ScoreConfig,
+) -> Result<(), VizError> {
+    rec.log_static(WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
+        .map_err(rerun_err)?;
+    rec.log_static(
+        WORLD,
+        &rerun::AnnotationContext::new([
+            (
+                u16::from(CLASS_ESTIMATE),
+                "object (segmenter)",
+                rerun::Rgba32::from_rgb(ORANGE[0], ORANGE[1], ORANGE[2]),
+            ),
+            (
+                u16::from(CLASS_TRUTH),
+                "object (ground truth)",
+                rerun::Rgba32::from_rgb(BLUE[0], BLUE[1], BLUE[2]),
+            ),
+        ]),
+    )
+    .map_err(rerun_err)?;
+    let cam = topics.camera_in_world.unwrap_or(Pose {
+        translation_m: [0.0; 3],
+        rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+    });
+    let q = cam.rotation_xyzw;
+    rec.log_static(
+        CAMERA,
+        &rerun::Transform3D::from_translation_rotation(
+            f32x3(cam.translation_m),
+            rerun::Quaternion::from_xyzw([q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32]),
+        ),
+    )
+    .map_err(rerun_err)?;
+    rec.log_static(
+        IMAGE,
+        &rerun::Pinhole::from_focal_length_and_resolution(
+            [k.fx as f32, k.fy as f32],
+            [k.width as f32, k.height as f32],
+        )
+        .with_principal_point([k.cx as f32, k.cy as f32])
+        .with_image_plane_distance(0.12),
+    )
+    .map_err(rerun_err)?;
+    let b = config.fingertip_box;
+    let size = [
+        (b.max_m[0] - b.min_m[0]) as f32,
+        (b.max_m[1] - b.min_m[1]) as f32,
+        (b.max_m[2] - b.min_m[2]) as f32,
+    ];
+    rec.log_static(
+        FINGERTIP_BOX,
+        &rerun::Boxes3D::from_mins_and_sizes([f32x3(b.min_m)], [size])
+            .with_colors([rgb(PURPLE)])
+            .with_labels(["fingertip box"]),
+    )
+    .map_err(rerun_err)?;
+    rec.log_static(ARM, &rerun::TransformAxes3D::new(0.05))
+        .map_err(rerun_err)?;
+    style(rec, THETA_Z, "theta_z (estimate)", ORANGE, false)?;
+    style(rec, THETA_Z_UNWRAPPED, "unwrapped (estimate)", RED, false)?;
+    style(rec, THETA_Z_UNWRAPPED_TRUTH, "unwrapped (truth)", BLUE, false)?;
+    style(rec, POINTS, "points in the box", ORANGE, false)?;
+    style(rec, POINTS_THRESHOLD, "n (held above)", GREY, false)?;
+    style(rec, HELD, "held (estimate)", ORANGE, true)?;
+    style(rec, HELD_TRUTH, "supported (truth)", BLUE, true)?;
+    style(rec, REWARD, "reward so far", RED, false)?;
+    style(rec, R_ROT, "r_rot so far (turns)", GREEN, false)?;
+    style(rec, P_FALL, "p_fall so far", GREY, false)?;
+    Ok(())
+}
+
+/// Everything of one frame the pipeline computed.
+fn log_frame(
+    rec: &RecordingStream,
+    k: &Calibration,
+    d: &FrameDetail,
+    unbounded: &FingertipBox,
+) -> Result<(), VizError> {
+    let f = d.frame;
+    set_frame_time(rec, f.index, f.time_ns);
+    let res = [k.width, k.height];
+    rec.log(RGB, &rerun::Image::from_rgb24(f.rgb.clone(), res))
+        .map_err(rerun_err)?;
+    let depth: Vec<u8> = f.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
+    rec.log(
+        DEPTH,
+        &rerun::DepthImage::from_gray16(depth, res).with_meter(1000.0),
+    )
+    .map_err(rerun_err)?;
+    let mask: Vec<u8> = d
+        .mask
+        .iter()
+        .map(|m| if *m { CLASS_ESTIMATE } else { 0 })
+        .collect();
+    rec.log(
+        MASK,
+        &rerun::SegmentationImage::new(
+            mask,
+            rerun::ImageFormat::segmentation(res, rerun::ChannelDatatype::U8),
+        )
+        .with_opacity(0.45)
+        .with_draw_order(2.0),
+    )
+    .map_err(rerun_err)?;
+    let (red, green) = marker_pixels(f, d.mask, k.width);
+    let seen: Vec<([f32; 2], [u8; 3], &str)> = [(red, RED, "red"), (green, GREEN, "green")]
+        .into_iter()
+        .filter_map(|(p, c, l)| p.map(|p| ([p[0] as f32, p[1] as f32], c, l)))
+        .collect();
+    rec.log(
+        MARKERS_SEEN,
+        &rerun::Points2D::new(seen.iter().map(|s| s.0))
+            .with_colors(seen.iter().map(|s| rgb(s.1)))
+            .with_labels(seen.iter().map(|s| s.2))
+            .with_radii([4.0])
+            .with_draw_order(4.0),
+    )
+    .map_err(rerun_err)?;
+    // The segmented cloud: the same back-projection with a box that keeps everything.
+    let segmented = masked_cloud(f, d.mask, k, unbounded);
+    rec.log(
+        SEGMENTED,
+        &rerun::Points3D::new(drawn(&segmented.kept_m))
+            .with_colors([rgb(GREY)])
+            .with_radii([0.0008]),
+    )
+    .map_err(rerun_err)?;
+    rec.log(
+        KEPT,
+        &rerun::Points3D::new(drawn(&d.cloud.kept_m))
+            .with_colors([rgb(ORANGE)])
+            .with_radii([0.001]),
+    )
+    .map_err(rerun_err)?;
+    match (d.axis, d.dir) {
+        (Some(axis), Some(dir)) => {
+            let v = f32x3(dir).map(|x| x * 2.0 * AXIS_HALF_M);
+            let c = f32x3(axis.centroid_m);
+            let origin = [c[0] - v[0] / 2.0, c[1] - v[1] / 2.0, c[2] - v[2] / 2.0];
+            rec.log(
+                AXIS,
+                &rerun::Arrows3D::from_vectors([v])
+                    .with_origins([origin])
+                    .with_colors([rgb(RED)])
+                    .with_radii([0.002])
+                    .with_labels(["PCA axis (red to green)"]),
+            )
+            .map_err(rerun_err)?;
+        }
+        _ => rec.log(AXIS, &rerun::Clear::flat()).map_err(rerun_err)?,
+    }
+    Ok(())
+}
+
+fn log_markers(rec: &RecordingStream, first: &Frame, red: &Marker, green: &Marker) {
+    set_frame_time(rec, first.index, first.time_ns);
+    let m = [(red, RED, "red marker"), (green, GREEN, "green marker")];
+    // A failure here only loses the overlay; the frames are logged regardless.
+    let _ = rec.log(
+        MARKERS,
+        &rerun::Points2D::new(
+            m.iter()
+                .map(|(k, _, _)| [k.center_px[0] as f32, k.center_px[1] as f32]),
+        )
+        .with_radii(m.iter().map(|(k, _, _)| k.radius_px as f32))
+        .with_colors(m.iter().map(|(_, c, _)| rgb(*c)))
+        .with_labels(m.iter().map(|(_, _, l)| *l))
+        .with_draw_order(3.0),
+    );
+}
+
+/// The per-frame scalars, from the scoring rows.
+fn log_scalars(
+    rec: &RecordingStream,
+    rows: &[FrameRow],
+    times_ns: &[u64],
+    config: &ScoreConfig,
+) -> Result<(), VizError> {
+    let frames: Vec<u32> = rows.iter().map(|r| r.frame).collect();
+    let pick = |f: &dyn Fn(&FrameRow) -> Option<f64>| {
+        let mut t = Vec::new();
+        let mut i = Vec::new();
+        let mut v = Vec::new();
+        for (r, time) in rows.iter().zip(times_ns) {
+            if let Some(x) = f(r) {
+                t.push(*time);
+                i.push(r.frame);
+                v.push(x);
+            }
+        }
+        (t, i, v)
+    };
+    let (t, i, v) = pick(&|r| r.theta_rad.map(|th| th.2));
+    send_series(rec, THETA_Z, &t, Some(&i), &v)?;
+    let (t, i, v) = pick(&|r| r.theta_z_unwrapped_rad);
+    send_series(rec, THETA_Z_UNWRAPPED, &t, Some(&i), &v)?;
+    let points: Vec<f64> = rows.iter().map(|r| r.points as f64).collect();
+    send_series(rec, POINTS, times_ns, Some(&frames), &points)?;
+    let n = vec![config.n_points as f64; rows.len()];
+    send_series(rec, POINTS_THRESHOLD, times_ns, Some(&frames), &n)?;
+    let held: Vec<f64> = rows.iter().map(|r| f64::from(u8::from(r.held))).collect();
+    send_series(rec, HELD, times_ns, Some(&frames), &held)?;
+    // The objective over the frames so far; the last value is the trial's.
+    let states: Vec<FrameState> = rows
+        .iter()
+        .map(|r| FrameState {
+            held: r.held,
+            theta_z_rad: r.theta_rad.map(|t| t.2),
+        })
+        .collect();
+    let (mut rw, mut rr, mut pf) = (Vec::new(), Vec::new(), Vec::new());
+    for end in 1..=states.len() {
+        let terms = reward(&states[..end], config.lambda, config.success_min_turns);
+        rw.push(terms.reward);
+        rr.push(terms.r_rot);
+        pf.push(terms.p_fall);
+    }
+    send_series(rec, REWARD, times_ns, Some(&frames), &rw)?;
+    send_series(rec, R_ROT, times_ns, Some(&frames), &rr)?;
+    send_series(rec, P_FALL, times_ns, Some(&frames), &pf)
+}
+
+/// Servo goals and readings, one series per servo.
+fn log_servos(
+    rec: &RecordingStream,
+    root: &str,
+    samples: &[ServoSample],
+    step: bool,
+) -> Result<(), VizError> {
+    let mut by_servo: HashMap<(u32, String), (Vec<u64>, Vec<f64>)> = HashMap::new();
+    for s in samples {
+        let e = by_servo.entry((s.servo_id, s.finger.clone())).or_default();
+        e.0.push(s.time_ns);
+        e.1.push(s.deg);
+    }
+    let mut keys: Vec<_> = by_servo.keys().cloned().collect();
+    keys.sort();
+    let palette = [RED, ORANGE, GREEN, [20, 140, 60], BLUE, PURPLE];
+    for (id, finger) in keys {
+        let entity = format!("{root}/{finger}_s{id}");
+        let kind = if step { "goal" } else { "position" };
+        let color = palette[id as usize % palette.len()];
+        style(rec, &entity, &format!("{finger} s{id} {kind}"), color, step)?;
+        if let Some((t, v)) = by_servo.get(&(id, finger.clone())) {
+            send_series(rec, &entity, t, None, v)?;
+        }
+    }
+    Ok(())
+}
+
+/// Arm pose, phases and the ground truth.
+fn log_topics(
+    rec: &RecordingStream,
+    topics: &TrialTopics,
+    k: &Calibration,
+    frame_of_time: &HashMap<u64, u32>,
+) -> Result<(), VizError> {
+    for (t, pose) in &topics.arm {
+        set_time_only(rec, *t);
+        let q = pose.rotation_xyzw;
+        rec.log(
+            ARM,
+            &rerun::Transform3D::from_translation_rotation(
+                f32x3(pose.translation_m),
+                rerun::Quaternion::from_xyzw([
+                    q[0] as f32,
+                    q[1] as f32,
+                    q[2] as f32,
+                    q[3] as f32,
+                ]),
+            ),
+        )
+        .map_err(rerun_err)?;
+    }
+    for (t, phase, note) in &topics.phases {
+        set_time_only(rec, *t);
+        let text = if note.is_empty() {
+            phase.clone()
+        } else {
+            format!("{phase}: {note}")
+        };
+        rec.log(PHASE, &rerun::TextLog::new(text)).map_err(rerun_err)?;
+    }
+    log_servos(rec, SERVO_COMMAND, &topics.servo_commands, true)?;
+    log_servos(rec, SERVO_POSITION, &topics.servo_positions, false)?;
+
+    let set_truth_time = |t: u64| match frame_of_time.get(&t) {
+        Some(i) => set_frame_time(rec, *i, t),
+        None => set_time_only(rec, t),
+    };
+    let pixels = (k.width * k.height) as usize;
+    for (t, m) in &topics.truth_masks {
+        let Some(mask) =
+            softspin_recorder::sim::render::decode_mask_runs(&m.runs, (m.width * m.height) as usize)
+        else {
+            continue;
+        };
+        if mask.len() != pixels {
+            continue;
+        }
+        set_truth_time(*t);
+        let ids: Vec<u8> = mask
+            .iter()
+            .map(|b| if *b { CLASS_TRUTH } else { 0 })
+            .collect();
+        rec.log(
+            TRUTH_MASK,
+            &rerun::SegmentationImage::new(
+                ids,
+                rerun::ImageFormat::segmentation([k.width, k.height], rerun::ChannelDatatype::U8),
+            )
+            .with_opacity(0.45)
+            .with_draw_order(1.5),
+        )
+        .map_err(rerun_err)?;
+    }
+    let (mut tt, mut ti, mut tv, mut th) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut all_framed = true;
+    for f in &topics.truth {
+        set_truth_time(f.time_ns);
+        let s = &f.state;
+        rec.log(
+            TRUTH_MARKERS,
+            &rerun::Points2D::new([
+                [s.red_u_px as f32, s.red_v_px as f32],
+                [s.green_u_px as f32, s.green_v_px as f32],
+            ])
+            .with_colors([rgb(RED), rgb(GREEN)])
+            .with_radii([2.0])
+            .with_labels(["red (truth)", "green (truth)"])
+            .with_draw_order(5.0),
+        )
+        .map_err(rerun_err)?;
+        if let Some(p) = &s.camera_from_object {
+            let pose = Pose {
+                translation_m: p.position.as_ref().map_or([0.0; 3], |v| [v.x, v.y, v.z]),
+                rotation_xyzw: p
+                    .orientation
+                    .as_ref()
+                    .map_or([0.0, 0.0, 0.0, 1.0], |q| [q.x, q.y, q.z, q.w]),
+            };
+            let v = f32x3(pose.rotate([1.0, 0.0, 0.0])).map(|x| x * 2.0 * AXIS_HALF_M);
+            let c = f32x3(pose.translation_m);
+            rec.log(
+                TRUTH_AXIS,
+                &rerun::Arrows3D::from_vectors([v])
+                    .with_origins([[c[0] - v[0] / 2.0, c[1] - v[1] / 2.0, c[2] - v[2] / 2.0]])
+                    .with_colors([rgb(BLUE)])
+                    .with_radii([0.0015])
+                    .with_labels(["object axis (truth)"]),
+            )
+            .map_err(rerun_err)?;
+        }
+        tt.push(f.time_ns);
+        match frame_of_time.get(&f.time_ns) {
+            Some(i) => ti.push(*i),
+            None => all_framed = false,
+        }
+        tv.push(s.theta_z_unwrapped_rad);
+        th.push(f64::from(u8::from(s.supported)));
+    }
+    let frames = all_framed.then_some(ti.as_slice());
+    send_series(rec, THETA_Z_UNWRAPPED_TRUTH, &tt, frames, &tv)?;
+    send_series(rec, HELD_TRUTH, &tt, frames, &th)
+}
+
+fn summary_markdown(
+    path: &Path,
+    trial: &Trial,
+    view: &TrialView,
+    score: Option<&crate::reward::RewardTerms>,
+    topics: &TrialTopics,
+    config: &ScoreConfig,
+) -> String {
+    let mut s = format!("# Trial {}\n\n`{}`\n\n", view.trial_id, path.display());
+    if let Some(m) = &trial.metadata {
+        s += &format!(
+            "- object **{}**, campaign {}, generation {}, candidate {}\n- rig {}, seed {}, {} frames at {} fps, {} dropped{}\n",
+            m.object,
+            m.campaign,
+            m.generation,
+            m.candidate_id,
+            m.rig,
+            m.seed,
+            m.frame_count,
+            m.fps,
+            m.dropped_frames,
+            if m.complete { "" } else { " (unfinished)" }
+        );
+        if let Some(a) = &m.action {
+            s += &format!(
+                "- action: s = {:?} deg, d = {} s, g = {} mm\n",
+                a.servo_deltas_deg, a.catch_delay_secs, a.grasp_offset_mm
+            );
+        }
+    }
+    s += "\n## Score (as `softspin score`)\n\n";
+    match (score, &view.score_error) {
+        (Some(t), _) => {
+            s += &format!(
+                "- reward **{:.3}** = r_rot {:.3} turns - {} x p_fall {:.3}\n- success: **{}** (at least {} turns and held at the end)\n",
+                t.reward,
+                t.r_rot,
+                config.lambda,
+                t.p_fall,
+                if t.success { "yes" } else { "no" },
+                config.success_min_turns
+            );
+        }
+        (None, Some(e)) => s += &format!("- scoring failed: {e}\n"),
+        (None, None) => s += "- not scored\n",
+    }
+    if let Some(o) = &topics.outcome {
+        s += &format!(
+            "\n## Ground truth (simulator)\n\n- rotation {:.3} turns ({:.3} while held), {}\n- success: **{}**\n",
+            o.total_rotation_turns,
+            o.held_rotation_turns,
+            if o.dropped {
+                format!("dropped at {:.2} s", o.drop_time_secs)
+            } else {
+                "not dropped".to_string()
+            },
+            if o.success { "yes" } else { "no" }
+        );
+    }
+    s
+}
+
+/// Logs the trial at `path` to `rec`. Frames are logged even when scoring fails (no markers,
+/// a segmenter error): the failure is then in the summary and in [`TrialView::score_error`].
+pub fn log_trial(
+    rec: &RecordingStream,
+    path: &Path,
+    config: &ScoreConfig,
+    segmenters: &Segmenters,
+    cache: Option<&Path>,
+) -> Result<TrialView, VizError> {
+    let input = |message: String| VizError::Input {
+        path: path.into(),
+        message,
+    };
+    // The other topics are decoded on a second thread while the frames are scored.
+    let (trial, topics) = std::thread::scope(|s| {
+        let topics = s.spawn(|| read_topics(path));
+        let trial = Trial::open(path).and_then(|t| {
+            let frames = t.frames()?;
+            Ok((t, frames))
+        });
+        let topics = topics
+            .join()
+            .unwrap_or_else(|_| Err(input("reading the topics failed".into())));
+        (trial, topics)
+    });
+    // The reader's messages name the file and the fix already.
+    let (trial, frames) = trial.map_err(|e| VizError::Message(e.to_string()))?;
+    let topics = topics?;
+    let Some(first) = frames.first() else {
+        return Err(input(
+            "no complete colour and depth frame to show; record the trial again".into(),
+        ));
+    };
+    let k = trial.calibration;
+    let trial_id = trial.metadata.as_ref().map_or_else(
+        || {
+            path.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        },
+        |m| m.trial_id.clone(),
+    );
+    log_static(rec, &k, &topics, config)?;
+
+    let unbounded = FingertipBox {
+        min_m: [f64::NEG_INFINITY; 3],
+        max_m: [f64::INFINITY; 3],
+    };
+    let mut log_error: Option<VizError> = None;
+    let mut logged = 0usize;
+    let mut on_frame = |d: &FrameDetail| {
+        if log_error.is_none() {
+            match log_frame(rec, &k, d, &unbounded) {
+                Ok(()) => logged += 1,
+                Err(e) => log_error = Some(e),
+            }
+        }
+    };
+    // Masks as `score::score_trial` gets them: from its segment cache when it holds this
+    // trial, else markers found on the first frame and the segmenter it makes.
+    let cached = cache.and_then(|dir| cached_masks(dir, path, &trial, frames.len(), segmenters));
+    let masks_from_cache = cached.is_some();
+    let markers = find_markers(first, k.width, k.height);
+    if let Ok((red, green)) = &markers {
+        log_markers(rec, first, red, green);
+    }
+    let scored = match cached {
+        Some(masks) => score_frames_observed(
+            &frames,
+            &k,
+            &[],
+            &mut Replay(masks.into_iter()),
+            config,
+            &mut on_frame,
+        )
+        .map_err(|e| e.to_string()),
+        None => markers
+            .map_err(|e| e.to_string())
+            .and_then(|(red, green)| {
+                let mut seg = segmenters.make(k.width, k.height)?;
+                score_frames_observed(
+                    &frames,
+                    &k,
+                    &[red.center_px, green.center_px],
+                    seg.as_mut(),
+                    config,
+                    &mut on_frame,
+                )
+                .map_err(|e| e.to_string())
+            }),
+    };
+    if let Some(e) = log_error {
+        return Err(e);
+    }
+    let times_ns: Vec<u64> = frames.iter().map(|f| f.time_ns).collect();
+    let (score, score_error) = match scored {
+        Ok(s) => (Some(s), None),
+        Err(e) => (None, Some(e)),
+    };
+    match &score {
+        Some(s) => log_scalars(rec, &s.rows, &times_ns, config)?,
+        None => {
+            // Scoring failed: show the frames as recorded.
+            for f in frames.iter().skip(logged) {
+                set_frame_time(rec, f.index, f.time_ns);
+                rec.log(
+                    RGB,
+                    &rerun::Image::from_rgb24(f.rgb.clone(), [k.width, k.height]),
+                )
+                .map_err(rerun_err)?;
+                let depth: Vec<u8> = f.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
+                rec.log(
+                    DEPTH,
+                    &rerun::DepthImage::from_gray16(depth, [k.width, k.height]).with_meter(1000.0),
+                )
+                .map_err(rerun_err)?;
+            }
+        }
+    }
+    let frame_of_time: HashMap<u64, u32> = frames.iter().map(|f| (f.time_ns, f.index)).collect();
+    log_topics(rec, &topics, &k, &frame_of_time)?;
+    let view = TrialView {
+        trial_id,
+        frames: frames.len(),
+        reward: score.as_ref().map(|s| s.terms.reward),
+        success: score.as_ref().map(|s| s.terms.success),
+        score_error,
+        has_truth: topics.has_truth(),
+        masks_from_cache,
+    };
+    let md = summary_markdown(
+        path,
+        &trial,
+        &view,
+        score.as_ref().map(|s| &s.terms),
+        &topics,
+        config,
+    );
+    rec.log_static(
+        SUMMARY,
+        &rerun::TextDocument::from_markdown(md),
+    )
+    .map_err(rerun_err)?;
+    Ok(view)
+}

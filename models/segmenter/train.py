@@ -1,0 +1,714 @@
+#!/usr/bin/env python3
+"""Trains softspin's small SAM-style pen segmenter and exports it as two ONNX graphs with
+SAM 2's "layout A" tensor names (image encoder + mask decoder with mask_input feedback).
+
+Data: trials recorded by the simulated rig (`softspin-record run`), read from their MCAP
+files with the `mcap` package: colour frames, ground-truth masks (/sim/object_mask) and marker
+pixels (/sim/object_state). Training and validation trials come from disjoint seed ranges
+(campaign names `segtrain` and `segval`); the Rust tests use a third range.
+
+Run it through `models/segmenter/train.sh`, which makes the venv and builds the recorder.
+Writes OUT/encoder.onnx, OUT/decoder.onnx, OUT/metrics.json (validation IoU, Python
+onnxruntime propagation), and checks the ONNX graphs against the JAX model.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import onnx  # noqa: E402
+import onnxruntime as ort  # noqa: E402
+import optax  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+from mcap_protobuf.decoder import DecoderFactory  # noqa: E402
+from onnx import TensorProto, helper, numpy_helper  # noqa: E402
+
+FRAME_W, FRAME_H = 640, 480
+IN_W, IN_H = 320, 240  # model input: the frame halved (bilinear at exactly 1/2 = 2x2 mean)
+MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+STD = np.array([0.229, 0.224, 0.225], np.float32)
+EMBED_STRIDE = 8  # image_embed is the input at 1/8
+HEAT_SIGMA_PX = 12.0  # prompt heat map width, input pixels
+OBJECTS = ["pen1", "pen2", "pen3", "brush", "screwdriver"]
+OPSET = 17
+
+
+# ---------------------------------------------------------------- data
+
+
+def random_action(rng, obj):
+    """An action from the bounds: half uniform, half near the spinning region, so the data
+    holds still frames, fast spins and drops."""
+    if rng.random() < 0.5:
+        s = rng.uniform(-20, 20, 6)
+        d = rng.uniform(0, 0.5)
+        g = rng.uniform(-40, 40)
+    else:
+        s = rng.uniform(-5, 5, 6)
+        s[0] = rng.uniform(-20, -10)
+        s[2] = rng.uniform(10, 20)
+        d = rng.uniform(0.1, 0.45)
+        centre = {"pen1": 2.0, "pen2": 26.0, "pen3": -6.0, "brush": 10.0, "screwdriver": 12.0}[obj]
+        g = float(np.clip(rng.normal(centre, 10.0), -40, 40))
+    return {
+        "servo_deltas_deg": [round(float(x), 3) for x in s],
+        "catch_delay_secs": round(float(d), 4),
+        "grasp_offset_mm": round(float(g), 3),
+    }
+
+
+def record(recorder, campaign, n_per_object, seed, out_dir):
+    """Records `n_per_object` random trials of every object; returns the trial paths."""
+    rng = np.random.default_rng(seed)
+    paths = []
+    for obj in OBJECTS:
+        plan = {
+            "campaign": campaign,
+            "generation": 0,
+            "object": obj,
+            "space": "full",
+            "candidates": [
+                {"id": f"{obj}-{i:03d}", "action": random_action(rng, obj)}
+                for i in range(n_per_object)
+            ],
+        }
+        folder = os.path.join(out_dir, campaign, obj)
+        os.makedirs(folder, exist_ok=True)
+        plan_path = os.path.join(folder, "plan.json")
+        with open(plan_path, "w") as f:
+            json.dump(plan, f)
+        subprocess.run(
+            [recorder, "run", "--rig", "sim", "--object", obj, "--plan", plan_path,
+             "--out", folder, "--seed", str(seed)],
+            check=True, stdout=subprocess.DEVNULL,
+        )
+        paths += [os.path.join(folder, f"{c['id']}.mcap") for c in plan["candidates"]]
+    return paths
+
+
+def decode_runs(runs, n):
+    mask = np.zeros(n, bool)
+    pos, value = 0, False
+    for r in runs:
+        if value:
+            mask[pos:pos + r] = True
+        pos += r
+        value = not value
+    return mask
+
+
+def halve_rgb(rgb):
+    """Frame (480, 640, 3) uint8 to the model's input (240, 320, 3): 2x2 mean, float32."""
+    return rgb.reshape(IN_H, 2, IN_W, 2, 3).astype(np.float32).mean(axis=(1, 3))
+
+
+def read_trial(path, every=1):
+    """Colour frames at input size (uint16 sums of 2x2 blocks), full-size masks, marker
+    pixels, theta_z and occluded-pixel counts, per frame."""
+    colour, masks, markers, theta, occluded = {}, {}, {}, {}, {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        topics = ["/camera/color/image_raw", "/sim/object_mask", "/sim/object_state"]
+        index = {"/camera/color/image_raw": 0}
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=topics):
+            if channel.topic == "/camera/color/image_raw":
+                i = index["/camera/color/image_raw"]
+                index["/camera/color/image_raw"] += 1
+                if i % every == 0:
+                    rgb = np.frombuffer(msg.data, np.uint8).reshape(FRAME_H, FRAME_W, 3)
+                    colour[i] = rgb.reshape(IN_H, 2, IN_W, 2, 3).astype(np.uint16).sum(axis=(1, 3))
+            elif channel.topic == "/sim/object_mask":
+                i = msg.frame_index
+                if i % every == 0:
+                    masks[i] = decode_runs(msg.runs, FRAME_W * FRAME_H).reshape(FRAME_H, FRAME_W)
+                    occluded[i] = msg.occluded_pixels
+            else:
+                i = msg.frame_index
+                markers[i] = (msg.red_u_px, msg.red_v_px, msg.green_u_px, msg.green_v_px)
+                theta[i] = msg.theta_z_unwrapped_rad
+    keys = sorted(set(colour) & set(masks))
+    return {
+        "rgb_sum": np.stack([colour[k] for k in keys]),
+        "mask": np.stack([masks[k] for k in keys]),
+        "markers": np.array([markers[k] for k in keys], np.float32),
+        "theta": np.array([theta[k] for k in keys], np.float64),
+        "occluded": np.array([occluded[k] for k in keys], np.int64),
+        "frame": np.array(keys),
+    }
+
+
+def normalise(rgb_mean):
+    return ((rgb_mean / 255.0 - MEAN) / STD).transpose(2, 0, 1).astype(np.float32)
+
+
+# ---------------------------------------------------------------- model (JAX)
+
+ENC = [  # name, in, out, stride, dilation
+    ("e1", 3, 8, 1, 1),
+    ("e2", 8, 16, 2, 1),
+    ("e3", 16, 24, 2, 1),
+    ("e4", 24, 32, 2, 1),
+    ("e5", 32, 32, 1, 2),
+]
+DEC = [  # name, in, out, kernel, dilation
+    ("d1", 36, 32, 3, 1),
+    ("d2", 32, 32, 3, 2),
+    ("d3", 32, 8, 1, 1),
+    ("d4", 25, 12, 3, 1),
+    ("d5", 20, 8, 1, 1),
+    ("d6", 8, 1, 1, 1),
+    ("iou", 32, 1, 1, 1),
+]
+
+
+def init_params(seed):
+    key = jax.random.PRNGKey(seed)
+    params = {}
+    layers = [(n, i, o, 3) for n, i, o, _, _ in ENC] + [(n, i, o, k) for n, i, o, k, _ in DEC]
+    for name, cin, cout, k in layers:
+        key, sub = jax.random.split(key)
+        fan_in = cin * k * k
+        params[name] = {
+            "w": jax.random.normal(sub, (cout, cin, k, k), jnp.float32) * np.sqrt(2.0 / fan_in),
+            "b": jnp.zeros((cout,), jnp.float32),
+        }
+    return params
+
+
+def conv(p, x, stride=1, dilation=1):
+    k = p["w"].shape[-1]
+    pad = dilation * (k // 2)
+    y = jax.lax.conv_general_dilated(
+        x, p["w"], (stride, stride), ((pad, pad), (pad, pad)),
+        rhs_dilation=(dilation, dilation), dimension_numbers=("NCHW", "OIHW", "NCHW"))
+    return y + p["b"][None, :, None, None]
+
+
+def encoder(params, image):
+    x = jax.nn.relu(conv(params["e1"], image))
+    f0 = x
+    x = jax.nn.relu(conv(params["e2"], x, 2))
+    f1 = x
+    x = jax.nn.relu(conv(params["e3"], x, 2))
+    x = jax.nn.relu(conv(params["e4"], x, 2))
+    x = jax.nn.relu(conv(params["e5"], x, 1, 2))
+    return x, f0, f1
+
+
+def pool(x, k, kind):
+    init = -jnp.inf if kind == "max" else 0.0
+    op = jax.lax.max if kind == "max" else jax.lax.add
+    y = jax.lax.reduce_window(x, init, op, (1, 1, k, k), (1, 1, k, k), "VALID")
+    return y if kind == "max" else y / (k * k)
+
+
+def up(x, k):
+    return jnp.repeat(jnp.repeat(x, k, axis=2), k, axis=3)
+
+
+def prompt_heat(coords, labels, h, w, offset_xy=(0.0, 0.0)):
+    """Foreground and background heat maps at the embedding's grid: a Gaussian per point,
+    summed over points of each label (label -1 is padding)."""
+    gx = (jnp.arange(w, dtype=jnp.float32) + 0.5) * EMBED_STRIDE + offset_xy[0]
+    gy = (jnp.arange(h, dtype=jnp.float32) + 0.5) * EMBED_STRIDE + offset_xy[1]
+    px = coords[:, :, 0][:, :, None, None]
+    py = coords[:, :, 1][:, :, None, None]
+    d2 = (gx[None, None, None, :] - px) ** 2 + (gy[None, None, :, None] - py) ** 2
+    g = jnp.exp(d2 * (-0.5 / HEAT_SIGMA_PX ** 2))
+    fg = (labels == 1).astype(jnp.float32)[:, :, None, None]
+    bg = (labels == 0).astype(jnp.float32)[:, :, None, None]
+    return jnp.sum(g * fg, axis=1, keepdims=True), jnp.sum(g * bg, axis=1, keepdims=True)
+
+
+def decoder(params, embed, f0, f1, coords, labels, mask_input, has_mask, offset_xy=(0.0, 0.0)):
+    h, w = embed.shape[2], embed.shape[3]
+    fg, bg = prompt_heat(coords, labels, h, w, offset_xy)
+    s = jax.nn.sigmoid(mask_input) * has_mask[:, None, None, None]
+    mmax = pool(s, EMBED_STRIDE, "max")
+    mavg = pool(s, EMBED_STRIDE, "avg")
+    x = jnp.concatenate([embed, fg, bg, mmax, mavg], axis=1)
+    x = jax.nn.relu(conv(params["d1"], x))
+    x = jax.nn.relu(conv(params["d2"], x, 1, 2))
+    iou = jax.nn.sigmoid(conv(params["iou"], jnp.mean(x, axis=(2, 3), keepdims=True)))
+    x = up(conv(params["d3"], x), 4)
+    x = jnp.concatenate([f1, x, pool(s, 2, "max")], axis=1)
+    x = jax.nn.relu(conv(params["d4"], x))
+    x = jnp.concatenate([f0, up(x, 2)], axis=1)
+    x = jax.nn.relu(conv(params["d5"], x))
+    masks = conv(params["d6"], x)
+    return masks, iou.reshape(-1, 1)
+
+
+# ---------------------------------------------------------------- training
+
+
+def sample_batch(rng, data, batch, crop_h, crop_w):
+    """Crops with prompts in one of three modes: marker prompt (first frame), propagation
+    from an earlier frame's mask, re-prompt from points inside an earlier mask."""
+    imgs, tgts, coords, labels, minputs, has = [], [], [], [], [], []
+    offsets = []
+    n_trials = len(data)
+    for _ in range(batch):
+        t = data[rng.integers(n_trials)]
+        n = len(t["frame"])
+        i = int(rng.integers(n))
+        soft = t["soft"][i]
+        mode = rng.random()
+        if mode < 0.3:
+            m = t["markers"][i] / 2.0 + rng.normal(0, 1.5, 4)
+            pts = np.array([[m[0], m[1]], [m[2], m[3]]], np.float32)
+            lab = np.array([1, 1], np.float32)
+            prev = np.zeros((IN_H, IN_W), np.float32)
+            hm = 0.0
+        else:
+            k = int(rng.choice([1, 1, 1, 2, 3, 5]))
+            j = max(i - k, 0)
+            prev_soft = t["soft"][j]
+            scale = rng.uniform(2.0, 10.0)
+            prev = (prev_soft * 2.0 - 1.0) * scale + rng.normal(0, 1.0, prev_soft.shape)
+            hm = 1.0
+            if mode < 0.85 or prev_soft.max() < 0.5:
+                pts = np.zeros((2, 2), np.float32)
+                lab = np.array([-1, -1], np.float32)
+            else:
+                ys, xs = np.nonzero(prev_soft > 0.5)
+                pick = rng.integers(len(ys), size=2)
+                pts = np.stack([xs[pick] + 0.5, ys[pick] + 0.5], axis=1).astype(np.float32)
+                lab = np.array([1, 1], np.float32)
+        # A crop centred near the object most of the time.
+        ys, xs = np.nonzero(soft > 0.5)
+        if len(ys) > 0 and rng.random() < 0.8:
+            c = rng.integers(len(ys))
+            cy, cx = ys[c] + rng.integers(-crop_h // 3, crop_h // 3 + 1), xs[c] + rng.integers(-crop_w // 3, crop_w // 3 + 1)
+        else:
+            cy, cx = rng.integers(IN_H), rng.integers(IN_W)
+        y0 = int(np.clip((cy - crop_h // 2) // 8 * 8, 0, IN_H - crop_h))
+        x0 = int(np.clip((cx - crop_w // 2) // 8 * 8, 0, IN_W - crop_w))
+        img = normalise(t["rgb_sum"][i].astype(np.float32) / 4.0)
+        imgs.append(img[:, y0:y0 + crop_h, x0:x0 + crop_w])
+        tgts.append(soft[None, y0:y0 + crop_h, x0:x0 + crop_w])
+        minputs.append(prev[None, y0:y0 + crop_h, x0:x0 + crop_w].astype(np.float32))
+        coords.append(pts)
+        labels.append(lab)
+        has.append(hm)
+        offsets.append((x0, y0))
+    return (np.stack(imgs), np.stack(tgts).astype(np.float32), np.stack(coords),
+            np.stack(labels), np.stack(minputs), np.array(has, np.float32),
+            np.array(offsets, np.float32))
+
+
+def make_loss(crop_h, crop_w):
+    def single(params, img, tgt, pts, lab, minput, hm, off):
+        embed, f0, f1 = encoder(params, img[None])
+        logits, iou = decoder(params, embed, f0, f1, pts[None], lab[None], minput[None],
+                              hm[None], (off[0], off[1]))
+        p = jax.nn.sigmoid(logits[0, 0])
+        t = tgt[0]
+        bce = jnp.mean(optax.sigmoid_binary_cross_entropy(logits[0, 0], t))
+        inter = jnp.sum(p * t)
+        dice = 1.0 - (2.0 * inter + 1.0) / (jnp.sum(p) + jnp.sum(t) + 1.0)
+        hard = (logits[0, 0] > 0).astype(jnp.float32)
+        tb = (t > 0.5).astype(jnp.float32)
+        true_iou = (jnp.sum(hard * tb) + 1.0) / (jnp.sum(jnp.maximum(hard, tb)) + 1.0)
+        iou_loss = (iou[0, 0] - jax.lax.stop_gradient(true_iou)) ** 2
+        return bce + 0.5 * dice + 0.1 * iou_loss
+
+    def loss(params, batch):
+        img, tgt, pts, lab, minput, hm, off = batch
+        return jnp.mean(jax.vmap(single, in_axes=(None, 0, 0, 0, 0, 0, 0, 0))(
+            params, img, tgt, pts, lab, minput, hm, off))
+
+    return loss
+
+
+def train(data, steps, batch, seed, log):
+    rng = np.random.default_rng(seed)
+    params = init_params(seed)
+    crop_h, crop_w = 128, 160
+    schedule = optax.cosine_onecycle_schedule(steps, 3e-3, pct_start=0.1)
+    opt = optax.adamw(schedule, weight_decay=1e-4)
+    state = opt.init(params)
+    loss_fn = make_loss(crop_h, crop_w)
+
+    @jax.jit
+    def step(params, state, batch):
+        value, grads = jax.value_and_grad(loss_fn)(params, batch)
+        updates, state = opt.update(grads, state, params)
+        return optax.apply_updates(params, updates), state, value
+
+    t0 = time.time()
+    for s in range(steps):
+        b = sample_batch(rng, data, batch, crop_h, crop_w)
+        params, state, value = step(params, state, b)
+        if s % 100 == 0 or s == steps - 1:
+            log(f"step {s:5d}/{steps} loss {float(value):.4f} ({time.time() - t0:.0f} s)")
+    return params
+
+
+# ---------------------------------------------------------------- ONNX export
+
+
+def export(params, out_dir):
+    """Writes encoder.onnx and decoder.onnx with SAM 2's layout A tensor names."""
+    def conv_node(nodes, inits, name, x, y, stride=1, dilation=1):
+        w = np.asarray(params[name]["w"])
+        k = w.shape[-1]
+        pad = dilation * (k // 2)
+        inits += [numpy_helper.from_array(w, f"{name}.weight"),
+                  numpy_helper.from_array(np.asarray(params[name]["b"]), f"{name}.bias")]
+        nodes.append(helper.make_node(
+            "Conv", [x, f"{name}.weight", f"{name}.bias"], [y], name=name,
+            kernel_shape=[k, k], strides=[stride, stride], dilations=[dilation, dilation],
+            pads=[pad, pad, pad, pad]))
+
+    # Encoder.
+    nodes, inits = [], []
+    x = "image"
+    outs = {"e1": "high_res_feats_0", "e2": "high_res_feats_1", "e5": "image_embed"}
+    for name, _, _, stride, dil in ENC:
+        conv_node(nodes, inits, name, x, f"{name}.conv", stride, dil)
+        y = outs.get(name, f"{name}.relu")
+        nodes.append(helper.make_node("Relu", [f"{name}.conv"], [y]))
+        x = y
+    eh, ew = IN_H // EMBED_STRIDE, IN_W // EMBED_STRIDE
+    enc = helper.make_graph(
+        nodes, "softspin_seg_encoder",
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, IN_H, IN_W])],
+        [helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, 8, IN_H, IN_W]),
+         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, 16, IN_H // 2, IN_W // 2]),
+         helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, [1, 32, eh, ew])],
+        inits)
+
+    # Decoder.
+    nodes, inits = [], []
+    c = lambda name, arr: inits.append(numpy_helper.from_array(np.asarray(arr), name))  # noqa: E731
+    gx = ((np.arange(ew, dtype=np.float32) + 0.5) * EMBED_STRIDE).reshape(1, 1, 1, ew)
+    gy = ((np.arange(eh, dtype=np.float32) + 0.5) * EMBED_STRIDE).reshape(1, 1, eh, 1)
+    c("grid_x", gx)
+    c("grid_y", gy)
+    c("idx0", np.array([0], np.int64))
+    c("idx1", np.array([1], np.int64))
+    c("axes_23", np.array([2, 3], np.int64))
+    c("neg_half_inv_sigma2", np.array(-0.5 / HEAT_SIGMA_PX ** 2, np.float32))
+    c("one", np.array(1.0, np.float32))
+    c("zero", np.array(0.0, np.float32))
+    c("axis1", np.array([1], np.int64))
+    c("up4", np.array([1, 1, 4, 4], np.float32))
+    c("up2", np.array([1, 1, 2, 2], np.float32))
+    c("hm_shape", np.array([-1, 1, 1, 1], np.int64))
+    c("iou_shape", np.array([-1, 1], np.int64))
+    n = helper.make_node
+    # Point coordinates [N, P, 2] -> px, py [N, P, 1, 1].
+    nodes += [
+        n("Gather", ["point_coords", "idx0"], ["px3"], axis=2),
+        n("Gather", ["point_coords", "idx1"], ["py3"], axis=2),
+        n("Unsqueeze", ["px3", "axes_3"], ["px"]),
+        n("Unsqueeze", ["py3", "axes_3"], ["py"]),
+        n("Sub", ["grid_x", "px"], ["dx"]),
+        n("Sub", ["grid_y", "py"], ["dy"]),
+        n("Mul", ["dx", "dx"], ["dx2"]),
+        n("Mul", ["dy", "dy"], ["dy2"]),
+        n("Add", ["dx2", "dy2"], ["d2"]),
+        n("Mul", ["d2", "neg_half_inv_sigma2"], ["d2s"]),
+        n("Exp", ["d2s"], ["gauss"]),
+        n("Equal", ["point_labels", "one"], ["is_fg_b"]),
+        n("Equal", ["point_labels", "zero"], ["is_bg_b"]),
+        n("Cast", ["is_fg_b"], ["is_fg2"], to=TensorProto.FLOAT),
+        n("Cast", ["is_bg_b"], ["is_bg2"], to=TensorProto.FLOAT),
+        n("Unsqueeze", ["is_fg2", "axes_23"], ["is_fg"]),
+        n("Unsqueeze", ["is_bg2", "axes_23"], ["is_bg"]),
+        n("Mul", ["gauss", "is_fg"], ["g_fg"]),
+        n("Mul", ["gauss", "is_bg"], ["g_bg"]),
+        n("ReduceSum", ["g_fg", "axis1"], ["heat_fg"], keepdims=1),
+        n("ReduceSum", ["g_bg", "axis1"], ["heat_bg"], keepdims=1),
+        # Previous mask: sigmoid, gated by has_mask_input, pooled to the grids.
+        n("Sigmoid", ["mask_input"], ["m_sig"]),
+        n("Reshape", ["has_mask_input", "hm_shape"], ["hm4"]),
+        n("Mul", ["m_sig", "hm4"], ["m_gated"]),
+        n("MaxPool", ["m_gated"], ["m_max8"], kernel_shape=[8, 8], strides=[8, 8]),
+        n("AveragePool", ["m_gated"], ["m_avg8"], kernel_shape=[8, 8], strides=[8, 8]),
+        n("MaxPool", ["m_gated"], ["m_max2"], kernel_shape=[2, 2], strides=[2, 2]),
+        n("Concat", ["image_embed", "heat_fg", "heat_bg", "m_max8", "m_avg8"], ["x0"], axis=1),
+    ]
+    c("axes_3", np.array([3], np.int64))
+    conv_node(nodes, inits, "d1", "x0", "d1.conv")
+    nodes.append(n("Relu", ["d1.conv"], ["d1.relu"]))
+    conv_node(nodes, inits, "d2", "d1.relu", "d2.conv", 1, 2)
+    nodes.append(n("Relu", ["d2.conv"], ["d2.relu"]))
+    nodes.append(n("GlobalAveragePool", ["d2.relu"], ["gap"]))
+    conv_node(nodes, inits, "iou", "gap", "iou.conv")
+    nodes += [n("Sigmoid", ["iou.conv"], ["iou.sig"]),
+              n("Reshape", ["iou.sig", "iou_shape"], ["iou_predictions"])]
+    conv_node(nodes, inits, "d3", "d2.relu", "d3.conv")
+    nodes.append(n("Resize", ["d3.conv", "", "up4"], ["d3.up"], mode="nearest",
+                   coordinate_transformation_mode="asymmetric", nearest_mode="floor"))
+    nodes.append(n("Concat", ["high_res_feats_1", "d3.up", "m_max2"], ["x1"], axis=1))
+    conv_node(nodes, inits, "d4", "x1", "d4.conv")
+    nodes.append(n("Relu", ["d4.conv"], ["d4.relu"]))
+    nodes.append(n("Resize", ["d4.relu", "", "up2"], ["d4.up"], mode="nearest",
+                   coordinate_transformation_mode="asymmetric", nearest_mode="floor"))
+    nodes.append(n("Concat", ["high_res_feats_0", "d4.up"], ["x2"], axis=1))
+    conv_node(nodes, inits, "d5", "x2", "d5.conv")
+    nodes.append(n("Relu", ["d5.conv"], ["d5.relu"]))
+    conv_node(nodes, inits, "d6", "d5.relu", "masks")
+    dec = helper.make_graph(
+        nodes, "softspin_seg_decoder",
+        [helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, [1, 32, eh, ew]),
+         helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, 8, IN_H, IN_W]),
+         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, 16, IN_H // 2, IN_W // 2]),
+         helper.make_tensor_value_info("point_coords", TensorProto.FLOAT, [1, "num_points", 2]),
+         helper.make_tensor_value_info("point_labels", TensorProto.FLOAT, [1, "num_points"]),
+         helper.make_tensor_value_info("mask_input", TensorProto.FLOAT, [1, 1, IN_H, IN_W]),
+         helper.make_tensor_value_info("has_mask_input", TensorProto.FLOAT, [1])],
+        [helper.make_tensor_value_info("masks", TensorProto.FLOAT, [1, 1, IN_H, IN_W]),
+         helper.make_tensor_value_info("iou_predictions", TensorProto.FLOAT, [1, 1])],
+        inits)
+    paths = {}
+    for graph, fname in [(enc, "encoder.onnx"), (dec, "decoder.onnx")]:
+        model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
+                                  producer_name="softspin models/segmenter/train.py")
+        model.ir_version = 8
+        onnx.checker.check_model(model, full_check=True)
+        path = os.path.join(out_dir, fname)
+        tmp = path + ".tmp"
+        with open(tmp, "wb") as f:
+            f.write(model.SerializeToString())
+        os.replace(tmp, path)
+        paths[fname] = path
+    return paths
+
+
+MANIFEST = """# softspin's shipped segmenter: a small SAM-style model with SAM 2's two-graph layout and
+# tensor names, trained on the simulated rig's frames. Regenerate with
+# models/segmenter/train.sh (this file, both graphs and metrics.json are its output).
+name = "softspin-seg-small-v1"
+
+[preprocess]
+mean = [0.485, 0.456, 0.406]
+std = [0.229, 0.224, 0.225]
+
+[encoder]
+file = "encoder.onnx"
+sha256 = "{enc}"
+image = "image"
+
+[decoder]
+file = "decoder.onnx"
+sha256 = "{dec}"
+point_coords = "point_coords"
+point_labels = "point_labels"
+mask_input = "mask_input"
+has_mask_input = "has_mask_input"
+masks = "masks"
+iou_predictions = "iou_predictions"
+
+[[features]]
+encoder_output = "image_embed"
+decoder_input = "image_embed"
+
+[[features]]
+encoder_output = "high_res_feats_0"
+decoder_input = "high_res_feats_0"
+
+[[features]]
+encoder_output = "high_res_feats_1"
+decoder_input = "high_res_feats_1"
+"""
+
+
+def sha256(path):
+    import hashlib
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def write_manifest(out_dir):
+    text = MANIFEST.format(enc=sha256(os.path.join(out_dir, "encoder.onnx")),
+                           dec=sha256(os.path.join(out_dir, "decoder.onnx")))
+    path = os.path.join(out_dir, "softspin-seg.toml")
+    with open(path + ".tmp", "w") as f:
+        f.write(text)
+    os.replace(path + ".tmp", path)
+
+
+# ---------------------------------------------------------------- evaluation
+
+
+class OnnxSegmenter:
+    """The propagation loop the Rust segmenter runs, on Python onnxruntime."""
+
+    def __init__(self, out_dir):
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 2
+        self.enc = ort.InferenceSession(os.path.join(out_dir, "encoder.onnx"), opts)
+        self.dec = ort.InferenceSession(os.path.join(out_dir, "decoder.onnx"), opts)
+
+    def run(self, img, pts, lab, minput, has):
+        e, f0, f1 = self.enc.run(["image_embed", "high_res_feats_0", "high_res_feats_1"],
+                                 {"image": img[None]})
+        masks, iou = self.dec.run(["masks", "iou_predictions"], {
+            "image_embed": e, "high_res_feats_0": f0, "high_res_feats_1": f1,
+            "point_coords": pts[None].astype(np.float32),
+            "point_labels": lab[None].astype(np.float32),
+            "mask_input": minput, "has_mask_input": np.array([has], np.float32)})
+        return masks, iou
+
+
+def upsample_logits(logits):
+    """(240, 320) logits to the frame (480, 640) by bilinear interpolation with half-pixel
+    centres, as the Rust segmenter does."""
+    h, w = logits.shape
+    ys = (np.arange(FRAME_H) + 0.5) * h / FRAME_H - 0.5
+    xs = (np.arange(FRAME_W) + 0.5) * w / FRAME_W - 0.5
+    y0 = np.clip(np.floor(ys).astype(int), 0, h - 1)
+    x0 = np.clip(np.floor(xs).astype(int), 0, w - 1)
+    y1 = np.clip(y0 + 1, 0, h - 1)
+    x1 = np.clip(x0 + 1, 0, w - 1)
+    fy = np.clip(ys - y0, 0, 1)[:, None]
+    fx = np.clip(xs - x0, 0, 1)[None, :]
+    a = logits[y0][:, x0] * (1 - fx) + logits[y0][:, x1] * fx
+    b = logits[y1][:, x0] * (1 - fx) + logits[y1][:, x1] * fx
+    return a * (1 - fy) + b * fy
+
+
+MIN_MASK_PX = 40  # a propagated mask smaller than this (input pixels) counts as lost
+
+
+def propagate_trial(seg, t):
+    """Prompts frame 0 with the marker centres, propagates with mask_input, re-prompts from
+    the last good mask when lost. Returns per-frame full-size masks."""
+    out = []
+    prev, last_good = None, None
+    for i in range(len(t["frame"])):
+        img = normalise(t["rgb_sum"][i].astype(np.float32) / 4.0)
+        if i == 0:
+            m = t["markers"][0] / 2.0
+            pts = np.array([[m[0], m[1]], [m[2], m[3]]], np.float32)
+            logits, _ = seg.run(img, pts, np.array([1, 1], np.float32),
+                                np.zeros((1, 1, IN_H, IN_W), np.float32), 0.0)
+        else:
+            pts = np.zeros((2, 2), np.float32)
+            logits, _ = seg.run(img, pts, np.array([-1, -1], np.float32), prev, 1.0)
+            if (logits[0, 0] > 0).sum() < MIN_MASK_PX and last_good is not None:
+                ys, xs = np.nonzero(last_good[0, 0] > 0)
+                order = np.argsort(xs + ys * 1e-3)
+                pick = [order[len(order) // 4], order[3 * len(order) // 4]]
+                pts = np.stack([xs[pick] + 0.5, ys[pick] + 0.5], 1).astype(np.float32)
+                logits, _ = seg.run(img, pts, np.array([1, 1], np.float32), last_good, 1.0)
+        prev = logits
+        if (logits[0, 0] > 0).sum() >= MIN_MASK_PX:
+            last_good = logits
+        out.append(upsample_logits(logits[0, 0]) > 0)
+    return out
+
+
+def iou(a, b):
+    union = np.logical_or(a, b).sum()
+    return 1.0 if union == 0 else np.logical_and(a, b).sum() / union
+
+
+FAST_DEG_PER_FRAME = 8.0  # |d theta_z| above this between frames (240 deg/s): a fast spin
+OCCLUDED_FRACTION = 0.05  # at least this share of the object hidden: an occluded frame
+
+
+def evaluate(out_dir, trials):
+    seg = OnnxSegmenter(out_dir)
+    ious = {"all": [], "fast_spin": [], "occluded": []}
+    for t in trials:
+        masks = propagate_trial(seg, t)
+        dtheta = np.abs(np.diff(t["theta"], prepend=t["theta"][0])) * 180 / np.pi
+        for i, m in enumerate(masks):
+            gt = t["mask"][i]
+            visible = gt.sum()
+            if visible == 0:
+                continue
+            v = iou(m, gt)
+            ious["all"].append(v)
+            if dtheta[i] > FAST_DEG_PER_FRAME:
+                ious["fast_spin"].append(v)
+            if t["occluded"][i] >= OCCLUDED_FRACTION * (visible + t["occluded"][i]):
+                ious["occluded"].append(v)
+    return {k: {"mean_iou": float(np.mean(v)) if v else None, "frames": len(v)}
+            for k, v in ious.items()}
+
+
+def check_export(params, out_dir, t):
+    """Max |ONNX - JAX| over the decoder's logits on one prompted frame."""
+    seg = OnnxSegmenter(out_dir)
+    img = normalise(t["rgb_sum"][0].astype(np.float32) / 4.0)
+    m = t["markers"][0] / 2.0
+    pts = np.array([[m[0], m[1]], [m[2], m[3]]], np.float32)
+    lab = np.array([1, 1], np.float32)
+    prev = np.random.default_rng(0).normal(0, 3, (1, 1, IN_H, IN_W)).astype(np.float32)
+    got, got_iou = seg.run(img, pts, lab, prev, 1.0)
+    e, f0, f1 = encoder(params, jnp.asarray(img[None]))
+    want, want_iou = decoder(params, e, f0, f1, jnp.asarray(pts[None]), jnp.asarray(lab[None]),
+                             jnp.asarray(prev), jnp.asarray([1.0]))
+    return float(max(np.abs(got - np.asarray(want)).max(), np.abs(got_iou - np.asarray(want_iou)).max()))
+
+
+# ---------------------------------------------------------------- main
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--recorder", required=True, help="path to the softspin-record binary")
+    ap.add_argument("--out", required=True, help="folder for encoder.onnx, decoder.onnx, metrics.json")
+    ap.add_argument("--work", help="scratch folder for recorded trials (default: a temporary one)")
+    ap.add_argument("--train-per-object", type=int, default=8)
+    ap.add_argument("--val-per-object", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--batch", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--every", type=int, default=2, help="use every Nth training frame")
+    args = ap.parse_args()
+    log = lambda m: print(f"train.py: {m}", flush=True)  # noqa: E731
+    os.makedirs(args.out, exist_ok=True)
+    work_ctx = tempfile.TemporaryDirectory() if args.work is None else None
+    work = args.work or work_ctx.name
+    # Training trials: seed 1000 + seed; validation: seed 2000 + seed (disjoint rig seeds
+    # and campaign names). The Rust tests use seeds >= 7_000_000.
+    log("recording training trials")
+    train_paths = record(args.recorder, "segtrain", args.train_per_object, 1000 + args.seed, work)
+    log("recording validation trials")
+    val_paths = record(args.recorder, "segval", args.val_per_object, 2000 + args.seed, work)
+    log(f"reading {len(train_paths)} training trials")
+    data = []
+    for p in train_paths:
+        t = read_trial(p, args.every)
+        t["soft"] = t["mask"].reshape(-1, IN_H, 2, IN_W, 2).mean(axis=(2, 4)).astype(np.float32)
+        del t["mask"]
+        data.append(t)
+    val = [read_trial(p) for p in val_paths]
+    log(f"training on {sum(len(t['frame']) for t in data)} frames")
+    params = train(data, args.steps, args.batch, args.seed, log)
+    export(params, args.out)
+    diff = check_export(params, args.out, val[0])
+    log(f"ONNX vs JAX max |difference|: {diff:.2e}")
+    if diff > 1e-4:
+        sys.exit(f"train.py: exported graphs differ from the JAX model by {diff}")
+    write_manifest(args.out)
+    metrics = evaluate(args.out, val)
+    metrics["onnx_vs_jax_max_abs_diff"] = diff
+    metrics["train_trials"] = len(train_paths)
+    metrics["val_trials"] = len(val_paths)
+    metrics["args"] = {k: v for k, v in vars(args).items() if k not in ("recorder", "out", "work")}
+    log(json.dumps(metrics))
+    tmp = os.path.join(args.out, "metrics.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(metrics, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, os.path.join(args.out, "metrics.json"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Regenerates softspin's shipped segmenter (encoder.onnx, decoder.onnx, softspin-seg.toml,
+# metrics.json in this folder): makes a fresh venv from requirements.txt, builds the recorder,
+# records training and validation trials on the simulated rig and trains. CPU only; about
+# 20 minutes on 2 cores. Usage: models/segmenter/train.sh [OUT_DIR] [extra train.py flags]
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+root="$(cd "$here/../.." && pwd)"
+out="${1:-$here}"
+shift || true
+venv="${TRAIN_VENV:-$root/.venv-train}"
+if [ ! -x "$venv/bin/python" ]; then
+  python3 -m venv "$venv"
+fi
+"$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$here/requirements.txt"
+(cd "$root" && cargo build --release -q -p softspin-recorder --bin softspin-record)
+target="${CARGO_TARGET_DIR:-$root/target}"
+mkdir -p "$out"
+exec "$venv/bin/python" "$here/train.py" --recorder "$target/release/softspin-record" --out "$out" "$@"

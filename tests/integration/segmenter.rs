@@ -1,0 +1,195 @@
+//! The ONNX segmenter: mask accuracy of the shipped model on held-out trials, the Rust logits
+//! against Python onnxruntime, and clear errors for bad manifests and model files.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use softspin_analysis::score::default_segmenters;
+use softspin_analysis::segmentation_accuracy::{measure_trial, report};
+
+use crate::common::*;
+
+/// Held-out seeds: the training script uses rig seeds 1001 and 2001 (campaigns `segtrain`,
+/// `segval`); tests use 7_000_000 and up.
+const HELD_OUT_SEED: &str = "7000001";
+
+fn record(dir: &Path, object: &str, cands: &[(&str, [f64; 6], f64, f64)]) -> PathBuf {
+    let plan = dir.join(format!("plan-{object}.json"));
+    write_plan(&plan, object, cands);
+    let out = dir.join(object);
+    let o = run(
+        "softspin-record",
+        &[
+            "run",
+            "--object",
+            object,
+            "--plan",
+            plan.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--seed",
+            HELD_OUT_SEED,
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    out
+}
+
+fn model_dir() -> PathBuf {
+    workspace_root().join("models/segmenter")
+}
+
+#[test]
+fn shipped_model_masks_match_ground_truth_on_held_out_trials() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, d, g) = GOOD_PEN1;
+    let pen1 = record(
+        dir.path(),
+        "pen1",
+        &[("spin", s, d, g), ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0)],
+    );
+    let brush = record(
+        dir.path(),
+        "brush",
+        &[("partial", [-16.0, 2.0, 15.0, 0.0, -3.0, 0.0], 0.3, 10.0)],
+    );
+    let segmenters = default_segmenters(2);
+    let mut frames = Vec::new();
+    for t in [pen1.join("spin.mcap"), pen1.join("drop.mcap"), brush.join("partial.mcap")] {
+        let (f, _) = measure_trial(&t, &segmenters).unwrap();
+        frames.extend(f);
+    }
+    let r = report(&frames);
+    eprintln!("held-out IoU: {r:?}");
+    assert!(r.fast_spin.frames >= 5, "no fast-spin frames: {r:?}");
+    assert!(r.occluded.frames >= 5, "no occluded frames: {r:?}");
+    assert!(r.all.mean_iou >= 0.9, "mean IoU {r:?}");
+    assert!(r.fast_spin.mean_iou >= 0.9, "fast-spin IoU {r:?}");
+    assert!(r.occluded.mean_iou >= 0.9, "occluded IoU {r:?}");
+}
+
+#[test]
+fn rust_logits_match_python_onnxruntime_on_prompted_and_propagated_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, d, g) = GOOD_PEN1;
+    let trials = record(dir.path(), "pen1", &[("spin", s, d, g)]);
+    let trial = trials.join("spin.mcap");
+    let dump = dir.path().join("dump");
+    let o = run(
+        "softspin",
+        &[
+            "segment",
+            trial.to_str().unwrap(),
+            "--out",
+            dump.to_str().unwrap(),
+            "--frames",
+            "8",
+            "--logits",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(dump.join("mask_007.png").exists());
+    let o = Command::new(venv_python())
+        .arg(workspace_root().join("tests/python/check_logits.py"))
+        .arg(&trial)
+        .arg(&dump)
+        .arg(model_dir().join("softspin-seg.toml"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["calls"], 8);
+    assert!(v["max_abs_diff"].as_f64().unwrap() <= 1e-4, "{v}");
+}
+
+/// A copy of the shipped model in `dir` with the manifest edited by `edit`.
+fn model_copy(dir: &Path, edit: impl Fn(String) -> String) -> PathBuf {
+    for f in ["encoder.onnx", "decoder.onnx"] {
+        std::fs::copy(model_dir().join(f), dir.join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(model_dir().join("softspin-seg.toml")).unwrap();
+    let m = dir.join("model.toml");
+    std::fs::write(&m, edit(text)).unwrap();
+    m
+}
+
+fn segment_with(model: &Path, env: &[(&str, &str)]) -> (bool, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let trials = record(dir.path(), "pen1", &[("init", [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 0.0)]);
+    let mut c = Command::new(bin("softspin"));
+    c.args(["segment", trials.join("init.mcap").to_str().unwrap(), "--frames", "1"])
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .arg("--model")
+        .arg(model);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let o = c.output().unwrap();
+    (o.status.success(), stderr(&o))
+}
+
+fn drop_line(text: &str, starts: &str) -> String {
+    text.lines()
+        .filter(|l| !l.starts_with(starts))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn manifest_naming_a_missing_tensor_is_refused_naming_file_and_tensor() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = model_copy(dir.path(), |t| t.replace("masks = \"masks\"", "masks = \"low_res_masks\""));
+    let (ok, err) = segment_with(&m, &[]);
+    assert!(!ok);
+    assert!(err.contains("decoder.onnx") && err.contains("low_res_masks"), "{err}");
+    assert!(err.contains("decoder.masks"), "{err}");
+}
+
+#[test]
+fn decoder_whose_shapes_do_not_match_the_encoder_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = model_copy(dir.path(), |t| {
+        t.replacen(
+            "encoder_output = \"high_res_feats_0\"",
+            "encoder_output = \"high_res_feats_1\"",
+            1,
+        )
+    });
+    let (ok, err) = segment_with(&m, &[]);
+    assert!(!ok);
+    assert!(err.contains("high_res_feats_0") && err.contains("do not match"), "{err}");
+}
+
+#[test]
+fn corrupt_model_file_is_refused_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = model_copy(dir.path(), |t| drop_line(&t, "sha256"));
+    let dec = dir.path().join("decoder.onnx");
+    let bytes = std::fs::read(&dec).unwrap();
+    std::fs::write(&dec, &bytes[..bytes.len() / 3]).unwrap();
+    let (ok, err) = segment_with(&m, &[]);
+    assert!(!ok);
+    assert!(err.contains("decoder.onnx") && err.contains("not a usable ONNX model"), "{err}");
+}
+
+#[test]
+fn model_file_that_is_not_the_manifests_is_refused_by_its_checksum() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = model_copy(dir.path(), |t| t);
+    // The encoder where the decoder should be.
+    std::fs::copy(dir.path().join("encoder.onnx"), dir.path().join("decoder.onnx")).unwrap();
+    let (ok, err) = segment_with(&m, &[]);
+    assert!(!ok);
+    assert!(err.contains("decoder.onnx") && err.contains("wrong model file"), "{err}");
+}
+
+#[test]
+fn missing_onnx_runtime_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = model_copy(dir.path(), |t| t);
+    let (ok, err) = segment_with(&m, &[("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")]);
+    assert!(!ok);
+    assert!(err.contains("/nonexistent/libonnxruntime.so") && err.contains("ONNX Runtime"), "{err}");
+}

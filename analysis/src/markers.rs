@@ -25,6 +25,12 @@ pub enum MarkerError {
         /// `red` or `green`.
         colour: &'static str,
     },
+    /// Neither marker in the first frame.
+    #[error(
+        "no red or green marker found in the first frame (is the object in view and lit, and \
+         are its markers on?)"
+    )]
+    NoneFound,
     /// OpenCV failed.
     #[error("OpenCV failed while looking for markers: {0}")]
     OpenCv(String),
@@ -121,4 +127,22 @@ pub fn find_markers(
         detect(&frame.rgb, width, height, 0, "red")?,
         detect(&frame.rgb, width, height, 1, "green")?,
     ))
+}
+
+/// The prompts for segmentation: the centres of the markers seen on the first frame. One
+/// marker is enough (the other may be hidden, e.g. behind a screwdriver's handle); only when
+/// neither is seen is it an error.
+pub fn find_prompts(frame: &Frame, width: u32, height: u32) -> Result<Vec<[f64; 2]>, MarkerError> {
+    let mut prompts = Vec::new();
+    for (channel, colour) in [(0, "red"), (1, "green")] {
+        match detect(&frame.rgb, width, height, channel, colour) {
+            Ok(m) => prompts.push(m.center_px),
+            Err(MarkerError::NotFound { .. }) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    if prompts.is_empty() {
+        return Err(MarkerError::NoneFound);
+    }
+    Ok(prompts)
 }

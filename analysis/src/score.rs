@@ -8,7 +8,7 @@ use std::sync::OnceLock;
 use rayon::prelude::*;
 
 use crate::config::ScoreConfig;
-use crate::markers::find_markers;
+use crate::markers::find_prompts;
 use crate::pipeline::{Accumulator, FrameRow, TrialScore, score_segmented};
 use crate::region_segmenter::RegionSegmenter;
 use crate::sam_segmenter::{RuntimeOptions, SamModel};
@@ -297,13 +297,13 @@ fn score_inner(
         any_depth |= frame.depth_mm.iter().any(|d| *d != 0);
         let mask = match segmenter.as_mut() {
             None => {
-                let (red, green) = find_markers(&frame, k.width, k.height)
+                let prompts = find_prompts(&frame, k.width, k.height)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
                 let mut s = segmenters
                     .make(k.width, k.height)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
                 let m = s
-                    .prompt(&frame, &[red.center_px, green.center_px])
+                    .prompt(&frame, &prompts)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
                 segmenter = Some(s);
                 m

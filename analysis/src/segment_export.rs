@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use softspin_recorder::atomic_file::write_atomically;
 
-use crate::markers::find_markers;
+use crate::markers::find_prompts;
 use crate::sam_segmenter::{DecodeCall, SamModel};
 use crate::segment::Segmenter;
 use crate::trial_reader::Trial;
@@ -80,11 +80,11 @@ pub fn export(
             return Ok(());
         }
         let mask = if count == 0 {
-            let (r, g) = find_markers(&frame, k.width, k.height)
+            let prompts = find_prompts(&frame, k.width, k.height)
                 .map_err(|e| format!("{}: {e}", trial_path.display()))?;
-            let prompts = serde_json::json!({"points_px": [r.center_px, g.center_px]});
-            write("prompts.json".into(), prompts.to_string().as_bytes())?;
-            seg.prompt(&frame, &[r.center_px, g.center_px])
+            let json = serde_json::json!({ "points_px": prompts });
+            write("prompts.json".into(), json.to_string().as_bytes())?;
+            seg.prompt(&frame, &prompts)
         } else {
             seg.propagate(&frame)
         }

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use crate::markers::find_markers;
+use crate::markers::find_prompts;
 use crate::score::Segmenters;
 use crate::segment::Segmenter;
 use crate::sim_truth::read_truth;
@@ -97,11 +97,11 @@ pub fn measure_trial(
         let t = Instant::now();
         let mask = match seg.as_mut() {
             None => {
-                let (r, g) = find_markers(&frame, k.width, k.height)
+                let prompts = find_prompts(&frame, k.width, k.height)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
                 let mut s = segmenters.make(k.width, k.height)?;
                 let m = s
-                    .prompt(&frame, &[r.center_px, g.center_px])
+                    .prompt(&frame, &prompts)
                     .map_err(|e| e.to_string())?;
                 seg = Some(s);
                 m

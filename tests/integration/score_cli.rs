@@ -228,7 +228,7 @@ fn bad_trials_become_rows_with_errors_and_the_batch_goes_on() {
         row("f-zero-depth")
     );
     assert!(
-        row("g-no-markers").contains("no red marker found"),
+        row("g-no-markers").contains("no red or green marker found"),
         "{}",
         row("g-no-markers")
     );
@@ -273,9 +273,11 @@ fn rescoring_with_a_new_lambda_reads_masks_from_the_cache_and_matches_a_fresh_ru
         "{}",
         stderr(&o)
     );
+    // No ONNX Runtime can load now: the re-score succeeds only if no model runs.
     let cached = dir.path().join("cached.csv");
     let o = Command::new(bin("softspin"))
         .args(args(&cached, &["--config", cfg.to_str().unwrap()]))
+        .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));

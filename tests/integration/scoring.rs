@@ -1,10 +1,10 @@
-//! The scoring pipeline's geometry and reward: a hand-computed example, and accuracy against
-//! the simulator's ground truth with the segmentation taken from the ground truth too (so the
-//! point cloud, box, PCA, orientation and unwrapping are measured on their own; the ONNX
-//! segmenter's accuracy is its own issue's test).
+//! The scoring pipeline's geometry and reward: a hand-computed example, accuracy against the
+//! simulator's ground truth with the segmentation taken from the ground truth too (so the
+//! point cloud, box, PCA, orientation and unwrapping are measured on their own), and the whole
+//! pipeline with the shipped ONNX segmenter on the same mixed set.
 
 use std::f64::consts::{PI, TAU};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use prost::Message;
 use softspin_analysis::config::ScoreConfig;
@@ -111,10 +111,9 @@ impl Segmenter for GroundTruthMasks {
     }
 }
 
-#[test]
-fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
-    let dir = tempfile::tempdir().unwrap();
-    let cands: Vec<(String, &str, [f64; 6], f64, f64)> = vec![
+/// Successes, drops and partial spins of all five objects (rig seed 17).
+fn mixed_set() -> Vec<(String, &'static str, [f64; 6], f64, f64)> {
+    vec![
         (
             "s1".into(),
             "pen1",
@@ -171,7 +170,13 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
             0.1,
             16.0,
         ),
-    ];
+    ]
+}
+
+#[test]
+fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
+    let dir = tempfile::tempdir().unwrap();
+    let cands = mixed_set();
     let mut theta_errors_deg = Vec::new();
     let mut labels = (0, 0);
     let mut kinds = (0, 0, 0);
@@ -279,4 +284,53 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
         median <= 2.0 && p95 <= 5.0,
         "theta_z error median {median:.2} p95 {p95:.2} degrees"
     );
+}
+
+/// Records the mixed set into `dir/t` and returns the trial paths.
+fn record_mixed_set(dir: &Path) -> Vec<PathBuf> {
+    let mut paths = Vec::new();
+    for (id, object, s, d, g) in &mixed_set() {
+        let plan = dir.join(format!("{id}.json"));
+        write_plan(&plan, object, &[(id, *s, *d, *g)]);
+        let out = dir.join("t");
+        let o = run(
+            "softspin-record",
+            &[
+                "run",
+                "--object",
+                object,
+                "--plan",
+                plan.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--seed",
+                "17",
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        paths.push(out.join(format!("{id}.mcap")));
+    }
+    paths
+}
+
+#[test]
+fn whole_pipeline_with_the_shipped_model_matches_ground_truth() {
+    use softspin_analysis::score::{default_segmenters, score_all};
+    use softspin_analysis::scoring_accuracy::{compare, summarise};
+    let dir = tempfile::tempdir().unwrap();
+    let paths = record_mixed_set(dir.path());
+    let config = ScoreConfig::default();
+    let results = score_all(&paths, &config, None, &default_segmenters(2), 2, &|_| {}).unwrap();
+    let acc: Vec<_> = paths
+        .iter()
+        .zip(&results)
+        .map(|(p, r)| compare(p, r, &config).unwrap())
+        .collect();
+    let s = summarise(&acc);
+    eprintln!("{s:?}");
+    let (wins, drops, partial) = s.outcomes;
+    assert!(wins >= 2 && drops >= 1 && partial >= 1, "{s:?}");
+    assert!(s.theta_median_deg <= 2.0 && s.theta_p95_deg <= 5.0, "{s:?}");
+    assert!(s.r_rot_max_error_turns <= 0.05, "{s:?}");
+    assert_eq!(s.label_agreement, 1.0, "{s:?}");
 }

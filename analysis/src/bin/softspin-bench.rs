@@ -14,8 +14,8 @@
 //! TRIALS simulated trials (default 100) of all five objects with varied actions: theta_z
 //! error median and 95th percentile over held frames, r_rot error per trial, success labels.
 //! `viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`
-//! (reading, scoring, logging, encoding and the atomic write; goal <= 2 s), beside scoring
-//! alone, and the file's size.
+//! (reading, masks, logging, encoding and the atomic write; goal <= 2 s) with the masks from
+//! the segment cache and segmenting with the shipped model, scoring alone, and the file size.
 
 use std::process::Command;
 
@@ -208,7 +208,8 @@ fn score_bench() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Seconds to write a 120-frame trial's `.rrd` with `softspin viz`'s code.
+/// Seconds to write a 120-frame trial's `.rrd` with `softspin viz`'s code: segmenting, and
+/// with the masks from the segment cache (a trial `softspin score` or a campaign scored).
 fn viz_bench() -> anyhow::Result<()> {
     use softspin_analysis::config::ScoreConfig;
     use softspin_analysis::viz;
@@ -232,27 +233,42 @@ fn viz_bench() -> anyhow::Result<()> {
         record_plan_sim(&plan, &dir.join("trials"), 1, |_, _| {})?;
         let trial = dir.join("trials").join("t000.mcap");
         let config = ScoreConfig::default();
+        let cache = dir.join("cache");
         // Load the model and ONNX Runtime first: their start-up is not the visualisation's.
         let segmenters = softspin_analysis::score::default_segmenters(1);
         segmenters.check().map_err(anyhow::Error::msg)?;
         let t = std::time::Instant::now();
-        let scored = softspin_analysis::score::score_trial(&trial, &config, None, &segmenters);
+        let scored =
+            softspin_analysis::score::score_trial(&trial, &config, Some(&cache), &segmenters);
         let score_secs = t.elapsed().as_secs_f64();
+        if let Some(e) = &scored.row.error {
+            anyhow::bail!("the benchmark trial did not score: {e}");
+        }
         let out = dir.join("t000.rrd");
-        let t = std::time::Instant::now();
-        let o = viz::run(&viz::Request {
-            input: trial.clone(),
-            target: Some(viz::Target::File(out.clone())),
-            force: false,
-            config,
-            segmenters,
-        })?;
-        let viz_secs = t.elapsed().as_secs_f64();
-        let frames = o.trial.as_ref().map_or(0, |t| t.frames);
+        let run = |cache: viz::Cache| -> anyhow::Result<(f64, usize, bool)> {
+            let t = std::time::Instant::now();
+            let o = viz::run(&viz::Request {
+                input: trial.clone(),
+                target: Some(viz::Target::File(out.clone())),
+                force: false,
+                config,
+                segmenters: softspin_analysis::score::default_segmenters(1),
+                cache,
+            })?;
+            let secs = t.elapsed().as_secs_f64();
+            let view = o.trial.as_ref();
+            Ok((
+                secs,
+                view.map_or(0, |t| t.frames),
+                view.is_some_and(|t| t.masks_from_cache),
+            ))
+        };
+        let (fresh, frames, _) = run(viz::Cache::Off)?;
+        let (cached, _, from_cache) = run(viz::Cache::Dir(cache.clone()))?;
         let mb = std::fs::metadata(&out).map_or(0.0, |m| m.len() as f64 / 1e6);
         println!(
-            "viz: {frames}-frame trial to .rrd in {viz_secs:.2} s (goal <= 2 s); scoring alone {score_secs:.2} s{}; file {mb:.0} MB",
-            if scored.row.error.is_some() { " (failed)" } else { "" }
+            "viz: {frames}-frame trial to .rrd: {cached:.2} s with the masks from the segment cache{} (goal <= 2 s), {fresh:.2} s segmenting with the shipped model (scoring alone {score_secs:.2} s); file {mb:.0} MB",
+            if from_cache { "" } else { " (cache MISSED)" }
         );
         println!("viz: peak resident memory {:.0} MB", peak_rss_mb());
         Ok(())
@@ -353,15 +369,24 @@ fn segment_bench() -> anyhow::Result<()> {
             },
         );
         segmenters.check().map_err(anyhow::Error::msg)?;
-        let (mut frames, mut secs, mut count) = (Vec::new(), 0.0, 0usize);
+        let (mut frames, mut secs, mut count, mut failed) = (Vec::new(), 0.0, 0usize, 0usize);
         for p in &paths {
-            let (f, s) = measure_trial(p, &segmenters).map_err(anyhow::Error::msg)?;
-            count += 120;
-            secs += s;
-            frames.extend(f);
+            match measure_trial(p, &segmenters) {
+                Ok((f, s)) => {
+                    count += 120;
+                    secs += s;
+                    frames.extend(f);
+                }
+                Err(e) => {
+                    failed += 1;
+                    eprintln!("segment: {e}");
+                }
+            }
         }
         let r = report(&frames);
-        println!("segment: shipped model, {n} held-out trials (rig seed 7100000), 2 ORT threads");
+        println!(
+            "segment: shipped model, {n} held-out trials (rig seed 7100000), 2 ORT threads; {failed} not segmented"
+        );
         println!(
             "segment: {:.2} ms per frame (encoder + decoder + resize, {count} frames)",
             secs * 1e3 / count as f64

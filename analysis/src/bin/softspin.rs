@@ -267,6 +267,13 @@ enum Command {
         /// Scoring settings, as for `softspin score --config` (lambda, n_points, ...).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// `softspin score`'s segment cache, read for masks already computed (default:
+        /// .softspin-cache, or CAMPAIGN/cache for a campaign); viz never writes it.
+        #[arg(long, conflicts_with = "no_cache")]
+        cache: Option<PathBuf>,
+        /// Segment every frame, ignoring any cache.
+        #[arg(long)]
+        no_cache: bool,
         #[command(flatten)]
         segmenter: SegmenterArgs,
     },
@@ -587,6 +594,8 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             viewer,
             force,
             config,
+            cache,
+            no_cache,
             segmenter,
         } => {
             use softspin_analysis::viz;
@@ -605,6 +614,11 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 force,
                 config,
                 segmenters: segmenter.segmenters(1),
+                cache: match (no_cache, cache) {
+                    (true, _) => viz::Cache::Off,
+                    (false, Some(d)) => viz::Cache::Dir(d),
+                    (false, None) => viz::Cache::Default,
+                },
             })?;
             eprint!("{}", viz::describe(&outcome));
             Ok(true)

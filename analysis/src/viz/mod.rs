@@ -14,7 +14,6 @@ pub mod trial;
 use std::path::PathBuf;
 
 use rerun::blueprint::BlueprintActivation;
-use rerun::sink::MemorySinkStorage;
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
 use crate::config::ScoreConfig;
@@ -120,50 +119,67 @@ pub struct Outcome {
 /// The recordings of one run and where they go.
 struct Recordings {
     target: Target,
-    streams: Vec<(RecordingStream, Option<MemorySinkStorage>)>,
+    writer: Option<output::RrdWriter>,
+    streams: Vec<RecordingStream>,
 }
 
 impl Recordings {
+    fn new(target: Target) -> Result<Recordings, VizError> {
+        let writer = match &target {
+            Target::File(path) => Some(output::RrdWriter::create(path)?),
+            Target::Spawn(_) => None,
+        };
+        Ok(Recordings {
+            target,
+            writer,
+            streams: Vec::new(),
+        })
+    }
+
     fn open(&mut self, app_id: &'static str) -> Result<RecordingStream, VizError> {
         let builder = RecordingStreamBuilder::new(app_id);
-        let (rec, storage) = match &self.target {
-            Target::File(_) => {
-                let (rec, storage) = builder.memory().map_err(rerun_err)?;
-                (rec, Some(storage))
+        let rec = match (&self.target, &self.writer) {
+            (Target::File(_), Some(w)) => {
+                let rec = builder.buffered().map_err(rerun_err)?;
+                rec.set_sink(Box::new(w.clone()));
+                rec
             }
-            Target::Spawn(exe) => {
+            (Target::Spawn(exe), _) => {
                 let opts = rerun::SpawnOptions {
                     executable_path: exe.as_ref().map(|p| p.display().to_string()),
                     ..Default::default()
                 };
-                let rec = builder.spawn_opts(&opts).map_err(|e| {
+                builder.spawn_opts(&opts).map_err(|e| {
                     VizError::Rerun(format!(
                         "{e}; install the viewer (`pip install rerun-sdk==0.36.3`, as \
                          scripts/setup.sh does into .venv) and put it on PATH, or write a file \
                          with --out"
                     ))
-                })?;
-                (rec, None)
+                })?
             }
+            (Target::File(_), None) => return Err(rerun_err("no file to write to")),
         };
-        self.streams.push((rec.clone(), storage));
+        self.streams.push(rec.clone());
         Ok(rec)
     }
 
-    fn finish(self) -> Result<Option<PathBuf>, VizError> {
-        for (rec, _) in &self.streams {
-            rec.flush_blocking().map_err(rerun_err)?;
-        }
-        match self.target {
-            Target::File(path) => {
-                let storages: Vec<&MemorySinkStorage> =
-                    self.streams.iter().filter_map(|(_, s)| s.as_ref()).collect();
-                let bytes =
-                    MemorySinkStorage::concat_memory_sinks_as_bytes(&storages).map_err(rerun_err)?;
-                output::write(&path, &bytes)?;
-                Ok(Some(path))
+    /// Flushes every recording; writes the file into place or removes it on failure.
+    fn finish(self, ok: bool) -> Result<Option<PathBuf>, VizError> {
+        let mut flushed = Ok(());
+        for rec in &self.streams {
+            if let Err(e) = rec.flush_blocking() {
+                flushed = Err(rerun_err(e));
             }
-            Target::Spawn(_) => Ok(None),
+        }
+        // Dropping the streams joins their threads: every message has reached the writer.
+        drop(self.streams);
+        match self.writer {
+            Some(w) if ok && flushed.is_ok() => w.finish().map(Some),
+            Some(w) => {
+                w.abandon();
+                flushed.map(|()| None)
+            }
+            None => flushed.map(|()| None),
         }
     }
 }
@@ -207,15 +223,32 @@ pub fn run(req: &Request) -> Result<Outcome, VizError> {
     if let Target::File(path) = &target {
         output::check_target(path, req.force)?;
     }
-    let mut recs = Recordings {
-        target,
-        streams: Vec::new(),
-    };
+    let mut recs = Recordings::new(target)?;
     let mut outcome = Outcome {
         written: None,
         trial: None,
         campaign: None,
     };
+    match log_all(&mut recs, req, is_campaign, &mut outcome) {
+        Ok(()) => {
+            outcome.written = recs.finish(true)?;
+            Ok(outcome)
+        }
+        Err(e) => {
+            // The temporary file goes; the error is the first one.
+            let _ = recs.finish(false);
+            Err(e)
+        }
+    }
+}
+
+fn log_all(
+    recs: &mut Recordings,
+    req: &Request,
+    is_campaign: bool,
+    outcome: &mut Outcome,
+) -> Result<(), VizError> {
+    let input = &req.input;
     if is_campaign {
         let data = campaign::load(input)?;
         let rec = recs.open(CAMPAIGN_APP_ID)?;
@@ -249,8 +282,7 @@ pub fn run(req: &Request) -> Result<Outcome, VizError> {
         send_blueprint(&rec, &blueprint::trial(view.has_truth))?;
         outcome.trial = Some(view);
     }
-    outcome.written = recs.finish()?;
-    Ok(outcome)
+    Ok(())
 }
 
 /// What a run did, for the terminal: the file, the trial's score or why scoring failed, and

@@ -1,8 +1,12 @@
 //! Where a recording goes: the default file next to the input, the check that an existing
-//! file is a recording of ours before it is replaced, and the atomic write.
+//! file is a recording of ours before it is replaced, and the streaming atomic writer.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use rerun::external::re_log_encoding;
 
 use super::VizError;
 
@@ -77,12 +81,136 @@ pub fn check_target(path: &Path, force: bool) -> Result<(), VizError> {
     Ok(())
 }
 
-/// Writes the encoded recording through a temporary file and a rename.
-pub fn write(path: &Path, bytes: &[u8]) -> Result<(), VizError> {
-    softspin_recorder::atomic_file::write_atomically(path, bytes).map_err(|e| VizError::Output {
-        path: path.into(),
-        message: format!("cannot write: {e} (is the folder writable, the disk full?)"),
-    })
+type Encoder = re_log_encoding::Encoder<std::io::BufWriter<std::fs::File>>;
+
+struct WriterState {
+    encoder: Option<Encoder>,
+    error: Option<String>,
+}
+
+/// An `.rrd` file written as the recordings are logged: a Rerun sink that encodes each
+/// message (on the SDK's sink thread) into a temporary file beside the target, keeps the first
+/// error so a full disk is reported, and on [`RrdWriter::finish`] writes the footer, fsyncs
+/// and renames the file into place. Several recordings may share one writer (one file).
+#[derive(Clone)]
+pub struct RrdWriter {
+    path: PathBuf,
+    tmp: PathBuf,
+    state: Arc<Mutex<WriterState>>,
+}
+
+impl RrdWriter {
+    /// Starts `.NAME.tmp-PID` beside `path`.
+    pub fn create(path: &Path) -> Result<RrdWriter, VizError> {
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+        let fail = |e: &dyn std::fmt::Display| VizError::Output {
+            path: path.into(),
+            message: format!(
+                "cannot write {}: {e}; pass --out to write elsewhere",
+                tmp.display()
+            ),
+        };
+        let file = std::fs::File::create(&tmp).map_err(|e| fail(&e))?;
+        let encoder = Encoder::new_eager(
+            rerun::build_info().version,
+            re_log_encoding::EncodingOptions::PROTOBUF_COMPRESSED,
+            std::io::BufWriter::with_capacity(1 << 20, file),
+        )
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            fail(&e)
+        })?;
+        Ok(RrdWriter {
+            path: path.into(),
+            tmp,
+            state: Arc::new(Mutex::new(WriterState {
+                encoder: Some(encoder),
+                error: None,
+            })),
+        })
+    }
+
+    fn failed(&self, e: impl std::fmt::Display) -> VizError {
+        let _ = std::fs::remove_file(&self.tmp);
+        VizError::Output {
+            path: self.path.clone(),
+            message: format!("cannot write: {e} (is the folder writable, the disk full?)"),
+        }
+    }
+
+    /// Ends the file (footer), fsyncs it and renames it over the target. Call once every
+    /// recording writing to it has been flushed and dropped.
+    pub fn finish(self) -> Result<PathBuf, VizError> {
+        let (encoder, error) = match self.state.lock() {
+            Ok(mut s) => (s.encoder.take(), s.error.take()),
+            Err(_) => (None, Some("a logging thread panicked".into())),
+        };
+        if let Some(e) = error {
+            return Err(self.failed(e));
+        }
+        let Some(mut encoder) = encoder else {
+            return Err(self.failed("the file was already finished"));
+        };
+        let file = (|| -> Result<std::fs::File, String> {
+            encoder.finish().map_err(|e| e.to_string())?;
+            let buf = encoder.into_inner().map_err(|e| e.to_string())?;
+            let file = buf.into_inner().map_err(|e| e.error().to_string())?;
+            file.sync_all().map_err(|e| e.to_string())?;
+            Ok(file)
+        })()
+        .map_err(|e| self.failed(e))?;
+        drop(file);
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| self.failed(e))?;
+        if let Some(dir) = self.path.parent() {
+            softspin_recorder::atomic_file::sync_dir(if dir.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                dir
+            });
+        }
+        Ok(self.path)
+    }
+
+    /// Removes the temporary file (the run failed).
+    pub fn abandon(self) {
+        if let Ok(mut s) = self.state.lock() {
+            s.encoder = None;
+        }
+        let _ = std::fs::remove_file(&self.tmp);
+    }
+}
+
+impl rerun::sink::LogSink for RrdWriter {
+    fn send(&self, msg: rerun::log::LogMsg) {
+        let Ok(mut s) = self.state.lock() else { return };
+        if s.error.is_some() {
+            return;
+        }
+        if let Some(e) = s.encoder.as_mut().and_then(|enc| enc.append(&msg).err()) {
+            s.error = Some(e.to_string());
+        }
+    }
+
+    fn flush_blocking(&self, _timeout: Duration) -> Result<(), rerun::sink::SinkFlushError> {
+        let Ok(mut s) = self.state.lock() else {
+            return Err(rerun::sink::SinkFlushError::failed("a logging thread panicked"));
+        };
+        if let Some(e) = &s.error {
+            return Err(rerun::sink::SinkFlushError::failed(e.clone()));
+        }
+        match s.encoder.as_mut().map(|enc| enc.flush_blocking()) {
+            Some(Err(e)) => Err(rerun::sink::SinkFlushError::failed(e.to_string())),
+            _ => Ok(()),
+        }
+    }
 }
 
 #[cfg(test)]

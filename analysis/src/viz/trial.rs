@@ -257,14 +257,6 @@ fn log_frame(
     let f = d.frame;
     set_frame_time(rec, f.index, f.time_ns);
     let res = [k.width, k.height];
-    rec.log(RGB, &rerun::Image::from_rgb24(f.rgb.clone(), res))
-        .map_err(rerun_err)?;
-    let depth: Vec<u8> = f.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
-    rec.log(
-        DEPTH,
-        &rerun::DepthImage::from_gray16(depth, res).with_meter(1000.0),
-    )
-    .map_err(rerun_err)?;
     let mask: Vec<u8> = d
         .mask
         .iter()
@@ -326,6 +318,25 @@ fn log_frame(
             .map_err(rerun_err)?;
         }
         _ => rec.log(AXIS, &rerun::Clear::flat()).map_err(rerun_err)?,
+    }
+    Ok(())
+}
+
+/// The colour and depth frames, moved into the recording (no copy of the pixels).
+fn log_images(rec: &RecordingStream, k: &Calibration, frames: Vec<Frame>) -> Result<(), VizError> {
+    let res = [k.width, k.height];
+    for f in frames {
+        set_frame_time(rec, f.index, f.time_ns);
+        rec.log(RGB, &rerun::Image::from_rgb24(f.rgb, res))
+            .map_err(rerun_err)?;
+        // 16-bit depth in native (little-endian) order, as Rerun reads it.
+        let depth = rerun::external::arrow::buffer::Buffer::from_vec(f.depth_mm);
+        rec.log(
+            DEPTH,
+            &rerun::DepthImage::from_gray16(rerun::datatypes::Blob::from(depth), res)
+                .with_meter(1000.0),
+        )
+        .map_err(rerun_err)?;
     }
     Ok(())
 }
@@ -653,13 +664,11 @@ pub fn log_trial(
         max_m: [f64::INFINITY; 3],
     };
     let mut log_error: Option<VizError> = None;
-    let mut logged = 0usize;
     let mut on_frame = |d: &FrameDetail| {
-        if log_error.is_none() {
-            match log_frame(rec, &k, d, &unbounded) {
-                Ok(()) => logged += 1,
-                Err(e) => log_error = Some(e),
-            }
+        if log_error.is_none()
+            && let Err(e) = log_frame(rec, &k, d, &unbounded)
+        {
+            log_error = Some(e);
         }
     };
     // Masks as `score::score_trial` gets them: from its segment cache when it holds this
@@ -703,31 +712,16 @@ pub fn log_trial(
         Ok(s) => (Some(s), None),
         Err(e) => (None, Some(e)),
     };
-    match &score {
-        Some(s) => log_scalars(rec, &s.rows, &times_ns, config)?,
-        None => {
-            // Scoring failed: show the frames as recorded.
-            for f in frames.iter().skip(logged) {
-                set_frame_time(rec, f.index, f.time_ns);
-                rec.log(
-                    RGB,
-                    &rerun::Image::from_rgb24(f.rgb.clone(), [k.width, k.height]),
-                )
-                .map_err(rerun_err)?;
-                let depth: Vec<u8> = f.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
-                rec.log(
-                    DEPTH,
-                    &rerun::DepthImage::from_gray16(depth, [k.width, k.height]).with_meter(1000.0),
-                )
-                .map_err(rerun_err)?;
-            }
-        }
+    if let Some(s) = &score {
+        log_scalars(rec, &s.rows, &times_ns, config)?;
     }
     let frame_of_time: HashMap<u64, u32> = frames.iter().map(|f| (f.time_ns, f.index)).collect();
+    let frame_count = frames.len();
+    log_images(rec, &k, frames)?;
     log_topics(rec, &topics, &k, &frame_of_time)?;
     let view = TrialView {
         trial_id,
-        frames: frames.len(),
+        frames: frame_count,
         reward: score.as_ref().map(|s| s.terms.reward),
         success: score.as_ref().map(|s| s.terms.success),
         score_error,

@@ -54,6 +54,7 @@ fn truth_success(path: &Path) -> Option<bool> {
 
 /// Records `trials` trials of `action` on `object` into `dir` (reusing those already there)
 /// and counts successes.
+#[allow(clippy::too_many_arguments)] // each is one of the evaluation's plain settings
 pub fn evaluate_sim(
     dir: &Path,
     name: &str,

@@ -1,7 +1,7 @@
-//! Offline analysis of recorded trials: inspecting a trial file, the scoring pipeline's
-//! geometry (reader, point cloud, PCA, reward; segmentation behind a trait), and the CMA-ES
-//! optimiser. Marker detection, the ONNX segmenter, tables, the learning loop and Rerun
-//! visualisation land here in their own issues.
+//! Offline analysis of recorded trials: inspecting a trial file; scoring (markers, the
+//! SAM-style ONNX segmenter, point cloud, PCA, reward, polars tables, the segment cache); the
+//! CMA-ES optimiser and the learning loop; evaluation and Table I; Rerun visualisation; and
+//! the inputs of the notebooks' report.
 
 pub mod campaign;
 pub mod cloud;

@@ -9,7 +9,7 @@
 //!   frame is held when its box-filtered cloud has more than n points; the reward is
 //!   `r_rot - λ p_fall`), so each trial's per-frame state is taken once, from the
 //!   generation's `frames.parquet` or, where that is missing, by re-scoring its trials with
-//!   the campaign's mask cache, and [`reward::reward`] is applied per setting;
+//!   the campaign's segmentation cache, and [`reward::reward`] is applied per setting;
 //! - Table I: `DIR/table1.json`, which `softspin table1` writes beside `table1.md`
 //!   ([`table1_result`]).
 
@@ -401,9 +401,16 @@ fn sensitivity(
     jobs: usize,
 ) -> Result<SensitivityInput, ReportInputError> {
     let base = ScoreConfig::default();
-    let mut cols: (Vec<String>, Vec<u32>, Vec<String>) = Default::default();
-    let mut vals: (Vec<f64>, Vec<u32>, Vec<f64>, Vec<f64>, Vec<f64>) = Default::default();
-    let mut flags: (Vec<bool>, Vec<bool>) = Default::default();
+    /// One trial re-scored with one setting.
+    struct Row {
+        campaign: String,
+        generation: u32,
+        trial_id: String,
+        lambda: f64,
+        n_points: u32,
+        terms: reward::RewardTerms,
+    }
+    let mut rows: Vec<Row> = Vec::new();
     let (mut from_frames, mut from_trials) = (0, 0);
     for (dir, s) in campaigns {
         let mut g = 0u64;
@@ -413,45 +420,88 @@ fn sensitivity(
             if scores.exists() {
                 let keep = scored_trials(&scores)?;
                 let frames = gen_dir.join("frames.parquet");
-                let states = if frames.exists() {
+                let (states, source) = if frames.exists() {
                     from_frames += 1;
-                    states_from_frames(&frames)?
+                    (states_from_frames(&frames)?, frames)
                 } else {
                     from_trials += 1;
-                    states_from_trials(&gen_dir, &dir.join("cache"), jobs)?
+                    let trials = gen_dir.join("trials");
+                    (
+                        states_from_trials(&gen_dir, &dir.join("cache"), jobs)?,
+                        trials,
+                    )
                 };
+                let found: HashSet<&String> = states.iter().map(|(id, _)| id).collect();
+                if let Some(id) = keep.iter().find(|id| !found.contains(id)) {
+                    return Err(ReportInputError::Read {
+                        path: source,
+                        message: format!(
+                            "no per-frame state of trial {id}, which {} scores",
+                            scores.display()
+                        ),
+                    });
+                }
                 for (id, st) in states.iter().filter(|(id, _)| keep.contains(id)) {
-                    for (lambda, n, t) in rescore_grid(st, &base) {
-                        cols.0.push(s.name.clone());
-                        cols.1.push(g as u32);
-                        cols.2.push(id.clone());
-                        vals.0.push(lambda);
-                        vals.1.push(n as u32);
-                        vals.2.push(t.r_rot);
-                        vals.3.push(t.p_fall);
-                        vals.4.push(t.reward);
-                        flags.0.push(t.success);
-                        flags.1.push(lambda == base.lambda && n == base.n_points);
+                    for (lambda, n, terms) in rescore_grid(st, &base) {
+                        rows.push(Row {
+                            campaign: s.name.clone(),
+                            generation: g as u32,
+                            trial_id: id.clone(),
+                            lambda,
+                            n_points: n as u32,
+                            terms,
+                        });
                     }
                 }
             }
             g += 1;
         }
     }
-    let height = cols.0.len();
     let mut df = DataFrame::new(
-        height,
+        rows.len(),
         vec![
-            Column::new("campaign".into(), cols.0),
-            Column::new("generation".into(), cols.1),
-            Column::new("trial_id".into(), cols.2),
-            Column::new("lambda".into(), vals.0),
-            Column::new("n_points".into(), vals.1),
-            Column::new("r_rot_turns".into(), vals.2),
-            Column::new("p_fall".into(), vals.3),
-            Column::new("reward".into(), vals.4),
-            Column::new("success".into(), flags.0),
-            Column::new("reference".into(), flags.1),
+            Column::new(
+                "campaign".into(),
+                rows.iter().map(|r| r.campaign.clone()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "generation".into(),
+                rows.iter().map(|r| r.generation).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "trial_id".into(),
+                rows.iter().map(|r| r.trial_id.clone()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "lambda".into(),
+                rows.iter().map(|r| r.lambda).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "n_points".into(),
+                rows.iter().map(|r| r.n_points).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "r_rot_turns".into(),
+                rows.iter().map(|r| r.terms.r_rot).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "p_fall".into(),
+                rows.iter().map(|r| r.terms.p_fall).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "reward".into(),
+                rows.iter().map(|r| r.terms.reward).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "success".into(),
+                rows.iter().map(|r| r.terms.success).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "reference".into(),
+                rows.iter()
+                    .map(|r| r.lambda == base.lambda && r.n_points as usize == base.n_points)
+                    .collect::<Vec<_>>(),
+            ),
         ],
     )
     .map_err(|e| ReportInputError::Score {
@@ -463,8 +513,8 @@ fn sensitivity(
         table: path.into(),
         source: format!(
             "λ in {LAMBDAS:?}, n in {N_POINTS:?} points; per-frame state from frames.parquet \
-             for {from_frames} generation(s), re-scored from the trials with the mask cache for \
-             {from_trials}"
+             for {from_frames} generation(s), re-scored from the trials (segmentation from the campaign's \
+             cache) for {from_trials}"
         ),
     })
 }

@@ -94,8 +94,11 @@ pub enum ModelError {
     },
 }
 
+/// A tensor's element type and shape (`-1` for a dynamic dimension).
+type TensorInfo = (TensorElementType, Vec<i64>);
+
 /// Shape of a named tensor of a session, with `-1` for dynamic dimensions.
-fn shape_of(outlets: &[ort::value::Outlet], name: &str) -> Option<(TensorElementType, Vec<i64>)> {
+fn shape_of(outlets: &[ort::value::Outlet], name: &str) -> Option<TensorInfo> {
     outlets
         .iter()
         .find(|o| o.name() == name)
@@ -241,11 +244,10 @@ impl SamModel {
     }
 
     /// Loads ONNX Runtime and both graphs and checks every tensor the manifest names; returns
-    /// the encoder's input size and the low-resolution mask size (columns, rows).
-    pub fn validate(&self) -> Result<((usize, usize), (usize, usize)), ModelError> {
+    /// the encoder's input size (columns, rows).
+    pub fn validate(&self) -> Result<(usize, usize), ModelError> {
         let s = self.segmenter(640, 480)?;
-        let g = &s.geometry;
-        Ok(((g.input_w, g.input_h), (g.mask_w, g.mask_h)))
+        Ok((s.geometry.input_w, s.geometry.input_h))
     }
 
     /// A segmenter for one trial of `width x height` frames, with its own sessions (loads
@@ -723,5 +725,36 @@ impl Segmenter for SamSegmenter {
             logits = self.decode(frame, &features, &points, Some((&good, from)))?;
         }
         Ok(self.finish(frame, logits))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::resize_bilinear;
+
+    #[test]
+    fn halving_is_the_mean_of_each_two_by_two_block() {
+        let src: Vec<f32> = (0..4 * 6).map(|v| (v * v % 17) as f32).collect();
+        let out = resize_bilinear(&src, (6, 4), 1, (3, 2));
+        for y in 0..2 {
+            for x in 0..3 {
+                let p = |yy: usize, xx: usize| src[yy * 6 + xx];
+                let mean = (p(2 * y, 2 * x)
+                    + p(2 * y, 2 * x + 1)
+                    + p(2 * y + 1, 2 * x)
+                    + p(2 * y + 1, 2 * x + 1))
+                    / 4.0;
+                assert!((out[y * 3 + x] - mean).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn doubling_keeps_a_step_edge_between_the_same_pixels() {
+        // Logits -1 | +1 across columns 1 and 2: the zero crossing stays at the boundary.
+        let src = [-1.0_f32, -1.0, 1.0, 1.0];
+        let out = resize_bilinear(&src, (4, 1), 1, (8, 1));
+        let signs: Vec<bool> = out.iter().map(|v| *v > 0.0).collect();
+        assert_eq!(signs, [false, false, false, false, true, true, true, true]);
     }
 }

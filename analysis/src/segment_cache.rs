@@ -272,3 +272,77 @@ pub fn store(
     }
     write_atomically(&entry_path(dir, key), &out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frames() -> Vec<SegmentedFrame> {
+        vec![
+            SegmentedFrame {
+                index: 0,
+                time_ns: 0,
+                pixels: vec![5, 6, 7, 100, 70_000, 70_001],
+                depth_mm: vec![400, 0, 401, 402, 65_535, 1],
+                marker: vec![0, 1, 2, 0, 0, 1],
+            },
+            SegmentedFrame {
+                index: 1,
+                time_ns: 33_333_333,
+                ..Default::default()
+            },
+        ]
+    }
+
+    fn header() -> CachedHeader {
+        CachedHeader::new(
+            "onnx:test",
+            &Calibration {
+                width: 640,
+                height: 480,
+                fx: 615.0,
+                fy: 615.0,
+                cx: 320.0,
+                cy: 240.0,
+            },
+            &TrialRow {
+                trial_id: "c/x".into(),
+                generation: Some(3),
+                grasp_offset_mm: Some(-4.5),
+                ..Default::default()
+            },
+        )
+    }
+
+    #[test]
+    fn an_entry_reads_back_as_written() {
+        let dir = tempfile::tempdir().unwrap();
+        store(dir.path(), "k", &header(), &frames()).unwrap();
+        let (h, f) = load(dir.path(), "k").unwrap();
+        assert_eq!(h, header());
+        assert_eq!(f, frames());
+    }
+
+    #[test]
+    fn truncated_entry_is_a_miss_not_a_panic() {
+        let dir = tempfile::tempdir().unwrap();
+        store(dir.path(), "k", &header(), &frames()).unwrap();
+        let p = entry_path(dir.path(), "k");
+        let bytes = std::fs::read(&p).unwrap();
+        for cut in [0, 7, 12, bytes.len() / 2, bytes.len() - 1] {
+            std::fs::write(&p, &bytes[..cut]).unwrap();
+            assert!(load(dir.path(), "k").is_none(), "cut at {cut}");
+        }
+    }
+
+    #[test]
+    fn a_changed_file_is_not_taken_for_the_recorded_hash() {
+        let dir = tempfile::tempdir().unwrap();
+        let trial = dir.path().join("t.mcap");
+        std::fs::write(&trial, b"one").unwrap();
+        remember_content_hash(dir.path(), &trial, "h1").unwrap();
+        assert_eq!(known_content_hash(dir.path(), &trial).as_deref(), Some("h1"));
+        std::fs::write(&trial, b"three").unwrap();
+        assert_eq!(known_content_hash(dir.path(), &trial), None);
+    }
+}

@@ -49,12 +49,7 @@ fn read_parquet(path: &Path) -> DataFrame {
 }
 
 fn f64s(df: &DataFrame, name: &str) -> Vec<Option<f64>> {
-    df.column(name)
-        .unwrap()
-        .f64()
-        .unwrap()
-        .iter()
-        .collect()
+    df.column(name).unwrap().f64().unwrap().iter().collect()
 }
 
 /// Decodes a PNG and returns (width, height, distinct dark pixels).
@@ -344,6 +339,26 @@ fn report_of_small_campaigns_writes_decodable_plots_and_the_tables_numbers() {
     assert_eq!(num(&reference[4]), 0.0, "labels changed at the reference");
     let df = read_parquet(&out.join("inputs/sensitivity.parquet"));
     assert_eq!(df.height(), scored * 25);
+
+    // Without a generation's frames.parquet, its trials are re-scored (segmentation from the
+    // campaign's cache) and give the same numbers.
+    std::fs::remove_file(a.join("gen001/frames.parquet")).unwrap();
+    let o = run(
+        "softspin",
+        &[
+            "report",
+            a.to_str().unwrap(),
+            b.to_str().unwrap(),
+            "--no-traces",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "report: {}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("index.md")).unwrap();
+    assert!(md.contains("cache) for 1"), "{md}");
+    assert!(md.contains(&claim), "{md}");
+    assert!(md.contains("No traces were recorded"), "{md}");
 }
 
 /// A hand-made campaign folder: settings, and generation 0's tables as `softspin score`
@@ -500,6 +515,16 @@ fn a_missing_or_malformed_table_is_refused_naming_it() {
     let e = stderr(&o);
     assert!(
         e.contains(&frames.display().to_string()) && e.contains("points"),
+        "{e}"
+    );
+
+    // No frames table and no trials to re-score.
+    std::fs::remove_file(&frames).unwrap();
+    let o = report(&[&c], &[], &out);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(
+        e.contains(&frames.display().to_string()) && e.contains("cannot be re-scored"),
         "{e}"
     );
 }

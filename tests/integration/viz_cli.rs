@@ -69,7 +69,12 @@ fn a_trial_rrd_passes_rerun_verify_and_its_series_equal_the_scoring_tables() {
     assert!(o.status.success(), "{}", stderr(&o));
     // Default output: next to the trial.
     let rrd = trial.with_file_name("spin.rrd");
-    assert!(rrd.is_file(), "{} not written: {}", rrd.display(), stderr(&o));
+    assert!(
+        rrd.is_file(),
+        "{} not written: {}",
+        rrd.display(),
+        stderr(&o)
+    );
     let v = rrd_verify(&rrd);
     assert!(
         v.status.success(),
@@ -99,7 +104,10 @@ fn a_trial_rrd_passes_rerun_verify_and_its_series_equal_the_scoring_tables() {
     assert_eq!(s["frames"], 120, "{s}");
     assert_eq!(s["images"], 120, "{s}");
     assert!(s["theta_z_compared"].as_u64().unwrap() > 100, "{s}");
-    assert!(s["success"].as_bool().unwrap(), "the trial should spin: {s}");
+    assert!(
+        s["success"].as_bool().unwrap(),
+        "the trial should spin: {s}"
+    );
     assert!(s["has_truth"].as_bool().unwrap(), "{s}");
     assert!(s["has_blueprint"].as_bool().unwrap(), "{s}");
 
@@ -166,7 +174,10 @@ fn an_existing_file_softspin_did_not_write_is_not_replaced() {
     let o = run("softspin", &["viz", trial.to_str().unwrap()]);
     assert!(!o.status.success());
     let e = stderr(&o);
-    assert!(e.contains(theirs.to_str().unwrap()) && e.contains("--force"), "{e}");
+    assert!(
+        e.contains(theirs.to_str().unwrap()) && e.contains("--force"),
+        "{e}"
+    );
     assert_eq!(std::fs::read_to_string(&theirs).unwrap(), "someone's notes");
     // Nor is a name that the viewer would not open.
     let o = run(

@@ -12,9 +12,10 @@ use softspin_analysis::inspect::inspect;
 use softspin_analysis::score::{find_trials, score_all};
 use softspin_analysis::tables::{frames_frame, trials_frame, write_table};
 
-/// Offline analysis of softspin trials: `inspect` a trial, `score` trials into tables,
-/// `optimize` the action with CMA-ES one generation at a time. `campaign`, `eval`, `viz` and
-/// `report` land with their issues.
+/// Offline analysis of softspin trials: `inspect` a trial, `segment` it with the ONNX model,
+/// `score` trials into tables, `optimize` the action with CMA-ES one generation at a time or
+/// run the whole `campaign` on the simulated rig, `eval` an action, regenerate the paper's
+/// `table1`, `viz` a trial or campaign in Rerun, and `report` campaigns as plots.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Cli {
@@ -85,7 +86,7 @@ enum Command {
         no_traces: bool,
         /// Keep the traced trials' MCAP files (about 85 MB each) in OUT/inputs/NAME/trials.
         #[arg(long)]
-        keep_trials: bool,
+        keep_trace_trials: bool,
     },
     /// Regenerate the paper's Table I on the simulated rig (runs eight campaigns and fourteen
     /// evaluations; resumable) and write OUT/table1.md.
@@ -357,13 +358,13 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             seed,
             jobs,
             no_traces,
-            keep_trials,
+            keep_trace_trials,
         } => {
             let options = softspin_analysis::report_inputs::Options {
                 seed,
                 jobs,
                 traces: !no_traces,
-                keep_trials,
+                keep_trials: keep_trace_trials,
             };
             let inputs = softspin_analysis::report_inputs::prepare(
                 &campaigns,

@@ -1,11 +1,11 @@
 //! The layouts a recording opens with: for a trial, the 3D scene and the images on top and
 //! the plots below; for a campaign, the reward and the optimiser's mean and step size.
 
+use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
     Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial2DView,
     Spatial3DView, Tabs, TextDocumentView, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
-use rerun::blueprint::components::PanelState;
 
 use super::paths::*;
 
@@ -34,7 +34,10 @@ pub fn trial(has_truth: bool) -> Blueprint {
             format!("- /{DEPTH}"),
             format!("- /{TRUTH_MASK}"),
         ]);
-    let colour = image_view("colour + mask + markers", &[RGB, MASK, MARKERS, MARKERS_SEEN]);
+    let colour = image_view(
+        "colour + mask + markers",
+        &[RGB, MASK, MARKERS, MARKERS_SEEN],
+    );
     let mut second: Vec<ContainerLike> = vec![image_view("depth", &[DEPTH])];
     if has_truth {
         second.push(image_view(
@@ -52,12 +55,8 @@ pub fn trial(has_truth: bool) -> Blueprint {
             .with_origin(format!("/{PHASE}"))
             .into(),
     );
-    let top = Horizontal::new([
-        scene.into(),
-        colour,
-        Tabs::new(second).into(),
-    ])
-    .with_column_shares([1.2, 1.0, 1.0]);
+    let top = Horizontal::new([scene.into(), colour, Tabs::new(second).into()])
+        .with_column_shares([1.2, 1.0, 1.0]);
     let bottom = Horizontal::new([
         plot(
             "theta_z (rad)",
@@ -67,7 +66,10 @@ pub fn trial(has_truth: bool) -> Blueprint {
         plot("reward so far", &[REWARD, R_ROT, P_FALL, HELD, HELD_TRUTH]),
         plot(
             "servo goal and position (deg)",
-            &[&format!("{SERVO_COMMAND}/**"), &format!("{SERVO_POSITION}/**")],
+            &[
+                &format!("{SERVO_COMMAND}/**"),
+                &format!("{SERVO_POSITION}/**"),
+            ],
         ),
     ]);
     Blueprint::new(Vertical::new([top.into(), bottom.into()]).with_row_shares([1.3, 1.0]))
@@ -108,12 +110,15 @@ pub fn campaign(parameters: &[String]) -> Blueprint {
             .with_origin(format!("/{CAMPAIGN_SUMMARY}"))
             .into(),
     ]);
-    Blueprint::new(Vertical::new([top.into(), Horizontal::new(mean_views).into()]))
-        .with_time_panel(
-            TimePanel::new()
-                .with_timeline(GENERATION)
-                .with_state(PanelState::Collapsed),
-        )
-        .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
-        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+    Blueprint::new(Vertical::new([
+        top.into(),
+        Horizontal::new(mean_views).into(),
+    ]))
+    .with_time_panel(
+        TimePanel::new()
+            .with_timeline(GENERATION)
+            .with_state(PanelState::Collapsed),
+    )
+    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
 }

@@ -90,8 +90,14 @@ fn read_scores(path: &Path, generation: u64) -> Result<Generation, VizError> {
         df.column(name)
             .map_err(|_| bad(format!("no column {name:?}; re-run `softspin score`")))
     };
-    let ids = col("candidate")?.str().map_err(|e| bad(e.to_string()))?.clone();
-    let reward = col("reward")?.f64().map_err(|e| bad(e.to_string()))?.clone();
+    let ids = col("candidate")?
+        .str()
+        .map_err(|e| bad(e.to_string()))?
+        .clone();
+    let reward = col("reward")?
+        .f64()
+        .map_err(|e| bad(e.to_string()))?
+        .clone();
     let success = col("success")?
         .bool()
         .map_err(|e| bad(e.to_string()))?

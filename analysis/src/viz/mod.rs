@@ -184,7 +184,12 @@ impl Recordings {
     }
 }
 
-fn send_blueprint(rec: &RecordingStream, bp: &rerun::blueprint::Blueprint) -> Result<(), VizError> {
+/// Sends a layout as the recording's active and default blueprint. The viewer takes it when
+/// it comes before the data (as the Python SDK's `default_blueprint` does).
+pub(crate) fn send_blueprint(
+    rec: &RecordingStream,
+    bp: &rerun::blueprint::Blueprint,
+) -> Result<(), VizError> {
     bp.send(
         rec,
         BlueprintActivation {
@@ -252,11 +257,11 @@ fn log_all(
     if is_campaign {
         let data = campaign::load(input)?;
         let rec = recs.open(CAMPAIGN_APP_ID)?;
-        campaign::log_campaign(&rec, &data)?;
         send_blueprint(
             &rec,
             &blueprint::campaign(&campaign::parameter_names(&data.settings)),
         )?;
+        campaign::log_campaign(&rec, &data)?;
         if let Some(best) = &data.best_trial {
             let rec = recs.open(TRIAL_APP_ID)?;
             let view = trial::log_trial(
@@ -266,7 +271,6 @@ fn log_all(
                 &req.segmenters,
                 req.cache.dir(Some(input)).as_deref(),
             )?;
-            send_blueprint(&rec, &blueprint::trial(view.has_truth))?;
             outcome.trial = Some(view);
         }
         outcome.campaign = Some(data);
@@ -279,7 +283,6 @@ fn log_all(
             &req.segmenters,
             req.cache.dir(None).as_deref(),
         )?;
-        send_blueprint(&rec, &blueprint::trial(view.has_truth))?;
         outcome.trial = Some(view);
     }
     Ok(())
@@ -329,7 +332,13 @@ pub fn describe(o: &Outcome) -> String {
         }
     }
     match &o.written {
-        Some(p) => s += &format!("wrote {} (open it with `rerun {}`)\n", p.display(), p.display()),
+        Some(p) => {
+            s += &format!(
+                "wrote {} (open it with `rerun {}`)\n",
+                p.display(),
+                p.display()
+            )
+        }
         None => s += "streamed to the viewer\n",
     }
     s

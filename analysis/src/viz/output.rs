@@ -201,7 +201,9 @@ impl rerun::sink::LogSink for RrdWriter {
 
     fn flush_blocking(&self, _timeout: Duration) -> Result<(), rerun::sink::SinkFlushError> {
         let Ok(mut s) = self.state.lock() else {
-            return Err(rerun::sink::SinkFlushError::failed("a logging thread panicked"));
+            return Err(rerun::sink::SinkFlushError::failed(
+                "a logging thread panicked",
+            ));
         };
         if let Some(e) = &s.error {
             return Err(rerun::sink::SinkFlushError::failed(e.clone()));

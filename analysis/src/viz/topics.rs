@@ -116,8 +116,8 @@ pub fn read_topics(path: &Path) -> Result<TrialTopics, VizError> {
         message,
     };
     let bytes = std::fs::read(path).map_err(|e| input(format!("cannot read: {e}")))?;
-    let stream = mcap::MessageStream::new(&bytes)
-        .map_err(|e| input(format!("not an MCAP file ({e})")))?;
+    let stream =
+        mcap::MessageStream::new(&bytes).map_err(|e| input(format!("not an MCAP file ({e})")))?;
     let mut out = TrialTopics::default();
     for m in stream {
         let Ok(m) = m else { break };

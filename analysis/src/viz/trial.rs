@@ -184,6 +184,11 @@ fn log_static(
         WORLD,
         &rerun::AnnotationContext::new([
             (
+                0,
+                "background",
+                rerun::Rgba32::from_unmultiplied_rgba(0, 0, 0, 0),
+            ),
+            (
                 u16::from(CLASS_ESTIMATE),
                 "object (segmenter)",
                 rerun::Rgba32::from_rgb(ORANGE[0], ORANGE[1], ORANGE[2]),
@@ -236,7 +241,13 @@ fn log_static(
         .map_err(rerun_err)?;
     style(rec, THETA_Z, "theta_z (estimate)", ORANGE, false)?;
     style(rec, THETA_Z_UNWRAPPED, "unwrapped (estimate)", RED, false)?;
-    style(rec, THETA_Z_UNWRAPPED_TRUTH, "unwrapped (truth)", BLUE, false)?;
+    style(
+        rec,
+        THETA_Z_UNWRAPPED_TRUTH,
+        "unwrapped (truth)",
+        BLUE,
+        false,
+    )?;
     style(rec, POINTS, "points in the box", ORANGE, false)?;
     style(rec, POINTS_THRESHOLD, "n (held above)", GREY, false)?;
     style(rec, HELD, "held (estimate)", ORANGE, true)?;
@@ -343,7 +354,10 @@ fn log_images(rec: &RecordingStream, k: &Calibration, frames: Vec<Frame>) -> Res
 
 fn log_markers(rec: &RecordingStream, first: &Frame, red: &Marker, green: &Marker) {
     set_frame_time(rec, first.index, first.time_ns);
-    let m = [(red, RED, "red marker"), (green, GREEN, "green marker")];
+    let m = [
+        (red, RED, "red prompt (frame 0)"),
+        (green, GREEN, "green prompt (frame 0)"),
+    ];
     // A failure here only loses the overlay; the frames are logged regardless.
     let _ = rec.log(
         MARKERS,
@@ -451,12 +465,7 @@ fn log_topics(
             ARM,
             &rerun::Transform3D::from_translation_rotation(
                 f32x3(pose.translation_m),
-                rerun::Quaternion::from_xyzw([
-                    q[0] as f32,
-                    q[1] as f32,
-                    q[2] as f32,
-                    q[3] as f32,
-                ]),
+                rerun::Quaternion::from_xyzw([q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32]),
             ),
         )
         .map_err(rerun_err)?;
@@ -468,7 +477,8 @@ fn log_topics(
         } else {
             format!("{phase}: {note}")
         };
-        rec.log(PHASE, &rerun::TextLog::new(text)).map_err(rerun_err)?;
+        rec.log(PHASE, &rerun::TextLog::new(text))
+            .map_err(rerun_err)?;
     }
     log_servos(rec, SERVO_COMMAND, &topics.servo_commands, true)?;
     log_servos(rec, SERVO_POSITION, &topics.servo_positions, false)?;
@@ -479,9 +489,10 @@ fn log_topics(
     };
     let pixels = (k.width * k.height) as usize;
     for (t, m) in &topics.truth_masks {
-        let Some(mask) =
-            softspin_recorder::sim::render::decode_mask_runs(&m.runs, (m.width * m.height) as usize)
-        else {
+        let Some(mask) = softspin_recorder::sim::render::decode_mask_runs(
+            &m.runs,
+            (m.width * m.height) as usize,
+        ) else {
             continue;
         };
         if mask.len() != pixels {
@@ -615,8 +626,9 @@ fn summary_markdown(
     s
 }
 
-/// Logs the trial at `path` to `rec`. Frames are logged even when scoring fails (no markers,
-/// a segmenter error): the failure is then in the summary and in [`TrialView::score_error`].
+/// Logs the trial at `path` to `rec`, its layout first. Frames are logged even when scoring
+/// fails (no markers, a segmenter error): the failure is then in the summary and in
+/// [`TrialView::score_error`].
 pub fn log_trial(
     rec: &RecordingStream,
     path: &Path,
@@ -657,6 +669,8 @@ pub fn log_trial(
         },
         |m| m.trial_id.clone(),
     );
+    // The layout first: the viewer takes a blueprint that precedes the data.
+    super::send_blueprint(rec, &super::blueprint::trial(topics.has_truth()))?;
     log_static(rec, &k, &topics, config)?;
 
     let unbounded = FingertipBox {
@@ -689,20 +703,18 @@ pub fn log_trial(
             &mut on_frame,
         )
         .map_err(|e| e.to_string()),
-        None => markers
+        None => markers.map_err(|e| e.to_string()).and_then(|(red, green)| {
+            let mut seg = segmenters.make(k.width, k.height)?;
+            score_frames_observed(
+                &frames,
+                &k,
+                &[red.center_px, green.center_px],
+                seg.as_mut(),
+                config,
+                &mut on_frame,
+            )
             .map_err(|e| e.to_string())
-            .and_then(|(red, green)| {
-                let mut seg = segmenters.make(k.width, k.height)?;
-                score_frames_observed(
-                    &frames,
-                    &k,
-                    &[red.center_px, green.center_px],
-                    seg.as_mut(),
-                    config,
-                    &mut on_frame,
-                )
-                .map_err(|e| e.to_string())
-            }),
+        }),
     };
     if let Some(e) = log_error {
         return Err(e);
@@ -736,10 +748,7 @@ pub fn log_trial(
         &topics,
         config,
     );
-    rec.log_static(
-        SUMMARY,
-        &rerun::TextDocument::from_markdown(md),
-    )
-    .map_err(rerun_err)?;
+    rec.log_static(SUMMARY, &rerun::TextDocument::from_markdown(md))
+        .map_err(rerun_err)?;
     Ok(view)
 }

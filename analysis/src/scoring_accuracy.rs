@@ -5,9 +5,12 @@
 use std::f64::consts::TAU;
 use std::path::Path;
 
+use crate::cloud::segmented_cloud;
 use crate::config::ScoreConfig;
 use crate::score::TrialResult;
+use crate::segmented::SegmentedFrame;
 use crate::sim_truth::read_truth;
+use crate::trial_reader::Trial;
 
 /// How a simulated trial really ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,8 +28,13 @@ pub enum Outcome {
 pub struct TrialAccuracy {
     /// |estimated - true| unwrapped theta_z over truly held frames, degrees.
     pub theta_errors_deg: Vec<f64>,
-    /// |r_rot - true rotation over the frames the object was in the fingertip box|, turns.
+    /// |r_rot - the true rotation over the frames where the true mask has more than n points
+    /// in the fingertip box|, turns.
     pub r_rot_error_turns: f64,
+    /// The estimate, turns.
+    pub r_rot_turns: f64,
+    /// The truth it is compared with, turns.
+    pub true_r_rot_turns: f64,
     /// The success label equals the truth.
     pub label_agrees: bool,
     /// What really happened.
@@ -43,11 +51,23 @@ pub fn compare(path: &Path, scored: &TrialResult, config: &ScoreConfig) -> Resul
         .outcome
         .as_ref()
         .ok_or_else(|| format!("{}: no /sim/outcome", path.display()))?;
-    // The paper's indicator counts a frame while the object is near the fingers: compare
-    // r_rot with the true rotation over the frames whose true centre is in the fingertip box.
+    // The paper's indicator counts a frame while more than n of the object's points are in
+    // the fingertip box (a falling object stays in it for a frame or two). Its truth: the
+    // points of the true mask in the box, and the true rotation over those frames.
+    let trial = Trial::open(path).map_err(|e| e.to_string())?;
+    let k = trial.calibration;
+    let mut held_truth = std::collections::BTreeMap::new();
+    trial.for_each_frame(&mut |frame| -> Result<(), String> {
+        if let Some(t) = truth.frames.iter().find(|t| t.index == frame.index) {
+            let seg = SegmentedFrame::new(&frame, &t.mask);
+            let kept = segmented_cloud(&seg, &k, &config.fingertip_box).kept_m.len();
+            held_truth.insert(frame.index, kept > config.n_points);
+        }
+        Ok(())
+    })?;
     let mut true_r_rot = 0.0;
     for (prev, now) in truth.frames.iter().zip(truth.frames.iter().skip(1)) {
-        if config.fingertip_box.contains(now.position_m) {
+        if held_truth.get(&now.index) == Some(&true) {
             true_r_rot += (now.theta_z_unwrapped_rad - prev.theta_z_unwrapped_rad) / TAU;
         }
     }
@@ -68,6 +88,8 @@ pub fn compare(path: &Path, scored: &TrialResult, config: &ScoreConfig) -> Resul
     Ok(TrialAccuracy {
         theta_errors_deg,
         r_rot_error_turns: (r_rot - true_r_rot).abs(),
+        r_rot_turns: r_rot,
+        true_r_rot_turns: true_r_rot,
         label_agrees: scored.row.success == Some(outcome.success),
         outcome: if outcome.success {
             Outcome::Success

@@ -273,7 +273,9 @@ fn viz_bench() -> anyhow::Result<()> {
         println!("viz: peak resident memory {:.0} MB", peak_rss_mb());
         Ok(())
     })();
-    let _ = std::fs::remove_dir_all(&dir);
+    if std::env::var_os("SOFTSPIN_BENCH_KEEP").is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     result
 }
 
@@ -396,7 +398,9 @@ fn segment_bench() -> anyhow::Result<()> {
         }
         Ok(())
     })();
-    let _ = std::fs::remove_dir_all(&dir);
+    if std::env::var_os("SOFTSPIN_BENCH_KEEP").is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     result
 }
 
@@ -422,14 +426,27 @@ fn accuracy_bench() -> anyhow::Result<()> {
             let results = score_all(&paths, &config, None, &segmenters, 2, &|_| {})?;
             for (p, r) in paths.iter().zip(&results) {
                 match compare(p, r, &config) {
-                    Ok(a) => acc.push(a),
+                    Ok(a) => {
+                        if a.r_rot_error_turns > 0.05 {
+                            eprintln!(
+                                "accuracy: {}: r_rot {:.3} vs truth {:.3} ({:?})",
+                                p.display(),
+                                a.r_rot_turns,
+                                a.true_r_rot_turns,
+                                a.outcome
+                            );
+                        }
+                        acc.push(a)
+                    }
                     Err(e) => {
                         failed += 1;
                         eprintln!("accuracy: {e}");
                     }
                 }
             }
-            let _ = std::fs::remove_dir_all(&bdir);
+            if std::env::var_os("SOFTSPIN_BENCH_KEEP").is_none() {
+                let _ = std::fs::remove_dir_all(&bdir);
+            }
         }
         let s = summarise(&acc);
         println!(
@@ -450,6 +467,8 @@ fn accuracy_bench() -> anyhow::Result<()> {
         );
         Ok(())
     })();
-    let _ = std::fs::remove_dir_all(&dir);
+    if std::env::var_os("SOFTSPIN_BENCH_KEEP").is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     result
 }

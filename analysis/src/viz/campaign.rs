@@ -289,11 +289,16 @@ fn summary_markdown(data: &CampaignData) -> String {
     );
     if let Some(b) = &data.best {
         md += &format!(
-            "- best: **{:.3}** by {} (generation {}): s = {:?} deg, d = {} s, g = {} mm\n",
+            "- best: **{:.3}** by {} (generation {}): s = [{}] deg, d = {:.3} s, g = {:.1} mm\n",
             b.reward,
             b.candidate,
             b.generation,
-            b.action.servo_deltas_deg,
+            b.action
+                .servo_deltas_deg
+                .iter()
+                .map(|v| format!("{v:.1}"))
+                .collect::<Vec<_>>()
+                .join(", "),
             b.action.catch_delay_secs,
             b.action.grasp_offset_mm
         );

@@ -256,12 +256,7 @@ fn log_all(
     let input = &req.input;
     if is_campaign {
         let data = campaign::load(input)?;
-        let rec = recs.open(CAMPAIGN_APP_ID)?;
-        send_blueprint(
-            &rec,
-            &blueprint::campaign(&campaign::parameter_names(&data.settings)),
-        )?;
-        campaign::log_campaign(&rec, &data)?;
+        // The best trial first: the viewer opens a file on its last recording, the campaign.
         if let Some(best) = &data.best_trial {
             let rec = recs.open(TRIAL_APP_ID)?;
             let view = trial::log_trial(
@@ -273,6 +268,12 @@ fn log_all(
             )?;
             outcome.trial = Some(view);
         }
+        let rec = recs.open(CAMPAIGN_APP_ID)?;
+        send_blueprint(
+            &rec,
+            &blueprint::campaign(&campaign::parameter_names(&data.settings)),
+        )?;
+        campaign::log_campaign(&rec, &data)?;
         outcome.campaign = Some(data);
     } else {
         let rec = recs.open(TRIAL_APP_ID)?;

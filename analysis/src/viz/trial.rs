@@ -588,9 +588,16 @@ fn summary_markdown(
             if m.complete { "" } else { " (unfinished)" }
         );
         if let Some(a) = &m.action {
+            let deltas: Vec<String> = a
+                .servo_deltas_deg
+                .iter()
+                .map(|v| format!("{v:.1}"))
+                .collect();
             s += &format!(
-                "- action: s = {:?} deg, d = {} s, g = {} mm\n",
-                a.servo_deltas_deg, a.catch_delay_secs, a.grasp_offset_mm
+                "- action: s = [{}] deg, d = {:.3} s, g = {:.1} mm\n",
+                deltas.join(", "),
+                a.catch_delay_secs,
+                a.grasp_offset_mm
             );
         }
     }

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The main job on the simulated rig: a short learning campaign on pen 2. For each of
 # GENERATIONS generations of 13 candidates: record the trials to MCAP, score them, and let
-# CMA-ES write the next plan; then a contact sheet of the best trial. The Rerun view joins
-# this script with its issue. Usage: scripts/demo.sh [OUT_DIR] [GENERATIONS] (default:
+# CMA-ES write the next plan; then the best trial as a Rerun file and a contact sheet, the
+# campaign as a Rerun file, and a report with plots (report/index.md). Usage: scripts/demo.sh [OUT_DIR] [GENERATIONS] (default:
 # out/demo, 2). Running it again continues where it stopped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,7 +27,12 @@ BEST_ID=$(python3 -c "import json,sys; b=json.load(open(sys.argv[1])); print(b['
 read -r ID G <<<"$BEST_ID"
 TRIAL=$(printf '%s/gen%03d/trials/%s.mcap' "$CAMPAIGN" "$G" "$ID")
 "$BIN/softspin-record" contact-sheet "$TRIAL" --out "$OUT/best-contact-sheet.png"
+"$BIN/softspin" viz "$TRIAL" --out "$OUT/best-trial.rrd" --cache "$OUT/cache"
+"$BIN/softspin" viz "$CAMPAIGN" --out "$OUT/campaign.rrd" --cache "$OUT/cache"
+"$BIN/softspin" report "$CAMPAIGN" --out "$OUT/report"
 echo
 echo "demo: campaign in $CAMPAIGN; best so far: $BEST"
 echo "demo: scores per generation in $CAMPAIGN/gen*/scores.parquet (polars.read_parquet)"
 echo "demo: best trial $TRIAL (open in Foxglove); contact sheet $OUT/best-contact-sheet.png"
+echo "demo: Rerun: .venv/bin/rerun $OUT/best-trial.rrd   (and $OUT/campaign.rrd; rerun-sdk 0.36.3)"
+echo "demo: report with plots: $OUT/report/index.md"

@@ -478,16 +478,15 @@ pub fn run_sim(
             generation: g,
             message,
         };
-        let results =
-            crate::score::score_all(
-                &trials,
-                &config,
-                Some(&dir.join("cache")),
-                &crate::score::default_segmenters(jobs),
-                jobs,
-                &|_| {},
-            )
-                .map_err(|e| score_err(e.to_string()))?;
+        let results = crate::score::score_all(
+            &trials,
+            &config,
+            Some(&dir.join("cache")),
+            &crate::score::default_segmenters(jobs),
+            jobs,
+            &|_| {},
+        )
+        .map_err(|e| score_err(e.to_string()))?;
         let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
         let mut df = crate::tables::trials_frame(&rows).map_err(|e| score_err(e.to_string()))?;
         crate::tables::write_table(&mut df, &gen_dir.join("scores.parquet"))

@@ -121,7 +121,11 @@ impl<'c> Accumulator<'c> {
     /// The reward over the frames pushed so far, and every row with unwrapped theta_z.
     pub fn finish(self) -> TrialScore {
         let mut rows = self.rows;
-        let terms = reward(&self.states, self.config.lambda, self.config.success_min_turns);
+        let terms = reward(
+            &self.states,
+            self.config.lambda,
+            self.config.success_min_turns,
+        );
         for (row, u) in rows.iter_mut().zip(&terms.theta_z_unwrapped_rad) {
             row.theta_z_unwrapped_rad = *u;
         }

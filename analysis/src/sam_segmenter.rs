@@ -57,7 +57,9 @@ pub enum ModelError {
         message: String,
     },
     /// The file is not the one the manifest names.
-    #[error("model file {path} has SHA-256 {actual}, the manifest expects {expected}: wrong model file")]
+    #[error(
+        "model file {path} has SHA-256 {actual}, the manifest expects {expected}: wrong model file"
+    )]
     Checksum {
         /// The ONNX file.
         path: PathBuf,
@@ -148,11 +150,7 @@ pub struct SamModel {
     options: RuntimeOptions,
 }
 
-fn session(
-    bytes: &[u8],
-    path: &Path,
-    options: &RuntimeOptions,
-) -> Result<Session, ModelError> {
+fn session(bytes: &[u8], path: &Path, options: &RuntimeOptions) -> Result<Session, ModelError> {
     let env = environment(options.library.as_deref())?;
     let file_err = |message: String| ModelError::File {
         path: path.into(),
@@ -226,7 +224,12 @@ impl SamModel {
                 });
             }
         }
-        let id = format!("onnx:{}:{}:{}", manifest.name, &enc_hash[..16], &dec_hash[..16]);
+        let id = format!(
+            "onnx:{}:{}:{}",
+            manifest.name,
+            &enc_hash[..16],
+            &dec_hash[..16]
+        );
         Ok(SamModel {
             manifest,
             encoder_path,
@@ -313,7 +316,11 @@ fn check_tensors(
         if ty == TensorElementType::Float32 {
             Ok(())
         } else {
-            Err(shape_err(path, tensor, format!("is {ty:?}, expected float32")))
+            Err(shape_err(
+                path,
+                tensor,
+                format!("is {ty:?}, expected float32"),
+            ))
         }
     };
 
@@ -330,7 +337,10 @@ fn check_tensors(
         let (_, out) = output(enc, enc_path, &f.encoder_output, "features.encoder_output")?;
         let (_, inp) = input(dec, dec_path, &f.decoder_input, "features.decoder_input")?;
         let fits = out.len() == inp.len()
-            && out.iter().zip(&inp).all(|(a, b)| *a < 0 || *b < 0 || a == b);
+            && out
+                .iter()
+                .zip(&inp)
+                .all(|(a, b)| *a < 0 || *b < 0 || a == b);
         if !fits {
             return Err(shape_err(
                 dec_path,
@@ -534,10 +544,16 @@ impl SamSegmenter {
         let mut features = Vec::new();
         for f in &self.model.manifest.features {
             let value = outputs.get(&f.encoder_output).ok_or_else(|| {
-                Self::err(frame.index, format!("encoder gave no `{}`", f.encoder_output))
+                Self::err(
+                    frame.index,
+                    format!("encoder gave no `{}`", f.encoder_output),
+                )
             })?;
             let (shape, data) = value.try_extract_tensor::<f32>().map_err(|e| {
-                Self::err(frame.index, format!("encoder output `{}`: {e}", f.encoder_output))
+                Self::err(
+                    frame.index,
+                    format!("encoder output `{}`: {e}", f.encoder_output),
+                )
             })?;
             features.push((f.decoder_input.clone(), shape.to_vec(), data.to_vec()));
         }
@@ -557,7 +573,10 @@ impl SamSegmenter {
         let fail = |what: &str, e: ort::Error| {
             Self::err(
                 frame.index,
-                format!("decoder {} ({what}): {e}", self.model.decoder_path.display()),
+                format!(
+                    "decoder {} ({what}): {e}",
+                    self.model.decoder_path.display()
+                ),
             )
         };
         // Pad or trim to a fixed point count; a dynamic one gets at least one (padding) point.
@@ -591,17 +610,22 @@ impl SamSegmenter {
         let t = Tensor::from_array((vec![1_i64, 1, g.mask_h as i64, g.mask_w as i64], mask))
             .map_err(|e| fail(&d.mask_input, e))?;
         inputs.push((d.mask_input.clone(), t.into()));
-        let t = Tensor::from_array((vec![1_i64], vec![has])).map_err(|e| fail(&d.has_mask_input, e))?;
+        let t =
+            Tensor::from_array((vec![1_i64], vec![has])).map_err(|e| fail(&d.has_mask_input, e))?;
         inputs.push((d.has_mask_input.clone(), t.into()));
         if let (Some(name), Some(ty)) = (&d.orig_im_size, g.orig_im_size) {
             let (h, w) = (self.frame_h, self.frame_w);
             let value: ort::session::SessionInputValue<'_> = match ty {
-                TensorElementType::Int64 => Tensor::from_array((vec![2_i64], vec![i64::from(h), i64::from(w)]))
-                    .map_err(|e| fail(name, e))?
-                    .into(),
-                TensorElementType::Int32 => Tensor::from_array((vec![2_i64], vec![h as i32, w as i32]))
-                    .map_err(|e| fail(name, e))?
-                    .into(),
+                TensorElementType::Int64 => {
+                    Tensor::from_array((vec![2_i64], vec![i64::from(h), i64::from(w)]))
+                        .map_err(|e| fail(name, e))?
+                        .into()
+                }
+                TensorElementType::Int32 => {
+                    Tensor::from_array((vec![2_i64], vec![h as i32, w as i32]))
+                        .map_err(|e| fail(name, e))?
+                        .into()
+                }
                 _ => Tensor::from_array((vec![2_i64], vec![h as f32, w as f32]))
                     .map_err(|e| fail(name, e))?
                     .into(),
@@ -630,7 +654,10 @@ impl SamSegmenter {
         let k = shape[1].max(1) as usize;
         let best = if k > 1 {
             let iou = outputs.get(&d.iou_predictions).ok_or_else(|| {
-                Self::err(frame.index, format!("decoder gave no `{}`", d.iou_predictions))
+                Self::err(
+                    frame.index,
+                    format!("decoder gave no `{}`", d.iou_predictions),
+                )
             })?;
             let (_, scores) = iou
                 .try_extract_tensor::<f32>()

@@ -118,7 +118,12 @@ impl Segmenters {
         };
         match self.spec {
             SegmenterSpec::Region => Ok(None),
-            _ => self.model.get_or_init(load).as_ref().map(Some).map_err(Clone::clone),
+            _ => self
+                .model
+                .get_or_init(load)
+                .as_ref()
+                .map(Some)
+                .map_err(Clone::clone),
         }
     }
 

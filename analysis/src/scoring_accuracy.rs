@@ -42,7 +42,11 @@ pub struct TrialAccuracy {
 }
 
 /// Compares a scored trial with its file's ground truth.
-pub fn compare(path: &Path, scored: &TrialResult, config: &ScoreConfig) -> Result<TrialAccuracy, String> {
+pub fn compare(
+    path: &Path,
+    scored: &TrialResult,
+    config: &ScoreConfig,
+) -> Result<TrialAccuracy, String> {
     if let Some(e) = &scored.row.error {
         return Err(e.clone());
     }
@@ -60,7 +64,9 @@ pub fn compare(path: &Path, scored: &TrialResult, config: &ScoreConfig) -> Resul
     trial.for_each_frame(&mut |frame| -> Result<(), String> {
         if let Some(t) = truth.frames.iter().find(|t| t.index == frame.index) {
             let seg = SegmentedFrame::new(&frame, &t.mask);
-            let kept = segmented_cloud(&seg, &k, &config.fingertip_box).kept_m.len();
+            let kept = segmented_cloud(&seg, &k, &config.fingertip_box)
+                .kept_m
+                .len();
             held_truth.insert(frame.index, kept > config.n_points);
         }
         Ok(())
@@ -137,7 +143,11 @@ pub fn summarise(trials: &[TrialAccuracy]) -> AccuracySummary {
     let count = |o: Outcome| trials.iter().filter(|t| t.outcome == o).count();
     AccuracySummary {
         trials: trials.len(),
-        outcomes: (count(Outcome::Success), count(Outcome::Drop), count(Outcome::Partial)),
+        outcomes: (
+            count(Outcome::Success),
+            count(Outcome::Drop),
+            count(Outcome::Partial),
+        ),
         theta_median_deg: pick(0.5),
         theta_p95_deg: pick(0.95),
         r_rot_max_error_turns: trials

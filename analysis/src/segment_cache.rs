@@ -59,7 +59,10 @@ fn stat_path(dir: &Path, trial: &Path) -> PathBuf {
 fn stat_of(trial: &Path) -> Option<(u64, u128)> {
     let m = std::fs::metadata(trial).ok()?;
     let modified = m.modified().ok()?;
-    let ns = modified.duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos();
+    let ns = modified
+        .duration_since(std::time::UNIX_EPOCH)
+        .ok()?
+        .as_nanos();
     Some((m.len(), ns))
 }
 
@@ -253,9 +256,7 @@ pub fn store(
         let mut runs: Vec<(u32, u16)> = Vec::new();
         for &p in &f.pixels {
             match runs.last_mut() {
-                Some((start, len)) if *start + u32::from(*len) == p && *len < u16::MAX => {
-                    *len += 1
-                }
+                Some((start, len)) if *start + u32::from(*len) == p && *len < u16::MAX => *len += 1,
                 _ => runs.push((p, 1)),
             }
         }
@@ -341,7 +342,10 @@ mod tests {
         let trial = dir.path().join("t.mcap");
         std::fs::write(&trial, b"one").unwrap();
         remember_content_hash(dir.path(), &trial, "h1").unwrap();
-        assert_eq!(known_content_hash(dir.path(), &trial).as_deref(), Some("h1"));
+        assert_eq!(
+            known_content_hash(dir.path(), &trial).as_deref(),
+            Some("h1")
+        );
         std::fs::write(&trial, b"three").unwrap();
         assert_eq!(known_content_hash(dir.path(), &trial), None);
     }

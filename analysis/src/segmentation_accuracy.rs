@@ -82,10 +82,7 @@ fn iou(a: &[bool], b: &[bool]) -> f64 {
 
 /// Segments one simulated trial as scoring does (markers on frame 0, then propagation) and
 /// compares every frame with the truth. Also returns the seconds spent in the segmenter.
-pub fn measure_trial(
-    path: &Path,
-    segmenters: &Segmenters,
-) -> Result<(Vec<FrameIou>, f64), String> {
+pub fn measure_trial(path: &Path, segmenters: &Segmenters) -> Result<(Vec<FrameIou>, f64), String> {
     let truth = read_truth(path).map_err(|e| e.to_string())?;
     let trial = Trial::open(path).map_err(|e| e.to_string())?;
     let k = trial.calibration;
@@ -100,9 +97,7 @@ pub fn measure_trial(
                 let prompts = find_prompts(&frame, k.width, k.height)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
                 let mut s = segmenters.make(k.width, k.height)?;
-                let m = s
-                    .prompt(&frame, &prompts)
-                    .map_err(|e| e.to_string())?;
+                let m = s.prompt(&frame, &prompts).map_err(|e| e.to_string())?;
                 seg = Some(s);
                 m
             }

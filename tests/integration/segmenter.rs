@@ -46,7 +46,10 @@ fn shipped_model_masks_match_ground_truth_on_held_out_trials() {
     let pen1 = record(
         dir.path(),
         "pen1",
-        &[("spin", s, d, g), ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0)],
+        &[
+            ("spin", s, d, g),
+            ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0),
+        ],
     );
     let brush = record(
         dir.path(),
@@ -55,7 +58,11 @@ fn shipped_model_masks_match_ground_truth_on_held_out_trials() {
     );
     let segmenters = default_segmenters(2);
     let mut frames = Vec::new();
-    for t in [pen1.join("spin.mcap"), pen1.join("drop.mcap"), brush.join("partial.mcap")] {
+    for t in [
+        pen1.join("spin.mcap"),
+        pen1.join("drop.mcap"),
+        brush.join("partial.mcap"),
+    ] {
         let (f, _) = measure_trial(&t, &segmenters).unwrap();
         frames.extend(f);
     }
@@ -116,13 +123,22 @@ fn model_copy(dir: &Path, edit: impl Fn(String) -> String) -> PathBuf {
 
 fn segment_with(model: &Path, env: &[(&str, &str)]) -> (bool, String) {
     let dir = tempfile::tempdir().unwrap();
-    let trials = record(dir.path(), "pen1", &[("init", [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 0.0)]);
+    let trials = record(
+        dir.path(),
+        "pen1",
+        &[("init", [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 0.0)],
+    );
     let mut c = Command::new(bin("softspin"));
-    c.args(["segment", trials.join("init.mcap").to_str().unwrap(), "--frames", "1"])
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .arg("--model")
-        .arg(model);
+    c.args([
+        "segment",
+        trials.join("init.mcap").to_str().unwrap(),
+        "--frames",
+        "1",
+    ])
+    .arg("--out")
+    .arg(dir.path().join("out"))
+    .arg("--model")
+    .arg(model);
     for (k, v) in env {
         c.env(k, v);
     }
@@ -140,10 +156,15 @@ fn drop_line(text: &str, starts: &str) -> String {
 #[test]
 fn manifest_naming_a_missing_tensor_is_refused_naming_file_and_tensor() {
     let dir = tempfile::tempdir().unwrap();
-    let m = model_copy(dir.path(), |t| t.replace("masks = \"masks\"", "masks = \"low_res_masks\""));
+    let m = model_copy(dir.path(), |t| {
+        t.replace("masks = \"masks\"", "masks = \"low_res_masks\"")
+    });
     let (ok, err) = segment_with(&m, &[]);
     assert!(!ok);
-    assert!(err.contains("decoder.onnx") && err.contains("low_res_masks"), "{err}");
+    assert!(
+        err.contains("decoder.onnx") && err.contains("low_res_masks"),
+        "{err}"
+    );
     assert!(err.contains("decoder.masks"), "{err}");
 }
 
@@ -159,7 +180,10 @@ fn decoder_whose_shapes_do_not_match_the_encoder_is_refused() {
     });
     let (ok, err) = segment_with(&m, &[]);
     assert!(!ok);
-    assert!(err.contains("high_res_feats_0") && err.contains("do not match"), "{err}");
+    assert!(
+        err.contains("high_res_feats_0") && err.contains("do not match"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -171,7 +195,10 @@ fn corrupt_model_file_is_refused_naming_it() {
     std::fs::write(&dec, &bytes[..bytes.len() / 3]).unwrap();
     let (ok, err) = segment_with(&m, &[]);
     assert!(!ok);
-    assert!(err.contains("decoder.onnx") && err.contains("not a usable ONNX model"), "{err}");
+    assert!(
+        err.contains("decoder.onnx") && err.contains("not a usable ONNX model"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -179,10 +206,17 @@ fn model_file_that_is_not_the_manifests_is_refused_by_its_checksum() {
     let dir = tempfile::tempdir().unwrap();
     let m = model_copy(dir.path(), |t| t);
     // The encoder where the decoder should be.
-    std::fs::copy(dir.path().join("encoder.onnx"), dir.path().join("decoder.onnx")).unwrap();
+    std::fs::copy(
+        dir.path().join("encoder.onnx"),
+        dir.path().join("decoder.onnx"),
+    )
+    .unwrap();
     let (ok, err) = segment_with(&m, &[]);
     assert!(!ok);
-    assert!(err.contains("decoder.onnx") && err.contains("wrong model file"), "{err}");
+    assert!(
+        err.contains("decoder.onnx") && err.contains("wrong model file"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -191,5 +225,8 @@ fn missing_onnx_runtime_is_a_clear_error() {
     let m = model_copy(dir.path(), |t| t);
     let (ok, err) = segment_with(&m, &[("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")]);
     assert!(!ok);
-    assert!(err.contains("/nonexistent/libonnxruntime.so") && err.contains("ONNX Runtime"), "{err}");
+    assert!(
+        err.contains("/nonexistent/libonnxruntime.so") && err.contains("ONNX Runtime"),
+        "{err}"
+    );
 }

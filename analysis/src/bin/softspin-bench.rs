@@ -195,9 +195,7 @@ fn score_bench() -> anyhow::Result<()> {
     let b = score_all(&trials, &config, Some(&cache), &segmenters, 2, &|_| {})?;
     let cached = t.elapsed().as_secs_f64();
     let failed = a.iter().chain(&b).filter(|r| r.row.error.is_some()).count();
-    println!(
-        "score: {n} trials x 120 frames, 2 jobs, the shipped ONNX segmenter; {failed} failed"
-    );
+    println!("score: {n} trials x 120 frames, 2 jobs, the shipped ONNX segmenter; {failed} failed");
     println!(
         "score: with segmentation {:.0} frames/s ({with_model:.2} s); from the mask cache {:.0} frames/s ({cached:.2} s)",
         frames / with_model,
@@ -281,7 +279,11 @@ fn viz_bench() -> anyhow::Result<()> {
 
 /// Records `n` trials of varied actions over the five objects (rig seed `seed`), including
 /// known spins, into `dir`; returns their paths.
-fn record_varied(dir: &std::path::Path, n: usize, seed: u64) -> anyhow::Result<Vec<std::path::PathBuf>> {
+fn record_varied(
+    dir: &std::path::Path,
+    n: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<std::path::PathBuf>> {
     use softspin_recorder::action::{Action, SearchSpace};
     use softspin_recorder::plan::{Candidate, Plan};
     use softspin_recorder::record_plan::{record_plan_sim, trial_path};
@@ -359,7 +361,11 @@ fn record_varied(dir: &std::path::Path, n: usize, seed: u64) -> anyhow::Result<V
 fn segment_bench() -> anyhow::Result<()> {
     use softspin_analysis::score::{SegmenterSpec, Segmenters};
     use softspin_analysis::segmentation_accuracy::{measure_trial, report};
-    let n: usize = std::env::args().nth(2).map(|s| s.parse()).transpose()?.unwrap_or(10);
+    let n: usize = std::env::args()
+        .nth(2)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(10);
     let dir = std::env::temp_dir().join(format!("softspin-segment-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<()> {
         let paths = record_varied(&dir, n, 7_100_000)?;
@@ -393,8 +399,15 @@ fn segment_bench() -> anyhow::Result<()> {
             "segment: {:.2} ms per frame (encoder + decoder + resize, {count} frames)",
             secs * 1e3 / count as f64
         );
-        for (name, s) in [("all", r.all), ("fast-spin", r.fast_spin), ("occluded", r.occluded)] {
-            println!("segment: mean IoU {name:>9} frames {:.3} over {}", s.mean_iou, s.frames);
+        for (name, s) in [
+            ("all", r.all),
+            ("fast-spin", r.fast_spin),
+            ("occluded", r.occluded),
+        ] {
+            println!(
+                "segment: mean IoU {name:>9} frames {:.3} over {}",
+                s.mean_iou, s.frames
+            );
         }
         Ok(())
     })();
@@ -409,7 +422,11 @@ fn accuracy_bench() -> anyhow::Result<()> {
     use softspin_analysis::config::ScoreConfig;
     use softspin_analysis::score::{default_segmenters, score_all};
     use softspin_analysis::scoring_accuracy::{compare, summarise};
-    let n: usize = std::env::args().nth(2).map(|s| s.parse()).transpose()?.unwrap_or(100);
+    let n: usize = std::env::args()
+        .nth(2)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(100);
     let dir = std::env::temp_dir().join(format!("softspin-accuracy-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<()> {
         let mut acc = Vec::new();

@@ -337,10 +337,14 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         } => {
             std::fs::create_dir_all(&out)
                 .with_context(|| format!("cannot create {}", out.display()))?;
-            let (rows, firsts) =
-                softspin_analysis::table1::run(&out, generations, trials, seed, keep_trials, &mut |m| {
-                    eprintln!("{m}")
-                })?;
+            let (rows, firsts) = softspin_analysis::table1::run(
+                &out,
+                generations,
+                trials,
+                seed,
+                keep_trials,
+                &mut |m| eprintln!("{m}"),
+            )?;
             let md = softspin_analysis::table1::markdown(&rows, &firsts, generations);
             let path = out.join("table1.md");
             softspin_recorder::atomic_file::write_atomically(&path, md.as_bytes())
@@ -415,7 +419,14 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 None => PathBuf::from(&name),
             });
             let e = softspin_analysis::evaluate::evaluate_sim(
-                &out, &name, &object, &act, trials, seed, 2, keep_trials,
+                &out,
+                &name,
+                &object,
+                &act,
+                trials,
+                seed,
+                2,
+                keep_trials,
             )?;
             let (l0, l1) =
                 softspin_analysis::evaluate::wilson_interval(e.label_successes, e.trials);
@@ -451,12 +462,20 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 "{:>4} {:>8} {:>8} {:>9} {:>8}",
                 "gen", "best", "mean", "successes", "sigma"
             );
-            campaign::run_sim(&out, &settings, generations, seed, jobs, keep_trials, &mut |s| {
-                eprintln!(
-                    "{:>4} {:>8.3} {:>8.3} {:>5}/{:<3} {:>8.4}",
-                    s.generation, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
-                );
-            })?;
+            campaign::run_sim(
+                &out,
+                &settings,
+                generations,
+                seed,
+                jobs,
+                keep_trials,
+                &mut |s| {
+                    eprintln!(
+                        "{:>4} {:>8.3} {:>8.3} {:>5}/{:<3} {:>8.4}",
+                        s.generation, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
+                    );
+                },
+            )?;
             eprintln!(
                 "campaign {} done; best action in {}",
                 out.display(),
@@ -518,10 +537,8 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 Some(m) => SamModel::load(&m, &options)?,
                 None => SamModel::shipped(&options)?,
             };
-            let s = softspin_analysis::segment_export::export(
-                &trial, &model, &out, frames, logits,
-            )
-            .map_err(anyhow::Error::msg)?;
+            let s = softspin_analysis::segment_export::export(&trial, &model, &out, frames, logits)
+                .map_err(anyhow::Error::msg)?;
             eprintln!("segmented {} frame(s) into {}", s.frames, s.out.display());
             Ok(true)
         }

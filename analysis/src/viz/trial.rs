@@ -16,7 +16,7 @@ use super::topics::{Pose, ServoSample, TrialTopics, read_topics};
 use super::{VizError, rerun_err};
 use crate::cloud::masked_cloud;
 use crate::config::{FingertipBox, ScoreConfig};
-use crate::markers::{Marker, find_markers};
+use crate::markers::{Marker, find_markers, find_prompts};
 use crate::orientation::marker_pixels;
 use crate::pipeline::{FrameDetail, FrameRow, score_frames_observed};
 use crate::reward::{FrameState, reward};
@@ -710,18 +710,14 @@ pub fn log_trial(
             &mut on_frame,
         )
         .map_err(|e| e.to_string()),
-        None => markers.map_err(|e| e.to_string()).and_then(|(red, green)| {
-            let mut seg = segmenters.make(k.width, k.height)?;
-            score_frames_observed(
-                &frames,
-                &k,
-                &[red.center_px, green.center_px],
-                seg.as_mut(),
-                config,
-                &mut on_frame,
-            )
+        // One visible marker is enough to prompt, as in `softspin score`.
+        None => find_prompts(first, k.width, k.height)
             .map_err(|e| e.to_string())
-        }),
+            .and_then(|prompts| {
+                let mut seg = segmenters.make(k.width, k.height)?;
+                score_frames_observed(&frames, &k, &prompts, seg.as_mut(), config, &mut on_frame)
+                    .map_err(|e| e.to_string())
+            }),
     };
     if let Some(e) = log_error {
         return Err(e);

@@ -117,32 +117,36 @@ fn detect(
     best.map(|(_, m)| m).ok_or(MarkerError::NotFound { colour })
 }
 
-/// Finds the red and green markers in a frame.
-pub fn find_markers(
+/// The red and green markers on the first frame, each if seen; an error only when OpenCV
+/// fails.
+pub fn detect_markers(
     frame: &Frame,
     width: u32,
     height: u32,
-) -> Result<(Marker, Marker), MarkerError> {
-    Ok((
-        detect(&frame.rgb, width, height, 0, "red")?,
-        detect(&frame.rgb, width, height, 1, "green")?,
-    ))
-}
-
-/// The prompts for segmentation: the centres of the markers seen on the first frame. One
-/// marker is enough (the other may be hidden, e.g. behind a screwdriver's handle); only when
-/// neither is seen is it an error.
-pub fn find_prompts(frame: &Frame, width: u32, height: u32) -> Result<Vec<[f64; 2]>, MarkerError> {
-    let mut prompts = Vec::new();
+) -> Result<[Option<Marker>; 2], MarkerError> {
+    let mut found = [None, None];
     for (channel, colour) in [(0, "red"), (1, "green")] {
         match detect(&frame.rgb, width, height, channel, colour) {
-            Ok(m) => prompts.push(m.center_px),
+            Ok(m) => found[channel] = Some(m),
             Err(MarkerError::NotFound { .. }) => {}
             Err(e) => return Err(e),
         }
     }
+    Ok(found)
+}
+
+/// The prompts for segmentation from detected markers: the centres of those seen. One marker
+/// is enough (the other may be hidden, e.g. behind a screwdriver's handle); only when neither
+/// is seen is it an error.
+pub fn prompts_from(markers: &[Option<Marker>; 2]) -> Result<Vec<[f64; 2]>, MarkerError> {
+    let prompts: Vec<[f64; 2]> = markers.iter().flatten().map(|m| m.center_px).collect();
     if prompts.is_empty() {
         return Err(MarkerError::NoneFound);
     }
     Ok(prompts)
+}
+
+/// [`detect_markers`] then [`prompts_from`].
+pub fn find_prompts(frame: &Frame, width: u32, height: u32) -> Result<Vec<[f64; 2]>, MarkerError> {
+    prompts_from(&detect_markers(frame, width, height)?)
 }

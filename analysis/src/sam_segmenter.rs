@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use ort::session::Session;
-use ort::value::{Tensor, TensorElementType, ValueType};
+use ort::value::{Tensor, TensorElementType, TensorRef, ValueType};
 use sha2::{Digest, Sha256};
 
 use crate::model_manifest::{Manifest, ManifestError};
@@ -272,7 +272,6 @@ impl SamModel {
             geometry,
             encoder,
             decoder,
-            previous: None,
             last_good: None,
             last_logits: Vec::new(),
             previous_frame: None,
@@ -469,12 +468,10 @@ pub struct SamSegmenter {
     geometry: Geometry,
     encoder: Session,
     decoder: Session,
-    /// Previous frame's chosen low-resolution logits.
-    previous: Option<Vec<f32>>,
     /// Last logits with enough pixels, for re-prompting.
     last_good: Option<Vec<f32>>,
     last_logits: Vec<f32>,
-    /// Frames whose logits `previous` and `last_good` are.
+    /// Frames whose logits `last_logits` and `last_good` are.
     previous_frame: Option<u32>,
     last_good_frame: Option<u32>,
     last_call: DecodeCall,
@@ -592,13 +589,19 @@ impl SamSegmenter {
             mask_input_from: mask_input.map(|(_, f)| f),
         };
         let n_mask = g.mask_w * g.mask_h;
-        let (mask, has) = match mask_input {
-            Some((m, _)) => (m.to_vec(), 1.0_f32),
-            None => (vec![0.0_f32; n_mask], 0.0_f32),
+        // Views, not copies: the features and the previous logits are fed as they are.
+        let zeros;
+        let (mask, has): (&[f32], f32) = match mask_input {
+            Some((m, _)) => (m, 1.0),
+            None => {
+                zeros = vec![0.0_f32; n_mask];
+                (&zeros, 0.0)
+            }
         };
         let mut inputs: Vec<(String, ort::session::SessionInputValue<'_>)> = Vec::new();
         for (name, shape, data) in features {
-            let t = Tensor::from_array((shape.clone(), data.clone())).map_err(|e| fail(name, e))?;
+            let t = TensorRef::from_array_view((shape.clone(), &data[..]))
+                .map_err(|e| fail(name, e))?;
             inputs.push((name.clone(), t.into()));
         }
         let t = Tensor::from_array((vec![1_i64, count as i64, 2], coords))
@@ -607,8 +610,9 @@ impl SamSegmenter {
         let t = Tensor::from_array((vec![1_i64, count as i64], labels))
             .map_err(|e| fail(&d.point_labels, e))?;
         inputs.push((d.point_labels.clone(), t.into()));
-        let t = Tensor::from_array((vec![1_i64, 1, g.mask_h as i64, g.mask_w as i64], mask))
-            .map_err(|e| fail(&d.mask_input, e))?;
+        let t =
+            TensorRef::from_array_view((vec![1_i64, 1, g.mask_h as i64, g.mask_w as i64], mask))
+                .map_err(|e| fail(&d.mask_input, e))?;
         inputs.push((d.mask_input.clone(), t.into()));
         let t =
             Tensor::from_array((vec![1_i64], vec![has])).map_err(|e| fail(&d.has_mask_input, e))?;
@@ -713,7 +717,6 @@ impl SamSegmenter {
             self.last_good_frame = Some(frame.index);
         }
         let mask = self.upsample(&logits);
-        self.previous = Some(logits.clone());
         self.previous_frame = Some(frame.index);
         self.last_logits = logits;
         mask
@@ -737,13 +740,14 @@ impl Segmenter for SamSegmenter {
 
     fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
         let features = self.encode(frame)?;
-        let previous = self.previous.take();
+        // The previous frame's logits are `last_logits` (empty before the first frame).
+        let previous = std::mem::take(&mut self.last_logits);
         let from = self.previous_frame.unwrap_or(0);
         let mut logits = self.decode(
             frame,
             &features,
             &[],
-            previous.as_deref().map(|p| (p, from)),
+            (!previous.is_empty()).then_some((&previous[..], from)),
         )?;
         let lost = logits.iter().filter(|v| **v > 0.0).count() < MIN_MASK_PX;
         if lost && let Some(good) = self.last_good.clone() {

@@ -109,22 +109,18 @@ impl Segmenters {
 
     /// The ONNX model (loaded and hashed; ONNX Runtime itself loads with the first segmenter).
     pub fn model(&self) -> Result<Option<&SamModel>, String> {
-        let load = || match &self.spec {
-            SegmenterSpec::Shipped => SamModel::shipped(&self.runtime).map_err(|e| e.to_string()),
-            SegmenterSpec::Manifest(p) => {
-                SamModel::load(p, &self.runtime).map_err(|e| e.to_string())
-            }
-            SegmenterSpec::Region => Err(String::new()),
+        let load = |spec: &SegmenterSpec| match spec {
+            SegmenterSpec::Manifest(p) => SamModel::load(p, &self.runtime),
+            _ => SamModel::shipped(&self.runtime),
         };
-        match self.spec {
-            SegmenterSpec::Region => Ok(None),
-            _ => self
-                .model
-                .get_or_init(load)
-                .as_ref()
-                .map(Some)
-                .map_err(Clone::clone),
+        if self.spec == SegmenterSpec::Region {
+            return Ok(None);
         }
+        self.model
+            .get_or_init(|| load(&self.spec).map_err(|e| e.to_string()))
+            .as_ref()
+            .map(Some)
+            .map_err(Clone::clone)
     }
 
     /// Identity of the segmenter's output, for the cache key.

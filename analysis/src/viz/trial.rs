@@ -16,7 +16,7 @@ use super::topics::{Pose, ServoSample, TrialTopics, read_topics};
 use super::{VizError, rerun_err};
 use crate::cloud::masked_cloud;
 use crate::config::{FingertipBox, ScoreConfig};
-use crate::markers::{Marker, find_markers, find_prompts};
+use crate::markers::{Marker, detect_markers, prompts_from};
 use crate::orientation::marker_pixels;
 use crate::pipeline::{FrameDetail, FrameRow, score_frames_observed};
 use crate::reward::{FrameState, reward};
@@ -352,12 +352,15 @@ fn log_images(rec: &RecordingStream, k: &Calibration, frames: Vec<Frame>) -> Res
     Ok(())
 }
 
-fn log_markers(rec: &RecordingStream, first: &Frame, red: &Marker, green: &Marker) {
+fn log_markers(rec: &RecordingStream, first: &Frame, found: &[Option<Marker>; 2]) {
     set_frame_time(rec, first.index, first.time_ns);
-    let m = [
-        (red, RED, "red prompt (frame 0)"),
-        (green, GREEN, "green prompt (frame 0)"),
-    ];
+    let m: Vec<(&Marker, _, &str)> = [
+        (&found[0], RED, "red prompt (frame 0)"),
+        (&found[1], GREEN, "green prompt (frame 0)"),
+    ]
+    .into_iter()
+    .filter_map(|(m, c, l)| m.as_ref().map(|m| (m, c, l)))
+    .collect();
     // A failure here only loses the overlay; the frames are logged regardless.
     let _ = rec.log(
         MARKERS,
@@ -696,9 +699,9 @@ pub fn log_trial(
     // trial, else markers found on the first frame and the segmenter it makes.
     let cached = cache.and_then(|dir| cached_masks(dir, path, &trial, frames.len(), segmenters));
     let masks_from_cache = cached.is_some();
-    let markers = find_markers(first, k.width, k.height);
-    if let Ok((red, green)) = &markers {
-        log_markers(rec, first, red, green);
+    let markers = detect_markers(first, k.width, k.height);
+    if let Ok(found) = &markers {
+        log_markers(rec, first, found);
     }
     let scored = match cached {
         Some(masks) => score_frames_observed(
@@ -711,7 +714,8 @@ pub fn log_trial(
         )
         .map_err(|e| e.to_string()),
         // One visible marker is enough to prompt, as in `softspin score`.
-        None => find_prompts(first, k.width, k.height)
+        None => markers
+            .and_then(|found| prompts_from(&found))
             .map_err(|e| e.to_string())
             .and_then(|prompts| {
                 let mut seg = segmenters.make(k.width, k.height)?;

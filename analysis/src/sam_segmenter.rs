@@ -9,6 +9,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::time::Instant;
 
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType, TensorRef, ValueType};
@@ -277,6 +278,7 @@ impl SamModel {
             previous_frame: None,
             last_good_frame: None,
             last_call: DecodeCall::default(),
+            times: StageTimes::default(),
         })
     }
 }
@@ -432,17 +434,65 @@ pub fn resize_bilinear(
     };
     let xs = taps(dw, sw);
     let ys = taps(dh, sh);
-    for (y, &(y0, y1, fy)) in ys.iter().enumerate() {
+    // Separable: each source row a destination row needs is interpolated along x once, then
+    // rows are blended along y (the same arithmetic as the 2x2 form, so the same bits).
+    let row_len = dw * channels;
+    let mut rows: Vec<Option<Vec<f32>>> = vec![None; sh];
+    let horizontal = |y: usize| -> Vec<f32> {
+        let line = &src[y * sw * channels..(y + 1) * sw * channels];
+        let mut r = vec![0.0_f32; row_len];
         for (x, &(x0, x1, fx)) in xs.iter().enumerate() {
             for c in 0..channels {
-                let p = |yy: usize, xx: usize| src[(yy * sw + xx) * channels + c];
-                let a = p(y0, x0) * (1.0 - fx) + p(y0, x1) * fx;
-                let b = p(y1, x0) * (1.0 - fx) + p(y1, x1) * fx;
-                out[(y * dw + x) * channels + c] = a * (1.0 - fy) + b * fy;
+                r[x * channels + c] = line[x0 * channels + c] * (1.0 - fx) + line[x1 * channels + c] * fx;
             }
+        }
+        r
+    };
+    for (y, &(y0, y1, fy)) in ys.iter().enumerate() {
+        for yy in [y0, y1] {
+            if rows[yy].is_none() {
+                rows[yy] = Some(horizontal(yy));
+            }
+        }
+        if let (Some(a), Some(b)) = (&rows[y0], &rows[y1]) {
+            let dst = &mut out[y * row_len..(y + 1) * row_len];
+            for ((d, &a), &b) in dst.iter_mut().zip(a).zip(b) {
+                *d = a * (1.0 - fy) + b * fy;
+            }
+        }
+        // Rows above y0 are not needed again (taps only move down).
+        for r in rows.iter_mut().take(y0) {
+            *r = None;
         }
     }
     out
+}
+
+/// A frame of exactly twice the input size, halved and normalised straight into CHW: bilinear
+/// at exactly 1/2 weighs each 2x2 block by 1/4, computed as [`resize_bilinear`] does (the
+/// same bits), without the float copy of the whole frame.
+fn halve_to_chw(
+    rgb: &[u8],
+    (w, h): (usize, usize),
+    p: &crate::model_manifest::Preprocess,
+) -> Vec<f32> {
+    let (iw, ih) = (w / 2, h / 2);
+    let n = iw * ih;
+    let mut chw = vec![0.0_f32; 3 * n];
+    for y in 0..ih {
+        let top = &rgb[(2 * y) * w * 3..(2 * y + 1) * w * 3];
+        let bottom = &rgb[(2 * y + 1) * w * 3..(2 * y + 2) * w * 3];
+        for x in 0..iw {
+            for c in 0..3 {
+                let q = |row: &[u8], xx: usize| f32::from(row[xx * 3 + c]);
+                let a = q(top, 2 * x) * 0.5 + q(top, 2 * x + 1) * 0.5;
+                let b = q(bottom, 2 * x) * 0.5 + q(bottom, 2 * x + 1) * 0.5;
+                let v = a * 0.5 + b * 0.5;
+                chw[c * n + y * iw + x] = (v / 255.0 - p.mean[c]) / p.std[c];
+            }
+        }
+    }
+    chw
 }
 
 /// The inputs of a decoder call (besides the frame's encoder features), so another runtime
@@ -475,6 +525,23 @@ pub struct SamSegmenter {
     previous_frame: Option<u32>,
     last_good_frame: Option<u32>,
     last_call: DecodeCall,
+    times: StageTimes,
+}
+
+/// Wall time spent in each stage, summed over the frames a segmenter has segmented (a
+/// re-prompted frame counts both decoder calls), for `softspin-bench segment`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Frames segmented.
+    pub frames: usize,
+    /// Resizing and normalising the frame to the encoder's input.
+    pub preprocess_secs: f64,
+    /// Encoder runs, outputs read back.
+    pub encoder_secs: f64,
+    /// Decoder runs, logits read back.
+    pub decoder_secs: f64,
+    /// Upsampling the logits to the frame and thresholding.
+    pub upsample_secs: f64,
 }
 
 /// Encoder outputs of one frame, by decoder input name.
@@ -492,6 +559,11 @@ impl SamSegmenter {
         &self.last_call
     }
 
+    /// Time spent per stage so far.
+    pub fn stage_times(&self) -> StageTimes {
+        self.times
+    }
+
     /// The low-resolution mask size (columns, rows).
     pub fn mask_size(&self) -> (usize, usize) {
         (self.geometry.mask_w, self.geometry.mask_h)
@@ -506,13 +578,16 @@ impl SamSegmenter {
         let g = &self.geometry;
         let p = &self.model.manifest.preprocess;
         let (w, h) = (self.frame_w as usize, self.frame_h as usize);
+        let n = g.input_w * g.input_h;
+        if (w, h) == (2 * g.input_w, 2 * g.input_h) && frame.rgb.len() == w * h * 3 {
+            return halve_to_chw(&frame.rgb, (w, h), p);
+        }
         let rgb: Vec<f32> = frame.rgb.iter().map(|&v| f32::from(v)).collect();
         let resized = if (w, h) == (g.input_w, g.input_h) {
             rgb
         } else {
             resize_bilinear(&rgb, (w, h), 3, (g.input_w, g.input_h))
         };
-        let n = g.input_w * g.input_h;
         let mut chw = vec![0.0_f32; 3 * n];
         for (i, px) in resized.chunks_exact(3).enumerate() {
             for c in 0..3 {
@@ -523,8 +598,11 @@ impl SamSegmenter {
     }
 
     fn encode(&mut self, frame: &Frame) -> Result<Features, SegmentError> {
-        let g = &self.geometry;
+        let started = Instant::now();
         let image = self.preprocess(frame);
+        self.times.preprocess_secs += started.elapsed().as_secs_f64();
+        let started = Instant::now();
+        let g = &self.geometry;
         let shape = vec![1_i64, 3, g.input_h as i64, g.input_w as i64];
         let tensor = Tensor::from_array((shape, image))
             .map_err(|e| Self::err(frame.index, format!("encoder input: {e}")))?;
@@ -554,6 +632,7 @@ impl SamSegmenter {
             })?;
             features.push((f.decoder_input.clone(), shape.to_vec(), data.to_vec()));
         }
+        self.times.encoder_secs += started.elapsed().as_secs_f64();
         Ok(features)
     }
 
@@ -636,6 +715,7 @@ impl SamSegmenter {
             };
             inputs.push((name.clone(), value));
         }
+        let started = Instant::now();
         let outputs = self.decoder.run(inputs).map_err(|e| fail("run", e))?;
         let masks = outputs
             .get(&d.masks)
@@ -672,7 +752,9 @@ impl SamSegmenter {
         } else {
             0
         };
-        Ok(logits[best * n_mask..(best + 1) * n_mask].to_vec())
+        let chosen = logits[best * n_mask..(best + 1) * n_mask].to_vec();
+        self.times.decoder_secs += started.elapsed().as_secs_f64();
+        Ok(chosen)
     }
 
     /// Full-size mask from low-resolution logits.
@@ -716,7 +798,10 @@ impl SamSegmenter {
             self.last_good = Some(logits.clone());
             self.last_good_frame = Some(frame.index);
         }
+        let started = Instant::now();
         let mask = self.upsample(&logits);
+        self.times.upsample_secs += started.elapsed().as_secs_f64();
+        self.times.frames += 1;
         self.previous_frame = Some(frame.index);
         self.last_logits = logits;
         mask
@@ -761,7 +846,27 @@ impl Segmenter for SamSegmenter {
 
 #[cfg(test)]
 mod tests {
-    use super::resize_bilinear;
+    use super::{halve_to_chw, resize_bilinear};
+
+    #[test]
+    fn halving_fast_path_gives_the_general_paths_bits() {
+        let (w, h) = (16, 10);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|v| ((v * 37) % 256) as u8).collect();
+        let p = crate::model_manifest::Preprocess {
+            mean: [0.485, 0.456, 0.406],
+            std: [0.229, 0.224, 0.225],
+        };
+        let fast = halve_to_chw(&rgb, (w, h), &p);
+        let floats: Vec<f32> = rgb.iter().map(|&v| f32::from(v)).collect();
+        let resized = resize_bilinear(&floats, (w, h), 3, (w / 2, h / 2));
+        let n = w * h / 4;
+        for (i, px) in resized.chunks_exact(3).enumerate() {
+            for c in 0..3 {
+                let want = (px[c] / 255.0 - p.mean[c]) / p.std[c];
+                assert_eq!(fast[c * n + i].to_bits(), want.to_bits(), "pixel {i} channel {c}");
+            }
+        }
+    }
 
     #[test]
     fn halving_is_the_mean_of_each_two_by_two_block() {
@@ -787,5 +892,56 @@ mod tests {
         let out = resize_bilinear(&src, (4, 1), 1, (8, 1));
         let signs: Vec<bool> = out.iter().map(|v| *v > 0.0).collect();
         assert_eq!(signs, [false, false, false, false, true, true, true, true]);
+    }
+
+    /// The direct form: each output pixel from its four taps.
+    fn resize_direct(
+        src: &[f32],
+        (sw, sh): (usize, usize),
+        channels: usize,
+        (dw, dh): (usize, usize),
+    ) -> Vec<f32> {
+        let tap = |i: usize, d: usize, s: usize| {
+            let x = ((i as f64 + 0.5) * s as f64 / d as f64 - 0.5).max(0.0);
+            let x0 = (x.floor() as usize).min(s - 1);
+            (x0, (x0 + 1).min(s - 1), (x - x0 as f64).clamp(0.0, 1.0) as f32)
+        };
+        let mut out = vec![0.0_f32; dw * dh * channels];
+        for y in 0..dh {
+            let (y0, y1, fy) = tap(y, dh, sh);
+            for x in 0..dw {
+                let (x0, x1, fx) = tap(x, dw, sw);
+                for c in 0..channels {
+                    let p = |yy: usize, xx: usize| src[(yy * sw + xx) * channels + c];
+                    let a = p(y0, x0) * (1.0 - fx) + p(y0, x1) * fx;
+                    let b = p(y1, x0) * (1.0 - fx) + p(y1, x1) * fx;
+                    out[(y * dw + x) * channels + c] = a * (1.0 - fy) + b * fy;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn separable_resize_gives_the_direct_forms_bits_down_and_up() {
+        // Regression: the separable rewrite (for speed) must not move a mask boundary.
+        let src: Vec<f32> = (0..48 * 64 * 3)
+            .map(|v| ((v * 7919) % 1013) as f32 / 37.0 - 13.0)
+            .collect();
+        for (size, channels, to) in [
+            ((64, 48), 3, (32, 24)),
+            ((64, 48), 1, (256, 192)),
+            ((64, 48), 1, (100, 70)),
+            ((64, 48), 3, (64, 48)),
+        ] {
+            let src = &src[..size.0 * size.1 * channels];
+            let fast = resize_bilinear(src, size, channels, to);
+            let direct = resize_direct(src, size, channels, to);
+            let same = fast
+                .iter()
+                .zip(&direct)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "{size:?} x{channels} -> {to:?} differs");
+        }
     }
 }

@@ -37,6 +37,8 @@ IN_W, IN_H = 320, 240  # model input: the frame halved (bilinear at exactly 1/2 
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
 EMBED_STRIDE = 8  # image_embed is the input at 1/8
+MASK_STRIDE = 2  # masks and mask_input are the input at 1/2 (SAM 2's are at 1/4)
+MASK_H, MASK_W = IN_H // MASK_STRIDE, IN_W // MASK_STRIDE
 HEAT_SIGMA_PX = 12.0  # prompt heat map width, input pixels
 OBJECTS = ["pen1", "pen2", "pen3", "brush", "screwdriver"]
 OPSET = 17
@@ -153,18 +155,19 @@ def normalise(rgb_mean):
 # ---------------------------------------------------------------- model (JAX)
 
 ENC = [  # name, in, out, stride, dilation
-    ("e1", 3, 8, 1, 1),
-    ("e2", 8, 16, 2, 1),
-    ("e3", 16, 24, 2, 1),
-    ("e4", 24, 32, 2, 1),
-    ("e5", 32, 32, 1, 2),
+    ("e1", 3, 16, 2, 1),  # high_res_feats_0, 1/2
+    ("e2", 16, 24, 2, 1),  # high_res_feats_1, 1/4
+    ("e3", 24, 32, 2, 1),
+    ("e4", 32, 32, 1, 1),
+    ("e5", 32, 32, 1, 2),  # image_embed, 1/8
 ]
+F0_C, F1_C = 16, 24
 DEC = [  # name, in, out, kernel, dilation
     ("d1", 36, 32, 3, 1),
     ("d2", 32, 32, 3, 2),
     ("d3", 32, 8, 1, 1),
-    ("d4", 25, 12, 3, 1),
-    ("d5", 20, 8, 1, 1),
+    ("d4", F1_C + 8 + 1, 16, 3, 1),
+    ("d5", F0_C + 16, 8, 1, 1),
     ("d6", 8, 1, 1, 1),
     ("iou", 32, 1, 1, 1),
 ]
@@ -194,12 +197,12 @@ def conv(p, x, stride=1, dilation=1):
 
 
 def encoder(params, image):
-    x = jax.nn.relu(conv(params["e1"], image))
+    x = jax.nn.relu(conv(params["e1"], image, 2))
     f0 = x
     x = jax.nn.relu(conv(params["e2"], x, 2))
     f1 = x
     x = jax.nn.relu(conv(params["e3"], x, 2))
-    x = jax.nn.relu(conv(params["e4"], x, 2))
+    x = jax.nn.relu(conv(params["e4"], x))
     x = jax.nn.relu(conv(params["e5"], x, 1, 2))
     return x, f0, f1
 
@@ -213,6 +216,22 @@ def pool(x, k, kind):
 
 def up(x, k):
     return jnp.repeat(jnp.repeat(x, k, axis=2), k, axis=3)
+
+
+def up2_bilinear(x):
+    """2x bilinear upsampling with half-pixel centres and clamped edges (what the Rust
+    segmenter and `upsample_logits` do), so the loss sees the mask users get."""
+    def axis(v, ax):
+        n = v.shape[ax]
+        prev = jnp.take(v, jnp.clip(jnp.arange(n) - 1, 0, n - 1), axis=ax)
+        nxt = jnp.take(v, jnp.clip(jnp.arange(n) + 1, 0, n - 1), axis=ax)
+        even = 0.75 * v + 0.25 * prev
+        odd = 0.75 * v + 0.25 * nxt
+        out = jnp.stack([even, odd], axis=ax + 1)
+        shape = list(v.shape)
+        shape[ax] = 2 * n
+        return out.reshape(shape)
+    return axis(axis(x, 2), 3)
 
 
 def prompt_heat(coords, labels, h, w, offset_xy=(0.0, 0.0)):
@@ -233,13 +252,13 @@ def decoder(params, embed, f0, f1, coords, labels, mask_input, has_mask, offset_
     h, w = embed.shape[2], embed.shape[3]
     fg, bg = prompt_heat(coords, labels, h, w, offset_xy)
     s = jax.nn.sigmoid(mask_input) * has_mask[:, None, None, None]
-    mmax = pool(s, EMBED_STRIDE, "max")
-    mavg = pool(s, EMBED_STRIDE, "avg")
+    mmax = pool(s, EMBED_STRIDE // MASK_STRIDE, "max")
+    mavg = pool(s, EMBED_STRIDE // MASK_STRIDE, "avg")
     x = jnp.concatenate([embed, fg, bg, mmax, mavg], axis=1)
     x = jax.nn.relu(conv(params["d1"], x))
     x = jax.nn.relu(conv(params["d2"], x, 1, 2))
     iou = jax.nn.sigmoid(conv(params["iou"], jnp.mean(x, axis=(2, 3), keepdims=True)))
-    x = up(conv(params["d3"], x), 4)
+    x = up(conv(params["d3"], x), 2)
     x = jnp.concatenate([f1, x, pool(s, 2, "max")], axis=1)
     x = jax.nn.relu(conv(params["d4"], x))
     x = jnp.concatenate([f0, up(x, 2)], axis=1)
@@ -267,12 +286,12 @@ def sample_batch(rng, data, batch, crop_h, crop_w):
             m = t["markers"][i] / 2.0 + rng.normal(0, 1.5, 4)
             pts = np.array([[m[0], m[1]], [m[2], m[3]]], np.float32)
             lab = np.array([1, 1], np.float32)
-            prev = np.zeros((IN_H, IN_W), np.float32)
+            prev = np.zeros((MASK_H, MASK_W), np.float32)
             hm = 0.0
         else:
             k = int(rng.choice([1, 1, 1, 2, 3, 5]))
             j = max(i - k, 0)
-            prev_soft = t["soft"][j]
+            prev_soft = t["soft"][j].reshape(MASK_H, MASK_STRIDE, MASK_W, MASK_STRIDE).mean(axis=(1, 3))
             scale = rng.uniform(2.0, 10.0)
             prev = (prev_soft * 2.0 - 1.0) * scale + rng.normal(0, 1.0, prev_soft.shape)
             hm = 1.0
@@ -282,7 +301,7 @@ def sample_batch(rng, data, batch, crop_h, crop_w):
             else:
                 ys, xs = np.nonzero(prev_soft > 0.5)
                 pick = rng.integers(len(ys), size=2)
-                pts = np.stack([xs[pick] + 0.5, ys[pick] + 0.5], axis=1).astype(np.float32)
+                pts = (np.stack([xs[pick] + 0.5, ys[pick] + 0.5], axis=1) * MASK_STRIDE).astype(np.float32)
                 lab = np.array([1, 1], np.float32)
         # A crop centred near the object most of the time.
         ys, xs = np.nonzero(soft > 0.5)
@@ -296,7 +315,8 @@ def sample_batch(rng, data, batch, crop_h, crop_w):
         img = normalise(t["rgb_sum"][i].astype(np.float32) / 4.0)
         imgs.append(img[:, y0:y0 + crop_h, x0:x0 + crop_w])
         tgts.append(soft[None, y0:y0 + crop_h, x0:x0 + crop_w])
-        minputs.append(prev[None, y0:y0 + crop_h, x0:x0 + crop_w].astype(np.float32))
+        my0, mx0, mh, mw = (v // MASK_STRIDE for v in (y0, x0, crop_h, crop_w))
+        minputs.append(prev[None, my0:my0 + mh, mx0:mx0 + mw].astype(np.float32))
         coords.append(pts)
         labels.append(lab)
         has.append(hm)
@@ -311,6 +331,7 @@ def make_loss(crop_h, crop_w):
         embed, f0, f1 = encoder(params, img[None])
         logits, iou = decoder(params, embed, f0, f1, pts[None], lab[None], minput[None],
                               hm[None], (off[0], off[1]))
+        logits = up2_bilinear(logits)
         p = jax.nn.sigmoid(logits[0, 0])
         t = tgt[0]
         bce = jnp.mean(optax.sigmoid_binary_cross_entropy(logits[0, 0], t))
@@ -383,8 +404,8 @@ def export(params, out_dir):
     enc = helper.make_graph(
         nodes, "softspin_seg_encoder",
         [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, IN_H, IN_W])],
-        [helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, 8, IN_H, IN_W]),
-         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, 16, IN_H // 2, IN_W // 2]),
+        [helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, F0_C, IN_H // 2, IN_W // 2]),
+         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, F1_C, IN_H // 4, IN_W // 4]),
          helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, [1, 32, eh, ew])],
         inits)
 
@@ -402,7 +423,6 @@ def export(params, out_dir):
     c("one", np.array(1.0, np.float32))
     c("zero", np.array(0.0, np.float32))
     c("axis1", np.array([1], np.int64))
-    c("up4", np.array([1, 1, 4, 4], np.float32))
     c("up2", np.array([1, 1, 2, 2], np.float32))
     c("hm_shape", np.array([-1, 1, 1, 1], np.int64))
     c("iou_shape", np.array([-1, 1], np.int64))
@@ -434,8 +454,8 @@ def export(params, out_dir):
         n("Sigmoid", ["mask_input"], ["m_sig"]),
         n("Reshape", ["has_mask_input", "hm_shape"], ["hm4"]),
         n("Mul", ["m_sig", "hm4"], ["m_gated"]),
-        n("MaxPool", ["m_gated"], ["m_max8"], kernel_shape=[8, 8], strides=[8, 8]),
-        n("AveragePool", ["m_gated"], ["m_avg8"], kernel_shape=[8, 8], strides=[8, 8]),
+        n("MaxPool", ["m_gated"], ["m_max8"], kernel_shape=[4, 4], strides=[4, 4]),
+        n("AveragePool", ["m_gated"], ["m_avg8"], kernel_shape=[4, 4], strides=[4, 4]),
         n("MaxPool", ["m_gated"], ["m_max2"], kernel_shape=[2, 2], strides=[2, 2]),
         n("Concat", ["image_embed", "heat_fg", "heat_bg", "m_max8", "m_avg8"], ["x0"], axis=1),
     ]
@@ -449,7 +469,7 @@ def export(params, out_dir):
     nodes += [n("Sigmoid", ["iou.conv"], ["iou.sig"]),
               n("Reshape", ["iou.sig", "iou_shape"], ["iou_predictions"])]
     conv_node(nodes, inits, "d3", "d2.relu", "d3.conv")
-    nodes.append(n("Resize", ["d3.conv", "", "up4"], ["d3.up"], mode="nearest",
+    nodes.append(n("Resize", ["d3.conv", "", "up2"], ["d3.up"], mode="nearest",
                    coordinate_transformation_mode="asymmetric", nearest_mode="floor"))
     nodes.append(n("Concat", ["high_res_feats_1", "d3.up", "m_max2"], ["x1"], axis=1))
     conv_node(nodes, inits, "d4", "x1", "d4.conv")
@@ -463,13 +483,13 @@ def export(params, out_dir):
     dec = helper.make_graph(
         nodes, "softspin_seg_decoder",
         [helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, [1, 32, eh, ew]),
-         helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, 8, IN_H, IN_W]),
-         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, 16, IN_H // 2, IN_W // 2]),
+         helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, F0_C, IN_H // 2, IN_W // 2]),
+         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, F1_C, IN_H // 4, IN_W // 4]),
          helper.make_tensor_value_info("point_coords", TensorProto.FLOAT, [1, "num_points", 2]),
          helper.make_tensor_value_info("point_labels", TensorProto.FLOAT, [1, "num_points"]),
-         helper.make_tensor_value_info("mask_input", TensorProto.FLOAT, [1, 1, IN_H, IN_W]),
+         helper.make_tensor_value_info("mask_input", TensorProto.FLOAT, [1, 1, MASK_H, MASK_W]),
          helper.make_tensor_value_info("has_mask_input", TensorProto.FLOAT, [1])],
-        [helper.make_tensor_value_info("masks", TensorProto.FLOAT, [1, 1, IN_H, IN_W]),
+        [helper.make_tensor_value_info("masks", TensorProto.FLOAT, [1, 1, MASK_H, MASK_W]),
          helper.make_tensor_value_info("iou_predictions", TensorProto.FLOAT, [1, 1])],
         inits)
     paths = {}
@@ -490,7 +510,7 @@ def export(params, out_dir):
 MANIFEST = """# softspin's shipped segmenter: a small SAM-style model with SAM 2's two-graph layout and
 # tensor names, trained on the simulated rig's frames. Regenerate with
 # models/segmenter/train.sh (this file, both graphs and metrics.json are its output).
-name = "softspin-seg-small-v1"
+name = "softspin-seg-small-v2"
 
 [preprocess]
 mean = [0.485, 0.456, 0.406]
@@ -564,7 +584,7 @@ class OnnxSegmenter:
 
 
 def upsample_logits(logits):
-    """(240, 320) logits to the frame (480, 640) by bilinear interpolation with half-pixel
+    """Low-resolution logits to the frame (480, 640) by bilinear interpolation with half-pixel
     centres, as the Rust segmenter does."""
     h, w = logits.shape
     ys = (np.arange(FRAME_H) + 0.5) * h / FRAME_H - 0.5
@@ -594,7 +614,7 @@ def propagate_trial(seg, t):
             m = t["markers"][0] / 2.0
             pts = np.array([[m[0], m[1]], [m[2], m[3]]], np.float32)
             logits, _ = seg.run(img, pts, np.array([1, 1], np.float32),
-                                np.zeros((1, 1, IN_H, IN_W), np.float32), 0.0)
+                                np.zeros((1, 1, MASK_H, MASK_W), np.float32), 0.0)
         else:
             pts = np.zeros((2, 2), np.float32)
             logits, _ = seg.run(img, pts, np.array([-1, -1], np.float32), prev, 1.0)
@@ -602,7 +622,7 @@ def propagate_trial(seg, t):
                 ys, xs = np.nonzero(last_good[0, 0] > 0)
                 order = np.argsort(xs + ys * 1e-3)
                 pick = [order[len(order) // 4], order[3 * len(order) // 4]]
-                pts = np.stack([xs[pick] + 0.5, ys[pick] + 0.5], 1).astype(np.float32)
+                pts = (np.stack([xs[pick] + 0.5, ys[pick] + 0.5], 1) * MASK_STRIDE).astype(np.float32)
                 logits, _ = seg.run(img, pts, np.array([1, 1], np.float32), last_good, 1.0)
         prev = logits
         if (logits[0, 0] > 0).sum() >= MIN_MASK_PX:
@@ -648,7 +668,7 @@ def check_export(params, out_dir, t):
     m = t["markers"][0] / 2.0
     pts = np.array([[m[0], m[1]], [m[2], m[3]]], np.float32)
     lab = np.array([1, 1], np.float32)
-    prev = np.random.default_rng(0).normal(0, 3, (1, 1, IN_H, IN_W)).astype(np.float32)
+    prev = np.random.default_rng(0).normal(0, 3, (1, 1, MASK_H, MASK_W)).astype(np.float32)
     got, got_iou = seg.run(img, pts, lab, prev, 1.0)
     e, f0, f1 = encoder(params, jnp.asarray(img[None]))
     want, want_iou = decoder(params, e, f0, f1, jnp.asarray(pts[None]), jnp.asarray(lab[None]),

@@ -6,7 +6,8 @@
 //! `score [TRIALS]`: frames per second of `softspin score`'s pipeline with segmentation and
 //! from the mask cache, over TRIALS simulated trials (default 8) with 2 jobs, and the peak
 //! resident memory.
-//! `segment [TRIALS]`: milliseconds per frame (encoder + decoder, one segmenter on 2 cores) of
+//! `segment [TRIALS]`: milliseconds per frame (encoder, decoder, preprocessing and upsampling
+//! measured apart over propagated frames; one segmenter on 2 cores) of
 //! the shipped ONNX model and its mean IoU against the ground truth on TRIALS held-out
 //! simulated trials (default 10, rig seed 7_100_000: never used in training), over all frames,
 //! fast-spin frames and occluded frames.
@@ -396,7 +397,7 @@ fn segment_bench() -> anyhow::Result<()> {
             "segment: shipped model, {n} held-out trials (rig seed 7100000), 2 ORT threads; {failed} not segmented"
         );
         println!(
-            "segment: {:.2} ms per frame (encoder + decoder + resize, {count} frames)",
+            "segment: {:.2} ms per frame over all {count} frames (first frames included: markers, prompt, session start)",
             secs * 1e3 / count as f64
         );
         for (name, s) in [
@@ -409,12 +410,63 @@ fn segment_bench() -> anyhow::Result<()> {
                 s.mean_iou, s.frames
             );
         }
+        let t = steady_state_times(&paths)?;
+        let per = |secs: f64| secs * 1e3 / t.frames.max(1) as f64;
+        println!(
+            "segment: steady state over {} propagated frames, ms per frame: encoder {:.2}, decoder {:.2}, encoder + decoder {:.2}; preprocess {:.2}, upsample {:.2}; all four {:.2}",
+            t.frames,
+            per(t.encoder_secs),
+            per(t.decoder_secs),
+            per(t.encoder_secs + t.decoder_secs),
+            per(t.preprocess_secs),
+            per(t.upsample_secs),
+            per(t.encoder_secs + t.decoder_secs + t.preprocess_secs + t.upsample_secs)
+        );
         Ok(())
     })();
     if std::env::var_os("SOFTSPIN_BENCH_KEEP").is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
     result
+}
+
+/// Per-stage times of the shipped segmenter over every frame but each trial's first (the
+/// first also finds the markers and starts the sessions), one segmenter on 2 ORT threads.
+fn steady_state_times(
+    paths: &[std::path::PathBuf],
+) -> anyhow::Result<softspin_analysis::sam_segmenter::StageTimes> {
+    use softspin_analysis::markers::find_prompts;
+    use softspin_analysis::sam_segmenter::{RuntimeOptions, SamModel, StageTimes};
+    use softspin_analysis::segment::Segmenter;
+    use softspin_analysis::trial_reader::Trial;
+    let model = SamModel::shipped(&RuntimeOptions {
+        threads: 2,
+        ..Default::default()
+    })?;
+    let mut total = StageTimes::default();
+    for p in paths {
+        let trial = Trial::open(p)?;
+        let k = trial.calibration;
+        let mut seg = model.segmenter(k.width, k.height)?;
+        let mut first: Option<StageTimes> = None;
+        trial.for_each_frame(&mut |frame| -> anyhow::Result<()> {
+            if first.is_none() {
+                let prompts = find_prompts(&frame, k.width, k.height)?;
+                seg.prompt(&frame, &prompts)?;
+                first = Some(seg.stage_times());
+            } else {
+                seg.propagate(&frame)?;
+            }
+            Ok(())
+        })?;
+        let (all, first) = (seg.stage_times(), first.unwrap_or_default());
+        total.frames += all.frames - first.frames;
+        total.preprocess_secs += all.preprocess_secs - first.preprocess_secs;
+        total.encoder_secs += all.encoder_secs - first.encoder_secs;
+        total.decoder_secs += all.decoder_secs - first.decoder_secs;
+        total.upsample_secs += all.upsample_secs - first.upsample_secs;
+    }
+    Ok(total)
 }
 
 /// The whole pipeline against the ground truth on many trials.

@@ -10,6 +10,7 @@
 //! CAMPAIGN/gen000/plan.json     the generation's candidates (softspin-record run --plan)
 //! CAMPAIGN/gen000/trials/       the recorded trials
 //! CAMPAIGN/gen000/scores.parquet  softspin score output
+//! CAMPAIGN/confirm/, chosen.json  the confirmation trials and the chosen action (confirm.rs)
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -103,7 +104,7 @@ pub fn generation_dir(campaign: &Path, g: u64) -> PathBuf {
     campaign.join(format!("gen{g:03}"))
 }
 
-fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), CampaignError> {
+pub(crate) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), CampaignError> {
     let mut text = serde_json::to_string_pretty(value).map_err(|e| CampaignError::Write {
         path: path.into(),
         source: std::io::Error::other(e),
@@ -115,7 +116,7 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), CampaignError>
     })
 }
 
-fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CampaignError> {
+pub(crate) fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CampaignError> {
     let text = std::fs::read_to_string(path).map_err(|e| CampaignError::Read {
         path: path.into(),
         message: e.to_string(),
@@ -144,7 +145,7 @@ fn plan_from(settings: &CampaignSettings, es: &Cmaes, generation: u64) -> Plan {
 }
 
 /// The CMA-ES state saved in `dir/state.json`.
-fn load_state(dir: &Path) -> Result<Cmaes, CampaignError> {
+pub(crate) fn load_state(dir: &Path) -> Result<Cmaes, CampaignError> {
     let path = dir.join("state.json");
     let read = |message: String| CampaignError::Read {
         path: path.clone(),
@@ -196,8 +197,14 @@ pub fn init(dir: &Path, settings: &CampaignSettings) -> Result<PathBuf, Campaign
     Ok(plan_path)
 }
 
+/// A campaign's settings and how many generations its optimiser has been told.
+pub fn settings_and_told(dir: &Path) -> Result<(CampaignSettings, u64), CampaignError> {
+    let settings: CampaignSettings = read_json(&dir.join("campaign.json"))?;
+    Ok((settings, load_state(dir)?.generation()))
+}
+
 /// Rewards of a generation from a scores table, by candidate id.
-fn read_rewards(
+pub(crate) fn read_rewards(
     path: &Path,
     settings: &CampaignSettings,
     generation: u64,
@@ -426,9 +433,57 @@ pub fn prune_trials(trials: &[PathBuf], rewards: &[Option<f64>], keep: KeepTrial
     }
 }
 
+/// Records a plan into `gen_dir/trials` (reusing finished trials), scores it with the
+/// campaign's cache and writes `scores.parquet` and `frames.parquet` beside it.
+fn record_and_score(
+    dir: &Path,
+    plan: &Plan,
+    gen_dir: &Path,
+    generation: u64,
+    record_seed: u64,
+    jobs: usize,
+) -> Result<(Vec<PathBuf>, Vec<crate::tables::TrialRow>), LoopError> {
+    let config = crate::config::ScoreConfig::default();
+    let trials_dir = gen_dir.join("trials");
+    softspin_recorder::record_plan::record_plan_sim(plan, &trials_dir, record_seed, |_, _| {})?;
+    let trials: Vec<PathBuf> = plan
+        .candidates
+        .iter()
+        .map(|c| softspin_recorder::record_plan::trial_path(&trials_dir, &c.id))
+        .collect();
+    let score_err = |message: String| LoopError::Score {
+        generation,
+        message,
+    };
+    let results = crate::score::score_all(
+        &trials,
+        &config,
+        Some(&dir.join("cache")),
+        &crate::score::default_segmenters(jobs),
+        jobs,
+        &|_| {},
+    )
+    .map_err(|e| score_err(e.to_string()))?;
+    let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
+    let mut df = crate::tables::trials_frame(&rows).map_err(|e| score_err(e.to_string()))?;
+    crate::tables::write_table(&mut df, &gen_dir.join("scores.parquet"))
+        .map_err(|e| score_err(e.to_string()))?;
+    let per: Vec<_> = results
+        .iter()
+        .map(|r| (r.row.trial_id.clone(), r.frames.clone()))
+        .collect();
+    let mut df = crate::tables::frames_frame(&per).map_err(|e| score_err(e.to_string()))?;
+    crate::tables::write_table(&mut df, &gen_dir.join("frames.parquet"))
+        .map_err(|e| score_err(e.to_string()))?;
+    Ok((trials, rows))
+}
+
 /// Runs the learning loop on the simulated rig until `generations` generations are told:
-/// record each generation's plan, score it, step. Everything on disk is reused, so a killed
-/// run started again ends with the same state as an uninterrupted one.
+/// record each generation's plan, score it, step. With `confirm`, one more population's worth
+/// of trials then re-tries the most promising actions and `chosen.json` names the one to use
+/// (`crate::confirm`). Everything on disk is reused, so a killed run started again ends with
+/// the same state as an uninterrupted one. Returns the chosen action when confirming.
+#[allow(clippy::too_many_arguments)]
 pub fn run_sim(
     dir: &Path,
     settings: &CampaignSettings,
@@ -436,25 +491,30 @@ pub fn run_sim(
     record_seed: u64,
     jobs: usize,
     keep: KeepTrials,
+    confirm: bool,
     on_generation: &mut dyn FnMut(&GenerationSummary),
-) -> Result<(), LoopError> {
+) -> Result<Option<crate::confirm::Chosen>, LoopError> {
     if dir.join("state.json").exists() {
         let found: CampaignSettings = read_json(&dir.join("campaign.json"))?;
-        if found.object != settings.object || found.space != settings.space {
+        if found.object != settings.object
+            || found.space != settings.space
+            || found.popsize != settings.popsize
+            || found.sigma0.to_bits() != settings.sigma0.to_bits()
+            || found.seed != settings.seed
+        {
             return Err(LoopError::Mismatch {
                 path: dir.into(),
-                found: format!("{} in the {:?} space", found.object, found.space),
-                wanted: format!("{} in the {:?} space", settings.object, settings.space),
+                found: describe(&found),
+                wanted: describe(settings),
             });
         }
     } else {
         init(dir, settings)?;
     }
-    let config = crate::config::ScoreConfig::default();
     loop {
         let g = load_state(dir)?.generation();
         if g >= generations {
-            return Ok(());
+            break;
         }
         let gen_dir = generation_dir(dir, g);
         let plan_path = gen_dir.join("plan.json");
@@ -462,55 +522,45 @@ pub fn run_sim(
             path: plan_path.clone(),
             message: e.to_string(),
         })?;
-        let trials_dir = gen_dir.join("trials");
-        softspin_recorder::record_plan::record_plan_sim(
-            &plan,
-            &trials_dir,
-            record_seed,
-            |_, _| {},
-        )?;
-        let trials: Vec<PathBuf> = plan
-            .candidates
-            .iter()
-            .map(|c| softspin_recorder::record_plan::trial_path(&trials_dir, &c.id))
-            .collect();
-        let score_err = |message: String| LoopError::Score {
-            generation: g,
-            message,
-        };
-        let results = crate::score::score_all(
-            &trials,
-            &config,
-            Some(&dir.join("cache")),
-            &crate::score::default_segmenters(jobs),
-            jobs,
-            &|_| {},
-        )
-        .map_err(|e| score_err(e.to_string()))?;
-        let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
-        let mut df = crate::tables::trials_frame(&rows).map_err(|e| score_err(e.to_string()))?;
-        crate::tables::write_table(&mut df, &gen_dir.join("scores.parquet"))
-            .map_err(|e| score_err(e.to_string()))?;
-        let per: Vec<_> = results
-            .iter()
-            .map(|r| (r.row.trial_id.clone(), r.frames.clone()))
-            .collect();
-        let mut df = crate::tables::frames_frame(&per).map_err(|e| score_err(e.to_string()))?;
-        crate::tables::write_table(&mut df, &gen_dir.join("frames.parquet"))
-            .map_err(|e| score_err(e.to_string()))?;
+        let (trials, rows) = record_and_score(dir, &plan, &gen_dir, g, record_seed, jobs)?;
         step(dir, None)?;
         // After the step, so a killed run never needs these trials again.
         let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
         prune_trials(&trials, &all_rewards, keep);
-        let rewards: Vec<f64> = rows.iter().filter_map(|r| r.reward).collect();
-        let sigma = load_state(dir)?.sigma();
-        on_generation(&GenerationSummary {
-            generation: g,
-            best_reward: rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-            mean_reward: rewards.iter().sum::<f64>() / rewards.len().max(1) as f64,
-            successes: rows.iter().filter(|r| r.success == Some(true)).count(),
-            trials: rows.len(),
-            sigma,
-        });
+        on_generation(&summary(g, &rows, load_state(dir)?.sigma()));
+    }
+    if !confirm {
+        return Ok(None);
+    }
+    if let Ok(chosen) = crate::confirm::read_chosen(dir) {
+        return Ok(Some(chosen));
+    }
+    let settings: CampaignSettings = read_json(&dir.join("campaign.json"))?;
+    let plan = crate::confirm::write_plan(dir, &settings, generations)?;
+    let cdir = crate::confirm::confirm_dir(dir);
+    let (trials, rows) = record_and_score(dir, &plan, &cdir, generations, record_seed, jobs)?;
+    let chosen = crate::confirm::write_chosen(dir, &settings, generations)?;
+    let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
+    prune_trials(&trials, &all_rewards, keep);
+    on_generation(&summary(generations, &rows, load_state(dir)?.sigma()));
+    Ok(Some(chosen))
+}
+
+fn describe(s: &CampaignSettings) -> String {
+    format!(
+        "{} in the {:?} space (population {}, sigma0 {}, seed {})",
+        s.object, s.space, s.popsize, s.sigma0, s.seed
+    )
+}
+
+fn summary(generation: u64, rows: &[crate::tables::TrialRow], sigma: f64) -> GenerationSummary {
+    let rewards: Vec<f64> = rows.iter().filter_map(|r| r.reward).collect();
+    GenerationSummary {
+        generation,
+        best_reward: rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        mean_reward: rewards.iter().sum::<f64>() / rewards.len().max(1) as f64,
+        successes: rows.iter().filter(|r| r.success == Some(true)).count(),
+        trials: rows.len(),
+        sigma,
     }
 }

@@ -7,6 +7,7 @@ pub mod campaign;
 pub mod cloud;
 pub mod cmaes;
 pub mod config;
+pub mod confirm;
 pub mod evaluate;
 pub mod inspect;
 pub mod markers;

@@ -443,7 +443,8 @@ pub fn resize_bilinear(
         let mut r = vec![0.0_f32; row_len];
         for (x, &(x0, x1, fx)) in xs.iter().enumerate() {
             for c in 0..channels {
-                r[x * channels + c] = line[x0 * channels + c] * (1.0 - fx) + line[x1 * channels + c] * fx;
+                r[x * channels + c] =
+                    line[x0 * channels + c] * (1.0 - fx) + line[x1 * channels + c] * fx;
             }
         }
         r
@@ -863,7 +864,11 @@ mod tests {
         for (i, px) in resized.chunks_exact(3).enumerate() {
             for c in 0..3 {
                 let want = (px[c] / 255.0 - p.mean[c]) / p.std[c];
-                assert_eq!(fast[c * n + i].to_bits(), want.to_bits(), "pixel {i} channel {c}");
+                assert_eq!(
+                    fast[c * n + i].to_bits(),
+                    want.to_bits(),
+                    "pixel {i} channel {c}"
+                );
             }
         }
     }
@@ -904,7 +909,11 @@ mod tests {
         let tap = |i: usize, d: usize, s: usize| {
             let x = ((i as f64 + 0.5) * s as f64 / d as f64 - 0.5).max(0.0);
             let x0 = (x.floor() as usize).min(s - 1);
-            (x0, (x0 + 1).min(s - 1), (x - x0 as f64).clamp(0.0, 1.0) as f32)
+            (
+                x0,
+                (x0 + 1).min(s - 1),
+                (x - x0 as f64).clamp(0.0, 1.0) as f32,
+            )
         };
         let mut out = vec![0.0_f32; dw * dh * channels];
         for y in 0..dh {

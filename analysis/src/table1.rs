@@ -1,14 +1,16 @@
 //! The paper's Table I regenerated on the simulated rig: the hand-crafted initialisation,
 //! (s,d) with a centre grasp, pen 1's optimum reused on pens 2 and 3, and full (s,d,g) per
-//! object, each evaluated over N trials, beside the paper's numbers. Resumable: campaigns and
-//! evaluations reuse what is on disk.
+//! object, each evaluated over N trials, beside the paper's numbers. Each campaign spends
+//! `generations` populations of 13 trials: all but the last on CMA-ES, the last on confirming
+//! the most promising actions (`crate::confirm`); the chosen action is the one evaluated.
+//! Resumable: campaigns and evaluations reuse what is on disk.
 
 use std::path::Path;
 
 use polars::prelude::*;
 use softspin_recorder::action::{Action, SearchSpace};
 
-use crate::campaign::{self, Best, CampaignSettings, KeepTrials, LoopError, generation_dir};
+use crate::campaign::{self, CampaignSettings, KeepTrials, LoopError, generation_dir};
 use crate::evaluate::{Evaluation, evaluate_sim, wilson_interval};
 
 /// Per object of the full optimisation, the trial of its first labelled success.
@@ -34,17 +36,10 @@ const PAPER_SD: [u32; 3] = [0, 7, 0];
 const PAPER_PEN1: [u32; 3] = [10, 0, 7];
 const PAPER_FULL: [u32; 5] = [10, 10, 10, 10, 5];
 
-fn best_action(dir: &Path) -> Result<Action, LoopError> {
-    let path = dir.join("best.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| campaign::CampaignError::Read {
-        path: path.clone(),
-        message: e.to_string(),
-    })?;
-    let b: Best = serde_json::from_str(&text).map_err(|e| campaign::CampaignError::Read {
-        path: path.clone(),
-        message: e.to_string(),
-    })?;
-    Ok(b.action)
+/// CMA-ES generations of a campaign that spends `generations` populations in all (the last
+/// one confirms).
+pub fn search_generations(generations: u64) -> u64 {
+    generations.saturating_sub(1).max(1)
 }
 
 /// Trial number (1-based, in sampling order) of a campaign's first labelled success.
@@ -120,16 +115,26 @@ pub fn run(
             object: obj.into(),
             space,
             popsize: 13,
-            sigma0: 0.15,
+            sigma0: 0.1,
             seed,
         };
-        campaign::run_sim(&cdir, &settings, generations, seed, 2, keep, &mut |s| {
-            progress(&format!(
-                "{name} generation {}: best {:.3}, {} successes",
-                s.generation, s.best_reward, s.successes
-            ));
-        })?;
-        best_action(&cdir)
+        let searched = search_generations(generations);
+        let chosen =
+            campaign::run_sim(&cdir, &settings, searched, seed, 2, keep, true, &mut |s| {
+                let stage = if s.generation >= searched {
+                    "confirmation".to_string()
+                } else {
+                    format!("generation {}", s.generation)
+                };
+                progress(&format!(
+                    "{name} {stage}: best {:.3}, {} successes",
+                    s.best_reward, s.successes
+                ));
+            })?;
+        chosen.map(|c| c.action).ok_or_else(|| LoopError::Score {
+            generation: searched,
+            message: format!("{}: no chosen action", cdir.display()),
+        })
     };
     for (i, obj) in pens.iter().enumerate() {
         let a = run_campaign(format!("sd-{obj}"), obj, SearchSpace::Sd, progress)?;
@@ -195,7 +200,11 @@ pub fn run(
         });
         firsts.push((
             obj.to_string(),
-            first_success(&dir.join(format!("full-{obj}")), 13, generations),
+            first_success(
+                &dir.join(format!("full-{obj}")),
+                13,
+                search_generations(generations),
+            ),
         ));
     }
     Ok((rows, firsts))
@@ -204,7 +213,9 @@ pub fn run(
 /// The table as Markdown.
 pub fn markdown(rows: &[Row], firsts: &[(String, Option<usize>)], generations: u64) -> String {
     let mut s = format!(
-        "# Table I on the simulated rig\n\nCMA-ES, population 13, {generations} generations per campaign; each action evaluated on fresh trials. \"label\" is softspin's success label from the camera, \"truth\" the simulator's.\n\n| action parameterisation | parameters | object | ours (label) | 95% Wilson | ours (truth) | paper |\n|---|---|---|---|---|---|---|\n"
+        "# Table I on the simulated rig\n\nCMA-ES, population 13: {} generations, then one generation of 13 confirmation trials re-trying the most promising actions ({} trials per campaign); the chosen action is evaluated on fresh trials. \"label\" is softspin's success label from the camera, \"truth\" the simulator's.\n\n| action parameterisation | parameters | object | ours (label) | 95% Wilson | ours (truth) | paper |\n|---|---|---|---|---|---|---|\n",
+        search_generations(generations),
+        13 * generations
     );
     for r in rows {
         let (lo, hi) = wilson_interval(r.ours.label_successes, r.ours.trials);

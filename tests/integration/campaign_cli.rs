@@ -1,7 +1,11 @@
-//! `softspin campaign`: killed between and during generations and run again, it ends with the
-//! same state as an uninterrupted run; a folder of another object or space is refused.
+//! `softspin campaign`: killed between and during generations (and during the confirmation
+//! trials) and run again, it ends with the same state and chosen action as an uninterrupted
+//! run; the chosen action is the confirmed candidate with the best success rate; a folder of
+//! another object or space is refused.
 
 use std::path::Path;
+
+use polars::prelude::SerReader;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -16,6 +20,7 @@ fn args(out: &Path) -> Vec<String> {
         "3",
         "--popsize",
         "4",
+        "--confirm",
         "--out",
     ]
     .iter()
@@ -68,6 +73,15 @@ fn killed_between_and_during_generations_the_campaign_ends_as_an_uninterrupted_r
             })
             .unwrap_or(false)
     });
+    // During the confirmation trials.
+    kill_when(&b, || {
+        std::fs::read_dir(b.join("confirm/trials"))
+            .map(|d| {
+                d.flatten()
+                    .any(|e| e.file_name().to_string_lossy().contains(".mcap"))
+            })
+            .unwrap_or(false)
+    });
     let o = Command::new(bin("softspin"))
         .args(args(&b))
         .output()
@@ -85,6 +99,79 @@ fn killed_between_and_during_generations_the_campaign_ends_as_an_uninterrupted_r
         let plan = format!("gen{g:03}/plan.json");
         assert_eq!(read(&a.join(&plan)), read(&b.join(&plan)), "{plan} differs");
     }
+    assert_eq!(
+        read(&a.join("confirm/plan.json")),
+        read(&b.join("confirm/plan.json"))
+    );
+    assert_eq!(read(&a.join("chosen.json")), read(&b.join("chosen.json")));
+
+    // The chosen action is the confirmed source with the best success rate, with its tally.
+    let plan: serde_json::Value =
+        serde_json::from_str(&read(&a.join("confirm/plan.json"))).unwrap();
+    let ids: Vec<String> = plan["candidates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["id"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(ids.len(), 4, "one population of confirmation trials");
+    assert!(
+        ids.iter().any(|id| id.starts_with("confirm-mean-")),
+        "{ids:?}"
+    );
+    let df = polars::prelude::ParquetReader::new(
+        std::fs::File::open(a.join("confirm/scores.parquet")).unwrap(),
+    )
+    .finish()
+    .unwrap();
+    let cand = df.column("candidate").unwrap().str().unwrap().clone();
+    let success = df.column("success").unwrap().bool().unwrap().clone();
+    let mut tally: std::collections::BTreeMap<String, (usize, usize)> = Default::default();
+    for i in 0..df.height() {
+        let id = cand.get(i).unwrap();
+        let source = id
+            .strip_prefix("confirm-")
+            .unwrap()
+            .rsplit_once("-r")
+            .unwrap()
+            .0
+            .to_string();
+        let t = tally.entry(source).or_default();
+        t.0 += usize::from(success.get(i) == Some(true));
+        t.1 += 1;
+    }
+    let chosen: serde_json::Value = serde_json::from_str(&read(&a.join("chosen.json"))).unwrap();
+    let source = chosen["source"].as_str().unwrap();
+    let (wins, trials) = tally[source];
+    assert_eq!(chosen["successes"], wins);
+    assert_eq!(chosen["trials"], trials);
+    let rate = |(w, t): (usize, usize)| w as f64 / t as f64;
+    assert!(
+        tally.values().all(|&t| rate(t) <= rate((wins, trials))),
+        "{tally:?} chose {source}"
+    );
+    let planned = plan["candidates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["id"].as_str().unwrap().contains(&format!("-{source}-r")))
+        .unwrap();
+    assert_eq!(chosen["action"], planned["action"]);
+
+    // `optimize choose` gives the same file; an edited confirmation plan is refused.
+    std::fs::remove_file(b.join("chosen.json")).unwrap();
+    let o = run("softspin", &["optimize", "choose", b.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(read(&a.join("chosen.json")), read(&b.join("chosen.json")));
+    let edited = read(&b.join("confirm/plan.json")).replacen("confirm-", "confirm-x", 1);
+    std::fs::write(b.join("confirm/plan.json"), edited).unwrap();
+    let o = run("softspin", &["optimize", "confirm", b.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("confirm/plan.json") && stderr(&o).contains("differs"),
+        "{}",
+        stderr(&o)
+    );
 
     // The same folder for another object or space is refused, and left alone.
     let before = read(&a.join("state.json"));

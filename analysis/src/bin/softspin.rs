@@ -38,7 +38,7 @@ enum OptimizeCommand {
         #[arg(long, default_value_t = 13)]
         popsize: usize,
         /// Initial step size, as a fraction of each parameter's range.
-        #[arg(long, default_value_t = 0.15)]
+        #[arg(long, default_value_t = 0.1)]
         sigma: f64,
         /// Optimiser seed.
         #[arg(long, default_value_t = 1)]
@@ -54,6 +54,20 @@ enum OptimizeCommand {
         /// Scores table (default: CAMPAIGN/genNNN/scores.parquet of the pending generation).
         #[arg(long)]
         scores: Option<PathBuf>,
+    },
+    /// After the last generation: write CAMPAIGN/confirm/plan.json, one population's worth of
+    /// trials re-trying the most promising actions (successful candidates whose neighbours
+    /// also succeeded, and the CMA-ES mean). Record it, score it into
+    /// CAMPAIGN/confirm/scores.parquet, then run `optimize choose`.
+    Confirm {
+        /// Campaign folder.
+        campaign: PathBuf,
+    },
+    /// Choose the action with the best success rate in the scored confirmation trials and
+    /// write CAMPAIGN/chosen.json (`softspin eval --action chosen` reads it).
+    Choose {
+        /// Campaign folder.
+        campaign: PathBuf,
     },
 }
 
@@ -94,7 +108,8 @@ enum Command {
         /// Folder for the campaigns, evaluations and the table.
         #[arg(long)]
         out: PathBuf,
-        /// Generations per campaign.
+        /// Populations of 13 trials per campaign: all but the last are CMA-ES generations, the
+        /// last re-tries the most promising actions to choose the one evaluated (the paper: 10).
         #[arg(long, default_value_t = 10)]
         generations: u64,
         /// Trials per evaluation.
@@ -117,10 +132,11 @@ enum Command {
         /// Object in the slot.
         #[arg(long)]
         object: String,
-        /// `best` (a campaign's best action; needs --campaign) or an action JSON file.
+        /// `chosen` (a campaign's confirmed action, chosen.json), `best` (its best-rewarded
+        /// trial, best.json; both need --campaign) or an action JSON file.
         #[arg(long)]
         action: String,
-        /// Campaign folder whose best.json `--action best` reads.
+        /// Campaign folder whose chosen.json or best.json `--action chosen|best` reads.
         #[arg(long)]
         campaign: Option<PathBuf>,
         /// Trials to run.
@@ -156,7 +172,7 @@ enum Command {
         #[arg(long, default_value_t = 13)]
         popsize: usize,
         /// Initial step size, as a fraction of each parameter's range.
-        #[arg(long, default_value_t = 0.15)]
+        #[arg(long, default_value_t = 0.1)]
         sigma: f64,
         /// Seed of the optimiser and of the simulated rig's noise.
         #[arg(long, default_value_t = 1)]
@@ -171,6 +187,11 @@ enum Command {
         /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
         #[arg(long, value_enum, default_value = "all")]
         keep_trials: campaign::KeepTrials,
+        /// After the generations, spend one more population's worth of trials re-trying the
+        /// most promising actions and write CAMPAIGN/chosen.json, the action to use (a single
+        /// trial's reward is noisy; the best-rewarded trial is often a lucky one).
+        #[arg(long)]
+        confirm: bool,
     },
     /// CMA-ES over the action, one generation at a time.
     Optimize {
@@ -395,7 +416,14 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             out,
             keep_trials,
         } => {
-            let act: softspin_recorder::action::Action = if action == "best" {
+            let act: softspin_recorder::action::Action = if action == "chosen" {
+                let dir = campaign_dir
+                    .as_ref()
+                    .context("--action chosen needs --campaign DIR")?;
+                softspin_analysis::confirm::read_chosen(dir)
+                    .context("run the campaign with --confirm (or `optimize confirm` and `optimize choose`) first")?
+                    .action
+            } else if action == "best" {
                 let dir = campaign_dir
                     .as_ref()
                     .context("--action best needs --campaign DIR")?;
@@ -456,31 +484,48 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             jobs,
             out,
             keep_trials,
+            confirm,
         } => {
             let settings = campaign_settings(object, &space, popsize, sigma, seed, &out)?;
             eprintln!(
                 "{:>4} {:>8} {:>8} {:>9} {:>8}",
                 "gen", "best", "mean", "successes", "sigma"
             );
-            campaign::run_sim(
+            let chosen = campaign::run_sim(
                 &out,
                 &settings,
                 generations,
                 seed,
                 jobs,
                 keep_trials,
+                confirm,
                 &mut |s| {
+                    let label = if s.generation >= generations {
+                        "conf".to_string()
+                    } else {
+                        s.generation.to_string()
+                    };
                     eprintln!(
                         "{:>4} {:>8.3} {:>8.3} {:>5}/{:<3} {:>8.4}",
-                        s.generation, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
+                        label, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
                     );
                 },
             )?;
-            eprintln!(
-                "campaign {} done; best action in {}",
-                out.display(),
-                out.join("best.json").display()
-            );
+            match chosen {
+                Some(c) => eprintln!(
+                    "campaign {} done; chosen action ({}, {}/{} confirmation trials successful) in {}",
+                    out.display(),
+                    c.source,
+                    c.successes,
+                    c.trials,
+                    out.join("chosen.json").display()
+                ),
+                None => eprintln!(
+                    "campaign {} done; best action in {}",
+                    out.display(),
+                    out.join("best.json").display()
+                ),
+            }
             Ok(true)
         }
         Command::Optimize {
@@ -515,6 +560,36 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 "campaign {}: next plan is {}",
                 dir.display(),
                 plan.display()
+            );
+            Ok(true)
+        }
+        Command::Optimize {
+            command: OptimizeCommand::Confirm { campaign: dir },
+        } => {
+            let (settings, told) = campaign::settings_and_told(&dir)?;
+            softspin_analysis::confirm::write_plan(&dir, &settings, told)?;
+            eprintln!(
+                "campaign {}: confirmation plan of generations 0..{told} is {}",
+                dir.display(),
+                softspin_analysis::confirm::confirm_dir(&dir)
+                    .join("plan.json")
+                    .display()
+            );
+            Ok(true)
+        }
+        Command::Optimize {
+            command: OptimizeCommand::Choose { campaign: dir },
+        } => {
+            let (settings, told) = campaign::settings_and_told(&dir)?;
+            let c = softspin_analysis::confirm::write_chosen(&dir, &settings, told)?;
+            eprintln!(
+                "campaign {}: chose {} ({}/{} confirmation trials successful, mean reward {:.3}); written to {}",
+                dir.display(),
+                c.source,
+                c.successes,
+                c.trials,
+                c.mean_reward,
+                dir.join("chosen.json").display()
             );
             Ok(true)
         }

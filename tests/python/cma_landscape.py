@@ -1,25 +1,43 @@
-"""Probes whether the simulated rig's landscape is solvable the paper's way: pycma, population
-13, 10 generations, one trial per candidate, on a ground-truth reward (rotation while held minus
-the fraction of the trial spent dropped). Development aid for tuning the simulator; the real
-loop scores trials from the camera (softspin score). Usage:
-  .venv/bin/python tests/python/cma_landscape.py OBJECT [full|sd] [RUNS]"""
+"""Probes whether the simulated rig's landscape is solvable the paper's way, and how often the
+campaign protocol hands over an action that passes an evaluation: pycma (population 13), one
+trial per candidate, on a ground-truth reward (rotation while held minus the fraction of the
+trial spent dropped) and ground-truth success, which the camera's agree with (softspin-bench
+accuracy). Development aid: the real loop scores trials from the camera (softspin campaign).
+
+Per run it reports the evaluation (10 fresh trials, rig seeds from 7,000,000) of
+  - the best-rewarded trial's action and the final CMA-ES mean after GENS generations, and
+  - the action `softspin campaign --confirm` chooses after GENS - 1 generations and one
+    generation of confirmation trials (analysis/src/confirm.rs, mirrored here): the three
+    candidates ranked first by success, kernel-smoothed success and reward, four trials each,
+    and the CMA-ES mean once; the best success rate, then more trials, then mean reward.
+The last line is the share of runs whose chosen action passes 9/10.
+
+Usage: .venv/bin/python tests/python/cma_landscape.py OBJECT [full|sd] [RUNS] [GENS]
+Environment: INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.1)."""
 
 import json
+import os
 import subprocess
 import sys
+import warnings
 
-import cma
+import numpy as np
+
+warnings.filterwarnings("ignore")
+import cma  # noqa: E402
 
 BENCH = "target/release/softspin-record-bench"
-LO = [-20.0] * 6 + [0.0, -40.0]
-HI = [20.0] * 6 + [0.5, 40.0]
-INITIAL = [float(v) for v in __import__("os").environ.get("INIT", "-12,0,12,0,0,0,0.25,0").split(",")]
+LO = np.array([-20.0] * 6 + [0.0, -40.0])
+HI = np.array([20.0] * 6 + [0.5, 40.0])
+INITIAL = np.array([float(v) for v in os.environ.get("INIT", "-12,0,12,0,0,0,0.25,0").split(",")])
+BANDWIDTH = 0.1
 
 
 def to_action(u, space):
-    v = [lo + ui * (hi - lo) for ui, lo, hi in zip(u, LO, HI)]
-    g = v[7] if space == "full" else 0.0
-    return {"servo_deltas_deg": v[:6], "catch_delay_secs": v[6], "grasp_offset_mm": g}
+    v = LO + np.clip(u, 0, 1) * (HI - LO)
+    g = float(v[7]) if space == "full" else 0.0
+    return {"servo_deltas_deg": [float(x) for x in v[:6]], "catch_delay_secs": float(v[6]),
+            "grasp_offset_mm": g}
 
 
 def evaluate(obj, actions, seed):
@@ -29,34 +47,68 @@ def evaluate(obj, actions, seed):
     return [json.loads(line) for line in out.splitlines()]
 
 
-def run(obj, space, run_seed):
+def wins(obj, action, n=10):
+    return sum(r["success"] for r in evaluate(obj, [action] * n, 7_000_000))
+
+
+def chosen_by_confirmation(obj, space, xs, rewards, successes, mean, seed):
+    x = np.array(xs)
+    s = np.array(successes, float)
+    r = np.array(rewards)
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
+    w = np.exp(-d2 / (2 * BANDWIDTH ** 2))
+    ks, kr = (w @ s) / w.sum(1), (w @ r) / w.sum(1)
+    order = sorted(range(len(x)), key=lambda i: (-s[i], -ks[i], -kr[i], i))[:3]
+    pool = [(x[i], 4) for i in order] + [(np.array(mean), 1)]
+    best, key = None, None
+    trial_seed = seed
+    for rank, (u, n) in enumerate(pool):
+        res = evaluate(obj, [to_action(u, space)] * n, trial_seed)
+        trial_seed += n
+        k = (sum(q["success"] for q in res) / n, n, np.mean([q["reward"] for q in res]), -rank)
+        if key is None or k > key:
+            best, key = u, k
+    return best
+
+
+def run(obj, space, run_seed, gens):
     dim = 8 if space == "full" else 7
-    x0 = [(x - lo) / (hi - lo) for x, lo, hi in zip(INITIAL, LO, HI)][:dim]
-    es = cma.CMAEvolutionStrategy(x0, float(__import__("os").environ.get("SIGMA0", "0.2")), {"popsize": 13, "bounds": [0, 1], "seed": run_seed,
-                                            "verbose": -9})
-    best = (-1e9, None)
-    first_success = None
-    for gen in range(10):
-        xs = es.ask()
-        acts = [to_action(list(x) + [0.5] * (8 - dim), space) for x in xs]
-        res = evaluate(obj, acts, 100000 * run_seed + 13 * gen)
-        for k, (a, r) in enumerate(zip(acts, res)):
-            if r["success"] and first_success is None:
+    x0 = ((INITIAL - LO) / (HI - LO))[:dim]
+    sigma0 = float(os.environ.get("SIGMA0", "0.1"))
+    es = cma.CMAEvolutionStrategy(list(x0), sigma0, {"popsize": 13, "bounds": [0, 1],
+                                                     "seed": run_seed, "verbose": -9})
+    pad = lambda u: np.concatenate([u, [0.5] * (8 - dim)])  # noqa: E731
+    xs, rewards, successes = [], [], []
+    first_success, mean_before_last = None, None
+    for gen in range(gens):
+        if gen == gens - 1:
+            mean_before_last = pad(es.mean)
+            history = (list(xs), list(rewards), list(successes))
+        batch = es.ask()
+        res = evaluate(obj, [to_action(pad(u), space) for u in batch], 100000 * run_seed + 13 * gen)
+        for k, (u, q) in enumerate(zip(batch, res)):
+            if q["success"] and first_success is None:
                 first_success = 13 * gen + k + 1
-            if r["reward"] > best[0]:
-                best = (r["reward"], a)
-        es.tell(xs, [-r["reward"] for r in res])
-    mean_act = to_action(list(es.mean) + [0.5] * (8 - dim), space)
-    wins_best = sum(r["success"] for r in evaluate(obj, [best[1]] * 10, 7_000_000))
-    wins_mean = sum(r["success"] for r in evaluate(obj, [mean_act] * 10, 7_000_000))
-    return wins_best, wins_mean, first_success, best[1]
+            xs.append(pad(u))
+            rewards.append(q["reward"])
+            successes.append(q["success"])
+        es.tell(batch, [-q["reward"] for q in res])
+    best = xs[int(np.argmax(rewards))]
+    chosen = chosen_by_confirmation(obj, space, *history, mean_before_last,
+                                    100000 * run_seed + 13 * (gens - 1))
+    return (wins(obj, to_action(best, space)), wins(obj, to_action(pad(es.mean), space)),
+            wins(obj, to_action(chosen, space)), first_success)
 
 
 if __name__ == "__main__":
     obj = sys.argv[1]
     space = sys.argv[2] if len(sys.argv) > 2 else "full"
     runs = int(sys.argv[3]) if len(sys.argv) > 3 else 3
+    gens = int(sys.argv[4]) if len(sys.argv) > 4 else 10
+    passed = 0
     for s in range(1, runs + 1):
-        wb, wm, fs, a = run(obj, space, s)
+        wb, wm, wc, fs = run(obj, space, s, gens)
+        passed += wc >= 9
         print(f"{obj} {space} run {s}: best-reward action {wb}/10, final mean {wm}/10, "
-              f"first success at trial {fs}, g={a['grasp_offset_mm']:.1f}")
+              f"confirmed choice {wc}/10, first success at trial {fs}")
+    print(f"{obj} {space}: confirmed choice passes 9/10 in {passed} of {runs} runs")

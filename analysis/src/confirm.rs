@@ -3,7 +3,7 @@
 //! CMA-ES generations, one more population's worth of trials re-tries the most promising
 //! actions: successful candidates whose neighbours also succeeded (a Gaussian kernel over all
 //! trials in the space normalised to the bounds), and the CMA-ES mean. The action with the best
-//! confirmed success rate is written to `chosen.json`.
+//! confirmed success rate (Laplace's rule) is written to `chosen.json`.
 //!
 //! ```text
 //! CAMPAIGN/confirm/plan.json       the confirmation trials (each action a few times)
@@ -214,8 +214,9 @@ fn source_of(id: &str) -> &str {
     inner.rsplit_once("-r").map_or(inner, |(s, _)| s)
 }
 
-/// Tallies the confirmation scores and chooses: the best success rate, then more trials, then
-/// the higher mean reward, then the plan's order (the better ranked).
+/// Tallies the confirmation scores and chooses: the best success rate by Laplace's rule,
+/// (successes + 1) / (trials + 2), so one lucky trial of the mean does not beat 3 of 4; then
+/// more trials, then the higher mean reward, then the plan's order (the better ranked).
 pub fn choose(
     dir: &Path,
     settings: &CampaignSettings,
@@ -260,7 +261,7 @@ pub fn choose(
     for t in &mut tallies {
         t.mean_reward /= t.trials.max(1) as f64;
     }
-    let rate = |t: &Chosen| t.successes as f64 / t.trials.max(1) as f64;
+    let rate = |t: &Chosen| (t.successes as f64 + 1.0) / (t.trials as f64 + 2.0);
     let mut best: Option<Chosen> = None;
     for t in tallies {
         let better = best.as_ref().is_none_or(|b| {

@@ -1,7 +1,7 @@
 //! `softspin campaign`: killed between and during generations (and during the confirmation
 //! trials) and run again, it ends with the same state and chosen action as an uninterrupted
-//! run; the chosen action is the confirmed candidate with the best success rate; a folder of
-//! another object or space is refused.
+//! run; the chosen action is the confirmed candidate with the best success rate (Laplace's
+//! rule); a folder of another object or space is refused.
 
 use std::path::Path;
 
@@ -145,7 +145,8 @@ fn killed_between_and_during_generations_the_campaign_ends_as_an_uninterrupted_r
     let (wins, trials) = tally[source];
     assert_eq!(chosen["successes"], wins);
     assert_eq!(chosen["trials"], trials);
-    let rate = |(w, t): (usize, usize)| w as f64 / t as f64;
+    // Laplace's rule: one lucky trial does not beat 3 of 4.
+    let rate = |(w, t): (usize, usize)| (w as f64 + 1.0) / (t as f64 + 2.0);
     assert!(
         tally.values().all(|&t| rate(t) <= rate((wins, trials))),
         "{tally:?} chose {source}"

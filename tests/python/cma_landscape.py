@@ -9,7 +9,8 @@ Per run it reports the evaluation (10 fresh trials, rig seeds from 7,000,000) of
   - the action `softspin campaign --confirm` chooses after GENS - 1 generations and one
     generation of confirmation trials (analysis/src/confirm.rs, mirrored here): the three
     candidates ranked first by success, kernel-smoothed success and reward, four trials each,
-    and the CMA-ES mean once; the best success rate, then more trials, then mean reward.
+    and the CMA-ES mean once; the best success rate by Laplace's rule, then more trials, then
+    mean reward.
 The last line is the share of runs whose chosen action passes 9/10.
 
 Usage: .venv/bin/python tests/python/cma_landscape.py OBJECT [full|sd] [RUNS] [GENS]
@@ -65,7 +66,7 @@ def chosen_by_confirmation(obj, space, xs, rewards, successes, mean, seed):
     for rank, (u, n) in enumerate(pool):
         res = evaluate(obj, [to_action(u, space)] * n, trial_seed)
         trial_seed += n
-        k = (sum(q["success"] for q in res) / n, n, np.mean([q["reward"] for q in res]), -rank)
+        k = ((sum(q["success"] for q in res) + 1) / (n + 2), n, np.mean([q["reward"] for q in res]), -rank)
         if key is None or k > key:
             best, key = u, k
     return best

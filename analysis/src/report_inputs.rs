@@ -172,7 +172,8 @@ pub fn prepare(
     })
 }
 
-/// Records and scores one trial of the initial action and one of `best.json`'s action.
+/// Records and scores one trial of the initial action and one of the campaign's action
+/// (`chosen.json`'s when it was confirmed, else `best.json`'s).
 fn record_traces(
     dir: &Path,
     settings: &CampaignSettings,
@@ -184,7 +185,15 @@ fn record_traces(
         id: "initial".into(),
         action: Action::INITIAL,
     }];
-    if best_path.exists() {
+    // A confirmed campaign hands over chosen.json's action; otherwise the best-rewarded trial's.
+    let chosen_path = dir.join("chosen.json");
+    if chosen_path.exists() {
+        let chosen: crate::confirm::Chosen = read_json(&chosen_path)?;
+        candidates.push(Candidate {
+            id: "best".into(),
+            action: chosen.action,
+        });
+    } else if best_path.exists() {
         let best: Best = read_json(&best_path)?;
         candidates.push(Candidate {
             id: "best".into(),

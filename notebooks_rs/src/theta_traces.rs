@@ -217,7 +217,7 @@ impl Figure for Traces<'_> {
 pub fn run(inputs: &[TracesInput], out: &Path) -> Result<Section, NotebookError> {
     let mut body = String::from(
         "One fresh trial of the hand-crafted initial action and one of the campaign's best \
-         action (`best.json`) on the simulated rig, scored like the campaign's trials. θz is \
+         action (`chosen.json` when the campaign was confirmed, else `best.json`) on the simulated rig, scored like the campaign's trials. θz is \
          the object's axis angle about the camera z axis, unwrapped from the first frame.\n\n",
     );
     let mut plots = Vec::new();

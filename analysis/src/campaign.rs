@@ -203,12 +203,23 @@ pub fn settings_and_told(dir: &Path) -> Result<(CampaignSettings, u64), Campaign
     Ok((settings, load_state(dir)?.generation()))
 }
 
-/// Rewards of a generation from a scores table, by candidate id.
-pub(crate) fn read_rewards(
+/// One scored trial of a generation.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Outcome {
+    /// Candidate id.
+    pub id: String,
+    /// Its reward.
+    pub reward: f64,
+    /// Its success label.
+    pub success: bool,
+}
+
+/// Rewards and success labels of a generation from a scores table, checked to belong to it.
+pub(crate) fn read_outcomes(
     path: &Path,
     settings: &CampaignSettings,
     generation: u64,
-) -> Result<Vec<(String, f64)>, CampaignError> {
+) -> Result<Vec<Outcome>, CampaignError> {
     let bad = |problem: String| CampaignError::Scores {
         path: path.into(),
         problem,
@@ -245,6 +256,10 @@ pub(crate) fn read_rewards(
         .f64()
         .map_err(|e| bad(e.to_string()))?
         .clone();
+    let success = col("success")?
+        .bool()
+        .map_err(|e| bad(e.to_string()))?
+        .clone();
     let error = col("error")?.str().map_err(|e| bad(e.to_string()))?.clone();
     let mut out = Vec::new();
     for i in 0..df.height() {
@@ -274,7 +289,11 @@ pub(crate) fn read_rewards(
         let r = reward
             .get(i)
             .ok_or_else(|| bad(format!("trial {id} has no reward")))?;
-        out.push((id.to_string(), r));
+        out.push(Outcome {
+            id: id.to_string(),
+            reward: r,
+            success: success.get(i) == Some(true),
+        });
     }
     Ok(out)
 }
@@ -317,8 +336,8 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
     let scores_path = scores
         .map(Path::to_path_buf)
         .unwrap_or_else(|| gen_dir.join("scores.parquet"));
-    let rewards = read_rewards(&scores_path, &settings, g)?;
-    let told: Vec<(String, f64)> = rewards.iter().map(|(id, r)| (id.clone(), -r)).collect();
+    let outcomes = read_outcomes(&scores_path, &settings, g)?;
+    let told: Vec<(String, f64)> = outcomes.iter().map(|o| (o.id.clone(), -o.reward)).collect();
     es.tell(&told).map_err(|e| CampaignError::Scores {
         path: scores_path.clone(),
         problem: e.to_string(),
@@ -326,15 +345,15 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
     // Best so far.
     let best_path = dir.join("best.json");
     let mut best: Option<Best> = read_json(&best_path).ok();
-    for (id, r) in &rewards {
-        if best.as_ref().is_none_or(|b| *r > b.reward)
-            && let Some(c) = plan.candidates.iter().find(|c| &c.id == id)
+    for o in &outcomes {
+        if best.as_ref().is_none_or(|b| o.reward > b.reward)
+            && let Some(c) = plan.candidates.iter().find(|c| c.id == o.id)
         {
             best = Some(Best {
                 action: c.action,
-                reward: *r,
+                reward: o.reward,
                 generation: g as u32,
-                candidate: id.clone(),
+                candidate: o.id.clone(),
             });
         }
     }
@@ -494,7 +513,7 @@ pub fn run_sim(
     confirm: bool,
     on_generation: &mut dyn FnMut(&GenerationSummary),
 ) -> Result<Option<crate::confirm::Chosen>, LoopError> {
-    if dir.join("state.json").exists() {
+    let settings = if dir.join("state.json").exists() {
         let found: CampaignSettings = read_json(&dir.join("campaign.json"))?;
         if found.object != settings.object
             || found.space != settings.space
@@ -508,9 +527,11 @@ pub fn run_sim(
                 wanted: describe(settings),
             });
         }
+        found
     } else {
         init(dir, settings)?;
-    }
+        settings.clone()
+    };
     loop {
         let g = load_state(dir)?.generation();
         if g >= generations {
@@ -535,7 +556,6 @@ pub fn run_sim(
     if let Ok(chosen) = crate::confirm::read_chosen(dir) {
         return Ok(Some(chosen));
     }
-    let settings: CampaignSettings = read_json(&dir.join("campaign.json"))?;
     let plan = crate::confirm::write_plan(dir, &settings, generations)?;
     let cdir = crate::confirm::confirm_dir(dir);
     let (trials, rows) = record_and_score(dir, &plan, &cdir, generations, record_seed, jobs)?;

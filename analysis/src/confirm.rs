@@ -15,13 +15,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use polars::prelude::*;
 use serde::{Deserialize, Serialize};
 use softspin_recorder::action::Action;
 use softspin_recorder::plan::{Candidate, Plan};
 
 use crate::campaign::{
-    CampaignError, CampaignSettings, generation_dir, load_state, read_json, read_rewards,
+    CampaignError, CampaignSettings, Outcome, generation_dir, load_state, read_json, read_outcomes,
     write_json,
 };
 
@@ -52,30 +51,20 @@ pub fn confirm_dir(campaign: &Path) -> PathBuf {
     campaign.join("confirm")
 }
 
-/// Success labels by candidate id from a scores table (rows without a label are failures).
-fn read_successes(path: &Path) -> Result<BTreeMap<String, bool>, CampaignError> {
-    let bad = |problem: String| CampaignError::Scores {
-        path: path.into(),
-        problem,
-    };
-    let file = std::fs::File::open(path).map_err(|e| bad(format!("cannot open ({e})")))?;
-    let df = ParquetReader::new(file)
-        .finish()
-        .map_err(|e| bad(format!("not a scores table: {e}")))?;
-    let cand = df
-        .column("candidate")
-        .and_then(|c| c.str().cloned())
-        .map_err(|_| bad("no text column \"candidate\"".into()))?;
-    let success = df
-        .column("success")
-        .and_then(|c| c.bool().cloned())
-        .map_err(|_| bad("no boolean column \"success\"".into()))?;
-    Ok((0..df.height())
-        .filter_map(|i| {
-            cand.get(i)
-                .map(|id| (id.to_string(), success.get(i) == Some(true)))
-        })
-        .collect())
+fn by_id(outcomes: Vec<Outcome>) -> BTreeMap<String, Outcome> {
+    outcomes.into_iter().map(|o| (o.id.clone(), o)).collect()
+}
+
+/// The scored outcome of a planned candidate; a candidate without one is an error.
+fn outcome_of<'a>(
+    outcomes: &'a BTreeMap<String, Outcome>,
+    id: &str,
+    scores: &Path,
+) -> Result<&'a Outcome, CampaignError> {
+    outcomes.get(id).ok_or_else(|| CampaignError::Scores {
+        path: scores.into(),
+        problem: format!("no score for candidate {id}"),
+    })
 }
 
 /// One scored trial of the campaign's history.
@@ -106,19 +95,14 @@ pub fn history(
             message: e.to_string(),
         })?;
         let scores = gen_dir.join("scores.parquet");
-        let rewards: BTreeMap<String, f64> =
-            read_rewards(&scores, settings, g)?.into_iter().collect();
-        let successes = read_successes(&scores)?;
+        let outcomes = by_id(read_outcomes(&scores, settings, g)?);
         for c in &plan.candidates {
-            let reward = rewards.get(&c.id).ok_or_else(|| CampaignError::Scores {
-                path: scores.clone(),
-                problem: format!("no score for candidate {}", c.id),
-            })?;
+            let o = outcome_of(&outcomes, &c.id, &scores)?;
             out.push(Evaluated {
                 id: c.id.clone(),
                 action: c.action,
-                reward: *reward,
-                success: successes.get(&c.id).copied().unwrap_or(false),
+                reward: o.reward,
+                success: o.success,
             });
         }
     }
@@ -229,16 +213,10 @@ pub fn choose(
         message: e.to_string(),
     })?;
     let scores = cdir.join("scores.parquet");
-    let rewards: BTreeMap<String, f64> = read_rewards(&scores, settings, generations)?
-        .into_iter()
-        .collect();
-    let successes = read_successes(&scores)?;
+    let outcomes = by_id(read_outcomes(&scores, settings, generations)?);
     let mut tallies: Vec<Chosen> = Vec::new();
     for c in &plan.candidates {
-        let reward = rewards.get(&c.id).ok_or_else(|| CampaignError::Scores {
-            path: scores.clone(),
-            problem: format!("no score for confirmation trial {}", c.id),
-        })?;
+        let o = outcome_of(&outcomes, &c.id, &scores)?;
         let source = source_of(&c.id);
         let i = match tallies.iter().position(|t| t.source == source) {
             Some(i) => i,
@@ -254,9 +232,9 @@ pub fn choose(
             }
         };
         let t = &mut tallies[i];
-        t.successes += usize::from(successes.get(&c.id).copied().unwrap_or(false));
+        t.successes += usize::from(o.success);
         t.trials += 1;
-        t.mean_reward += reward;
+        t.mean_reward += o.reward;
     }
     for t in &mut tallies {
         t.mean_reward /= t.trials.max(1) as f64;

@@ -434,36 +434,26 @@ pub fn resize_bilinear(
     };
     let xs = taps(dw, sw);
     let ys = taps(dh, sh);
-    // Separable: each source row a destination row needs is interpolated along x once, then
-    // rows are blended along y (the same arithmetic as the 2x2 form, so the same bits).
+    // Separable: every source row interpolated along x once, then rows blended along y (the
+    // same arithmetic as the 2x2 form, so the same bits).
     let row_len = dw * channels;
-    let mut rows: Vec<Option<Vec<f32>>> = vec![None; sh];
-    let horizontal = |y: usize| -> Vec<f32> {
-        let line = &src[y * sw * channels..(y + 1) * sw * channels];
-        let mut r = vec![0.0_f32; row_len];
+    let mut rows = vec![0.0_f32; sh * row_len];
+    for (line, r) in src
+        .chunks_exact(sw * channels)
+        .zip(rows.chunks_exact_mut(row_len))
+    {
         for (x, &(x0, x1, fx)) in xs.iter().enumerate() {
             for c in 0..channels {
                 r[x * channels + c] =
                     line[x0 * channels + c] * (1.0 - fx) + line[x1 * channels + c] * fx;
             }
         }
-        r
-    };
-    for (y, &(y0, y1, fy)) in ys.iter().enumerate() {
-        for yy in [y0, y1] {
-            if rows[yy].is_none() {
-                rows[yy] = Some(horizontal(yy));
-            }
-        }
-        if let (Some(a), Some(b)) = (&rows[y0], &rows[y1]) {
-            let dst = &mut out[y * row_len..(y + 1) * row_len];
-            for ((d, &a), &b) in dst.iter_mut().zip(a).zip(b) {
-                *d = a * (1.0 - fy) + b * fy;
-            }
-        }
-        // Rows above y0 are not needed again (taps only move down).
-        for r in rows.iter_mut().take(y0) {
-            *r = None;
+    }
+    for (dst, &(y0, y1, fy)) in out.chunks_exact_mut(row_len).zip(&ys) {
+        let a = &rows[y0 * row_len..(y0 + 1) * row_len];
+        let b = &rows[y1 * row_len..(y1 + 1) * row_len];
+        for ((d, &a), &b) in dst.iter_mut().zip(a).zip(b) {
+            *d = a * (1.0 - fy) + b * fy;
         }
     }
     out
@@ -545,6 +535,16 @@ pub struct StageTimes {
     pub upsample_secs: f64,
 }
 
+impl std::ops::AddAssign for StageTimes {
+    fn add_assign(&mut self, o: StageTimes) {
+        self.frames += o.frames;
+        self.preprocess_secs += o.preprocess_secs;
+        self.encoder_secs += o.encoder_secs;
+        self.decoder_secs += o.decoder_secs;
+        self.upsample_secs += o.upsample_secs;
+    }
+}
+
 /// Encoder outputs of one frame, by decoder input name.
 type Features = Vec<(String, Vec<i64>, Vec<f32>)>;
 
@@ -560,9 +560,9 @@ impl SamSegmenter {
         &self.last_call
     }
 
-    /// Time spent per stage so far.
-    pub fn stage_times(&self) -> StageTimes {
-        self.times
+    /// Time spent per stage since the last call (or since the segmenter was made).
+    pub fn take_stage_times(&mut self) -> StageTimes {
+        std::mem::take(&mut self.times)
     }
 
     /// The low-resolution mask size (columns, rows).

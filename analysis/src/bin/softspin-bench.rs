@@ -448,23 +448,19 @@ fn steady_state_times(
         let trial = Trial::open(p)?;
         let k = trial.calibration;
         let mut seg = model.segmenter(k.width, k.height)?;
-        let mut first: Option<StageTimes> = None;
+        let mut prompted = false;
         trial.for_each_frame(&mut |frame| -> anyhow::Result<()> {
-            if first.is_none() {
+            if prompted {
+                seg.propagate(&frame)?;
+            } else {
                 let prompts = find_prompts(&frame, k.width, k.height)?;
                 seg.prompt(&frame, &prompts)?;
-                first = Some(seg.stage_times());
-            } else {
-                seg.propagate(&frame)?;
+                let _first = seg.take_stage_times();
+                prompted = true;
             }
             Ok(())
         })?;
-        let (all, first) = (seg.stage_times(), first.unwrap_or_default());
-        total.frames += all.frames - first.frames;
-        total.preprocess_secs += all.preprocess_secs - first.preprocess_secs;
-        total.encoder_secs += all.encoder_secs - first.encoder_secs;
-        total.decoder_secs += all.decoder_secs - first.decoder_secs;
-        total.upsample_secs += all.upsample_secs - first.upsample_secs;
+        total += seg.take_stage_times();
     }
     Ok(total)
 }

@@ -115,7 +115,7 @@ pub fn run(
             object: obj.into(),
             space,
             popsize: 13,
-            sigma0: 0.1,
+            sigma0: 0.05,
             seed,
         };
         let searched = search_generations(generations);

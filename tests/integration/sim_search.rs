@@ -1,6 +1,6 @@
 //! The landscape is the paper's problem: searches over the action space on ground truth find
-//! reliable spins for every object, with grasp points that follow the centre of mass, and the
-//! screwdriver is the hardest.
+//! reliable spins for every object, with grasp points that follow the centre of mass, the
+//! screwdriver is the hardest, and a centre grasp cannot spin an unbalanced pen reliably.
 
 use rayon::prelude::*;
 use softspin_recorder::sim::objects;
@@ -51,4 +51,32 @@ fn searches_find_reliable_spins_and_grasps_follow_the_centre_of_mass() {
         .max()
         .unwrap();
     assert!(best >= 5, "screwdriver: best action found spins {best}/10");
+}
+
+#[test]
+fn centre_grasp_cannot_spin_an_unbalanced_pen_reliably() {
+    // The (1+1)-ES over (s, d) with g = 0, best of four restarts, judged on held-out seeds;
+    // the grid with a free grasp spins pen 3 9/10 or better (test above). Pen 3's centre of
+    // mass sits 16 mm from the centre, so a centre grasp overhangs the pad and sags (the paper:
+    // (s,d) 0/10 on pen 3, 10/10 with the grasp optimised).
+    let obj = objects::pen3();
+    let best = (1..=4u64)
+        .into_par_iter()
+        .map(|rs| {
+            let r = search(
+                &obj,
+                &SearchConfig {
+                    rng_seed: rs,
+                    space: softspin_recorder::action::SearchSpace::Sd,
+                    ..Default::default()
+                },
+            );
+            successes(&obj, &r.action, 0, 10)
+        })
+        .max()
+        .unwrap();
+    assert!(
+        best <= 5,
+        "pen3: a centre grasp spun {best}/10; the paper's ablation found it fails"
+    );
 }

@@ -14,7 +14,7 @@ Per run it reports the evaluation (10 fresh trials, rig seeds from 7,000,000) of
 The last line is the share of runs whose chosen action passes 9/10.
 
 Usage: .venv/bin/python tests/python/cma_landscape.py OBJECT [full|sd] [RUNS] [GENS]
-Environment: INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.1)."""
+Environment: INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.05)."""
 
 import json
 import os
@@ -75,7 +75,7 @@ def chosen_by_confirmation(obj, space, xs, rewards, successes, mean, seed):
 def run(obj, space, run_seed, gens):
     dim = 8 if space == "full" else 7
     x0 = ((INITIAL - LO) / (HI - LO))[:dim]
-    sigma0 = float(os.environ.get("SIGMA0", "0.1"))
+    sigma0 = float(os.environ.get("SIGMA0", "0.05"))
     es = cma.CMAEvolutionStrategy(list(x0), sigma0, {"popsize": 13, "bounds": [0, 1],
                                                      "seed": run_seed, "verbose": -9})
     pad = lambda u: np.concatenate([u, [0.5] * (8 - dim)])  # noqa: E731

@@ -38,7 +38,7 @@ enum OptimizeCommand {
         #[arg(long, default_value_t = 13)]
         popsize: usize,
         /// Initial step size, as a fraction of each parameter's range.
-        #[arg(long, default_value_t = 0.1)]
+        #[arg(long, default_value_t = 0.05)]
         sigma: f64,
         /// Optimiser seed.
         #[arg(long, default_value_t = 1)]
@@ -172,7 +172,7 @@ enum Command {
         #[arg(long, default_value_t = 13)]
         popsize: usize,
         /// Initial step size, as a fraction of each parameter's range.
-        #[arg(long, default_value_t = 0.1)]
+        #[arg(long, default_value_t = 0.05)]
         sigma: f64,
         /// Seed of the optimiser and of the simulated rig's noise.
         #[arg(long, default_value_t = 1)]

@@ -44,6 +44,9 @@ pub struct ContactParams {
     pub tilt_drop_rad: f64,
     /// Tilt damping, N m s/rad.
     pub tilt_damping: f64,
+    /// Rotational stiffness of the soft pinch against the object pitching while it is carried
+    /// to the pre-spin pose, N m/rad.
+    pub grasp_pitch_stiffness_nmprad: f64,
 }
 
 impl Default for ContactParams {
@@ -61,6 +64,7 @@ impl Default for ContactParams {
             tip_mu: 0.8,
             tilt_drop_rad: 0.35,
             tilt_damping: 2.0e-4,
+            grasp_pitch_stiffness_nmprad: 0.03,
         }
     }
 }
@@ -165,24 +169,7 @@ impl Physics {
         let u_pad = -(centre[0] * dir[0] + centre[1] * dir[1]);
         let r_pad = hand_params.pad_radius_m;
         let axis_z = object.max_radius_over(u_pad - r_pad, u_pad + r_pad);
-        // Side fingers close until they touch the object's side with a 0.5 mm preload.
-        let mut home = [[0.0; 3]; 3];
-        for (i, sign) in [(0usize, -1.0f64), (1, 1.0)] {
-            let x = sign * hand_params.side_finger_x_m;
-            let u = (x - centre[0]) * dir[0];
-            let y_axis = centre[1] + (x - centre[0]) * dir[1] / dir[0].abs().max(1e-6);
-            let r = object.radius_at(u);
-            let dz = axis_z - hand_params.side_finger_z_m;
-            let reach2 = (hand_params.tip_radius_m + r).powi(2) - dz * dz;
-            let y = if reach2 > 0.0 {
-                y_axis + reach2.sqrt() - 0.0005
-            } else {
-                y_axis + 0.012
-            };
-            home[i] = [x, y, hand_params.side_finger_z_m];
-        }
-        home[2] = [0.0, 0.0, 0.0];
-        let hand = HandState::new(home, latency_secs);
+        let hand = HandState::new([[0.0; 3]; 3], latency_secs);
         let body = BodyState {
             com_m: com,
             vel_mps: [0.0, 0.0],
@@ -201,7 +188,7 @@ impl Physics {
             stick_pad_m: [0.0, 0.0],
             stick_yaw_rad: yaw0,
         };
-        Physics {
+        let mut physics = Physics {
             object,
             mass,
             hand_params,
@@ -209,7 +196,55 @@ impl Physics {
             hand,
             body,
             time_secs: 0.0,
+        };
+        physics.close_side_fingers();
+        physics
+    }
+
+    /// Closes m1 and m2 (straight) until they touch the object's side, as it lies now, with a
+    /// 0.5 mm preload.
+    fn close_side_fingers(&mut self) {
+        let hp = self.hand_params;
+        let dir = self.axis_dir();
+        let com = self.body.com_m;
+        for (i, sign) in [(0usize, -1.0f64), (1, 1.0)] {
+            let x = sign * hp.side_finger_x_m;
+            let y_axis = com[1] + (x - com[0]) * dir[1] / dir[0].abs().max(1e-6) * dir[0].signum();
+            let s = (x - com[0]) * dir[0];
+            let r = self.object.radius_at(s + self.mass.com_u_m);
+            let dz = self.axis_z_at(s) - hp.side_finger_z_m;
+            let reach2 = (hp.tip_radius_m + r).powi(2) - dz * dz;
+            let y = if reach2 > 0.0 {
+                y_axis + reach2.sqrt() - 0.0005
+            } else {
+                y_axis + 0.012
+            };
+            self.hand.home_m[i] = [x, y, hp.side_finger_z_m];
         }
+    }
+
+    /// Sag of the object in the soft grasp: carried to the pre-spin pose by a compliant pinch,
+    /// an object whose centre of mass overhangs the pad pitches towards its heavy end by the
+    /// overhang's gravity moment over the pinch's rotational stiffness (`sag_scale` carries the
+    /// trial's scatter), and starts the trial tilted by that much, held there by the fingers.
+    /// Over the pad the pad carries the weight and nothing sags.
+    pub fn sag_in_grasp(&mut self, sag_scale: f64) {
+        let e = -self.pad_axial_from_com();
+        let pad = self.hand.tip_m(&self.hand_params, 2);
+        let d = self.axis_dir();
+        let rel = [pad[0] - self.body.com_m[0], pad[1] - self.body.com_m[1]];
+        let d_lat = cross(d, rel).abs();
+        let r = self.hand_params.pad_radius_m;
+        let chord = (r * r - d_lat * d_lat).max(0.0).sqrt();
+        // Over the pad the pad carries the weight; only an overhang loads the pinch.
+        let moment = self.mass.mass_kg * GRAVITY_MPS2 * (e.abs() - chord).max(0.0);
+        let stiffness = self.contact.grasp_pitch_stiffness_nmprad;
+        let b = &mut self.body;
+        b.tilt_side = if e >= 0.0 { 1.0 } else { -1.0 };
+        b.tilt_rad = (moment / stiffness * sag_scale).max(0.0);
+        b.tilt_rate_radps = 0.0;
+        // The fingers hold it where it sagged to.
+        self.close_side_fingers();
     }
 
     /// Unit vector of the body's +u axis in the hand plane.

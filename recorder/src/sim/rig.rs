@@ -33,19 +33,23 @@ pub struct TrialNoise {
     pub friction_scale: f64,
     /// Servo command latency, seconds.
     pub latency_secs: f64,
+    /// Scatter of the object's sag in the grasp (transport and pinch friction), a factor.
+    pub sag_scale: f64,
 }
 
 impl TrialNoise {
-    /// Draws the trial's noise from its seed: placement 1 mm along and 0.5 mm across the
-    /// axis, 0.5 degrees of yaw, 5 % friction, latency 8 +- 2 ms (standard deviations).
+    /// Draws the trial's noise from its seed: placement 0.5 mm along and 0.25 mm across the
+    /// axis, 0.25 degrees of yaw, 5 % friction, latency 8 +- 2 ms, sag 25 % (standard
+    /// deviations).
     pub fn draw(seed: u64) -> TrialNoise {
         let mut rng = SplitMix64::new(seed ^ 0x005E_ED0F_71A1);
         TrialNoise {
-            placement_axial_m: 0.001 * rng.normal(),
-            placement_lateral_m: 0.0005 * rng.normal(),
-            yaw_error_rad: 0.5f64.to_radians() * rng.normal(),
+            placement_axial_m: 0.0005 * rng.normal(),
+            placement_lateral_m: 0.00025 * rng.normal(),
+            yaw_error_rad: 0.25f64.to_radians() * rng.normal(),
             friction_scale: (1.0 + 0.05 * rng.normal()).clamp(0.8, 1.2),
             latency_secs: (0.008 + 0.002 * rng.normal()).clamp(0.002, 0.02),
+            sag_scale: (1.0 + 0.25 * rng.normal()).clamp(0.25, 1.75),
         }
     }
 }
@@ -296,6 +300,9 @@ impl Arm for SimRig {
             self.noise.yaw_error_rad * k,
             self.noise.latency_secs,
         ));
+        if let Some(p) = &mut self.physics {
+            p.sag_in_grasp(self.noise.sag_scale);
+        }
         // The frame due now (the trial's first, at t = 0) shows the grasped object.
         self.sleep_until_ns(self.time_ns)
     }

@@ -19,7 +19,11 @@ fn all_objects() -> Vec<ObjectSpec> {
 #[test]
 fn held_object_stays_put_without_a_push() {
     for obj in all_objects() {
-        for grasp_mm in [0.0, 10.0] {
+        // Grasped at the centre and 10 mm towards the centre of mass (pen 3's is on the other
+        // side: grasped 10 mm away from it, its centre of mass overhangs the pad by 17 mm and it
+        // sags out of the soft grasp, `SIMULATION.md`).
+        let towards_com = if obj.flipped { -1.0 } else { 1.0 };
+        for grasp_mm in [0.0, 10.0 * towards_com] {
             let mut rig = SimRig::new(obj.clone(), 4, false);
             rig.grasp(grasp_mm).unwrap();
             rig.command(&[0.0; 6]).unwrap();

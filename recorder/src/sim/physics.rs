@@ -128,6 +128,10 @@ pub struct Physics {
     pub time_secs: f64,
 }
 
+/// Largest sag of an object in the grasp, radians: at 45 mm from the pad the axis has then
+/// dropped about 4.5 mm, to where the lower fingertip holds it from below.
+pub const MAX_SAG_RAD: f64 = 0.1;
+
 /// Fixed integration step, seconds (0.25 ms).
 pub const STEP_SECS: f64 = 0.000_25;
 
@@ -241,7 +245,8 @@ impl Physics {
         let stiffness = self.contact.grasp_pitch_stiffness_nmprad;
         let b = &mut self.body;
         b.tilt_side = if e >= 0.0 { 1.0 } else { -1.0 };
-        b.tilt_rad = (moment / stiffness * sag_scale).max(0.0);
+        // Past about 6 degrees the lower fingertip meets the object from below and stops it.
+        b.tilt_rad = (moment / stiffness * sag_scale).clamp(0.0, MAX_SAG_RAD);
         b.tilt_rate_radps = 0.0;
         // The fingers hold it where it sagged to.
         self.close_side_fingers();
@@ -520,7 +525,10 @@ impl Physics {
             let mut moment = m * GRAVITY_MPS2 * overhang * cs
                 - inertia * b.yaw_rate_radps.powi(2) * sn * cs
                 - self.contact.tilt_damping * b.tilt_rate_radps;
-            if b.tilt_rad <= 0.0 && moment.abs() <= tilt_lock {
+            // The side fingers' friction holds the tilt where it is (flat or sagged) while it
+            // can stop it within a step; otherwise it slides against it.
+            let stoppable = b.tilt_rate_radps.abs() <= tilt_lock / i_edge * dt;
+            if (b.tilt_rad <= 0.0 || stoppable) && moment.abs() <= tilt_lock {
                 moment = 0.0;
                 b.tilt_rate_radps = 0.0;
             } else {

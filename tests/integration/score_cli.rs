@@ -244,7 +244,9 @@ fn rescoring_with_a_new_lambda_reads_masks_from_the_cache_and_matches_a_fresh_ru
         "pen3",
         &[
             ("x", [-17.0, 0.0, 18.0, 0.0, 0.0, 0.0], 0.5, -8.0),
-            ("y", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0),
+            // Grasped 26 mm from its centre of mass, pen 3 sags out of the grasp and drops,
+            // so p_fall > 0 and lambda matters.
+            ("y", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 10.0),
         ],
     );
     let cache = dir.path().join("cache");

@@ -222,20 +222,18 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
             }
         }
         let outcome = outcome.unwrap();
-        // The paper's indicator counts a frame while the object is near the fingers: the
-        // truth to compare r_rot with is the true rotation over the frames whose true pose is
-        // inside the fingertip box (a falling object stays in it for a frame or two).
-        let bx = ScoreConfig::default().fingertip_box;
+        // r_rot sums the rotation over the frames the indicator counts (more than n points in
+        // the fingertip box; checked against the truth below: every supported frame is held).
+        // The truth to compare it with is the true rotation over those same frames. A pose
+        // test stands in badly for the indicator once the object falls: a pen tipping off the
+        // pad drops its centre out of the box while its raised end still fills it.
         let mut truth_r_rot = 0.0;
-        for (t_prev, t_now) in truth.iter().zip(truth.iter().skip(1)) {
-            let c = t_now
-                .camera_from_object
-                .as_ref()
-                .unwrap()
-                .position
-                .as_ref()
-                .unwrap();
-            if bx.contains([c.x, c.y, c.z]) {
+        for ((t_prev, t_now), row) in truth
+            .iter()
+            .zip(truth.iter().skip(1))
+            .zip(score.rows.iter().skip(1))
+        {
+            if row.held {
                 truth_r_rot += (t_now.theta_z_unwrapped_rad - t_prev.theta_z_unwrapped_rad) / TAU;
             }
         }

@@ -159,7 +159,9 @@ fn grasped_with_its_centre_of_mass_beyond_the_pad_a_pen_sags_towards_its_heavy_e
             let heavy = p.mass.com_u_m.signum() * obj.length_m / 2.0;
             let end_z = |u: f64| origin[2] + axis[2] * u;
             // How far the heavy end sits below the light end, as an angle.
-            let dip = ((end_z(-heavy) - end_z(heavy)) / obj.length_m).asin().to_degrees();
+            let dip = ((end_z(-heavy) - end_z(heavy)) / obj.length_m)
+                .asin()
+                .to_degrees();
             dips_deg.push(dip);
         }
         if sags {

@@ -116,6 +116,14 @@ pub(crate) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), Cam
     })
 }
 
+/// A generation's (or the confirmation's) plan, read and validated; errors name the file.
+pub(crate) fn load_plan(path: &Path) -> Result<Plan, CampaignError> {
+    Plan::load(path).map_err(|e| CampaignError::Read {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
 pub(crate) fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CampaignError> {
     let text = std::fs::read_to_string(path).map_err(|e| CampaignError::Read {
         path: path.into(),
@@ -306,10 +314,7 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
     let g = es.generation();
     let gen_dir = generation_dir(dir, g);
     let plan_path = gen_dir.join("plan.json");
-    let plan = Plan::load(&plan_path).map_err(|e| CampaignError::Read {
-        path: plan_path.clone(),
-        message: e.to_string(),
-    })?;
+    let plan = load_plan(&plan_path)?;
     let expected = plan_from(&settings, &es, g);
     if plan != expected {
         let problem = if plan.candidates.len() != expected.candidates.len() {
@@ -539,10 +544,7 @@ pub fn run_sim(
         }
         let gen_dir = generation_dir(dir, g);
         let plan_path = gen_dir.join("plan.json");
-        let plan = Plan::load(&plan_path).map_err(|e| CampaignError::Read {
-            path: plan_path.clone(),
-            message: e.to_string(),
-        })?;
+        let plan = load_plan(&plan_path)?;
         let (trials, rows) = record_and_score(dir, &plan, &gen_dir, g, record_seed, jobs)?;
         step(dir, None)?;
         // After the step, so a killed run never needs these trials again.

@@ -20,8 +20,8 @@ use softspin_recorder::action::Action;
 use softspin_recorder::plan::{Candidate, Plan};
 
 use crate::campaign::{
-    CampaignError, CampaignSettings, Outcome, generation_dir, load_state, read_json, read_outcomes,
-    write_json,
+    CampaignError, CampaignSettings, Outcome, generation_dir, load_plan, load_state, read_json,
+    read_outcomes, write_json,
 };
 
 /// Kernel width in the space normalised to the bounds (a tenth of each range).
@@ -90,10 +90,7 @@ pub fn history(
     for g in 0..generations {
         let gen_dir = generation_dir(dir, g);
         let plan_path = gen_dir.join("plan.json");
-        let plan = Plan::load(&plan_path).map_err(|e| CampaignError::Read {
-            path: plan_path.clone(),
-            message: e.to_string(),
-        })?;
+        let plan = load_plan(&plan_path)?;
         let scores = gen_dir.join("scores.parquet");
         let outcomes = by_id(read_outcomes(&scores, settings, g)?);
         for c in &plan.candidates {
@@ -208,10 +205,7 @@ pub fn choose(
 ) -> Result<Chosen, CampaignError> {
     let cdir = confirm_dir(dir);
     let plan_path = cdir.join("plan.json");
-    let plan = Plan::load(&plan_path).map_err(|e| CampaignError::Read {
-        path: plan_path.clone(),
-        message: e.to_string(),
-    })?;
+    let plan = load_plan(&plan_path)?;
     let scores = cdir.join("scores.parquet");
     let outcomes = by_id(read_outcomes(&scores, settings, generations)?);
     let mut tallies: Vec<Chosen> = Vec::new();
@@ -270,10 +264,7 @@ pub fn write_plan(
     let cdir = confirm_dir(dir);
     let path = cdir.join("plan.json");
     if path.exists() {
-        let on_disk = Plan::load(&path).map_err(|e| CampaignError::Read {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+        let on_disk = load_plan(&path)?;
         if on_disk != plan {
             return Err(CampaignError::PlanEdited {
                 path,

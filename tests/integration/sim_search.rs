@@ -3,8 +3,25 @@
 //! screwdriver is the hardest, and a centre grasp cannot spin an unbalanced pen reliably.
 
 use rayon::prelude::*;
-use softspin_recorder::sim::objects;
+use softspin_recorder::action::SearchSpace;
+use softspin_recorder::sim::objects::{self, ObjectSpec};
 use softspin_recorder::sim::search::{Grid, SearchConfig, grid_search, search, successes};
+
+/// Successes out of 10 held-out trials of the best of `restarts` (1+1)-ES runs over `space`.
+fn best_of_restarts(obj: &ObjectSpec, space: SearchSpace, restarts: u64) -> usize {
+    (1..=restarts)
+        .into_par_iter()
+        .map(|rs| {
+            let config = SearchConfig {
+                rng_seed: rs,
+                space,
+                ..Default::default()
+            };
+            successes(obj, &search(obj, &config).action, 0, 10)
+        })
+        .max()
+        .unwrap_or(0)
+}
 
 #[test]
 fn searches_find_reliable_spins_and_grasps_follow_the_centre_of_mass() {
@@ -35,21 +52,7 @@ fn searches_find_reliable_spins_and_grasps_follow_the_centre_of_mass() {
 
     // The screwdriver needs all eight parameters: the (1+1)-ES from the initial action,
     // best of eight restarts, judged on held-out seeds.
-    let obj = objects::screwdriver();
-    let best = (1..=8u64)
-        .into_par_iter()
-        .map(|rs| {
-            let r = search(
-                &obj,
-                &SearchConfig {
-                    rng_seed: rs,
-                    ..Default::default()
-                },
-            );
-            successes(&obj, &r.action, 0, 10)
-        })
-        .max()
-        .unwrap();
+    let best = best_of_restarts(&objects::screwdriver(), SearchSpace::Full, 8);
     assert!(best >= 5, "screwdriver: best action found spins {best}/10");
 }
 
@@ -59,22 +62,7 @@ fn centre_grasp_cannot_spin_an_unbalanced_pen_reliably() {
     // the grid with a free grasp spins pen 3 9/10 or better (test above). Pen 3's centre of
     // mass sits 16 mm from the centre, so a centre grasp overhangs the pad and sags (the paper:
     // (s,d) 0/10 on pen 3, 10/10 with the grasp optimised).
-    let obj = objects::pen3();
-    let best = (1..=4u64)
-        .into_par_iter()
-        .map(|rs| {
-            let r = search(
-                &obj,
-                &SearchConfig {
-                    rng_seed: rs,
-                    space: softspin_recorder::action::SearchSpace::Sd,
-                    ..Default::default()
-                },
-            );
-            successes(&obj, &r.action, 0, 10)
-        })
-        .max()
-        .unwrap();
+    let best = best_of_restarts(&objects::pen3(), SearchSpace::Sd, 4);
     assert!(
         best <= 5,
         "pen3: a centre grasp spun {best}/10; the paper's ablation found it fails"

@@ -234,14 +234,9 @@ impl Physics {
     /// Over the pad the pad carries the weight and nothing sags.
     pub fn sag_in_grasp(&mut self, sag_scale: f64) {
         let e = -self.pad_axial_from_com();
-        let pad = self.hand.tip_m(&self.hand_params, 2);
-        let d = self.axis_dir();
-        let rel = [pad[0] - self.body.com_m[0], pad[1] - self.body.com_m[1]];
-        let d_lat = cross(d, rel).abs();
-        let r = self.hand_params.pad_radius_m;
-        let chord = (r * r - d_lat * d_lat).max(0.0).sqrt();
         // Over the pad the pad carries the weight; only an overhang loads the pinch.
-        let moment = self.mass.mass_kg * GRAVITY_MPS2 * (e.abs() - chord).max(0.0);
+        let overhang = (e.abs() - self.pad_half_chord()).max(0.0);
+        let moment = self.mass.mass_kg * GRAVITY_MPS2 * overhang;
         let stiffness = self.contact.grasp_pitch_stiffness_nmprad;
         let b = &mut self.body;
         b.tilt_side = if e >= 0.0 { 1.0 } else { -1.0 };
@@ -268,13 +263,17 @@ impl Physics {
 
     /// Axial coordinate, from the centre of mass, of the pad edge the object tips about.
     fn tilt_pivot_from_com(&self) -> f64 {
+        self.pad_axial_from_com() + self.body.tilt_side * self.pad_half_chord()
+    }
+
+    /// Half the chord along which the pad supports the object's axis, metres (0 once the
+    /// axis has passed the pad's edge sideways).
+    fn pad_half_chord(&self) -> f64 {
         let pad = self.hand.tip_m(&self.hand_params, 2);
-        let d = self.axis_dir();
         let rel = [pad[0] - self.body.com_m[0], pad[1] - self.body.com_m[1]];
-        let d_lat = cross(d, rel).abs();
+        let d_lat = cross(self.axis_dir(), rel).abs();
         let r = self.hand_params.pad_radius_m;
-        let chord = (r * r - d_lat * d_lat).max(0.0).sqrt();
-        self.pad_axial_from_com() + self.body.tilt_side * chord
+        (r * r - d_lat * d_lat).max(0.0).sqrt()
     }
 
     /// Height of the centre of mass above the pad top, metres.

@@ -2,33 +2,20 @@
 //! summary, or by streaming the readable part of a file whose recording did not finish.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use prost::Message;
 use softspin_schemas::softspin::TrialMetadata;
 use softspin_schemas::topics;
+use softspin_trial::{ReadError, TrialFile};
 
 /// Why a file could not be inspected.
 #[derive(Debug, thiserror::Error)]
-pub enum InspectError {
-    /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// Underlying error.
-        source: std::io::Error,
-    },
-    /// Not an MCAP file at all.
-    #[error(
-        "{path} is not an MCAP file ({message}); softspin trials are .mcap files written by softspin-record"
-    )]
-    NotMcap {
-        /// The file.
-        path: PathBuf,
-        /// What the reader said.
-        message: String,
-    },
+#[error("{source}; softspin trials are .mcap files written by softspin-record")]
+pub struct InspectError {
+    /// What the reader said (it names the file).
+    #[from]
+    pub source: ReadError,
 }
 
 /// One topic of a trial.
@@ -66,89 +53,53 @@ impl TrialInfo {
 /// Inspects a trial file. A finished trial is read through its summary and the metadata
 /// topic only; an unfinished one (no summary) is streamed up to where it was cut.
 pub fn inspect(path: &Path) -> Result<TrialInfo, InspectError> {
-    let bytes = std::fs::read(path).map_err(|source| InspectError::Read {
-        path: path.into(),
-        source,
-    })?;
-    let not_mcap = |message: String| InspectError::NotMcap {
-        path: path.into(),
-        message,
-    };
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Err(not_mcap("no MCAP magic at the start".into()));
-    }
-    let summary = mcap::Summary::read(&bytes).ok().flatten();
+    let mut file = TrialFile::open(path)?;
     let mut info = TrialInfo {
         topics: BTreeMap::new(),
         time_range_ns: None,
         metadata: None,
-        complete: summary.is_some(),
+        complete: file.has_summary(),
         truncated: None,
     };
-    if let Some(s) = &summary {
-        if let Some(stats) = &s.stats {
-            info.time_range_ns = Some((stats.message_start_time, stats.message_end_time));
-            for (id, count) in &stats.channel_message_counts {
-                if let Some(c) = s.channels.get(id) {
-                    let schema = c
-                        .schema
-                        .as_ref()
-                        .map(|x| x.name.clone())
-                        .unwrap_or_default();
-                    info.topics.insert(
-                        c.topic.clone(),
-                        TopicInfo {
-                            schema,
-                            messages: *count,
-                        },
-                    );
-                }
-            }
+    if let Some(listed) = file.topics() {
+        info.time_range_ns = file.time_range_ns();
+        for t in listed.into_iter().filter(|t| t.message_count > 0) {
+            info.topics.insert(
+                t.topic,
+                TopicInfo {
+                    schema: t.schema,
+                    messages: t.message_count,
+                },
+            );
         }
-        // Only the metadata messages are decoded: the index finds them.
-        let stream = mcap::MessageStream::new(&bytes).map_err(|e| not_mcap(e.to_string()))?;
-        for m in stream.flatten() {
-            if m.channel.topic == topics::METADATA.name
-                && let Ok(meta) = TrialMetadata::decode(&*m.data)
-            {
-                info.metadata = Some(meta);
-            }
-        }
+        // Only the metadata messages are read: the index finds them.
+        info.metadata = file
+            .read_last::<TrialMetadata>(topics::METADATA)
+            .ok()
+            .flatten()
+            .map(|(_, m)| m);
         return Ok(info);
     }
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| not_mcap(e.to_string()))?;
-    for m in stream {
-        match m {
-            Ok(m) => {
-                let t = m.log_time;
-                info.time_range_ns = Some(match info.time_range_ns {
-                    None => (t, t),
-                    Some((a, b)) => (a.min(t), b.max(t)),
-                });
-                let schema = m
-                    .channel
-                    .schema
-                    .as_ref()
-                    .map(|x| x.name.clone())
-                    .unwrap_or_default();
-                info.topics
-                    .entry(m.channel.topic.clone())
-                    .or_insert(TopicInfo {
-                        schema,
-                        messages: 0,
-                    })
-                    .messages += 1;
-                if m.channel.topic == topics::METADATA.name
-                    && let Ok(meta) = TrialMetadata::decode(&*m.data)
-                {
-                    info.metadata = Some(meta);
-                }
-            }
-            Err(e) => {
-                info.truncated = Some(e.to_string());
-                break;
-            }
+    file.for_each_message(None, &mut |m| {
+        let t = m.log_time_ns;
+        info.time_range_ns = Some(match info.time_range_ns {
+            None => (t, t),
+            Some((a, b)) => (a.min(t), b.max(t)),
+        });
+        info.topics
+            .entry(m.topic.to_string())
+            .or_insert(TopicInfo {
+                schema: m.schema.to_string(),
+                messages: 0,
+            })
+            .messages += 1;
+        if m.topic == topics::METADATA.name
+            && let Ok(meta) = TrialMetadata::decode(m.data)
+        {
+            info.metadata = Some(meta);
         }
-    }
+        Ok::<(), ReadError>(())
+    })?;
+    info.truncated = file.truncation().map(str::to_string);
     Ok(info)
 }

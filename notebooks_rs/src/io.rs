@@ -98,33 +98,13 @@ pub fn malformed(path: &Path, problem: String) -> NotebookError {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder, fsync and a rename,
-/// so a killed run leaves the old file or the new one, never half of one.
+/// Writes `bytes` to `path` atomically (the shared `softspin_schemas::atomic_file`), so a
+/// killed run leaves the old file or the new one, never half of one.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), NotebookError> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)?;
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
+    softspin_schemas::atomic_file::write_atomically(path, bytes).map_err(|source| {
+        NotebookError::Write {
+            path: path.into(),
+            source,
         }
-        Ok(())
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(|source| NotebookError::Write {
-        path: path.into(),
-        source,
     })
 }

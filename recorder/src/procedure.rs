@@ -9,10 +9,10 @@ use softspin_schemas::softspin::{
 };
 use softspin_schemas::{timestamp_from_ns, topics};
 
-use crate::action::{Action, SERVO_FINGERS};
 use crate::rig::{Rig, RigError};
 use crate::schedule::{Timeline, ns, schedule};
 use crate::trial_writer::{TrialWriter, WriteError, quaternion, vector3};
+use softspin_schemas::action::{Action, SERVO_FINGERS};
 
 /// Why a trial could not be recorded.
 #[derive(Debug, thiserror::Error)]
@@ -228,6 +228,8 @@ pub fn record_trial<R: Rig>(
         }
         tick += 1;
     }
+    // The end-of-trial messages go in a chunk of their own (see `TrialWriter::flush_chunk`).
+    w.flush_chunk()?;
     if let Some(o) = rig.outcome() {
         let msg = TrialOutcome {
             timestamp: Some(timestamp_from_ns(end_ns)),

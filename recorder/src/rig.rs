@@ -1,7 +1,8 @@
 //! Rig traits: what the trial procedure needs from a camera, a hand, an arm and a clock.
 //! Real drivers implement these; so does the simulated rig ([`crate::sim`]).
 
-use crate::action::SERVO_COUNT;
+use softspin_schemas::action::SERVO_COUNT;
+pub use softspin_schemas::camera::{Intrinsics, Transform};
 
 /// A failure reported by a rig component.
 #[derive(Debug, thiserror::Error)]
@@ -14,33 +15,6 @@ pub enum RigError {
         /// What happened.
         message: String,
     },
-}
-
-/// Pinhole intrinsics of the aligned colour and depth images, pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    /// Image width, pixels.
-    pub width: u32,
-    /// Image height, pixels.
-    pub height: u32,
-    /// Focal length along x, pixels.
-    pub fx: f64,
-    /// Focal length along y, pixels.
-    pub fy: f64,
-    /// Principal point x, pixels.
-    pub cx: f64,
-    /// Principal point y, pixels.
-    pub cy: f64,
-}
-
-/// A rigid transform `parent_from_child`: rotation as a unit quaternion `[x, y, z, w]`,
-/// translation in metres.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Transform {
-    /// Translation, metres.
-    pub translation_m: [f64; 3],
-    /// Rotation quaternion `[x, y, z, w]`.
-    pub rotation_xyzw: [f64; 4],
 }
 
 /// One RGB-D frame, depth aligned to colour.

@@ -3,7 +3,7 @@
 
 use softspin_schemas::softspin::TrialPhase;
 
-use crate::action::{Action, SERVO_COUNT};
+use softspin_schemas::action::{Action, SERVO_COUNT};
 
 /// Durations of the procedure's fixed parts.
 #[derive(Debug, Clone, Copy, PartialEq)]

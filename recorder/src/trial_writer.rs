@@ -15,8 +15,8 @@ use softspin_schemas::softspin::TrialMetadata;
 use softspin_schemas::topics::{self, Topic};
 use softspin_schemas::{DESCRIPTOR_SET, timestamp_from_ns};
 
-use crate::atomic_file::sync_dir;
 use crate::rig::{Intrinsics, RgbdFrame, Transform};
+use softspin_schemas::atomic_file::sync_dir;
 
 /// Longest stretch of recorded time between two flushes of the file, nanoseconds.
 pub const FLUSH_INTERVAL_NS: u64 = 500_000_000;
@@ -185,6 +185,15 @@ impl TrialWriter {
 
     /// Ends the current chunk and hands everything to the OS when 0.5 s of recorded time have
     /// passed since the last flush, so a crash loses at most that much.
+    /// Ends the current chunk now, so the messages that follow start a new one. The recorder
+    /// does this before the end-of-trial messages (`/sim/outcome`, the final metadata), so a
+    /// reader finds them by index in a chunk of a few kilobytes instead of decompressing
+    /// megabytes of images.
+    pub fn flush_chunk(&mut self) -> Result<(), WriteError> {
+        let result = self.writer.flush();
+        result.map_err(|e| self.mcap_err(e))
+    }
+
     fn maybe_flush(&mut self, time_ns: u64) -> Result<(), WriteError> {
         if time_ns >= self.last_flush_ns + FLUSH_INTERVAL_NS {
             self.last_flush_ns = time_ns;

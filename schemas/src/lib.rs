@@ -4,15 +4,19 @@
 //! record holding [`DESCRIPTOR_SET`], so Foxglove, the Python `mcap` package and any protobuf
 //! runtime decode a trial with no project code. The topic table lives in `schemas/README.md`
 //! and in [`topics`].
-
-#![allow(missing_docs, clippy::all)] // generated code below has no docs of its own
+//!
+//! It is also the home of what the recorder and the offline tools must agree on bit for bit
+//! and that neither owns: the action and plan formats, the camera model, the mask codec, the
+//! seeded random generator, atomic writes and the Wilson interval. It depends on nothing heavy.
 
 /// Foxglove's well-known schemas (images, calibration, poses, transforms).
+#[allow(missing_docs, clippy::all)] // generated code: no docs of its own
 pub mod foxglove {
     include!(concat!(env!("OUT_DIR"), "/foxglove.rs"));
 }
 
 /// softspin's own messages: servo commands and states, phases, trial metadata.
+#[allow(missing_docs, clippy::all)] // generated code: no docs of its own
 pub mod softspin {
     include!(concat!(env!("OUT_DIR"), "/softspin.rs"));
     /// Ground truth written by the simulated rig.
@@ -21,6 +25,13 @@ pub mod softspin {
     }
 }
 
+pub mod action;
+pub mod atomic_file;
+pub mod camera;
+pub mod mask_runs;
+pub mod plan;
+pub mod rng;
+pub mod stats;
 pub mod topics;
 
 /// Binary `google.protobuf.FileDescriptorSet` of every schema above and its imports, the

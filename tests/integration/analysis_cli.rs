@@ -12,19 +12,7 @@ fn inspect_reports_topics_duration_and_action_of_finished_and_cut_trials() {
         &[("c7", [-14.0, 1.0, 16.0, 0.0, 0.0, 0.0], 0.35, 18.0)],
     );
     let out = dir.path().join("t");
-    let o = run(
-        "softspin-record",
-        &[
-            "run",
-            "--object",
-            "brush",
-            "--plan",
-            plan.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    record("brush", &plan, &out, 0);
     let trial = out.join("c7.mcap");
     let o = run("softspin", &["inspect", trial.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));

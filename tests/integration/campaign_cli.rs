@@ -29,6 +29,9 @@ fn args(out: &Path) -> Vec<String> {
     .collect()
 }
 
+/// Starts the campaign and kills it once `ready` holds; asserts that it was still running
+/// then and that the kill, not the campaign, ended it (a campaign that finishes first would
+/// make the resume test vacuous).
 fn kill_when(out: &Path, ready: impl Fn() -> bool) {
     let mut child = Command::new(bin("softspin"))
         .args(args(out))
@@ -41,13 +44,19 @@ fn kill_when(out: &Path, ready: impl Fn() -> bool) {
             start.elapsed() < Duration::from_secs(300),
             "campaign never reached the kill point"
         );
-        if child.try_wait().unwrap().is_some() {
-            return; // finished before the kill point: nothing to kill
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the campaign ended ({status}) before the kill point");
         }
         std::thread::sleep(Duration::from_millis(5));
     }
     child.kill().unwrap();
-    child.wait().unwrap();
+    let status = child.wait().unwrap();
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(
+        status.signal(),
+        Some(9),
+        "the campaign was not killed at the kill point: {status}"
+    );
 }
 
 #[test]

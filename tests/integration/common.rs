@@ -11,10 +11,16 @@ pub fn workspace_root() -> PathBuf {
         .to_path_buf()
 }
 
-/// A binary of the workspace, built next to this test executable.
+/// A binary of the workspace, built next to this test executable (or in `SOFTSPIN_BIN_DIR`,
+/// to run the suite against other builds, e.g. the binaries from before a change).
 pub fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap();
+    let dir = match std::env::var_os("SOFTSPIN_BIN_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => {
+            let exe = std::env::current_exe().unwrap();
+            exe.parent().unwrap().parent().unwrap().to_path_buf()
+        }
+    };
     let path = dir.join(name);
     assert!(
         path.exists(),
@@ -26,7 +32,101 @@ pub fn bin(name: &str) -> PathBuf {
 
 /// Runs a binary with arguments and returns its output.
 pub fn run(name: &str, args: &[&str]) -> Output {
-    Command::new(bin(name)).args(args).output().unwrap()
+    TestCommand::new(name).args(args).output()
+}
+
+/// One run of a workspace binary, built up like `std::process::Command` (ripgrep's pattern):
+/// `TestCommand::new("softspin").args([...]).assert_ok()`. Failures print the command line and
+/// its standard error.
+pub struct TestCommand {
+    cmd: Command,
+}
+
+impl TestCommand {
+    /// A command running the workspace binary `name`.
+    pub fn new(name: &str) -> TestCommand {
+        TestCommand {
+            cmd: Command::new(bin(name)),
+        }
+    }
+
+    /// Adds one argument.
+    pub fn arg(&mut self, arg: impl AsRef<std::ffi::OsStr>) -> &mut TestCommand {
+        self.cmd.arg(arg);
+        self
+    }
+
+    /// Adds arguments.
+    pub fn args<I, S>(&mut self, args: I) -> &mut TestCommand
+    where
+        I: IntoIterator<Item = S>,
+        S: AsRef<std::ffi::OsStr>,
+    {
+        self.cmd.args(args);
+        self
+    }
+
+    /// Sets an environment variable.
+    pub fn env(&mut self, key: &str, value: impl AsRef<std::ffi::OsStr>) -> &mut TestCommand {
+        self.cmd.env(key, value);
+        self
+    }
+
+    /// Runs it to completion.
+    pub fn output(&mut self) -> Output {
+        self.cmd.output().unwrap()
+    }
+
+    /// Runs it and asserts it succeeded.
+    pub fn assert_ok(&mut self) -> Output {
+        let o = self.output();
+        assert!(
+            o.status.success(),
+            "{:?} failed ({}):\n{}",
+            self.cmd,
+            o.status,
+            stderr(&o)
+        );
+        o
+    }
+
+    /// Runs it and asserts it failed with exit code 1.
+    pub fn assert_fails(&mut self) -> Output {
+        let o = self.output();
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{:?} should have failed with exit 1:\n{}",
+            self.cmd,
+            stderr(&o)
+        );
+        o
+    }
+}
+
+/// `softspin-record run` of `plan` on the simulated rig into `out` with `seed`, asserted to
+/// succeed.
+pub fn record(object: &str, plan: &Path, out: &Path, seed: u64) -> Output {
+    TestCommand::new("softspin-record")
+        .arg("run")
+        .args(["--object", object])
+        .arg("--plan")
+        .arg(plan)
+        .arg("--out")
+        .arg(out)
+        .args(["--seed", &seed.to_string()])
+        .assert_ok()
+}
+
+/// `softspin score` of `paths` into `out` (plus `extra` options), returning its output.
+pub fn score(paths: &[&Path], out: &Path, extra: &[&str]) -> Output {
+    TestCommand::new("softspin")
+        .arg("score")
+        .args(paths)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
 }
 
 /// Standard error as text.
@@ -65,14 +165,14 @@ pub fn write_plan(path: &Path, object: &str, candidates: &[(&str, [f64; 6], f64,
 
 /// Every message of an MCAP file as (topic, log time, payload), in file order.
 pub fn messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
-    let bytes = std::fs::read(path).unwrap();
-    mcap::MessageStream::new(&bytes)
-        .unwrap()
-        .map(|m| {
-            let m = m.unwrap();
-            (m.channel.topic.clone(), m.log_time, m.data.into_owned())
-        })
-        .collect()
+    let mut file = softspin_trial::TrialFile::open(path).unwrap();
+    let mut out = Vec::new();
+    file.for_each_message(None, &mut |m| {
+        out.push((m.topic.to_string(), m.log_time_ns, m.data.to_vec()));
+        Ok::<(), softspin_trial::ReadError>(())
+    })
+    .unwrap();
+    out
 }
 
 /// A spin that the simulated rig's pen 1 completes (see sim_search for how such actions are

@@ -6,12 +6,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod analysis_cli;
+mod architecture;
 mod campaign_cli;
-mod cmaes;
 mod common;
 mod eval_cli;
+mod golden;
 mod optimize_cli;
 mod recorder_cli;
+mod regression;
 mod report_cli;
 mod score_cli;
 mod scoring;
@@ -19,4 +21,6 @@ mod segmenter;
 mod sim_physics;
 mod sim_render;
 mod sim_search;
+mod table1_cli;
+mod trial_reader;
 mod viz_cli;

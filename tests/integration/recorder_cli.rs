@@ -177,15 +177,14 @@ fn sigkill_mid_trial_keeps_finished_trials_and_rerun_completes_the_plan() {
     );
 
     // The partial file's flushed chunks still read, up to where the crash cut it.
-    let bytes = std::fs::read(&partial).unwrap();
+    let mut file = softspin_trial::TrialFile::open(&partial).unwrap();
+    assert!(!file.has_summary(), "a cut trial has no summary");
     let mut frames = 0;
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        match m {
-            Ok(m) if m.channel.topic == "/camera/color/image_raw" => frames += 1,
-            Ok(_) => {}
-            Err(_) => break,
-        }
-    }
+    file.for_each_message(Some(&["/camera/color/image_raw"]), &mut |_| {
+        frames += 1;
+        Ok::<(), softspin_trial::ReadError>(())
+    })
+    .unwrap();
     assert!(
         frames >= 5,
         "only {frames} frames readable from the partial trial"
@@ -375,23 +374,9 @@ fn same_seed_same_plan_gives_byte_identical_payloads() {
     let (s, d, g) = GOOD_PEN1;
     write_plan(&plan, "pen1", &[("x", s, d, g)]);
     let mut runs = Vec::new();
-    for (name, seed) in [("one", "5"), ("two", "5"), ("other", "6")] {
+    for (name, seed) in [("one", 5), ("two", 5), ("other", 6)] {
         let out = dir.path().join(name);
-        let o = run(
-            "softspin-record",
-            &[
-                "run",
-                "--object",
-                "pen1",
-                "--plan",
-                plan.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--seed",
-                seed,
-            ],
-        );
-        assert!(o.status.success(), "{}", stderr(&o));
+        record("pen1", &plan, &out, seed);
         runs.push(messages(&out.join("x.mcap")));
     }
     assert!(runs[0].len() > 1000);

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
-use softspin_analysis::tables::{TrialRow, frames_frame, trials_frame, write_table};
+use softspin_analysis::score::tables::{TrialRow, frames_frame, trials_frame, write_table};
 
 use crate::common::*;
 
@@ -105,21 +105,21 @@ fn report_of_small_campaigns_writes_decodable_plots_and_the_tables_numbers() {
     // A Table I result as `softspin table1` writes it (the real run takes half an hour).
     let t1 = dir.path().join("table1");
     std::fs::create_dir_all(&t1).unwrap();
-    let eval = |k, t| softspin_analysis::evaluate::Evaluation {
+    let eval = |k, t| softspin_lab::evaluate::Evaluation {
         trials: 10,
         label_successes: k,
         truth_successes: t,
         failed: 0,
     };
     let t1_rows = vec![
-        softspin_analysis::table1::Row {
+        softspin_lab::table1::Row {
             parameterisation: "Initialization",
             parameters: "none",
             object: "pen1".into(),
             ours: eval(0, 0),
             paper: Some(0),
         },
-        softspin_analysis::table1::Row {
+        softspin_lab::table1::Row {
             parameterisation: "Full optimization (proposed)",
             parameters: "(s,d,g)",
             object: "pen1".into(),
@@ -128,8 +128,8 @@ fn report_of_small_campaigns_writes_decodable_plots_and_the_tables_numbers() {
         },
     ];
     let result =
-        softspin_analysis::report_inputs::table1_result(&t1_rows, &[("pen1".into(), Some(20))], 10);
-    softspin_analysis::report_inputs::write_table1_json(&t1, &result).unwrap();
+        softspin_lab::report_inputs::table1_result(&t1_rows, &[("pen1".into(), Some(20))], 10, 13);
+    softspin_lab::report_inputs::write_table1_json(&t1, &result).unwrap();
 
     let out = dir.path().join("report");
     let o = run(
@@ -393,18 +393,18 @@ fn fake_campaign(dir: &Path) -> PathBuf {
         &c.join("gen000/scores.parquet"),
     )
     .unwrap();
-    let frames = |turn: f64| -> Vec<softspin_analysis::pipeline::FrameRow> {
+    let frames = |turn: f64| -> Vec<softspin_analysis::score::pipeline::FrameRow> {
         let mut last = 0.0;
         (0..=40)
             .map(|i| {
                 let u = turn * i as f64 * std::f64::consts::TAU / 40.0;
                 last = u;
-                softspin_analysis::pipeline::FrameRow {
+                softspin_analysis::score::pipeline::FrameRow {
                     frame: i,
                     time_secs: i as f64 * 0.1,
                     points: 3000,
                     held: true,
-                    theta_rad: Some((0.0, 0.0, softspin_analysis::reward::wrap(u))),
+                    theta_rad: Some((0.0, 0.0, softspin_analysis::score::reward::wrap(u))),
                     theta_z_unwrapped_rad: Some(last),
                 }
             })

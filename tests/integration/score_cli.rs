@@ -10,25 +10,15 @@ use softspin_schemas::softspin::sim::TrialOutcome;
 
 use crate::common::*;
 
-fn record(dir: &Path, object: &str, cands: &[(&str, [f64; 6], f64, f64)]) -> std::path::PathBuf {
+fn record_trials(
+    dir: &Path,
+    object: &str,
+    cands: &[(&str, [f64; 6], f64, f64)],
+) -> std::path::PathBuf {
     let plan = dir.join(format!("plan-{object}.json"));
     write_plan(&plan, object, cands);
     let out = dir.join("trials");
-    let o = run(
-        "softspin-record",
-        &[
-            "run",
-            "--object",
-            object,
-            "--plan",
-            plan.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--seed",
-            "2",
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    crate::common::record(object, &plan, &out, 2);
     out
 }
 
@@ -39,21 +29,38 @@ fn rewrite(
     keep: impl Fn(&str) -> bool,
     edit: impl Fn(&str, Vec<u8>) -> Vec<u8>,
 ) {
-    let bytes = std::fs::read(src).unwrap();
     let file = std::io::BufWriter::new(std::fs::File::create(dst).unwrap());
     let mut w = mcap::Writer::new(file).unwrap();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
-        if !keep(&m.channel.topic) {
-            continue;
+    let mut channels = std::collections::BTreeMap::new();
+    let mut src = softspin_trial::TrialFile::open(src).unwrap();
+    src.for_each_message(None, &mut |m| {
+        if !keep(m.topic) {
+            return Ok(());
         }
-        let data = edit(&m.channel.topic, m.data.into_owned());
-        let msg = mcap::Message {
-            data: data.into(),
-            ..m
+        let channel_id = match channels.get(m.topic) {
+            Some(&id) => id,
+            None => {
+                let schema_id = w
+                    .add_schema(m.schema, "protobuf", softspin_schemas::DESCRIPTOR_SET)
+                    .unwrap();
+                let id = w
+                    .add_channel(schema_id, m.topic, m.message_encoding, &Default::default())
+                    .unwrap();
+                channels.insert(m.topic.to_string(), id);
+                id
+            }
         };
-        w.write(&msg).unwrap();
-    }
+        let data = edit(m.topic, m.data.to_vec());
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: m.sequence,
+            log_time: m.log_time_ns,
+            publish_time: m.publish_time_ns,
+        };
+        w.write_to_known_channel(&header, &data).unwrap();
+        Ok::<(), softspin_trial::ReadError>(())
+    })
+    .unwrap();
     w.finish().unwrap();
 }
 
@@ -68,7 +75,7 @@ fn outcome(path: &Path) -> TrialOutcome {
 #[test]
 fn score_writes_tables_python_polars_opens_with_labels_matching_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
-    let out = record(
+    let out = record_trials(
         dir.path(),
         "pen1",
         &[
@@ -120,7 +127,7 @@ fn score_writes_tables_python_polars_opens_with_labels_matching_ground_truth() {
 #[test]
 fn bad_trials_become_rows_with_errors_and_the_batch_goes_on() {
     let dir = tempfile::tempdir().unwrap();
-    let out = record(
+    let out = record_trials(
         dir.path(),
         "pen1",
         &[("good", [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0], 0.4, 0.0)],
@@ -239,7 +246,7 @@ fn bad_trials_become_rows_with_errors_and_the_batch_goes_on() {
 #[test]
 fn rescoring_with_a_new_lambda_reads_masks_from_the_cache_and_matches_a_fresh_run() {
     let dir = tempfile::tempdir().unwrap();
-    let out = record(
+    let out = record_trials(
         dir.path(),
         "pen3",
         &[

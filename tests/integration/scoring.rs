@@ -7,14 +7,15 @@ use std::f64::consts::{PI, TAU};
 use std::path::{Path, PathBuf};
 
 use prost::Message;
-use softspin_analysis::config::ScoreConfig;
-use softspin_analysis::pipeline::score_frames;
-use softspin_analysis::reward::{FrameState, reward, wrap};
+use softspin_analysis::score::config::ScoreConfig;
+use softspin_analysis::score::pipeline::score_frames;
+use softspin_analysis::score::reward::{FrameState, reward, wrap};
 use softspin_analysis::segment::{SegmentError, Segmenter};
-use softspin_analysis::trial_reader::{Frame, Trial};
 use softspin_schemas::softspin::sim::{ObjectMask, ObjectState, TrialOutcome};
+use softspin_trial::{Frame, Trial};
 
 use crate::common::*;
+use softspin_analysis::truth::scoring_accuracy::true_points_in_box;
 
 #[test]
 fn reward_matches_a_hand_computed_example_with_wrap_around_and_drops() {
@@ -184,21 +185,7 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
         let plan = dir.path().join(format!("{id}.json"));
         write_plan(&plan, object, &[(id, *s, *d, *g)]);
         let out = dir.path().join("t");
-        let o = run(
-            "softspin-record",
-            &[
-                "run",
-                "--object",
-                object,
-                "--plan",
-                plan.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--seed",
-                "17",
-            ],
-        );
-        assert!(o.status.success(), "{}", stderr(&o));
+        record(object, &plan, &out, 17);
         let path = out.join(format!("{id}.mcap"));
         let trial = Trial::open(&path).unwrap();
         let frames = trial.frames().unwrap();
@@ -227,13 +214,32 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
         // The truth to compare it with is the true rotation over those same frames. A pose
         // test stands in badly for the indicator once the object falls: a pen tipping off the
         // pad drops its centre out of the box while its raised end still fills it.
+        // The indicator's truth comes from the true masks, back-projected independently of
+        // the scoring's cloud code; with true masks the two must agree on every frame.
+        let config = ScoreConfig::default();
+        let gt = softspin_analysis::truth::sim_truth::read_truth(&path).unwrap();
+        let held_truth: Vec<bool> = frames
+            .iter()
+            .map(|f| {
+                gt.frames
+                    .iter()
+                    .find(|t| t.index == f.index)
+                    .is_some_and(|t| {
+                        true_points_in_box(f, &t.mask, &trial.calibration, &config.fingertip_box)
+                            > config.n_points
+                    })
+            })
+            .collect();
+        for (row, &held) in score.rows.iter().zip(&held_truth) {
+            assert_eq!(row.held, held, "{id} frame {}: held flag", row.frame);
+        }
         let mut truth_r_rot = 0.0;
-        for ((t_prev, t_now), row) in truth
+        for ((t_prev, t_now), &held) in truth
             .iter()
             .zip(truth.iter().skip(1))
-            .zip(score.rows.iter().skip(1))
+            .zip(held_truth.iter().skip(1))
         {
-            if row.held {
+            if held {
                 truth_r_rot += (t_now.theta_z_unwrapped_rad - t_prev.theta_z_unwrapped_rad) / TAU;
             }
         }
@@ -291,21 +297,7 @@ fn record_mixed_set(dir: &Path) -> Vec<PathBuf> {
         let plan = dir.join(format!("{id}.json"));
         write_plan(&plan, object, &[(id, *s, *d, *g)]);
         let out = dir.join("t");
-        let o = run(
-            "softspin-record",
-            &[
-                "run",
-                "--object",
-                object,
-                "--plan",
-                plan.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--seed",
-                "17",
-            ],
-        );
-        assert!(o.status.success(), "{}", stderr(&o));
+        record(object, &plan, &out, 17);
         paths.push(out.join(format!("{id}.mcap")));
     }
     paths
@@ -313,8 +305,8 @@ fn record_mixed_set(dir: &Path) -> Vec<PathBuf> {
 
 #[test]
 fn whole_pipeline_with_the_shipped_model_matches_ground_truth() {
-    use softspin_analysis::score::{default_segmenters, score_all};
-    use softspin_analysis::scoring_accuracy::{compare, summarise};
+    use softspin_analysis::score::batch::{default_segmenters, score_all};
+    use softspin_analysis::truth::scoring_accuracy::{compare, summarise};
     let dir = tempfile::tempdir().unwrap();
     let paths = record_mixed_set(dir.path());
     let config = ScoreConfig::default();

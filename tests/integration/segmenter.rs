@@ -4,34 +4,20 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use softspin_analysis::score::default_segmenters;
-use softspin_analysis::segmentation_accuracy::{measure_trial, report};
+use softspin_analysis::score::batch::default_segmenters;
+use softspin_analysis::truth::segmentation_accuracy::{measure_trial, report};
 
 use crate::common::*;
 
 /// Held-out seeds: the training script uses rig seeds 1001 and 2001 (campaigns `segtrain`,
 /// `segval`); tests use 7_000_000 and up.
-const HELD_OUT_SEED: &str = "7000001";
+const HELD_OUT_SEED: u64 = 7_000_001;
 
-fn record(dir: &Path, object: &str, cands: &[(&str, [f64; 6], f64, f64)]) -> PathBuf {
+fn record_trials(dir: &Path, object: &str, cands: &[(&str, [f64; 6], f64, f64)]) -> PathBuf {
     let plan = dir.join(format!("plan-{object}.json"));
     write_plan(&plan, object, cands);
     let out = dir.join(object);
-    let o = run(
-        "softspin-record",
-        &[
-            "run",
-            "--object",
-            object,
-            "--plan",
-            plan.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--seed",
-            HELD_OUT_SEED,
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    crate::common::record(object, &plan, &out, HELD_OUT_SEED);
     out
 }
 
@@ -43,7 +29,7 @@ fn model_dir() -> PathBuf {
 fn shipped_model_masks_match_ground_truth_on_held_out_trials() {
     let dir = tempfile::tempdir().unwrap();
     let (s, d, g) = GOOD_PEN1;
-    let pen1 = record(
+    let pen1 = record_trials(
         dir.path(),
         "pen1",
         &[
@@ -51,7 +37,7 @@ fn shipped_model_masks_match_ground_truth_on_held_out_trials() {
             ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0),
         ],
     );
-    let brush = record(
+    let brush = record_trials(
         dir.path(),
         "brush",
         &[("partial", [-16.0, 2.0, 15.0, 0.0, -3.0, 0.0], 0.3, 10.0)],
@@ -79,7 +65,7 @@ fn shipped_model_masks_match_ground_truth_on_held_out_trials() {
 fn rust_logits_match_python_onnxruntime_on_prompted_and_propagated_frames() {
     let dir = tempfile::tempdir().unwrap();
     let (s, d, g) = GOOD_PEN1;
-    let trials = record(dir.path(), "pen1", &[("spin", s, d, g)]);
+    let trials = record_trials(dir.path(), "pen1", &[("spin", s, d, g)]);
     let trial = trials.join("spin.mcap");
     let dump = dir.path().join("dump");
     let o = run(
@@ -123,7 +109,7 @@ fn model_copy(dir: &Path, edit: impl Fn(String) -> String) -> PathBuf {
 
 fn segment_with(model: &Path, env: &[(&str, &str)]) -> (bool, String) {
     let dir = tempfile::tempdir().unwrap();
-    let trials = record(
+    let trials = record_trials(
         dir.path(),
         "pen1",
         &[("init", [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 0.0)],

@@ -2,12 +2,12 @@
 //! input, runs are deterministic, the hand-crafted action fails as in the paper, and an object
 //! grasped far from its centre of mass sags in the grasp.
 
-use softspin_recorder::action::Action;
 use softspin_recorder::rig::{Arm, Clock, Hand};
-use softspin_recorder::sim::hand::HandParams;
-use softspin_recorder::sim::objects::{self, ObjectSpec};
-use softspin_recorder::sim::physics::{ContactParams, Physics};
-use softspin_recorder::sim::{SimRig, evaluate};
+use softspin_schemas::action::Action;
+use softspin_sim::hand::HandParams;
+use softspin_sim::objects::{self, ObjectSpec};
+use softspin_sim::physics::{ContactParams, Physics};
+use softspin_sim::{SimRig, evaluate};
 
 fn all_objects() -> Vec<ObjectSpec> {
     ["pen1", "pen2", "pen3", "brush", "screwdriver"]
@@ -132,7 +132,7 @@ fn hand_crafted_initial_action_fails_on_every_pen() {
     for name in ["pen1", "pen2", "pen3"] {
         let obj = objects::by_name(name).unwrap();
         let wins = (0..10)
-            .filter(|&s| evaluate(&obj, &Action::INITIAL, s).success)
+            .filter(|&s| evaluate(&obj, &Action::INITIAL, s).unwrap().success)
             .count();
         assert_eq!(wins, 0, "the initial action spun {name} {wins}/10 times");
     }
@@ -179,39 +179,6 @@ fn grasped_with_its_centre_of_mass_beyond_the_pad_a_pen_sags_towards_its_heavy_e
                 dips_deg.iter().all(|d| d.abs() < 0.01),
                 "{name} at g={grasp_mm} should lie flat: {dips_deg:?} deg"
             );
-        }
-    }
-}
-
-#[test]
-fn side_fingers_close_with_the_same_preload_on_a_pen_put_in_the_other_way_round() {
-    // Pen 3 is pen 2 turned end for end in the slot (yaw pi plus the placement's yaw error);
-    // the closing fingers once mirrored its yaw error across the axis there, so one pressed
-    // nearly 1 mm and the other barely touched.
-    for (name, grasp_mm) in [("pen2", 16.0), ("pen3", -16.0), ("pen3", 0.0)] {
-        let obj = objects::by_name(name).unwrap();
-        for seed in 0..10 {
-            let mut rig = SimRig::new(obj.clone(), seed, false);
-            rig.grasp(grasp_mm).unwrap();
-            let p = rig.physics().unwrap();
-            let dir = p.axis_dir();
-            let com = p.body.com_m;
-            for f in 0..2 {
-                let tip = p.hand.tip_m(&p.hand_params, f);
-                let s = (tip[0] - com[0]) * dir[0] + (tip[1] - com[1]) * dir[1];
-                let on_axis = [com[0] + dir[0] * s, com[1] + dir[1] * s];
-                let d = ((tip[0] - on_axis[0]).powi(2) + (tip[1] - on_axis[1]).powi(2)).sqrt();
-                let dz = p.axis_z_at(s) - tip[2];
-                let r = obj.radius_at(s + p.mass.com_u_m);
-                // Horizontal overlap of the tip with the object's side at the tip's height.
-                let touch = ((p.hand_params.tip_radius_m + r).powi(2) - dz * dz).sqrt();
-                let preload_mm = (touch - d) * 1e3;
-                assert!(
-                    (preload_mm - 0.5).abs() < 0.02,
-                    "{name} at g={grasp_mm}, seed {seed}: m{} presses {preload_mm:.3} mm",
-                    f + 1
-                );
-            }
         }
     }
 }

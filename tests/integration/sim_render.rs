@@ -2,9 +2,10 @@
 //! them, and depth matches the geometry within the noise model.
 
 use softspin_recorder::rig::{Arm, Camera, Clock, Hand, Rig};
-use softspin_recorder::sim::render::{SensorNoise, decode_mask_runs, render};
-use softspin_recorder::sim::view::{INTRINSICS, camera_from_hand, project, scene};
-use softspin_recorder::sim::{SimRig, objects};
+use softspin_schemas::mask_runs::decode_mask_runs;
+use softspin_sim::render::{SensorNoise, render};
+use softspin_sim::view::{INTRINSICS, camera_from_hand, project, scene};
+use softspin_sim::{SimRig, objects};
 
 /// A spinning pen 1 trial's frames and ground truth, straight from the rig.
 fn frames_and_truth() -> (

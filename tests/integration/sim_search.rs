@@ -3,9 +3,9 @@
 //! screwdriver is the hardest, and a centre grasp cannot spin an unbalanced pen reliably.
 
 use rayon::prelude::*;
-use softspin_recorder::action::SearchSpace;
-use softspin_recorder::sim::objects::{self, ObjectSpec};
-use softspin_recorder::sim::search::{Grid, SearchConfig, grid_search, search, successes};
+use softspin_schemas::action::SearchSpace;
+use softspin_sim::objects::{self, ObjectSpec};
+use softspin_sim::search::{Grid, SearchConfig, grid_search, search, successes};
 
 /// Successes out of 10 held-out trials of the best of `restarts` (1+1)-ES runs over `space`.
 fn best_of_restarts(obj: &ObjectSpec, space: SearchSpace, restarts: u64) -> usize {
@@ -17,7 +17,7 @@ fn best_of_restarts(obj: &ObjectSpec, space: SearchSpace, restarts: u64) -> usiz
                 space,
                 ..Default::default()
             };
-            successes(obj, &search(obj, &config).action, 0, 10)
+            successes(obj, &search(obj, &config).unwrap().action, 0, 10).unwrap()
         })
         .max()
         .unwrap_or(0)
@@ -29,7 +29,7 @@ fn searches_find_reliable_spins_and_grasps_follow_the_centre_of_mass() {
     let mut reliable = std::collections::BTreeMap::new();
     for name in ["pen1", "pen2", "pen3", "brush", "screwdriver"] {
         let obj = objects::by_name(name).unwrap();
-        let r = grid_search(&obj, &Grid::default(), 2, 30);
+        let r = grid_search(&obj, &Grid::default(), 2, 30).unwrap();
         let (action, wins) = r.best;
         if name != "screwdriver" {
             assert!(
@@ -66,5 +66,13 @@ fn centre_grasp_cannot_spin_an_unbalanced_pen_reliably() {
     assert!(
         best <= 5,
         "pen3: a centre grasp spun {best}/10; the paper's ablation found it fails"
+    );
+    // Positive control in the same space with the same budget: on pen 1, whose centre of
+    // mass is at its centre, the same search finds a reliable spin, so pen 3's failure is the
+    // grasp's, not the search's.
+    let control = best_of_restarts(&objects::pen1(), SearchSpace::Sd, 4);
+    assert!(
+        control >= 9,
+        "pen1: the (s, d) search found only {control}/10, so it cannot tell the grasp apart"
     );
 }

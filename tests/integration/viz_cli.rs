@@ -14,21 +14,7 @@ fn record_spin(dir: &Path) -> PathBuf {
     let (s, d, g) = GOOD_PEN1;
     write_plan(&plan, "pen1", &[("spin", s, d, g)]);
     let out = dir.join("trials");
-    let o = run(
-        "softspin-record",
-        &[
-            "run",
-            "--object",
-            "pen1",
-            "--plan",
-            plan.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--seed",
-            "3",
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    record("pen1", &plan, &out, 3);
     out.join("spin.mcap")
 }
 

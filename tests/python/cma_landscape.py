@@ -7,7 +7,7 @@ accuracy). Development aid: the real loop scores trials from the camera (softspi
 Per run it reports the evaluation (10 fresh trials, rig seeds from 7,000,000) of
   - the best-rewarded trial's action and the final CMA-ES mean after GENS generations, and
   - the action `softspin campaign --confirm` chooses after GENS - 1 generations and one
-    generation of confirmation trials (analysis/src/confirm.rs, mirrored here): the three
+    generation of confirmation trials (analysis/src/optimize/confirm.rs, mirrored here): the three
     candidates ranked first by success, kernel-smoothed success and reward, four trials each,
     and the CMA-ES mean once; the best success rate by Laplace's rule, then more trials, then
     mean reward.

@@ -12,8 +12,8 @@ use rerun::{RecordingStream, TimeColumn};
 
 use super::paths::*;
 use super::{VizError, rerun_err};
-use crate::campaign::{Best, CampaignSettings, generation_dir, initial_optimiser};
-use crate::cmaes::Cmaes;
+use crate::optimize::campaign::{Best, CampaignSettings, generation_dir, initial_optimiser};
+use crate::optimize::cmaes::Cmaes;
 
 /// One candidate's score.
 #[derive(Debug, Clone, PartialEq)]
@@ -204,7 +204,7 @@ pub fn load(dir: &Path) -> Result<CampaignData, VizError> {
         None
     };
     let best_trial = best.as_ref().and_then(|b| {
-        let p = softspin_recorder::record_plan::trial_path(
+        let p = softspin_schemas::plan::trial_path(
             &generation_dir(dir, u64::from(b.generation)).join("trials"),
             &b.candidate,
         );

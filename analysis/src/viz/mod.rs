@@ -16,8 +16,8 @@ use std::path::PathBuf;
 use rerun::blueprint::BlueprintActivation;
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
-use crate::config::ScoreConfig;
-use crate::score::Segmenters;
+use crate::score::batch::Segmenters;
+use crate::score::config::ScoreConfig;
 
 /// Application id of a trial's recording (its blueprint is stored per application).
 pub const TRIAL_APP_ID: &str = "softspin_trial";
@@ -27,6 +27,9 @@ pub const CAMPAIGN_APP_ID: &str = "softspin_campaign";
 /// Why a visualisation failed.
 #[derive(Debug, thiserror::Error)]
 pub enum VizError {
+    /// A trial file could not be read.
+    #[error(transparent)]
+    Read(#[from] softspin_trial::ReadError),
     /// The input cannot be read, or is neither a trial nor a campaign.
     #[error("{path}: {message}")]
     Input {

@@ -170,7 +170,7 @@ impl RrdWriter {
         drop(file);
         std::fs::rename(&self.tmp, &self.path).map_err(|e| self.failed(e))?;
         if let Some(dir) = self.path.parent() {
-            softspin_recorder::atomic_file::sync_dir(if dir.as_os_str().is_empty() {
+            softspin_schemas::atomic_file::sync_dir(if dir.as_os_str().is_empty() {
                 Path::new(".")
             } else {
                 dir

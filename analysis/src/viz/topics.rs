@@ -115,18 +115,25 @@ pub fn read_topics(path: &Path) -> Result<TrialTopics, VizError> {
         path: path.into(),
         message,
     };
-    let bytes = std::fs::read(path).map_err(|e| input(format!("cannot read: {e}")))?;
-    let stream =
-        mcap::MessageStream::new(&bytes).map_err(|e| input(format!("not an MCAP file ({e})")))?;
+    let mut file = softspin_trial::TrialFile::open(path)?;
+    let wanted = [
+        topics::TF.name,
+        topics::ARM_POSE.name,
+        topics::SERVO_COMMAND.name,
+        topics::SERVO_STATE.name,
+        topics::PHASE.name,
+        topics::SIM_OBJECT_STATE.name,
+        topics::SIM_OBJECT_MASK.name,
+        topics::SIM_OUTCOME.name,
+    ];
     let mut out = TrialTopics::default();
-    for m in stream {
-        let Ok(m) = m else { break };
-        let topic = m.channel.topic.as_str();
+    file.for_each_message(Some(&wanted), &mut |m| {
+        let topic = m.topic;
         let bad = |e: prost::DecodeError| input(format!("bad {topic} message: {e}"));
-        let t = m.log_time;
+        let t = m.log_time_ns;
         match topic {
             _ if topic == topics::TF.name => {
-                let tf = FrameTransform::decode(&*m.data).map_err(bad)?;
+                let tf = FrameTransform::decode(m.data).map_err(bad)?;
                 if tf.parent_frame_id == "world"
                     && tf.child_frame_id == "camera_color_optical_frame"
                     && out.camera_in_world.is_none()
@@ -138,7 +145,7 @@ pub fn read_topics(path: &Path) -> Result<TrialTopics, VizError> {
                 }
             }
             _ if topic == topics::ARM_POSE.name => {
-                let p = PoseInFrame::decode(&*m.data).map_err(bad)?;
+                let p = PoseInFrame::decode(m.data).map_err(bad)?;
                 if let Some(pose) = &p.pose {
                     out.arm.push((
                         t,
@@ -147,7 +154,7 @@ pub fn read_topics(path: &Path) -> Result<TrialTopics, VizError> {
                 }
             }
             _ if topic == topics::SERVO_COMMAND.name => {
-                let c = ServoCommand::decode(&*m.data).map_err(bad)?;
+                let c = ServoCommand::decode(m.data).map_err(bad)?;
                 out.servo_commands
                     .extend(c.targets.into_iter().map(|s| ServoSample {
                         time_ns: t,
@@ -157,7 +164,7 @@ pub fn read_topics(path: &Path) -> Result<TrialTopics, VizError> {
                     }));
             }
             _ if topic == topics::SERVO_STATE.name => {
-                let s = ServoState::decode(&*m.data).map_err(bad)?;
+                let s = ServoState::decode(m.data).map_err(bad)?;
                 out.servo_positions
                     .extend(s.servos.into_iter().map(|s| ServoSample {
                         time_ns: t,
@@ -167,23 +174,24 @@ pub fn read_topics(path: &Path) -> Result<TrialTopics, VizError> {
                     }));
             }
             _ if topic == topics::PHASE.name => {
-                let p = PhaseEvent::decode(&*m.data).map_err(bad)?;
+                let p = PhaseEvent::decode(m.data).map_err(bad)?;
                 out.phases.push((t, phase_name(p.phase), p.note));
             }
             _ if topic == topics::SIM_OBJECT_STATE.name => {
-                let state = ObjectState::decode(&*m.data).map_err(bad)?;
+                let state = ObjectState::decode(m.data).map_err(bad)?;
                 out.truth.push(TruthFrame { time_ns: t, state });
             }
             _ if topic == topics::SIM_OBJECT_MASK.name => {
                 out.truth_masks
-                    .push((t, ObjectMask::decode(&*m.data).map_err(bad)?));
+                    .push((t, ObjectMask::decode(m.data).map_err(bad)?));
             }
             _ if topic == topics::SIM_OUTCOME.name => {
-                out.outcome = Some(TrialOutcome::decode(&*m.data).map_err(bad)?);
+                out.outcome = Some(TrialOutcome::decode(m.data).map_err(bad)?);
             }
             _ => {}
         }
-    }
+        Ok::<(), VizError>(())
+    })?;
     Ok(out)
 }
 

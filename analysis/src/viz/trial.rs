@@ -14,16 +14,17 @@ use rerun::{RecordingStream, TimeColumn};
 use super::paths::*;
 use super::topics::{Pose, ServoSample, TrialTopics, read_topics};
 use super::{VizError, rerun_err};
-use crate::cloud::masked_cloud;
-use crate::config::{FingertipBox, ScoreConfig};
-use crate::markers::{Marker, detect_markers, prompts_from};
-use crate::orientation::marker_pixels;
-use crate::pipeline::{FrameDetail, FrameRow, score_frames_observed};
-use crate::reward::{FrameState, reward};
-use crate::score::Segmenters;
+use crate::score::batch::Segmenters;
+use crate::score::cache;
+use crate::score::cloud::masked_cloud;
+use crate::score::config::{FingertipBox, ScoreConfig};
+use crate::score::markers::{Marker, detect_markers, prompts_from};
+use crate::score::orientation::marker_pixels;
+use crate::score::pipeline::{FrameDetail, FrameRow, score_frames_observed};
+use crate::score::reward::{FrameState, reward};
 use crate::segment::{SegmentError, Segmenter};
-use crate::segment_cache;
-use crate::trial_reader::{Calibration, Frame, Trial};
+use softspin_schemas::camera::Intrinsics;
+use softspin_trial::{Frame, Trial};
 
 /// Half-length of the drawn axis arrows, metres.
 const AXIS_HALF_M: f32 = 0.07;
@@ -95,9 +96,9 @@ fn cached_masks(
         return None;
     }
     let id = segmenters.id().ok()?;
-    let hash = segment_cache::known_content_hash(dir, path)
-        .unwrap_or_else(|| segment_cache::sha256_hex(trial.bytes()));
-    let (header, segs) = segment_cache::load(dir, &segment_cache::cache_key(&hash, &id))?;
+    let hash =
+        cache::known_content_hash(dir, path).unwrap_or_else(|| cache::sha256_hex(trial.bytes()));
+    let (header, segs) = cache::load(dir, &cache::cache_key(&hash, &id))?;
     if header.segmenter != id || segs.len() != frames {
         return None;
     }
@@ -174,7 +175,7 @@ fn style(
 /// The camera, pinhole, classes, box and series styles.
 fn log_static(
     rec: &RecordingStream,
-    k: &Calibration,
+    k: &Intrinsics,
     topics: &TrialTopics,
     config: &ScoreConfig,
 ) -> Result<(), VizError> {
@@ -261,7 +262,7 @@ fn log_static(
 /// Everything of one frame the pipeline computed.
 fn log_frame(
     rec: &RecordingStream,
-    k: &Calibration,
+    k: &Intrinsics,
     d: &FrameDetail,
     unbounded: &FingertipBox,
 ) -> Result<(), VizError> {
@@ -334,7 +335,7 @@ fn log_frame(
 }
 
 /// The colour and depth frames, moved into the recording (no copy of the pixels).
-fn log_images(rec: &RecordingStream, k: &Calibration, frames: Vec<Frame>) -> Result<(), VizError> {
+fn log_images(rec: &RecordingStream, k: &Intrinsics, frames: Vec<Frame>) -> Result<(), VizError> {
     let res = [k.width, k.height];
     for f in frames {
         set_frame_time(rec, f.index, f.time_ns);
@@ -458,7 +459,7 @@ fn log_servos(
 fn log_topics(
     rec: &RecordingStream,
     topics: &TrialTopics,
-    k: &Calibration,
+    k: &Intrinsics,
     frame_of_time: &HashMap<u64, u32>,
 ) -> Result<(), VizError> {
     for (t, pose) in &topics.arm {
@@ -492,10 +493,9 @@ fn log_topics(
     };
     let pixels = (k.width * k.height) as usize;
     for (t, m) in &topics.truth_masks {
-        let Some(mask) = softspin_recorder::sim::render::decode_mask_runs(
-            &m.runs,
-            (m.width * m.height) as usize,
-        ) else {
+        let Some(mask) =
+            softspin_schemas::mask_runs::decode_mask_runs(&m.runs, (m.width * m.height) as usize)
+        else {
             continue;
         };
         if mask.len() != pixels {
@@ -571,7 +571,7 @@ fn summary_markdown(
     path: &Path,
     trial: &Trial,
     view: &TrialView,
-    score: Option<&crate::reward::RewardTerms>,
+    score: Option<&crate::score::reward::RewardTerms>,
     topics: &TrialTopics,
     config: &ScoreConfig,
 ) -> String {
@@ -718,7 +718,9 @@ pub fn log_trial(
             .and_then(|found| prompts_from(&found))
             .map_err(|e| e.to_string())
             .and_then(|prompts| {
-                let mut seg = segmenters.make(k.width, k.height)?;
+                let mut seg = segmenters
+                    .make(k.width, k.height)
+                    .map_err(|e| e.to_string())?;
                 score_frames_observed(&frames, &k, &prompts, seg.as_mut(), config, &mut on_frame)
                     .map_err(|e| e.to_string())
             }),

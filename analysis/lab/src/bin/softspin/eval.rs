@@ -1,0 +1,102 @@
+//! `softspin eval`: Evaluate an action: record TRIALS trials on the simulated rig, score them, and report
+
+use super::*;
+
+/// Evaluate an action: record TRIALS trials on the simulated rig, score them, and report
+/// successes (by the analysis label and by ground truth) with 95% Wilson intervals.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Rig to record on.
+    #[arg(long, value_parser = ["sim"], default_value = "sim")]
+    pub rig: String,
+    /// Object in the slot.
+    #[arg(long)]
+    pub object: String,
+    /// `chosen` (a campaign's confirmed action, chosen.json), `best` (its best-rewarded
+    /// trial, best.json; both need --campaign) or an action JSON file.
+    #[arg(long)]
+    pub action: String,
+    /// Campaign folder whose chosen.json or best.json `--action chosen|best` reads.
+    #[arg(long)]
+    pub campaign: Option<PathBuf>,
+    /// Trials to run.
+    #[arg(long, default_value_t = 10)]
+    pub trials: usize,
+    /// Seed of the simulated rig's noise.
+    #[arg(long, default_value_t = 1000)]
+    pub seed: u64,
+    /// Folder for the evaluation's trials (default: CAMPAIGN/eval-OBJECT or eval-OBJECT).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
+    /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
+    #[arg(long, value_enum, default_value = "all")]
+    pub keep_trials: KeepTrialsArg,
+}
+
+/// Runs the subcommand; `Ok(false)` is a run that finished with failures to report.
+pub fn run(args: Args) -> anyhow::Result<bool> {
+    let Args {
+        rig: _,
+        object,
+        action,
+        campaign: campaign_dir,
+        trials,
+        seed,
+        out,
+        keep_trials,
+    } = args;
+
+    let act: softspin_schemas::action::Action = if action == "chosen" {
+        let dir = campaign_dir
+            .as_ref()
+            .context("--action chosen needs --campaign DIR")?;
+        softspin_analysis::optimize::confirm::read_chosen(dir)
+                .context("run the campaign with --confirm (or `optimize confirm` and `optimize choose`) first")?
+                .action
+    } else if action == "best" {
+        let dir = campaign_dir
+            .as_ref()
+            .context("--action best needs --campaign DIR")?;
+        let path = dir.join("best.json");
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}: run the campaign first", path.display()))?;
+        let best: softspin_analysis::optimize::campaign::Best = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a best-action file", path.display()))?;
+        best.action
+    } else {
+        let text = std::fs::read_to_string(&action)
+            .with_context(|| format!("cannot read action file {action}"))?;
+        serde_json::from_str(&text).with_context(|| format!("{action} is not a valid action"))?
+    };
+    act.validate().with_context(|| format!("action {action}"))?;
+    let name = format!("eval-{object}");
+    let out = out.unwrap_or_else(|| match &campaign_dir {
+        Some(d) => d.join(&name),
+        None => PathBuf::from(&name),
+    });
+    let e = softspin_lab::evaluate::evaluate_sim(
+        &out,
+        &name,
+        &object,
+        &act,
+        trials,
+        seed,
+        2,
+        keep_trials.into(),
+    )?;
+    let (l0, l1) = softspin_lab::evaluate::wilson_interval(e.label_successes, e.trials);
+    let (t0, t1) = softspin_lab::evaluate::wilson_interval(e.truth_successes, e.trials);
+    println!(
+        "{object}: {} / {} by the analysis label (95% Wilson {:.2}..{:.2})",
+        e.label_successes, e.trials, l0, l1
+    );
+    println!(
+        "{object}: {} / {} by ground truth (95% Wilson {:.2}..{:.2})",
+        e.truth_successes, e.trials, t0, t1
+    );
+    if e.failed > 0 {
+        println!("{object}: {} trial(s) failed to score", e.failed);
+    }
+    Ok(e.failed == 0)
+}

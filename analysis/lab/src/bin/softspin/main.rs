@@ -1,0 +1,256 @@
+//! `softspin`: offline analysis of recorded trials and the learning loop; one module per
+//! subcommand, the options they share (segmenter, trial retention, device) here.
+
+mod campaign;
+mod eval;
+mod inspect;
+mod optimize;
+mod report;
+mod score;
+mod segment;
+mod table1;
+mod viz;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use softspin_analysis::optimize::campaign::CampaignSettings;
+use softspin_analysis::score::config::ScoreConfig;
+
+/// Offline analysis of softspin trials: `inspect` a trial, `segment` it with the ONNX model,
+/// `score` trials into tables, `optimize` the action with CMA-ES one generation at a time or
+/// run the whole `campaign` on the simulated rig, `eval` an action, regenerate the paper's
+/// `table1`, `viz` a trial or campaign in Rerun, and `report` campaigns as plots.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Write a report of one or more campaigns to OUT: learning curves, theta_z traces of the
+    /// initial and the best action (one fresh trial each on the simulated rig), success against
+    /// the grasp offset g, Table I with 95% Wilson intervals (with --table1) and the
+    /// sensitivity of labels and rewards to lambda and n (the campaigns re-scored on a grid).
+    /// Plots are PNG and SVG; OUT/index.md embeds them with the numbers behind them; the
+    /// tables made for it are in OUT/inputs/.
+    Report(report::Args),
+    /// Regenerate the paper's Table I on the simulated rig (runs eight campaigns and fourteen
+    /// evaluations; resumable) and write OUT/table1.md.
+    Table1(table1::Args),
+    /// Evaluate an action: record TRIALS trials on the simulated rig, score them, and report
+    /// successes (by the analysis label and by ground truth) with 95% Wilson intervals.
+    Eval(eval::Args),
+    /// The learning loop on the simulated rig: record, score and step each generation. Killed
+    /// and run again, it continues and ends as an uninterrupted run would.
+    Campaign(campaign::Args),
+    /// CMA-ES over the action, one generation at a time.
+    Optimize {
+        #[command(subcommand)]
+        command: optimize::OptimizeCommand,
+    },
+    /// Segment one trial with the ONNX model (markers on frame 0 as prompts, then mask
+    /// propagation) and write each frame's mask as OUT/mask_NNN.png; with --logits also the
+    /// low-resolution logits (OUT/logits_NNN.npy, numpy's format) and the decoder calls
+    /// (OUT/calls.json), so another runtime can repeat them.
+    Segment(segment::Args),
+    /// Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
+    /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when
+    /// any trial failed.
+    Score(score::Args),
+    /// Visualise a trial or a campaign in Rerun: write an .rrd file (or --spawn a viewer).
+    ///
+    /// A trial (TRIAL.mcap): colour and depth frames under the camera's pinhole, the markers,
+    /// the mask over the colour frame, the segmented and box-filtered clouds, the fingertip
+    /// box and the PCA axis in 3D; theta_z (wrapped and unwrapped), points in the box and the
+    /// reward so far as plots, scored by the same pipeline as `softspin score` (so the values
+    /// equal its tables); servo goals and positions, the arm pose, the phases; and on
+    /// simulated trials the ground truth (mask, markers, axis, unwrapped theta_z, support)
+    /// beside the estimates. Timelines: `time` (from the trial start) and `frame`.
+    ///
+    /// A campaign folder (with campaign.json): every candidate's reward per generation, the
+    /// best and mean, successes, and the CMA-ES mean and step size of each generation
+    /// (replayed from the scores and checked against state.json), plus the best trial's view
+    /// as a second recording in the same file.
+    ///
+    /// The file opens laid out (`rerun FILE.rrd`; the viewer is in the venv that
+    /// scripts/setup.sh makes: .venv/bin/rerun). By default it is written next to the input
+    /// (TRIAL.rrd, CAMPAIGN/campaign.rrd), atomically; an existing file that softspin did not
+    /// write is never replaced without --force.
+    Viz(viz::Args),
+    /// Print a trial file's topics, message counts, duration and metadata.
+    Inspect(inspect::Args),
+}
+
+/// `--keep-trials` values: which trial files a loop keeps once scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum KeepTrialsArg {
+    /// Every trial.
+    All,
+    /// The best-rewarded trial of each generation (or evaluation).
+    Best,
+    /// None.
+    None,
+}
+
+impl From<KeepTrialsArg> for softspin_lab::campaign_loop::KeepTrials {
+    fn from(k: KeepTrialsArg) -> Self {
+        use softspin_lab::campaign_loop::KeepTrials;
+        match k {
+            KeepTrialsArg::All => KeepTrials::All,
+            KeepTrialsArg::Best => KeepTrials::Best,
+            KeepTrialsArg::None => KeepTrials::None,
+        }
+    }
+}
+
+/// `--device` values: the ONNX Runtime execution provider.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum DeviceArg {
+    /// The CPU.
+    Cpu,
+    /// An NVIDIA GPU through CUDA (a GPU build of ONNX Runtime).
+    Cuda,
+}
+
+impl From<DeviceArg> for softspin_analysis::segment::runtime::Device {
+    fn from(d: DeviceArg) -> Self {
+        use softspin_analysis::segment::runtime::Device;
+        match d {
+            DeviceArg::Cpu => Device::Cpu,
+            DeviceArg::Cuda => Device::Cuda,
+        }
+    }
+}
+
+/// `--space` values: which action parameters CMA-ES searches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SpaceArg {
+    /// (s, d, g): all eight parameters.
+    Full,
+    /// (s, d): the grasp stays at the centre.
+    Sd,
+}
+
+impl From<SpaceArg> for softspin_schemas::action::SearchSpace {
+    fn from(s: SpaceArg) -> Self {
+        match s {
+            SpaceArg::Full => softspin_schemas::action::SearchSpace::Full,
+            SpaceArg::Sd => softspin_schemas::action::SearchSpace::Sd,
+        }
+    }
+}
+
+/// Campaign settings from the command line; the folder's name is the campaign's name.
+fn campaign_settings(
+    object: String,
+    space: SpaceArg,
+    popsize: usize,
+    sigma0: f64,
+    seed: u64,
+    out: &std::path::Path,
+) -> anyhow::Result<CampaignSettings> {
+    let objects = softspin_schemas::plan::OBJECTS;
+    if !objects.contains(&object.as_str()) {
+        anyhow::bail!(
+            "unknown object {object:?}; expected one of {}",
+            objects.join(", ")
+        );
+    }
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .filter(|n| softspin_schemas::plan::is_valid_id(n))
+        .with_context(|| {
+            format!(
+                "campaign folder {} must end in a name of letters, digits, '-' or '_'",
+                out.display()
+            )
+        })?;
+    let space = space.into();
+    Ok(CampaignSettings {
+        name,
+        object,
+        space,
+        popsize,
+        sigma0,
+        seed,
+    })
+}
+
+fn run(cli: Cli) -> anyhow::Result<bool> {
+    match cli.command {
+        Command::Report(args) => report::run(args),
+        Command::Table1(args) => table1::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Campaign(args) => campaign::run(args),
+        Command::Optimize { command } => optimize::run(command),
+        Command::Segment(args) => segment::run(args),
+        Command::Score(args) => score::run(args),
+        Command::Viz(args) => viz::run(args),
+        Command::Inspect(args) => inspect::run(args),
+    }
+}
+
+/// Which segmenter `softspin score` (and `softspin viz`) runs, and how.
+#[derive(Debug, clap::Args)]
+struct SegmenterArgs {
+    /// Segmenter: `onnx` (the SAM-style ONNX model; the shipped one unless --model) or
+    /// `region` (model-free region growing; needs no ONNX Runtime).
+    #[arg(long, value_enum, default_value = "onnx")]
+    segmenter: SegmenterKind,
+    /// Model manifest (TOML) of your own ONNX export, e.g. SAM 2's encoder and decoder; see
+    /// models/segmenter/softspin-seg.toml for the format. Default: the shipped model.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// ONNX Runtime library (libonnxruntime.so, 1.24 or newer). Default: ORT_DYLIB_PATH, else
+    /// the onnxruntime wheel in the project's .venv.
+    #[arg(long)]
+    ort_lib: Option<PathBuf>,
+    /// Execution provider: `cpu`, or `cuda` with a GPU build of ONNX Runtime.
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: DeviceArg,
+}
+
+/// `--segmenter` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SegmenterKind {
+    /// The ONNX model.
+    Onnx,
+    /// Region growing.
+    Region,
+}
+
+impl SegmenterArgs {
+    fn segmenters(&self, jobs: usize) -> softspin_analysis::score::batch::Segmenters {
+        use softspin_analysis::score::batch::{SegmenterSpec, Segmenters, threads_per_job};
+        let spec = match (self.segmenter, &self.model) {
+            (SegmenterKind::Region, _) => SegmenterSpec::Region,
+            (SegmenterKind::Onnx, Some(m)) => SegmenterSpec::Manifest(m.clone()),
+            (SegmenterKind::Onnx, None) => SegmenterSpec::Shipped,
+        };
+        Segmenters::new(
+            spec,
+            softspin_analysis::segment::sam::RuntimeOptions {
+                library: self.ort_lib.clone(),
+                device: self.device.into(),
+                threads: threads_per_job(jobs),
+            },
+        )
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

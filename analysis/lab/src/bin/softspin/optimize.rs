@@ -1,0 +1,134 @@
+//! `softspin optimize`: CMA-ES over the action, one generation at a time.
+
+use super::*;
+
+/// The `optimize` subcommands.
+#[derive(Subcommand, Debug)]
+pub enum OptimizeCommand {
+    /// Start a campaign: CMA-ES from the hand-crafted initial action; writes generation 0's
+    /// plan (record it with `softspin-record run --plan CAMPAIGN/gen000/plan.json`).
+    Init(InitArgs),
+    /// Tell the pending generation's scores and write the next generation's plan.
+    Step(StepArgs),
+    /// After the last generation: write CAMPAIGN/confirm/plan.json, one population's worth of
+    /// trials re-trying the most promising actions (successful candidates whose neighbours
+    /// also succeeded, and the CMA-ES mean). Record it, score it into
+    /// CAMPAIGN/confirm/scores.parquet, then run `optimize choose`.
+    Confirm(ConfirmArgs),
+    /// Choose the action with the best success rate in the scored confirmation trials and
+    /// write CAMPAIGN/chosen.json (`softspin eval --action chosen` reads it).
+    Choose(ChooseArgs),
+}
+
+/// Start a campaign: CMA-ES from the hand-crafted initial action; writes generation 0's
+/// plan (record it with `softspin-record run --plan CAMPAIGN/gen000/plan.json`).
+#[derive(Debug, clap::Args)]
+pub struct InitArgs {
+    /// Object to learn.
+    #[arg(long)]
+    pub object: String,
+    /// `full` searches (s, d, g); `sd` keeps the grasp at the centre.
+    #[arg(long, value_enum, default_value = "full")]
+    pub space: SpaceArg,
+    /// Candidates per generation (the paper: 13).
+    #[arg(long, default_value_t = 13)]
+    pub popsize: usize,
+    /// Initial step size, as a fraction of each parameter's range.
+    #[arg(long, default_value_t = 0.05)]
+    pub sigma: f64,
+    /// Optimiser seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Campaign folder (its name is the campaign's name).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Tell the pending generation's scores and write the next generation's plan.
+#[derive(Debug, clap::Args)]
+pub struct StepArgs {
+    /// Campaign folder.
+    pub campaign: PathBuf,
+    /// Scores table (default: CAMPAIGN/genNNN/scores.parquet of the pending generation).
+    #[arg(long)]
+    pub scores: Option<PathBuf>,
+}
+
+/// After the last generation: write CAMPAIGN/confirm/plan.json, one population's worth of
+/// trials re-trying the most promising actions (successful candidates whose neighbours
+/// also succeeded, and the CMA-ES mean). Record it, score it into
+/// CAMPAIGN/confirm/scores.parquet, then run `optimize choose`.
+#[derive(Debug, clap::Args)]
+pub struct ConfirmArgs {
+    /// Campaign folder.
+    pub campaign: PathBuf,
+}
+
+/// Choose the action with the best success rate in the scored confirmation trials and
+/// write CAMPAIGN/chosen.json (`softspin eval --action chosen` reads it).
+#[derive(Debug, clap::Args)]
+pub struct ChooseArgs {
+    /// Campaign folder.
+    pub campaign: PathBuf,
+}
+
+/// Runs an `optimize` subcommand.
+pub fn run(command: OptimizeCommand) -> anyhow::Result<bool> {
+    match command {
+        OptimizeCommand::Init(InitArgs {
+            object,
+            space,
+            popsize,
+            sigma,
+            seed,
+            out,
+        }) => {
+            let settings = campaign_settings(object, space, popsize, sigma, seed, &out)?;
+            let plan = softspin_analysis::optimize::campaign::init(&out, &settings)?;
+            eprintln!(
+                "campaign {}: generation 0's plan is {}",
+                out.display(),
+                plan.display()
+            );
+            Ok(true)
+        }
+        OptimizeCommand::Step(StepArgs {
+            campaign: dir,
+            scores,
+        }) => {
+            let plan = softspin_analysis::optimize::campaign::step(&dir, scores.as_deref())?;
+            eprintln!(
+                "campaign {}: next plan is {}",
+                dir.display(),
+                plan.display()
+            );
+            Ok(true)
+        }
+        OptimizeCommand::Confirm(ConfirmArgs { campaign: dir }) => {
+            let (settings, told) = softspin_analysis::optimize::campaign::settings_and_told(&dir)?;
+            softspin_analysis::optimize::confirm::write_plan(&dir, &settings, told)?;
+            eprintln!(
+                "campaign {}: confirmation plan of generations 0..{told} is {}",
+                dir.display(),
+                softspin_analysis::optimize::confirm::confirm_dir(&dir)
+                    .join("plan.json")
+                    .display()
+            );
+            Ok(true)
+        }
+        OptimizeCommand::Choose(ChooseArgs { campaign: dir }) => {
+            let (settings, told) = softspin_analysis::optimize::campaign::settings_and_told(&dir)?;
+            let c = softspin_analysis::optimize::confirm::write_chosen(&dir, &settings, told)?;
+            eprintln!(
+                "campaign {}: chose {} ({}/{} confirmation trials successful, mean reward {:.3}); written to {}",
+                dir.display(),
+                c.source,
+                c.successes,
+                c.trials,
+                c.mean_reward,
+                dir.join("chosen.json").display()
+            );
+            Ok(true)
+        }
+    }
+}

@@ -1,0 +1,152 @@
+//! The pen's red and green spherical markers on the first frame: OpenCV Hough circles on a
+//! per-colour chroma image, each circle classified by the colour inside it. Their centres are
+//! the prompts of the mask propagation and fix the axis's red-to-green orientation.
+
+use opencv::core::{BORDER_DEFAULT, Mat, Size, Vec3f, Vector};
+use opencv::imgproc;
+
+use softspin_trial::Frame;
+
+/// A detected marker.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Marker {
+    /// Centre, pixels (pixel centres at `u + 0.5`).
+    pub center_px: [f64; 2],
+    /// Radius, pixels.
+    pub radius_px: f64,
+}
+
+/// Why the markers were not found.
+#[derive(Debug, thiserror::Error)]
+pub enum MarkerError {
+    /// No circle of the colour in the first frame.
+    #[error("no {colour} marker found in the first frame (is the object in view and lit?)")]
+    NotFound {
+        /// `red` or `green`.
+        colour: &'static str,
+    },
+    /// Neither marker in the first frame.
+    #[error(
+        "no red or green marker found in the first frame (is the object in view and lit, and \
+         are its markers on?)"
+    )]
+    NoneFound,
+    /// OpenCV failed.
+    #[error("OpenCV failed while looking for markers: {0}")]
+    OpenCv(String),
+}
+
+/// How red (or green) each pixel is, 0..255: the channel's excess over the other two.
+fn chroma(rgb: &[u8], channel: usize) -> Vec<u8> {
+    rgb.chunks_exact(3)
+        .map(|p| {
+            let c = i32::from(p[channel]);
+            let others = (i32::from(p[0]) + i32::from(p[1]) + i32::from(p[2]) - c) / 2;
+            (2 * (c - others) - 40).clamp(0, 255) as u8
+        })
+        .collect()
+}
+
+fn detect(
+    rgb: &[u8],
+    width: u32,
+    height: u32,
+    channel: usize,
+    colour: &'static str,
+) -> Result<Marker, MarkerError> {
+    let cv = |e: opencv::Error| MarkerError::OpenCv(e.to_string());
+    let c = chroma(rgb, channel);
+    let src = Mat::new_rows_cols_with_data(height as i32, width as i32, &c).map_err(cv)?;
+    let mut blurred = Mat::default();
+    imgproc::gaussian_blur(
+        &src,
+        &mut blurred,
+        Size::new(5, 5),
+        1.2,
+        1.2,
+        BORDER_DEFAULT,
+    )
+    .map_err(cv)?;
+    let mut circles: Vector<Vec3f> = Vector::new();
+    imgproc::hough_circles(
+        &blurred,
+        &mut circles,
+        imgproc::HOUGH_GRADIENT,
+        1.0,
+        20.0,
+        80.0,
+        8.0,
+        3,
+        40,
+    )
+    .map_err(cv)?;
+    // The circle with the most chroma inside wins.
+    let w = width as i64;
+    let h = height as i64;
+    let mut best: Option<(f64, Marker)> = None;
+    for circle in circles.iter() {
+        let (cx, cy, r) = (
+            f64::from(circle[0]),
+            f64::from(circle[1]),
+            f64::from(circle[2]),
+        );
+        let (mut sum, mut n) = (0.0, 0.0);
+        let ri = r.ceil() as i64;
+        for dy in -ri..=ri {
+            for dx in -ri..=ri {
+                let (x, y) = (cx as i64 + dx, cy as i64 + dy);
+                if x < 0 || y < 0 || x >= w || y >= h || (dx * dx + dy * dy) as f64 > r * r {
+                    continue;
+                }
+                sum += f64::from(c[(y * w + x) as usize]);
+                n += 1.0;
+            }
+        }
+        let mean = if n > 0.0 { sum / n } else { 0.0 };
+        if mean > 60.0 && best.is_none_or(|(m, _)| mean > m) {
+            // OpenCV's centres are in pixel-index coordinates; ours put pixel centres at +0.5.
+            best = Some((
+                mean,
+                Marker {
+                    center_px: [cx + 0.5, cy + 0.5],
+                    radius_px: r,
+                },
+            ));
+        }
+    }
+    best.map(|(_, m)| m).ok_or(MarkerError::NotFound { colour })
+}
+
+/// The red and green markers on the first frame, each if seen; an error only when OpenCV
+/// fails.
+pub fn detect_markers(
+    frame: &Frame,
+    width: u32,
+    height: u32,
+) -> Result<[Option<Marker>; 2], MarkerError> {
+    let mut found = [None, None];
+    for (channel, colour) in [(0, "red"), (1, "green")] {
+        match detect(&frame.rgb, width, height, channel, colour) {
+            Ok(m) => found[channel] = Some(m),
+            Err(MarkerError::NotFound { .. }) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(found)
+}
+
+/// The prompts for segmentation from detected markers: the centres of those seen. One marker
+/// is enough (the other may be hidden, e.g. behind a screwdriver's handle); only when neither
+/// is seen is it an error.
+pub fn prompts_from(markers: &[Option<Marker>; 2]) -> Result<Vec<[f64; 2]>, MarkerError> {
+    let prompts: Vec<[f64; 2]> = markers.iter().flatten().map(|m| m.center_px).collect();
+    if prompts.is_empty() {
+        return Err(MarkerError::NoneFound);
+    }
+    Ok(prompts)
+}
+
+/// [`detect_markers`] then [`prompts_from`].
+pub fn find_prompts(frame: &Frame, width: u32, height: u32) -> Result<Vec<[f64; 2]>, MarkerError> {
+    prompts_from(&detect_markers(frame, width, height)?)
+}

@@ -1,0 +1,13 @@
+//! Scoring: markers, point cloud, orientation, reward, the settings, the per-frame pipeline,
+//! the tables, the segment cache and the batch over many trials.
+
+pub mod batch;
+pub mod cache;
+pub mod cloud;
+pub mod config;
+pub mod markers;
+pub mod orientation;
+pub mod pipeline;
+pub mod reward;
+pub mod segmented;
+pub mod tables;

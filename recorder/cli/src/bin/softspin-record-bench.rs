@@ -1,0 +1,221 @@
+//! Benchmarks of the recorder (run on demand, prints figures):
+//! `raw-write`: MB/s of raw 640x480 RGB-D frames written to MCAP on one core, as a multiple of
+//! the camera's data rate, and the compression ratio;
+//! `trial`: wall time to simulate and record one 4-second trial (120 frames);
+//! `search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every
+//! object, with the trials each needed;
+//! `ground-truth OBJECT SEED`: reads actions (JSON, one per line) on stdin and prints each one's
+//! true outcome and a ground-truth reward (rotation while held minus the fraction of the trial
+//! spent dropped) as JSON lines, so an external optimiser (e.g. pycma) can probe the landscape.
+
+use std::time::Instant;
+
+use softspin_recorder::procedure::{TrialInfo, record_trial};
+use softspin_recorder::rig::RgbdFrame;
+use softspin_recorder::schedule::Timeline;
+use softspin_recorder::trial_writer::TrialWriter;
+use softspin_schemas::action::Action;
+use softspin_sim::search::{Grid, SearchConfig, grid_search, successes};
+use softspin_sim::{SimRig, objects, view::INTRINSICS};
+
+fn main() -> anyhow::Result<()> {
+    let what = std::env::args().nth(1).unwrap_or_else(|| "all".into());
+    if what == "ground-truth" {
+        return ground_truth();
+    }
+    let dir = tempdir()?;
+    if what == "raw-write" || what == "all" {
+        raw_write(&dir)?;
+    }
+    if what == "trial" || what == "all" {
+        trial(&dir)?;
+    }
+    if what == "search" || what == "all" {
+        search()?;
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+fn tempdir() -> anyhow::Result<std::path::PathBuf> {
+    let d = std::env::temp_dir().join(format!("softspin-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&d)?;
+    Ok(d)
+}
+
+/// Renders 120 real simulated frames once, then times writing them to MCAP on one thread.
+fn raw_write(dir: &std::path::Path) -> anyhow::Result<()> {
+    let mut rig = SimRig::new(objects::pen1(), 7, true);
+    let info = TrialInfo {
+        campaign: "bench".into(),
+        generation: 0,
+        candidate_id: "src".into(),
+        object: "pen1".into(),
+        action: Action::INITIAL,
+        seed: 7,
+    };
+    let src = record_trial(&mut rig, &info, &Timeline::default(), &dir.join("src.mcap"))?;
+    let frames: Vec<RgbdFrame> = softspin_trial::Trial::open(&src)?
+        .frames()?
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| RgbdFrame {
+            time_ns: (i as u64) * 33_333_333,
+            sequence: i as u32,
+            rgb: f.rgb,
+            depth_mm: f.depth_mm,
+        })
+        .collect();
+    let raw_bytes: usize = frames
+        .iter()
+        .map(|f| f.rgb.len() + 2 * f.depth_mm.len())
+        .sum();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let mut best = f64::INFINITY;
+    let mut size = 0u64;
+    for rep in 0..3 {
+        let path = dir.join(format!("raw{rep}.mcap"));
+        let frames = frames.clone();
+        let t = Instant::now();
+        pool.install(|| -> anyhow::Result<()> {
+            let mut w = TrialWriter::create_single_threaded(&path)?;
+            for f in frames {
+                w.write_frame(f, &INTRINSICS)?;
+            }
+            w.finish(4_000_000_000, &Default::default())?;
+            Ok(())
+        })?;
+        best = best.min(t.elapsed().as_secs_f64());
+        size = std::fs::metadata(&path)?.len();
+    }
+    let mbps = raw_bytes as f64 / 1e6 / best;
+    let camera_mbps = 640.0 * 480.0 * 5.0 * 30.0 / 1e6;
+    println!(
+        "raw-write: {} frames, {:.1} MB raw, best of 3: {:.3} s",
+        frames.len(),
+        raw_bytes as f64 / 1e6,
+        best
+    );
+    println!(
+        "raw-write: {mbps:.0} MB/s on one core = {:.1}x the camera's {camera_mbps:.1} MB/s",
+        mbps / camera_mbps
+    );
+    println!(
+        "raw-write: file {:.1} MB, compression ratio {:.2}",
+        size as f64 / 1e6,
+        raw_bytes as f64 / size as f64
+    );
+    Ok(())
+}
+
+/// Times simulating and recording whole 4-second trials.
+fn trial(dir: &std::path::Path) -> anyhow::Result<()> {
+    let mut times = Vec::new();
+    for rep in 0..5u64 {
+        let mut rig = SimRig::new(objects::pen1(), rep, true);
+        let info = TrialInfo {
+            campaign: "bench".into(),
+            generation: 0,
+            candidate_id: format!("t{rep}"),
+            object: "pen1".into(),
+            action: Action::INITIAL,
+            seed: rep,
+        };
+        let t = Instant::now();
+        record_trial(
+            &mut rig,
+            &info,
+            &Timeline::default(),
+            &dir.join(format!("t{rep}.mcap")),
+        )?;
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "trial: simulate + render + record one 4 s trial (120 frames), {} threads: median {:.3} s, min {:.3} s, max {:.3} s",
+        rayon::current_num_threads(),
+        times[times.len() / 2],
+        times[0],
+        times[times.len() - 1]
+    );
+    Ok(())
+}
+
+/// Grid search and (1+1)-ES restarts per object, with budgets and results.
+fn search() -> anyhow::Result<()> {
+    println!(
+        "search: object, centre of mass (mm towards green), grid best (successes/10, g mm), grid points >= 9/10 among the 30 re-checked, trials; (1+1)-ES: best of 8 restarts from the initial action"
+    );
+    for name in ["pen1", "pen2", "pen3", "brush", "screwdriver"] {
+        let Some(obj) = objects::by_name(name) else {
+            continue;
+        };
+        let com_mm = obj.mass_properties().com_u_m * 1e3 * if obj.flipped { -1.0 } else { 1.0 };
+        let t = Instant::now();
+        let g = grid_search(&obj, &Grid::default(), 2, 30)?;
+        let reliable = g.checked.iter().filter(|(_, k)| *k >= 9).count();
+        let grid_secs = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let mut best = (0usize, softspin_schemas::action::Action::INITIAL);
+        let mut es_trials = 0;
+        for rs in 1..=8 {
+            let r = softspin_sim::search::search(
+                &obj,
+                &SearchConfig {
+                    rng_seed: rs,
+                    ..Default::default()
+                },
+            )?;
+            es_trials += r.trials;
+            let k = successes(&obj, &r.action, 0, 10)?;
+            es_trials += 10;
+            if k > best.0 {
+                best = (k, r.action);
+            }
+        }
+        let mut profile = String::new();
+        for gi in -8..=8 {
+            let mut a = g.best.0;
+            a.grasp_offset_mm = f64::from(gi) * 4.0;
+            profile.push_str(&format!(" {}", successes(&obj, &a, 0, 10)?));
+        }
+        println!(
+            "search: {name:11} successes/10 of the grid's best s and d at g = -32, -28 .. +32 mm:{profile}"
+        );
+        println!(
+            "search: {name:11} com {com_mm:+6.1} | grid {:2}/10 at g {:+5.1}, {reliable:2} reliable, {} trials ({grid_secs:.1} s) | ES {:2}/10 at g {:+5.1} s {:?} d {:.2}, {es_trials} trials ({:.1} s)",
+            g.best.1,
+            g.best.0.grasp_offset_mm,
+            g.trials,
+            best.0,
+            best.1.grasp_offset_mm,
+            best.1.servo_deltas_deg.map(|v| (v * 10.0).round() / 10.0),
+            best.1.catch_delay_secs,
+            t.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+/// Ground-truth outcomes of actions read from stdin (see the module docs).
+fn ground_truth() -> anyhow::Result<()> {
+    use std::io::BufRead;
+    let args: Vec<String> = std::env::args().collect();
+    let name = args.get(2).map(String::as_str).unwrap_or("pen1");
+    let seed: u64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(0);
+    let obj = objects::by_name(name).ok_or_else(|| anyhow::anyhow!("unknown object {name}"))?;
+    for (i, line) in std::io::stdin().lock().lines().enumerate() {
+        let action: softspin_schemas::action::Action = serde_json::from_str(&line?)?;
+        let o = softspin_sim::evaluate(&obj, &action, seed + i as u64)?;
+        let dropped_fraction = o
+            .drop_time_secs
+            .map_or(0.0, |t| ((4.0 - t) / 4.0).clamp(0.0, 1.0));
+        let reward = o.held_rotation_turns - dropped_fraction;
+        println!(
+            "{}",
+            serde_json::json!({"reward": reward, "success": o.success,
+                "held_rotation_turns": o.held_rotation_turns, "dropped": o.dropped})
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,200 @@
+//! `softspin-record`: runs a plan's trials on the rig and writes one MCAP file per trial.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+mod rig_choice;
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use rig_choice::RigChoice;
+use softspin_recorder::contact_sheet::{SheetFrame, write_contact_sheet};
+use softspin_recorder::record_plan::TrialStatus;
+use softspin_schemas::action::{Action, SearchSpace};
+use softspin_schemas::plan::{Candidate, OBJECTS, Plan};
+
+/// Record pen-spinning trials on the soft-hand rig (or the built-in simulated rig), one MCAP
+/// file per trial. Trials already finished in the output folder are skipped, so a killed run
+/// is resumed by running the same command again.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Record every candidate of a plan.
+    Run {
+        /// Which rig to run on: `sim` (the built-in simulated rig: physics plus a ray-traced
+        /// RGB-D camera) or a rig file (`RIG.toml`) describing a real one.
+        #[arg(long, default_value = "sim")]
+        rig: RigChoice,
+        /// Object in the slot; must match the plan's object.
+        #[arg(long)]
+        object: String,
+        /// The generation's plan (JSON, as written by `softspin optimize`).
+        #[arg(long)]
+        plan: PathBuf,
+        /// Folder for the trial files (`CANDIDATE.mcap`).
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the simulated rig's noise; the same seed and plan give the same trials.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Write a plan that repeats one action (the hand-crafted initial action by default).
+    InitPlan {
+        /// Object to spin.
+        #[arg(long)]
+        object: String,
+        /// Campaign name.
+        #[arg(long, default_value = "manual")]
+        campaign: String,
+        /// Number of trials.
+        #[arg(long, default_value_t = 1)]
+        trials: u32,
+        /// Action JSON file (`servo_deltas_deg`, `catch_delay_secs`, `grasp_offset_mm`).
+        #[arg(long)]
+        action: Option<PathBuf>,
+        /// Plan file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write a contact sheet PNG of a trial's colour (top) and depth (bottom) frames.
+    ContactSheet {
+        /// Trial file.
+        trial: PathBuf,
+        /// PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Put every Nth frame on the sheet.
+        #[arg(long, default_value_t = 8)]
+        every: usize,
+    },
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Run {
+            rig,
+            object,
+            plan,
+            out,
+            seed,
+        } => {
+            let p = Plan::load(&plan)?;
+            if p.object != object {
+                bail!(
+                    "plan {} is for object {:?} but --object is {:?}; put the right object in the slot",
+                    plan.display(),
+                    p.object,
+                    object
+                );
+            }
+            let total = p.candidates.len();
+            let started = std::time::Instant::now();
+            let statuses = rig_choice::record(&rig, &p, &out, seed, |i, status| {
+                let (what, path) = match status {
+                    TrialStatus::Recorded(path) => ("recorded", path),
+                    TrialStatus::Skipped(path) => ("skipped (already recorded)", path),
+                };
+                eprintln!(
+                    "[{:>3}/{total}] {what}: {}  ({:.1} s)",
+                    i + 1,
+                    path.display(),
+                    started.elapsed().as_secs_f64()
+                );
+            })?;
+            let recorded = statuses
+                .iter()
+                .filter(|s| matches!(s, TrialStatus::Recorded(_)))
+                .count();
+            eprintln!(
+                "{recorded} trial(s) recorded, {} skipped, in {}",
+                total - recorded,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::InitPlan {
+            object,
+            campaign,
+            trials,
+            action,
+            out,
+        } => {
+            if !OBJECTS.contains(&object.as_str()) {
+                bail!(
+                    "unknown object {object:?}; expected one of {}",
+                    OBJECTS.join(", ")
+                );
+            }
+            let action = match action {
+                None => Action::INITIAL,
+                Some(path) => {
+                    let text = std::fs::read_to_string(&path)
+                        .with_context(|| format!("cannot read action file {}", path.display()))?;
+                    serde_json::from_str(&text)
+                        .with_context(|| format!("{} is not a valid action", path.display()))?
+                }
+            };
+            let plan = Plan {
+                campaign,
+                generation: 0,
+                object,
+                space: SearchSpace::Full,
+                candidates: (0..trials.max(1))
+                    .map(|i| Candidate {
+                        id: format!("t{i:03}"),
+                        action,
+                    })
+                    .collect(),
+            };
+            plan.validate(&out)?;
+            plan.save(&out)?;
+            eprintln!(
+                "wrote {} with {} candidate(s)",
+                out.display(),
+                plan.candidates.len()
+            );
+            Ok(())
+        }
+        Command::ContactSheet { trial, out, every } => {
+            let t = softspin_trial::Trial::open(&trial)?;
+            let (width, height) = (t.calibration.width, t.calibration.height);
+            let step = every.max(1);
+            let mut kept = Vec::new();
+            let mut index = 0usize;
+            t.for_each_frame(&mut |f| {
+                if index.is_multiple_of(step) {
+                    kept.push(f);
+                }
+                index += 1;
+                Ok::<(), softspin_trial::ReadError>(())
+            })?;
+            let frames: Vec<SheetFrame<'_>> = kept
+                .iter()
+                .map(|f| SheetFrame {
+                    rgb: &f.rgb,
+                    depth_mm: &f.depth_mm,
+                })
+                .collect();
+            write_contact_sheet(&out, &frames, width, height, 5, 4, (350, 800))
+                .with_context(|| format!("contact sheet of {}", trial.display()))?;
+            eprintln!("wrote {} ({} frames)", out.display(), frames.len());
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,339 @@
+//! The simulated rig: implements the rig traits on top of [`Physics`] and the renderer.
+
+use super::hand::HandParams;
+use super::objects::ObjectSpec;
+use super::physics::{ContactParams, Physics, STEP_SECS};
+use super::render::{SensorNoise, render};
+use super::view::{INTRINSICS, camera_from_hand, camera_from_hand_dir, marker_centres, project};
+use softspin_recorder::rig::{
+    Arm, Camera, Clock, FrameTruth, Hand, Intrinsics, Outcome, RgbdFrame, Rig, RigError,
+    ServoSample, Transform,
+};
+use softspin_schemas::action::SERVO_COUNT;
+use softspin_schemas::mask_runs::encode_mask_runs;
+use softspin_schemas::rng::SplitMix64;
+
+/// Rotation that counts as "one full turn": the object comes all the way round and is
+/// stopped where it started by m1 (or by m2's lowered tip just before), a few tens of degrees
+/// short of 360 against their compliant tips.
+pub const SUCCESS_MIN_TURNS: f64 = 0.9;
+
+/// Camera frame rate, frames per second.
+pub const FPS: f64 = 30.0;
+
+/// Per-trial randomness of the simulated rig, drawn from the trial seed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrialNoise {
+    /// Grasp placement error along the object's axis, metres.
+    pub placement_axial_m: f64,
+    /// Placement error across the axis, metres.
+    pub placement_lateral_m: f64,
+    /// Yaw error of the object in the slot, radians.
+    pub yaw_error_rad: f64,
+    /// Friction scale factor (pad and fingertips).
+    pub friction_scale: f64,
+    /// Servo command latency, seconds.
+    pub latency_secs: f64,
+    /// Scatter of the object's sag in the grasp (transport and pinch friction), a factor.
+    pub sag_scale: f64,
+}
+
+impl TrialNoise {
+    /// Draws the trial's noise from its seed: placement 0.5 mm along and 0.25 mm across the
+    /// axis, 0.25 degrees of yaw, 5 % friction, latency 8 +- 2 ms, sag 25 % (standard
+    /// deviations).
+    pub fn draw(seed: u64) -> TrialNoise {
+        let mut rng = SplitMix64::new(seed ^ 0x005E_ED0F_71A1);
+        TrialNoise {
+            placement_axial_m: 0.0005 * rng.normal(),
+            placement_lateral_m: 0.00025 * rng.normal(),
+            yaw_error_rad: 0.25f64.to_radians() * rng.normal(),
+            friction_scale: (1.0 + 0.05 * rng.normal()).clamp(0.8, 1.2),
+            latency_secs: (0.008 + 0.002 * rng.normal()).clamp(0.002, 0.02),
+            sag_scale: (1.0 + 0.25 * rng.normal()).clamp(0.25, 1.75),
+        }
+    }
+}
+
+/// The simulated rig for one trial.
+pub struct SimRig {
+    object: ObjectSpec,
+    seed: u64,
+    noise: TrialNoise,
+    sensor: SensorNoise,
+    physics: Option<Physics>,
+    time_ns: u64,
+    next_frame: u32,
+    render_frames: bool,
+    frames: Vec<RgbdFrame>,
+    truth: Vec<FrameTruth>,
+    yaw0_rad: Option<f64>,
+    last_yaw_rad: f64,
+}
+
+impl SimRig {
+    /// A rig with `object` in its slot; `seed` fixes all of the trial's noise. With
+    /// `render_frames` false the camera delivers nothing (fast physics-only evaluation).
+    pub fn new(object: ObjectSpec, seed: u64, render_frames: bool) -> SimRig {
+        SimRig {
+            object,
+            seed,
+            noise: TrialNoise::draw(seed),
+            sensor: SensorNoise::default(),
+            physics: None,
+            time_ns: 0,
+            next_frame: 0,
+            render_frames,
+            frames: Vec::new(),
+            truth: Vec::new(),
+            yaw0_rad: None,
+            last_yaw_rad: 0.0,
+        }
+    }
+
+    /// The physics state (after grasping).
+    pub fn physics(&self) -> Option<&Physics> {
+        self.physics.as_ref()
+    }
+
+    /// The physics state, mutable (tests set initial conditions through it).
+    pub fn physics_mut(&mut self) -> Option<&mut Physics> {
+        self.physics.as_mut()
+    }
+
+    fn frame_time_ns(k: u32) -> u64 {
+        (f64::from(k) * 1e9 / FPS).round() as u64
+    }
+
+    fn capture(&mut self, k: u32) {
+        let Some(p) = &self.physics else { return };
+        let yaw = p.body.yaw_rad;
+        let yaw0 = *self.yaw0_rad.get_or_insert(yaw);
+        self.last_yaw_rad = yaw;
+        if !self.render_frames {
+            return;
+        }
+        let scene = super::view::scene(p);
+        let frame = render(&scene, &INTRINSICS, &self.sensor, self.seed, k);
+        let time_ns = Self::frame_time_ns(k);
+        let (origin, ax, up) = p.object_frame();
+        let x = camera_from_hand_dir(ax);
+        let z = camera_from_hand_dir(up);
+        let y = [
+            z[1] * x[2] - z[2] * x[1],
+            z[2] * x[0] - z[0] * x[2],
+            z[0] * x[1] - z[1] * x[0],
+        ];
+        let markers = marker_centres(p);
+        self.truth.push(FrameTruth {
+            time_ns,
+            sequence: k,
+            camera_from_object: Transform {
+                translation_m: camera_from_hand(origin),
+                rotation_xyzw: quat_from_axes(x, y, z),
+            },
+            // The camera's y axis is the hand's -y, so hand yaw turns the other way in the image.
+            theta_z_unwrapped_rad: -(yaw - yaw0),
+            supported: p.body.supported,
+            red_px: project(camera_from_hand(markers[0]), &INTRINSICS),
+            green_px: project(camera_from_hand(markers[1]), &INTRINSICS),
+            mask_runs: encode_mask_runs(&frame.object_mask),
+            occluded_pixels: frame.occluded_object_pixels,
+        });
+        self.frames.push(RgbdFrame {
+            time_ns,
+            sequence: k,
+            rgb: frame.rgb,
+            depth_mm: frame.depth_mm,
+        });
+    }
+
+    /// The outcome so far: rotation since the grasp, and whether the object is still held.
+    pub fn current_outcome(&self) -> Option<Outcome> {
+        let p = self.physics.as_ref()?;
+        let yaw0 = self.yaw0_rad.unwrap_or(p.body.yaw_rad);
+        let turns = -(p.body.yaw_rad - yaw0) / std::f64::consts::TAU;
+        let held = p.body.supported;
+        let held_turns =
+            -(p.body.drop_yaw_rad.unwrap_or(p.body.yaw_rad) - yaw0) / std::f64::consts::TAU;
+        Some(Outcome {
+            total_rotation_turns: turns,
+            held_rotation_turns: held_turns,
+            dropped: !held,
+            drop_time_secs: p.body.drop_time_secs,
+            success: held && turns >= SUCCESS_MIN_TURNS,
+        })
+    }
+}
+
+/// Unit quaternion `[x, y, z, w]` of the rotation whose columns are `x`, `y`, `z`.
+pub fn quat_from_axes(x: [f64; 3], y: [f64; 3], z: [f64; 3]) -> [f64; 4] {
+    let (m00, m11, m22) = (x[0], y[1], z[2]);
+    let tr = m00 + m11 + m22;
+    let q = if tr > 0.0 {
+        let s = (tr + 1.0).sqrt() * 2.0;
+        [
+            (y[2] - z[1]) / s,
+            (z[0] - x[2]) / s,
+            (x[1] - y[0]) / s,
+            0.25 * s,
+        ]
+    } else if m00 > m11 && m00 > m22 {
+        let s = (1.0 + m00 - m11 - m22).sqrt() * 2.0;
+        [
+            0.25 * s,
+            (y[0] + x[1]) / s,
+            (z[0] + x[2]) / s,
+            (y[2] - z[1]) / s,
+        ]
+    } else if m11 > m22 {
+        let s = (1.0 + m11 - m00 - m22).sqrt() * 2.0;
+        [
+            (y[0] + x[1]) / s,
+            0.25 * s,
+            (z[1] + y[2]) / s,
+            (z[0] - x[2]) / s,
+        ]
+    } else {
+        let s = (1.0 + m22 - m00 - m11).sqrt() * 2.0;
+        [
+            (z[0] + x[2]) / s,
+            (z[1] + y[2]) / s,
+            0.25 * s,
+            (x[1] - y[0]) / s,
+        ]
+    };
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+}
+
+impl Clock for SimRig {
+    fn now_ns(&self) -> u64 {
+        self.time_ns
+    }
+
+    fn sleep_until_ns(&mut self, time_ns: u64) -> Result<(), RigError> {
+        let step_ns = (STEP_SECS * 1e9).round() as u64;
+        loop {
+            let frame_ns = Self::frame_time_ns(self.next_frame);
+            // The camera starts with the trial, once the object is in the hand.
+            if frame_ns <= self.time_ns && frame_ns <= time_ns && self.physics.is_some() {
+                let k = self.next_frame;
+                self.next_frame += 1;
+                self.capture(k);
+                continue;
+            }
+            if self.time_ns + step_ns > time_ns {
+                break;
+            }
+            if let Some(p) = &mut self.physics {
+                p.step();
+            }
+            self.time_ns += step_ns;
+        }
+        Ok(())
+    }
+}
+
+impl Camera for SimRig {
+    fn intrinsics(&self) -> Intrinsics {
+        INTRINSICS
+    }
+
+    fn world_from_camera(&self) -> Transform {
+        super::view::world_from_camera()
+    }
+
+    fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError> {
+        Ok(std::mem::take(&mut self.frames))
+    }
+
+    fn fps(&self) -> f64 {
+        FPS
+    }
+}
+
+impl Hand for SimRig {
+    fn command(&mut self, targets_deg: &[f64; SERVO_COUNT]) -> Result<(), RigError> {
+        let t = self.time_ns as f64 * 1e-9;
+        match &mut self.physics {
+            Some(p) => {
+                p.hand.command(t, targets_deg);
+                Ok(())
+            }
+            None => Err(RigError::Device {
+                device: "hand",
+                message: "commanded before grasp".into(),
+            }),
+        }
+    }
+
+    fn read_state(&mut self) -> Result<[ServoSample; SERVO_COUNT], RigError> {
+        let mut out = [ServoSample::default(); SERVO_COUNT];
+        if let Some(p) = &self.physics {
+            let deg = p.hand.servo_deg();
+            for i in 0..SERVO_COUNT {
+                // Current roughly proportional to the tracking error (load), milliamperes.
+                let err = (p.hand.goal_rad[i] - p.hand.servo_rad[i]).to_degrees();
+                out[i] = ServoSample {
+                    position_deg: deg[i],
+                    current_ma: 40.0 + 25.0 * err.abs(),
+                };
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl Arm for SimRig {
+    fn grasp(&mut self, grasp_offset_mm: f64) -> Result<(), RigError> {
+        let mut contact = ContactParams::default();
+        contact.pad_mu_static *= self.noise.friction_scale;
+        contact.pad_mu_kinetic *= self.noise.friction_scale;
+        contact.tip_mu *= self.noise.friction_scale;
+        let k = self.object.placement_noise_scale;
+        self.physics = Some(Physics::new(
+            self.object.clone(),
+            HandParams::default(),
+            contact,
+            grasp_offset_mm * 1e-3 + self.noise.placement_axial_m * k,
+            self.noise.placement_lateral_m * k,
+            self.noise.yaw_error_rad * k,
+            self.noise.latency_secs,
+        ));
+        if let Some(p) = &mut self.physics {
+            p.sag_in_grasp(self.noise.sag_scale);
+        }
+        // The frame due now (the trial's first, at t = 0) shows the grasped object.
+        self.sleep_until_ns(self.time_ns)
+    }
+
+    fn move_to_pre_spin(&mut self) -> Result<(), RigError> {
+        Ok(())
+    }
+
+    fn release(&mut self) -> Result<(), RigError> {
+        Ok(())
+    }
+
+    fn world_from_hand(&mut self) -> Result<Transform, RigError> {
+        Ok(Transform {
+            translation_m: [0.0; 3],
+            rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        })
+    }
+}
+
+impl Rig for SimRig {
+    fn name(&self) -> String {
+        "sim".into()
+    }
+
+    fn take_frame_truth(&mut self) -> Vec<FrameTruth> {
+        std::mem::take(&mut self.truth)
+    }
+
+    fn outcome(&mut self) -> Option<Outcome> {
+        self.current_outcome()
+    }
+}

@@ -1,0 +1,30 @@
+//! The camera model every crate shares: pinhole intrinsics (`/camera/calibration`) and rigid
+//! transforms (`/tf`), one definition each.
+
+/// Pinhole intrinsics of the aligned colour and depth images, pixels. Pixel `(u, v)` covers
+/// `[u, u + 1) x [v, v + 1)`, so its centre is at `u + 0.5`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+}
+
+/// A rigid transform `parent_from_child`: rotation as a unit quaternion `[x, y, z, w]`,
+/// translation in metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transform {
+    /// Translation, metres.
+    pub translation_m: [f64; 3],
+    /// Rotation quaternion `[x, y, z, w]`.
+    pub rotation_xyzw: [f64; 4],
+}

@@ -1,0 +1,95 @@
+//! The crate rules of ARCHITECTURE.md, checked on the real dependency graph
+//! (`cargo metadata`): the recorder stays thin and holds no simulator, the offline analysis
+//! depends on neither the simulator nor rig code.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+/// Package name -> names of its normal (not dev, not build) dependencies, from the resolve.
+fn normal_dependency_graph() -> BTreeMap<String, BTreeSet<String>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let o = std::process::Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--locked", "--offline"])
+        .current_dir(crate::common::workspace_root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let meta: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let name_of: BTreeMap<String, String> = meta["packages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            (
+                p["id"].as_str().unwrap().to_string(),
+                p["name"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for node in meta["resolve"]["nodes"].as_array().unwrap() {
+        let name = name_of[node["id"].as_str().unwrap()].clone();
+        let deps = graph.entry(name).or_default();
+        for d in node["deps"].as_array().unwrap() {
+            let normal = d["dep_kinds"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|k| k["kind"].is_null());
+            if normal {
+                deps.insert(name_of[d["pkg"].as_str().unwrap()].clone());
+            }
+        }
+    }
+    graph
+}
+
+/// Every package `root` depends on, directly or not, through normal dependencies.
+fn closure(graph: &BTreeMap<String, BTreeSet<String>>, root: &str) -> BTreeSet<String> {
+    let mut seen = BTreeSet::new();
+    let mut todo = vec![root.to_string()];
+    while let Some(p) = todo.pop() {
+        for d in graph.get(&p).into_iter().flatten() {
+            if seen.insert(d.clone()) {
+                todo.push(d.clone());
+            }
+        }
+    }
+    seen
+}
+
+fn assert_none_of(graph: &BTreeMap<String, BTreeSet<String>>, root: &str, banned: &[&str]) {
+    let deps = closure(graph, root);
+    assert!(deps.contains("softspin-schemas"), "{root} not in the graph");
+    let found: Vec<&&str> = banned.iter().filter(|b| deps.contains(**b)).collect();
+    assert!(found.is_empty(), "{root} depends on {found:?}");
+}
+
+const HEAVY: [&str; 4] = ["polars", "opencv", "rerun", "ort"];
+
+#[test]
+fn the_recorder_holds_no_simulator_and_nothing_heavy() {
+    let g = normal_dependency_graph();
+    let mut banned = HEAVY.to_vec();
+    banned.push("softspin-sim");
+    banned.push("softspin-analysis");
+    assert_none_of(&g, "softspin-recorder", &banned);
+    // The binary a lab copies to the rig's computer links the simulator (a default feature)
+    // but still nothing heavy.
+    assert_none_of(&g, "softspin-record", &HEAVY);
+}
+
+#[test]
+fn the_analysis_depends_on_neither_the_simulator_nor_rig_code() {
+    let g = normal_dependency_graph();
+    assert_none_of(
+        &g,
+        "softspin-analysis",
+        &[
+            "softspin-sim",
+            "softspin-recorder",
+            "softspin-rig-moe",
+            "softspin-lab",
+        ],
+    );
+    assert_none_of(&g, "softspin-trial", &HEAVY);
+}

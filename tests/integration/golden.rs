@@ -1,0 +1,97 @@
+//! The same seed and plan give the same trials and scores, bit for bit, as the committed
+//! hashes say (taken from the binaries before the crate split, by running this test with
+//! `SOFTSPIN_BIN_DIR` pointing at them). A change to the simulator, the recorder or the
+//! scoring that moves any payload byte or any score bit fails here; if the change is meant,
+//! the new hashes are printed to be committed with it.
+
+use std::path::Path;
+
+use polars::prelude::*;
+use sha2::{Digest, Sha256};
+
+use crate::common::*;
+
+/// SHA-256 of every message's topic, log time and payload, in file order.
+const TRIAL_HASHES: [(&str, &str); 2] = [
+    (
+        "spin",
+        "4ad7ba9200b01063d1a4b7e77a04feb2d2db9a2697adbbad79408ffba39f7dd8",
+    ),
+    (
+        "drop3",
+        "a9044d5a2331e6725ac9a3c8d0721b6358fadb3c25228cea104f0575e1810599",
+    ),
+];
+
+/// SHA-256 of the scores' identity, reward terms (as IEEE bits), labels and frame counts.
+const SCORES_HASH: &str = "196160b8c675d86c727f4ced4c7b8e80e526ff115e2d4be4e1bc56113008b52b";
+
+fn trial_hash(path: &Path) -> String {
+    let mut h = Sha256::new();
+    for (topic, t, data) in messages(path) {
+        h.update(topic.as_bytes());
+        h.update([0]);
+        h.update(t.to_le_bytes());
+        h.update((data.len() as u64).to_le_bytes());
+        h.update(&data);
+    }
+    hex(&h.finalize())
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn scores_hash(path: &Path) -> String {
+    let df = ParquetReader::new(std::fs::File::open(path).unwrap())
+        .finish()
+        .unwrap();
+    let s = |c: &str| df.column(c).unwrap().str().unwrap().clone();
+    let f = |c: &str| df.column(c).unwrap().f64().unwrap().clone();
+    let (ids, r_rot, p_fall, reward) = (s("trial_id"), f("r_rot_turns"), f("p_fall"), f("reward"));
+    let success = df.column("success").unwrap().bool().unwrap().clone();
+    let frames = df.column("frame_count").unwrap().u32().unwrap().clone();
+    let mut h = Sha256::new();
+    for i in 0..df.height() {
+        let line = format!(
+            "{} {:016x} {:016x} {:016x} {:?} {:?}\n",
+            ids.get(i).unwrap_or(""),
+            r_rot.get(i).unwrap_or(f64::NAN).to_bits(),
+            p_fall.get(i).unwrap_or(f64::NAN).to_bits(),
+            reward.get(i).unwrap_or(f64::NAN).to_bits(),
+            success.get(i),
+            frames.get(i),
+        );
+        h.update(line.as_bytes());
+    }
+    hex(&h.finalize())
+}
+
+#[test]
+fn same_seed_and_plan_give_the_committed_trial_payloads_and_scores() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    let (s, d, g) = GOOD_PEN1;
+    write_plan(
+        &plan,
+        "pen3",
+        &[
+            ("spin", s, d, g),
+            ("drop3", [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 10.0),
+        ],
+    );
+    let trials = dir.path().join("trials");
+    record("pen3", &plan, &trials, 7);
+    let mut got = Vec::new();
+    for (id, _) in TRIAL_HASHES {
+        got.push((id, trial_hash(&trials.join(format!("{id}.mcap")))));
+    }
+    let scores = dir.path().join("scores.parquet");
+    let o = score(&[&trials], &scores, &["--no-cache"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let got_scores = scores_hash(&scores);
+    assert!(
+        got.iter().zip(TRIAL_HASHES).all(|((_, a), (_, b))| a == b) && got_scores == SCORES_HASH,
+        "payloads or scores changed; if that is meant, commit:\ntrials {got:?}\nscores {got_scores:?}"
+    );
+}

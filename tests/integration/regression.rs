@@ -1,0 +1,92 @@
+//! One test per bug fixed, named after the bug, so it stays fixed.
+
+use softspin_recorder::rig::{Arm, Clock, Hand};
+use softspin_sim::SimRig;
+use softspin_sim::objects;
+
+use crate::common::*;
+
+/// Fixed in 8267f60: the closing fingers divided by `|dir_x|` where they meant `dir_x`, so a pen put
+/// in the slot the other way round (pen 3) had its yaw error mirrored: one finger pressed about
+/// 0.9 mm and the other barely touched. Both must close with the same 0.5 mm preload.
+#[test]
+fn flipped_pen_had_its_yaw_error_mirrored_by_the_closing_fingers() {
+    // Pen 3 is pen 2 turned end for end in the slot (yaw pi plus the placement's yaw error);
+    // the closing fingers once mirrored its yaw error across the axis there, so one pressed
+    // nearly 1 mm and the other barely touched.
+    for (name, grasp_mm) in [("pen2", 16.0), ("pen3", -16.0), ("pen3", 0.0)] {
+        let obj = objects::by_name(name).unwrap();
+        for seed in 0..10 {
+            let mut rig = SimRig::new(obj.clone(), seed, false);
+            rig.grasp(grasp_mm).unwrap();
+            let p = rig.physics().unwrap();
+            let dir = p.axis_dir();
+            let com = p.body.com_m;
+            for f in 0..2 {
+                let tip = p.hand.tip_m(&p.hand_params, f);
+                let s = (tip[0] - com[0]) * dir[0] + (tip[1] - com[1]) * dir[1];
+                let on_axis = [com[0] + dir[0] * s, com[1] + dir[1] * s];
+                let d = ((tip[0] - on_axis[0]).powi(2) + (tip[1] - on_axis[1]).powi(2)).sqrt();
+                let dz = p.axis_z_at(s) - tip[2];
+                let r = obj.radius_at(s + p.mass.com_u_m);
+                // Horizontal overlap of the tip with the object's side at the tip's height.
+                let touch = ((p.hand_params.tip_radius_m + r).powi(2) - dz * dz).sqrt();
+                let preload_mm = (touch - d) * 1e3;
+                assert!(
+                    (preload_mm - 0.5).abs() < 0.02,
+                    "{name} at g={grasp_mm}, seed {seed}: m{} presses {preload_mm:.3} mm",
+                    f + 1
+                );
+            }
+        }
+    }
+}
+
+/// Fixed in 54261d2: the fingers' friction held a tilt only when it was exactly 0; a sagged pen
+/// (pens 2 and 3 grasped at their centre) chattered and crept down under sliding friction with
+/// `signum(0) = 1` at rest. The static lock must hold it at its sagged tilt.
+#[test]
+fn sagged_pen_crept_down_because_the_tilt_lock_held_only_a_flat_one() {
+    for name in ["pen2", "pen3"] {
+        let obj = objects::by_name(name).unwrap();
+        for seed in 0..4 {
+            let mut rig = SimRig::new(obj.clone(), seed, false);
+            rig.grasp(0.0).unwrap();
+            rig.command(&[0.0; 6]).unwrap();
+            rig.sleep_until_ns(600_000_000).unwrap();
+            let start = rig.physics().unwrap().body.tilt_rad;
+            assert!(
+                start.abs().to_degrees() > 0.5,
+                "{name} seed {seed}: grasped at the centre it should sag, tilt {start}"
+            );
+            for k in 61..=400u64 {
+                rig.sleep_until_ns(k * 10_000_000).unwrap();
+                let b = &rig.physics().unwrap().body;
+                let crept_deg = (b.tilt_rad - start).abs().to_degrees();
+                assert!(
+                    b.supported && crept_deg < 0.1,
+                    "{name} seed {seed}: tilt crept {crept_deg} deg by t = {} s",
+                    k as f64 / 100.0
+                );
+            }
+        }
+    }
+}
+
+/// Fixed in 30c3616: the screwdriver's green marker sits inside its end piece and is never visible,
+/// and scoring refused every screwdriver trial for want of two markers. One visible marker is
+/// enough to prompt the segmenter; the trial must score.
+#[test]
+fn screwdriver_trial_failed_to_score_with_only_one_marker_visible() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    write_plan(&plan, "screwdriver", &[("hold", [0.0; 6], 0.25, 0.0)]);
+    let trials = dir.path().join("trials");
+    record("screwdriver", &plan, &trials, 5);
+    let out = dir.path().join("scores.csv");
+    let o = score(&[&trials], &out, &["--no-cache"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = std::fs::read_to_string(&out).unwrap();
+    let row = table.lines().nth(1).unwrap();
+    assert!(row.ends_with(','), "the error column must be empty: {row}");
+}

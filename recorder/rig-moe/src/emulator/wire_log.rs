@@ -1,0 +1,167 @@
+//! The emulator's record of every instruction packet it received, decoded, with its arrival
+//! time: what tests assert on (what was on the wire and when), not what the driver believes.
+
+use std::time::Instant;
+
+use crate::control_table::Register;
+
+/// An instruction packet, decoded.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Instruction {
+    /// 0x01.
+    Ping,
+    /// 0x02.
+    Read {
+        /// First address.
+        address: u16,
+        /// Bytes asked for.
+        length: u16,
+    },
+    /// 0x03.
+    Write {
+        /// First address.
+        address: u16,
+        /// Bytes written.
+        data: Vec<u8>,
+    },
+    /// 0x08.
+    Reboot,
+    /// 0x82.
+    SyncRead {
+        /// First address.
+        address: u16,
+        /// Bytes asked of each servo.
+        length: u16,
+        /// Servos asked, in order.
+        ids: Vec<u8>,
+    },
+    /// 0x83.
+    SyncWrite {
+        /// First address.
+        address: u16,
+        /// Bytes per servo.
+        length: u16,
+        /// `(id, data)` per servo, in order.
+        entries: Vec<(u8, Vec<u8>)>,
+    },
+    /// Anything else, or a packet whose parameters do not fit its instruction.
+    Other {
+        /// Instruction code.
+        code: u8,
+        /// Raw parameters.
+        params: Vec<u8>,
+    },
+}
+
+impl Instruction {
+    /// Decodes an instruction's parameters.
+    pub fn decode(code: u8, params: &[u8]) -> Instruction {
+        let word = |i: usize| u16::from_le_bytes([params[i], params[i + 1]]);
+        match code {
+            0x01 if params.is_empty() => Instruction::Ping,
+            0x02 if params.len() == 4 => Instruction::Read {
+                address: word(0),
+                length: word(2),
+            },
+            0x03 if params.len() > 2 => Instruction::Write {
+                address: word(0),
+                data: params[2..].to_vec(),
+            },
+            0x08 if params.is_empty() => Instruction::Reboot,
+            0x82 if params.len() >= 4 => Instruction::SyncRead {
+                address: word(0),
+                length: word(2),
+                ids: params[4..].to_vec(),
+            },
+            0x83 if params.len() >= 4 => {
+                let address = word(0);
+                let length = word(2);
+                let stride = 1 + usize::from(length);
+                let rest = &params[4..];
+                if length == 0 || !rest.len().is_multiple_of(stride) {
+                    return Instruction::Other {
+                        code,
+                        params: params.to_vec(),
+                    };
+                }
+                Instruction::SyncWrite {
+                    address,
+                    length,
+                    entries: rest
+                        .chunks(stride)
+                        .map(|c| (c[0], c[1..].to_vec()))
+                        .collect(),
+                }
+            }
+            _ => Instruction::Other {
+                code,
+                params: params.to_vec(),
+            },
+        }
+    }
+}
+
+/// One received instruction packet.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WireRecord {
+    /// When its last byte reached the emulator's end of the pseudo-terminal (that is, when the
+    /// client wrote it: a pty carries bytes at once, and the emulator adds the wire time of
+    /// the packet before it answers).
+    pub at: Instant,
+    /// When its last byte would have left a real bus at the baud rate, after the traffic
+    /// before it (the time the servos act on it).
+    pub on_wire: Instant,
+    /// Addressed id (0xFE broadcast).
+    pub id: u8,
+    /// The decoded instruction.
+    pub instruction: Instruction,
+    /// Whether its CRC was right (a packet with a wrong CRC is logged and not executed).
+    pub crc_ok: bool,
+    /// Bytes on the wire, stuffed, with header and CRC.
+    pub wire_bytes: usize,
+}
+
+impl WireRecord {
+    /// Every register write this packet carries, as `(servo id, address, data)`.
+    pub fn writes(&self) -> Vec<(u8, u16, Vec<u8>)> {
+        match &self.instruction {
+            Instruction::Write { address, data } => vec![(self.id, *address, data.clone())],
+            Instruction::SyncWrite {
+                address, entries, ..
+            } => entries
+                .iter()
+                .map(|(id, data)| (*id, *address, data.clone()))
+                .collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// The values this packet writes into `register`, as `(servo id, value)` (signed when
+    /// the register is 4 bytes): e.g. the goals of a Sync Write of goal position.
+    pub fn register_writes(&self, register: Register) -> Vec<(u8, i64)> {
+        self.writes()
+            .into_iter()
+            .filter(|(_, address, data)| {
+                *address == register.address && data.len() == usize::from(register.size_bytes)
+            })
+            .map(|(id, _, data)| {
+                let value = match data.len() {
+                    1 => i64::from(data[0]),
+                    2 => i64::from(u16::from_le_bytes([data[0], data[1]])),
+                    _ => i64::from(i32::from_le_bytes([data[0], data[1], data[2], data[3]])),
+                };
+                (id, value)
+            })
+            .collect()
+    }
+
+    /// Whether this is a Sync Write (0x83).
+    pub fn is_sync_write(&self) -> bool {
+        matches!(self.instruction, Instruction::SyncWrite { .. })
+    }
+
+    /// Whether this is a Sync Read (0x82).
+    pub fn is_sync_read(&self) -> bool {
+        matches!(self.instruction, Instruction::SyncRead { .. })
+    }
+}

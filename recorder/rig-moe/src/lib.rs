@@ -1,0 +1,29 @@
+//! The real MOE hand: its six DYNAMIXEL X-series servos on one Protocol 2.0 bus.
+//!
+//! - [`rig_file`]: `RIG.toml`, where a lab describes its rig (the `[hand]` table here).
+//! - [`driver`]: [`DynamixelHand`], the recorder's [`softspin_recorder::rig::Hand`] over the
+//!   `dynamixel2` crate, with start-up checks, limit checks and the watchdog.
+//! - [`torque_off`]: torque off from any thread, signal or panic.
+//! - [`doctor`]: checks a hand without moving it; [`bring_up`]: moves it by deltas and back.
+//! - [`emulator`]: a Protocol 2.0 bus of X-series servos on a pseudo-terminal, with fault
+//!   injection and a wire log, for tests and bring-up.
+//! - [`control_table`], [`state_read`], [`watchdog`], [`hand_error`]: the parts they share.
+
+pub mod bring_up;
+pub mod control_table;
+pub mod doctor;
+pub mod driver;
+pub mod emulator;
+pub mod hand_error;
+pub mod rig_file;
+pub mod state_read;
+pub mod torque_off;
+pub mod watchdog;
+
+pub use bring_up::{BringUpReport, move_and_return};
+pub use doctor::{HandReport, ServoHealth, check};
+pub use driver::{DynamixelHand, ServoIdentity, StateReading, check_targets};
+pub use emulator::{Emulator, EmulatorConfig, Fault, ServoSpec};
+pub use hand_error::{HandError, HandFault};
+pub use rig_file::{HandConfig, RigFile, RigFileError, ServoConfig, WatchdogConfig};
+pub use torque_off::{SignalStop, TorqueOff, install_stop_on_panic, install_stop_on_signals};

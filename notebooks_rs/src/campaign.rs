@@ -2,6 +2,7 @@
 //! generation's `genNNN/scores.parquet` (the tables `softspin campaign` and `softspin score`
 //! write). Only the fields the notebooks use are read.
 
+use softspin_schemas::scores;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
@@ -99,14 +100,14 @@ pub fn generation_dir(campaign: &Path, g: u32) -> PathBuf {
 /// Reads a scores table (`softspin score`'s per-trial table).
 pub fn read_scores(path: &Path) -> Result<Vec<TrialScore>, NotebookError> {
     let t = Table::read(path, "run `softspin score` (or `softspin campaign`) first")?;
-    let ids = t.strs("trial_id")?;
-    let cands = t.strs("candidate")?;
-    let g = t.f64s("grasp_offset_mm")?;
-    let r_rot = t.f64s("r_rot_turns")?;
-    let p_fall = t.f64s("p_fall")?;
-    let reward = t.f64s("reward")?;
-    let success = t.bools("success")?;
-    let error = t.strs("error")?;
+    let ids = t.strs(scores::TRIAL_ID)?;
+    let cands = t.strs(scores::CANDIDATE)?;
+    let g = t.f64s(scores::GRASP_OFFSET_MM)?;
+    let r_rot = t.f64s(scores::R_ROT_TURNS)?;
+    let p_fall = t.f64s(scores::P_FALL)?;
+    let reward = t.f64s(scores::REWARD)?;
+    let success = t.bools(scores::SUCCESS)?;
+    let error = t.strs(scores::ERROR)?;
     let mut out = Vec::with_capacity(t.height());
     for i in 0..t.height() {
         let trial_id = ids[i]

@@ -1,7 +1,6 @@
 //! Reading the input tables (Parquet, JSON) with errors that name the file and column, and
 //! writing outputs atomically (temporary file, fsync, rename).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use polars::prelude::*;

@@ -2,6 +2,7 @@
 //! the trial (seconds) for one trial of the hand-crafted initial action and one of the
 //! campaign's best action, with the frames where the object was not held marked.
 
+use softspin_schemas::scores;
 use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
 
@@ -53,18 +54,21 @@ pub fn load(input: &TracesInput) -> Result<Vec<Trace>, NotebookError> {
     let hint = "`softspin report` records and scores these trials";
     let s = Table::read(&input.scores, hint)?;
     let f = Table::read(&input.frames, hint)?;
-    let ids = s.strs("trial_id")?;
-    let cands = s.strs("candidate")?;
+    let ids = s.strs(scores::TRIAL_ID)?;
+    let cands = s.strs(scores::CANDIDATE)?;
     let servo: Vec<Vec<Option<f64>>> = (0..6)
-        .map(|k| s.f64s(&format!("s{k}_deg")))
+        .map(|k| s.f64s(&scores::servo_delta_deg(k)))
         .collect::<Result<_, _>>()?;
-    let (d, g) = (s.f64s("catch_delay_secs")?, s.f64s("grasp_offset_mm")?);
-    let (r_rot, p_fall) = (s.f64s("r_rot_turns")?, s.f64s("p_fall")?);
-    let (reward, success) = (s.f64s("reward")?, s.bools("success")?);
-    let f_ids = f.strs("trial_id")?;
-    let time = f.f64s("time_secs")?;
-    let held = f.bools("held")?;
-    let theta = f.f64s("theta_z_unwrapped_rad")?;
+    let (d, g) = (
+        s.f64s(scores::CATCH_DELAY_SECS)?,
+        s.f64s(scores::GRASP_OFFSET_MM)?,
+    );
+    let (r_rot, p_fall) = (s.f64s(scores::R_ROT_TURNS)?, s.f64s(scores::P_FALL)?);
+    let (reward, success) = (s.f64s(scores::REWARD)?, s.bools(scores::SUCCESS)?);
+    let f_ids = f.strs(scores::TRIAL_ID)?;
+    let time = f.f64s(scores::TIME_SECS)?;
+    let held = f.bools(scores::HELD)?;
+    let theta = f.f64s(scores::THETA_Z_UNWRAPPED_RAD)?;
     let mut out = Vec::new();
     for i in 0..s.height() {
         let trial_id = ids[i]

@@ -107,6 +107,9 @@ pub fn record_trial<R: Rig>(
         crate::trial_writer::CAMERA_FRAME,
         &rig.world_from_camera(),
     )?;
+    // The trial's header (metadata, calibration, camera pose) in a chunk of its own, so a
+    // reader finds it by index without decompressing images.
+    w.flush_chunk()?;
 
     let steps = schedule(&info.action, timeline);
     let end_ns = ns(timeline.duration_secs);

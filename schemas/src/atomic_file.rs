@@ -23,6 +23,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         Ok(())
     })();
     if result.is_err() {
+        // Cleanup of our own temporary file; the error returned is the write's.
         let _ = std::fs::remove_file(&tmp);
     }
     result
@@ -31,6 +32,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// Best-effort fsync of a folder so a rename inside it is durable.
 pub fn sync_dir(dir: &Path) {
     if let Ok(d) = std::fs::File::open(dir) {
+        // Best effort: some filesystems refuse to fsync a folder; the rename has happened.
         let _ = d.sync_all();
     }
 }

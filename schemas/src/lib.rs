@@ -31,6 +31,7 @@ pub mod camera;
 pub mod mask_runs;
 pub mod plan;
 pub mod rng;
+pub mod scores;
 pub mod stats;
 pub mod topics;
 

@@ -66,12 +66,6 @@ impl TestCommand {
         self
     }
 
-    /// Sets an environment variable.
-    pub fn env(&mut self, key: &str, value: impl AsRef<std::ffi::OsStr>) -> &mut TestCommand {
-        self.cmd.env(key, value);
-        self
-    }
-
     /// Runs it to completion.
     pub fn output(&mut self) -> Output {
         self.cmd.output().unwrap()

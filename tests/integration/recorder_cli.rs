@@ -386,3 +386,22 @@ fn same_seed_same_plan_gives_byte_identical_payloads() {
         "a different seed should change the noise"
     );
 }
+
+#[test]
+fn a_rig_file_that_is_not_there_is_refused_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    let (s, d, g) = GOOD_PEN1;
+    write_plan(&plan, "pen1", &[("x", s, d, g)]);
+    let rig = dir.path().join("missing-rig.toml");
+    let o = TestCommand::new("softspin-record")
+        .args(["run", "--object", "pen1", "--plan"])
+        .arg(&plan)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .arg("--rig")
+        .arg(&rig)
+        .assert_fails();
+    assert!(stderr(&o).contains("missing-rig.toml"), "{}", stderr(&o));
+    assert!(!dir.path().join("out").exists(), "nothing may be written");
+}

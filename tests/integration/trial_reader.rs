@@ -56,6 +56,11 @@ fn the_outcome_of_a_full_size_trial_is_read_through_the_index_in_under_a_megabyt
         .read_last::<TrialOutcome>(topics::SIM_OUTCOME)
         .unwrap()
         .expect("a simulated trial has an outcome");
+    let outcome_bytes = read.load(Ordering::Relaxed);
+    assert!(
+        outcome_bytes < 1_000_000,
+        "read {outcome_bytes} bytes of a {size}-byte trial to find its outcome"
+    );
     let (_, meta) = file
         .read_last::<TrialMetadata>(topics::METADATA)
         .unwrap()

@@ -10,6 +10,20 @@ use softspin_analysis::optimize::confirm::{self, Chosen};
 use softspin_recorder::record_plan::RecordError;
 use softspin_schemas::plan::{Plan, trial_path};
 
+/// What failed while scoring a generation.
+#[derive(Debug, thiserror::Error)]
+pub enum ScoreStepError {
+    /// The scoring threads could not start.
+    #[error("cannot start the scoring threads: {0}")]
+    Threads(#[from] rayon::ThreadPoolBuildError),
+    /// A table could not be built.
+    #[error("cannot build a table: {0}")]
+    Frame(#[from] polars::prelude::PolarsError),
+    /// A table could not be written.
+    #[error(transparent)]
+    Table(#[from] softspin_analysis::score::tables::TableError),
+}
+
 /// Records a plan's trials into a folder (reusing finished ones): the simulated rig with a
 /// seed, or a real rig. The loop does not know which.
 pub type RecordPlan<'a> = dyn FnMut(&Plan, &Path) -> Result<(), RecordError> + 'a;
@@ -41,12 +55,19 @@ pub enum LoopError {
     #[error(transparent)]
     Record(#[from] RecordError),
     /// Scoring or its tables failed.
-    #[error("scoring generation {generation}: {message}")]
+    #[error("scoring generation {generation}: {source}")]
     Score {
         /// Generation.
         generation: u64,
         /// What failed.
-        message: String,
+        #[source]
+        source: ScoreStepError,
+    },
+    /// A confirming campaign ended without a chosen action.
+    #[error("{}: the campaign confirmed no action (no chosen.json)", campaign.display())]
+    NoChoice {
+        /// Campaign folder.
+        campaign: PathBuf,
     },
     /// The folder holds a campaign with other settings.
     #[error("{path} holds a campaign for {found}, not {wanted}; use another folder")]
@@ -89,6 +110,7 @@ pub fn prune_trials(trials: &[PathBuf], rewards: &[Option<f64>], keep: KeepTrial
             KeepTrials::None => true,
         };
         if drop {
+            // A file that cannot be deleted only costs disk space; its score is in the table.
             let _ = std::fs::remove_file(t);
         }
     }
@@ -118,9 +140,9 @@ fn record_and_score(
         .iter()
         .map(|c| trial_path(&trials_dir, &c.id))
         .collect();
-    let score_err = |message: String| LoopError::Score {
+    let score_err = |e: ScoreStepError| LoopError::Score {
         generation,
-        message,
+        source: e,
     };
     let results = softspin_analysis::score::batch::score_all(
         &trials,
@@ -130,20 +152,20 @@ fn record_and_score(
         jobs,
         &|_| {},
     )
-    .map_err(|e| score_err(e.to_string()))?;
+    .map_err(|e| score_err(e.into()))?;
     let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
-    let mut df = softspin_analysis::score::tables::trials_frame(&rows)
-        .map_err(|e| score_err(e.to_string()))?;
+    let mut df =
+        softspin_analysis::score::tables::trials_frame(&rows).map_err(|e| score_err(e.into()))?;
     softspin_analysis::score::tables::write_table(&mut df, &gen_dir.join("scores.parquet"))
-        .map_err(|e| score_err(e.to_string()))?;
+        .map_err(|e| score_err(e.into()))?;
     let per: Vec<_> = results
         .iter()
         .map(|r| (r.row.trial_id.clone(), r.frames.clone()))
         .collect();
-    let mut df = softspin_analysis::score::tables::frames_frame(&per)
-        .map_err(|e| score_err(e.to_string()))?;
+    let mut df =
+        softspin_analysis::score::tables::frames_frame(&per).map_err(|e| score_err(e.into()))?;
     softspin_analysis::score::tables::write_table(&mut df, &gen_dir.join("frames.parquet"))
-        .map_err(|e| score_err(e.to_string()))?;
+        .map_err(|e| score_err(e.into()))?;
     Ok((trials, rows))
 }
 

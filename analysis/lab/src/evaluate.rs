@@ -76,7 +76,7 @@ pub fn evaluate_sim(
     )
     .map_err(|e| LoopError::Score {
         generation: 0,
-        message: e.to_string(),
+        source: e.into(),
     })?;
     let truth_successes = paths
         .iter()

@@ -13,6 +13,7 @@
 //! - Table I: `DIR/table1.json`, which `softspin table1` writes beside `table1.md`
 //!   ([`table1_result`]).
 
+use softspin_schemas::scores;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
@@ -297,7 +298,7 @@ fn scored_trials(path: &Path) -> Result<HashSet<String>, ReportInputError> {
             .and_then(|c| c.str().cloned())
             .map_err(|e| bad(format!("column {name:?}: {e}")))
     };
-    let (ids, errors) = (col("trial_id")?, col("error")?);
+    let (ids, errors) = (col(scores::TRIAL_ID)?, col(scores::ERROR)?);
     Ok(ids
         .iter()
         .zip(errors.iter())
@@ -317,16 +318,16 @@ fn states_from_frames(path: &Path) -> Result<Vec<(String, FrameStates)>, ReportI
         .finish()
         .map_err(|e| bad(format!("not a Parquet table ({e})")))?;
     let ids = df
-        .column("trial_id")
+        .column(scores::TRIAL_ID)
         .and_then(|c| c.str().cloned())
         .map_err(|e| bad(format!("column \"trial_id\": {e}")))?;
     let points = df
-        .column("points")
+        .column(scores::POINTS)
         .and_then(|c| c.cast(&DataType::UInt32))
         .and_then(|c| c.u32().cloned())
         .map_err(|e| bad(format!("column \"points\": {e}")))?;
     let theta = df
-        .column("theta_z_rad")
+        .column(scores::THETA_Z_RAD)
         .and_then(|c| c.f64().cloned())
         .map_err(|e| bad(format!("column \"theta_z_rad\": {e}")))?;
     let mut out: Vec<(String, FrameStates)> = Vec::new();
@@ -471,15 +472,15 @@ fn sensitivity(
         rows.len(),
         vec![
             Column::new(
-                "campaign".into(),
+                scores::CAMPAIGN.into(),
                 rows.iter().map(|r| r.campaign.clone()).collect::<Vec<_>>(),
             ),
             Column::new(
-                "generation".into(),
+                scores::GENERATION.into(),
                 rows.iter().map(|r| r.generation).collect::<Vec<_>>(),
             ),
             Column::new(
-                "trial_id".into(),
+                scores::TRIAL_ID.into(),
                 rows.iter().map(|r| r.trial_id.clone()).collect::<Vec<_>>(),
             ),
             Column::new(
@@ -491,19 +492,19 @@ fn sensitivity(
                 rows.iter().map(|r| r.n_points).collect::<Vec<_>>(),
             ),
             Column::new(
-                "r_rot_turns".into(),
+                scores::R_ROT_TURNS.into(),
                 rows.iter().map(|r| r.terms.r_rot).collect::<Vec<_>>(),
             ),
             Column::new(
-                "p_fall".into(),
+                scores::P_FALL.into(),
                 rows.iter().map(|r| r.terms.p_fall).collect::<Vec<_>>(),
             ),
             Column::new(
-                "reward".into(),
+                scores::REWARD.into(),
                 rows.iter().map(|r| r.terms.reward).collect::<Vec<_>>(),
             ),
             Column::new(
-                "success".into(),
+                scores::SUCCESS.into(),
                 rows.iter().map(|r| r.terms.success).collect::<Vec<_>>(),
             ),
             Column::new(

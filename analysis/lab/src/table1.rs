@@ -5,9 +5,9 @@
 //! the most promising actions (`softspin_analysis::optimize::confirm`); the chosen action is the one evaluated.
 //! Resumable: campaigns and evaluations reuse what is on disk.
 
+use softspin_analysis::score::tables::read_trial_rows;
 use std::path::Path;
 
-use polars::prelude::*;
 use softspin_schemas::action::{Action, SearchSpace};
 
 use softspin_analysis::optimize::campaign::{CampaignSettings, generation_dir};
@@ -48,19 +48,15 @@ pub fn search_generations(generations: u64) -> u64 {
 pub fn first_success(dir: &Path, popsize: usize, generations: u64) -> Option<usize> {
     for g in 0..generations {
         let path = generation_dir(dir, g).join("scores.parquet");
-        let file = std::fs::File::open(&path).ok()?;
-        let df = ParquetReader::new(file).finish().ok()?;
-        let cand = df.column("candidate").ok()?.str().ok()?.clone();
-        let success = df.column("success").ok()?.bool().ok()?.clone();
+        let rows = read_trial_rows(&path).ok()?;
         let mut best: Option<usize> = None;
-        for i in 0..df.height() {
-            if success.get(i) == Some(true) {
-                let k = cand
-                    .get(i)
-                    .and_then(|c| c.rsplit('c').next())
-                    .and_then(|n| n.parse().ok())?;
-                best = Some(best.map_or(k, |b: usize| b.min(k)));
-            }
+        for row in rows.iter().filter(|r| r.success == Some(true)) {
+            let k = row
+                .candidate
+                .rsplit('c')
+                .next()
+                .and_then(|n| n.parse().ok())?;
+            best = Some(best.map_or(k, |b: usize| b.min(k)));
         }
         if let Some(k) = best {
             return Some(g as usize * popsize + k + 1);
@@ -134,9 +130,8 @@ pub fn run(
                     s.best_reward, s.successes
                 ));
             })?;
-        chosen.map(|c| c.action).ok_or_else(|| LoopError::Score {
-            generation: searched,
-            message: format!("{}: no chosen action", cdir.display()),
+        chosen.map(|c| c.action).ok_or_else(|| LoopError::NoChoice {
+            campaign: cdir.clone(),
         })
     };
     for (i, obj) in pens.iter().enumerate() {

@@ -15,13 +15,13 @@
 
 use std::path::{Path, PathBuf};
 
-use polars::prelude::*;
 use serde::{Deserialize, Serialize};
 use softspin_schemas::action::{Action, SearchSpace};
 use softspin_schemas::atomic_file::write_atomically;
 use softspin_schemas::plan::{Candidate, Plan};
 
 use crate::optimize::cmaes::{Cmaes, CmaesConfig};
+use crate::score::tables::read_trial_rows;
 
 /// The campaign's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -97,6 +97,13 @@ pub enum CampaignError {
     /// The optimiser refused.
     #[error(transparent)]
     Cmaes(#[from] crate::optimize::cmaes::CmaesError),
+    /// The scores table cannot be read.
+    #[error(transparent)]
+    Table {
+        /// What the table reader said (it names the file).
+        #[from]
+        source: crate::score::tables::TableError,
+    },
     /// The optimiser proposed a vector that is not an action (a bug in its bounds).
     #[error("the optimiser proposed an invalid action: {0}")]
     Action(#[from] softspin_schemas::action::VectorError),
@@ -246,75 +253,34 @@ pub fn read_outcomes(
         path: path.into(),
         problem,
     };
-    let file = std::fs::File::open(path).map_err(|e| {
-        bad(format!(
-            "cannot open ({e}); run `softspin score` on the generation's trials first"
-        ))
-    })?;
-    let df = ParquetReader::new(file)
-        .finish()
-        .map_err(|e| bad(format!("not a scores table: {e}")))?;
-    let col = |name: &str| {
-        df.column(name)
-            .map_err(|_| bad(format!("no column {name:?}")))
-    };
-    let cand = col("candidate")?
-        .str()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let object = col("object")?
-        .str()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let campaign = col("campaign")?
-        .str()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let gen_col = col("generation")?
-        .u32()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let reward = col("reward")?
-        .f64()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let success = col("success")?
-        .bool()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let error = col("error")?.str().map_err(|e| bad(e.to_string()))?.clone();
+    let rows = read_trial_rows(path).map_err(|source| CampaignError::Table { source })?;
     let mut out = Vec::new();
-    for i in 0..df.height() {
-        let id = cand.get(i).unwrap_or("");
-        if let Some(e) = error.get(i) {
+    for row in rows {
+        let id = row.candidate.as_str();
+        if let Some(e) = &row.error {
             return Err(bad(format!(
                 "trial {id} failed to score ({e}); re-record or re-score it"
             )));
         }
-        if object.get(i) != Some(settings.object.as_str()) {
+        if row.object != settings.object {
             return Err(bad(format!(
                 "trial {id} is of object {:?}, this campaign learns {:?}",
-                object.get(i).unwrap_or(""),
-                settings.object
+                row.object, settings.object
             )));
         }
-        if campaign.get(i) != Some(settings.name.as_str())
-            || gen_col.get(i) != Some(generation as u32)
-        {
+        if row.campaign != settings.name || row.generation != Some(generation as u32) {
             return Err(bad(format!(
                 "trial {id} belongs to campaign {:?} generation {:?}, not {:?} generation {generation}",
-                campaign.get(i).unwrap_or(""),
-                gen_col.get(i),
-                settings.name
+                row.campaign, row.generation, settings.name
             )));
         }
-        let r = reward
-            .get(i)
+        let r = row
+            .reward
             .ok_or_else(|| bad(format!("trial {id} has no reward")))?;
         out.push(Outcome {
             id: id.to_string(),
             reward: r,
-            success: success.get(i) == Some(true),
+            success: row.success == Some(true),
         });
     }
     Ok(out)

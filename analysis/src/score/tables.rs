@@ -1,6 +1,7 @@
 //! The scoring tables (polars): one row per trial and one per frame, written to Parquet (or
 //! CSV) atomically, with units in the column names.
 
+use softspin_schemas::scores;
 use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
@@ -53,6 +54,93 @@ pub enum TableError {
         /// What failed.
         message: String,
     },
+    /// The file cannot be opened.
+    #[error("cannot open scores table {path}: {source}; run `softspin score` first")]
+    Open {
+        /// The table.
+        path: PathBuf,
+        /// Underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not a scores table, or a column is missing or of another type.
+    #[error("{path}: not a scores table (as `softspin score` writes them): {source}")]
+    Read {
+        /// The table.
+        path: PathBuf,
+        /// What polars said.
+        #[source]
+        source: PolarsError,
+    },
+}
+
+/// Reads a per-trial table (`scores.parquet`, as [`trials_frame`] writes it) back into rows.
+pub fn read_trial_rows(path: &Path) -> Result<Vec<TrialRow>, TableError> {
+    let file = std::fs::File::open(path).map_err(|source| TableError::Open {
+        path: path.into(),
+        source,
+    })?;
+    let read = |source| TableError::Read {
+        path: path.into(),
+        source,
+    };
+    let df = ParquetReader::new(file).finish().map_err(read)?;
+    let text =
+        |name: &str| -> Result<StringChunked, PolarsError> { Ok(df.column(name)?.str()?.clone()) };
+    let float =
+        |name: &str| -> Result<Float64Chunked, PolarsError> { Ok(df.column(name)?.f64()?.clone()) };
+    let columns = || -> Result<Vec<TrialRow>, PolarsError> {
+        let (ids, paths, objects, campaigns, candidates) = (
+            text(scores::TRIAL_ID)?,
+            text(scores::PATH)?,
+            text(scores::OBJECT)?,
+            text(scores::CAMPAIGN)?,
+            text(scores::CANDIDATE)?,
+        );
+        let generation = df.column(scores::GENERATION)?.u32()?.clone();
+        let servos: Vec<Float64Chunked> = (0..6)
+            .map(|k| float(&scores::servo_delta_deg(k)))
+            .collect::<Result<_, _>>()?;
+        let (d, g) = (
+            float(scores::CATCH_DELAY_SECS)?,
+            float(scores::GRASP_OFFSET_MM)?,
+        );
+        let (r_rot, p_fall, reward) = (
+            float(scores::R_ROT_TURNS)?,
+            float(scores::P_FALL)?,
+            float(scores::REWARD)?,
+        );
+        let success = df.column(scores::SUCCESS)?.bool()?.clone();
+        let frames = df.column(scores::FRAME_COUNT)?.u32()?.clone();
+        let error = text(scores::ERROR)?;
+        let owned = |c: &StringChunked, i: usize| c.get(i).unwrap_or("").to_string();
+        Ok((0..df.height())
+            .map(|i| {
+                let s: Vec<Option<f64>> = servos.iter().map(|c| c.get(i)).collect();
+                TrialRow {
+                    trial_id: owned(&ids, i),
+                    path: owned(&paths, i),
+                    object: owned(&objects, i),
+                    campaign: owned(&campaigns, i),
+                    generation: generation.get(i),
+                    candidate: owned(&candidates, i),
+                    servo_deltas_deg: s
+                        .iter()
+                        .all(Option::is_some)
+                        .then(|| std::array::from_fn(|k| s[k].unwrap_or(0.0))),
+                    catch_delay_secs: d.get(i),
+                    grasp_offset_mm: g.get(i),
+                    r_rot_turns: r_rot.get(i),
+                    p_fall: p_fall.get(i),
+                    reward: reward.get(i),
+                    success: success.get(i),
+                    frame_count: frames.get(i).unwrap_or(0),
+                    error: error.get(i).map(str::to_string),
+                }
+            })
+            .collect())
+    };
+    columns().map_err(read)
 }
 
 /// The per-trial table.
@@ -64,64 +152,64 @@ pub fn trials_frame(rows: &[TrialRow]) -> PolarsResult<DataFrame> {
     };
     let mut cols = vec![
         Column::new(
-            "trial_id".into(),
+            scores::TRIAL_ID.into(),
             rows.iter().map(|r| r.trial_id.clone()).collect::<Vec<_>>(),
         ),
         Column::new(
-            "path".into(),
+            scores::PATH.into(),
             rows.iter().map(|r| r.path.clone()).collect::<Vec<_>>(),
         ),
         Column::new(
-            "object".into(),
+            scores::OBJECT.into(),
             rows.iter().map(|r| r.object.clone()).collect::<Vec<_>>(),
         ),
         Column::new(
-            "campaign".into(),
+            scores::CAMPAIGN.into(),
             rows.iter().map(|r| r.campaign.clone()).collect::<Vec<_>>(),
         ),
         Column::new(
-            "generation".into(),
+            scores::GENERATION.into(),
             rows.iter().map(|r| r.generation).collect::<Vec<_>>(),
         ),
         Column::new(
-            "candidate".into(),
+            scores::CANDIDATE.into(),
             rows.iter().map(|r| r.candidate.clone()).collect::<Vec<_>>(),
         ),
     ];
     for k in 0..6 {
-        cols.push(Column::new(format!("s{k}_deg").into(), servo(k)));
+        cols.push(Column::new(scores::servo_delta_deg(k).into(), servo(k)));
     }
     cols.extend([
         Column::new(
-            "catch_delay_secs".into(),
+            scores::CATCH_DELAY_SECS.into(),
             rows.iter().map(|r| r.catch_delay_secs).collect::<Vec<_>>(),
         ),
         Column::new(
-            "grasp_offset_mm".into(),
+            scores::GRASP_OFFSET_MM.into(),
             rows.iter().map(|r| r.grasp_offset_mm).collect::<Vec<_>>(),
         ),
         Column::new(
-            "r_rot_turns".into(),
+            scores::R_ROT_TURNS.into(),
             rows.iter().map(|r| r.r_rot_turns).collect::<Vec<_>>(),
         ),
         Column::new(
-            "p_fall".into(),
+            scores::P_FALL.into(),
             rows.iter().map(|r| r.p_fall).collect::<Vec<_>>(),
         ),
         Column::new(
-            "reward".into(),
+            scores::REWARD.into(),
             rows.iter().map(|r| r.reward).collect::<Vec<_>>(),
         ),
         Column::new(
-            "success".into(),
+            scores::SUCCESS.into(),
             rows.iter().map(|r| r.success).collect::<Vec<_>>(),
         ),
         Column::new(
-            "frame_count".into(),
+            scores::FRAME_COUNT.into(),
             rows.iter().map(|r| r.frame_count).collect::<Vec<_>>(),
         ),
         Column::new(
-            "error".into(),
+            scores::ERROR.into(),
             rows.iter().map(|r| r.error.clone()).collect::<Vec<_>>(),
         ),
     ]);
@@ -147,34 +235,34 @@ pub fn frames_frame(trials: &[(String, Vec<FrameRow>)]) -> PolarsResult<DataFram
     };
     let cols = vec![
         Column::new(
-            "trial_id".into(),
+            scores::TRIAL_ID.into(),
             rows.iter()
                 .map(|(id, _)| id.to_string())
                 .collect::<Vec<_>>(),
         ),
         Column::new(
-            "frame".into(),
+            scores::FRAME.into(),
             rows.iter().map(|(_, r)| r.frame).collect::<Vec<_>>(),
         ),
         Column::new(
-            "time_secs".into(),
+            scores::TIME_SECS.into(),
             rows.iter().map(|(_, r)| r.time_secs).collect::<Vec<_>>(),
         ),
         Column::new(
-            "points".into(),
+            scores::POINTS.into(),
             rows.iter()
                 .map(|(_, r)| r.points as u32)
                 .collect::<Vec<_>>(),
         ),
         Column::new(
-            "held".into(),
+            scores::HELD.into(),
             rows.iter().map(|(_, r)| r.held).collect::<Vec<_>>(),
         ),
-        Column::new("theta_x_rad".into(), th(0)),
-        Column::new("theta_y_rad".into(), th(1)),
-        Column::new("theta_z_rad".into(), th(2)),
+        Column::new(scores::THETA_X_RAD.into(), th(0)),
+        Column::new(scores::THETA_Y_RAD.into(), th(1)),
+        Column::new(scores::THETA_Z_RAD.into(), th(2)),
         Column::new(
-            "theta_z_unwrapped_rad".into(),
+            scores::THETA_Z_UNWRAPPED_RAD.into(),
             rows.iter()
                 .map(|(_, r)| r.theta_z_unwrapped_rad)
                 .collect::<Vec<_>>(),

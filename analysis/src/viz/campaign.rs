@@ -5,9 +5,10 @@
 //! generation's `scores.parquet` (as `optimize step` told them) and checked against
 //! `state.json`; if they differ (a re-scored generation), only the current state is shown.
 
+use crate::score::tables::read_trial_rows;
+use softspin_schemas::scores;
 use std::path::{Path, PathBuf};
 
-use polars::prelude::*;
 use rerun::{RecordingStream, TimeColumn};
 
 use super::paths::*;
@@ -78,35 +79,13 @@ fn read_json<T: for<'de> serde::Deserialize<'de>>(path: &Path) -> Result<T, VizE
 
 /// A generation's scores table.
 fn read_scores(path: &Path, generation: u64) -> Result<Generation, VizError> {
-    let bad = |message: String| VizError::Input {
-        path: path.into(),
-        message,
-    };
-    let file = std::fs::File::open(path).map_err(|e| bad(format!("cannot open: {e}")))?;
-    let df = ParquetReader::new(file)
-        .finish()
-        .map_err(|e| bad(format!("not a scores table ({e}); re-run `softspin score`")))?;
-    let col = |name: &str| {
-        df.column(name)
-            .map_err(|_| bad(format!("no column {name:?}; re-run `softspin score`")))
-    };
-    let ids = col("candidate")?
-        .str()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let reward = col("reward")?
-        .f64()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let success = col("success")?
-        .bool()
-        .map_err(|e| bad(e.to_string()))?
-        .clone();
-    let candidates = (0..df.height())
-        .map(|i| CandidateScore {
-            id: ids.get(i).unwrap_or("").to_string(),
-            reward: reward.get(i),
-            success: success.get(i).unwrap_or(false),
+    let rows = read_trial_rows(path)?;
+    let candidates = rows
+        .into_iter()
+        .map(|r| CandidateScore {
+            id: r.candidate,
+            reward: r.reward,
+            success: r.success.unwrap_or(false),
         })
         .collect();
     Ok(Generation {
@@ -232,10 +211,10 @@ pub fn load(dir: &Path) -> Result<CampaignData, VizError> {
 
 /// Names of the action's parameters, in the optimiser's order.
 pub fn parameter_names(settings: &CampaignSettings) -> Vec<String> {
-    let mut names: Vec<String> = (0..6).map(|k| format!("s{k}_deg")).collect();
-    names.push("catch_delay_secs".into());
+    let mut names: Vec<String> = (0..6).map(scores::servo_delta_deg).collect();
+    names.push(scores::CATCH_DELAY_SECS.into());
     if settings.space.dimension() > 7 {
-        names.push("grasp_offset_mm".into());
+        names.push(scores::GRASP_OFFSET_MM.into());
     }
     names
 }

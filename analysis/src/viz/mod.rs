@@ -30,6 +30,9 @@ pub enum VizError {
     /// A trial file could not be read.
     #[error(transparent)]
     Read(#[from] softspin_trial::ReadError),
+    /// A campaign's scores table could not be read.
+    #[error(transparent)]
+    Table(#[from] crate::score::tables::TableError),
     /// The input cannot be read, or is neither a trial nor a campaign.
     #[error("{path}: {message}")]
     Input {

@@ -125,6 +125,7 @@ impl RrdWriter {
             std::io::BufWriter::with_capacity(1 << 20, file),
         )
         .map_err(|e| {
+            // Cleanup of our own temporary file; the error reported is the write's.
             let _ = std::fs::remove_file(&tmp);
             fail(&e)
         })?;
@@ -139,6 +140,7 @@ impl RrdWriter {
     }
 
     fn failed(&self, e: impl std::fmt::Display) -> VizError {
+        // Cleanup of our own temporary file; the error reported is `e`.
         let _ = std::fs::remove_file(&self.tmp);
         VizError::Output {
             path: self.path.clone(),
@@ -184,6 +186,7 @@ impl RrdWriter {
         if let Ok(mut s) = self.state.lock() {
             s.encoder = None;
         }
+        // An abandoned temporary file of ours; nothing else depends on its removal.
         let _ = std::fs::remove_file(&self.tmp);
     }
 }

@@ -9,20 +9,25 @@ use softspin_schemas::softspin::{
 };
 use softspin_schemas::{timestamp_from_ns, topics};
 
-use crate::rig::{Rig, RigError};
-use crate::schedule::{Timeline, ns, schedule};
+use crate::rig::{Intrinsics, Rig, RigError};
+use crate::schedule::{Step, Timeline, ns, schedule};
 use crate::trial_writer::{TrialWriter, WriteError, quaternion, vector3};
 use softspin_schemas::action::{Action, SERVO_FINGERS};
 
 /// Why a trial could not be recorded.
 #[derive(Debug, thiserror::Error)]
 pub enum TrialError {
-    /// The rig failed.
+    /// The rig failed (a hand fault, a device that stopped answering): the trial stopped
+    /// there. Its file was closed at its `.partial` path with a last `/trial/metadata`
+    /// message `complete = false` whose `fault` is this error's source.
     #[error("rig failure during trial {trial}: {source}")]
     Rig {
         /// Trial id.
         trial: String,
+        /// The unfinished trial's file (`NAME.mcap.partial`), when it could be closed.
+        partial: Option<PathBuf>,
         /// Underlying error.
+        #[source]
         source: RigError,
     },
     /// The file could not be written.
@@ -60,6 +65,7 @@ impl TrialInfo {
         frames: u32,
         dropped: u32,
         complete: bool,
+        fault: &str,
     ) -> TrialMetadata {
         TrialMetadata {
             trial_id: self.trial_id(),
@@ -75,21 +81,22 @@ impl TrialInfo {
             dropped_frames: dropped,
             fps,
             complete,
+            fault: fault.into(),
         }
     }
 }
 
 /// Records one trial to `path` (via `path.partial`), returning the finished file's path.
+///
+/// A rig failure stops the trial where it happened: the file is closed at its `.partial`
+/// path, readable by index, with a last `/trial/metadata` message `complete = false` whose
+/// `fault` names what failed, and the error ([`TrialError::Rig`]) says where it is.
 pub fn record_trial<R: Rig>(
     rig: &mut R,
     info: &TrialInfo,
     timeline: &Timeline,
     path: &Path,
 ) -> Result<PathBuf, TrialError> {
-    let rig_err = |source| TrialError::Rig {
-        trial: info.trial_id(),
-        source,
-    };
     let sim = rig.name() == "sim";
     let mut w = TrialWriter::create(path, sim)?;
     let k = rig.intrinsics();
@@ -98,7 +105,7 @@ pub fn record_trial<R: Rig>(
     w.write(
         topics::METADATA,
         0,
-        &info.metadata(&rig_name, fps, 0, 0, false),
+        &info.metadata(&rig_name, fps, 0, 0, false, ""),
     )?;
     w.write_calibration(0, &k)?;
     w.write_transform(
@@ -110,22 +117,98 @@ pub fn record_trial<R: Rig>(
 
     let steps = schedule(&info.action, timeline);
     let end_ns = ns(timeline.duration_secs);
+    let mut counts = Counts::default();
+    match run_timeline(rig, info, timeline, &steps, &k, &mut w, &mut counts) {
+        Ok(()) => {}
+        Err(Stop::Write(e)) => return Err(e.into()),
+        Err(Stop::Rig(source)) => {
+            let fault = source.to_string();
+            let meta = info.metadata(
+                &rig_name,
+                fps,
+                counts.frames,
+                counts.dropped,
+                false,
+                &fault,
+            );
+            let time_ns = rig.now_ns().max(counts.last_tick_ns);
+            // When the file cannot be closed either, the rig's failure is still the error to
+            // report; the file then holds what its last flush wrote.
+            let partial = w.abandon(time_ns, &meta).ok();
+            return Err(TrialError::Rig {
+                trial: info.trial_id(),
+                partial,
+                source,
+            });
+        }
+    }
+    // The end-of-trial messages go in a chunk of their own (see `TrialWriter::flush_chunk`).
+    w.flush_chunk()?;
+    if let Some(o) = rig.outcome() {
+        let msg = TrialOutcome {
+            timestamp: Some(timestamp_from_ns(end_ns)),
+            total_rotation_turns: o.total_rotation_turns,
+            held_rotation_turns: o.held_rotation_turns,
+            dropped: o.dropped,
+            drop_time_secs: o.drop_time_secs.unwrap_or(-1.0),
+            success: o.success,
+        };
+        w.write(topics::SIM_OUTCOME, end_ns, &msg)?;
+    }
+    let meta = info.metadata(&rig_name, fps, counts.frames, counts.dropped, true, "");
+    Ok(w.finish(end_ns, &meta)?)
+}
+
+/// What the timeline wrote so far (for the metadata of a trial that stops early).
+#[derive(Debug, Default)]
+struct Counts {
+    frames: u32,
+    dropped: u32,
+    last_tick_ns: u64,
+}
+
+/// Why the timeline stopped early.
+enum Stop {
+    Rig(RigError),
+    Write(WriteError),
+}
+
+impl From<WriteError> for Stop {
+    fn from(e: WriteError) -> Stop {
+        Stop::Write(e)
+    }
+}
+
+/// Runs the timeline's control ticks on the rig, logging every command, state, pose and
+/// frame.
+fn run_timeline<R: Rig>(
+    rig: &mut R,
+    info: &TrialInfo,
+    timeline: &Timeline,
+    steps: &[Step],
+    k: &Intrinsics,
+    w: &mut TrialWriter,
+    counts: &mut Counts,
+) -> Result<(), Stop> {
+    let end_ns = ns(timeline.duration_secs);
     let period_ns = ns(timeline.control_period_secs).max(1);
+    rig.prepare_trial(steps).map_err(Stop::Rig)?;
     let mut next_step = 0;
-    let mut frames = 0u32;
-    let mut dropped = 0u32;
     let mut last_seq: Option<u32> = None;
     let mut theta0: Option<f64> = None;
     let mut tick = 0u64;
     loop {
         let t = (tick * period_ns).min(end_ns);
-        rig.sleep_until_ns(t).map_err(rig_err)?;
+        rig.sleep_until_ns(t).map_err(Stop::Rig)?;
+        counts.last_tick_ns = t;
         while next_step < steps.len() && steps[next_step].time_ns <= t {
             let step = steps[next_step];
             next_step += 1;
             match step.phase {
-                TrialPhase::Grasp => rig.grasp(info.action.grasp_offset_mm).map_err(rig_err)?,
-                TrialPhase::PreSpin => rig.move_to_pre_spin().map_err(rig_err)?,
+                TrialPhase::Grasp => rig
+                    .grasp(info.action.grasp_offset_mm)
+                    .map_err(Stop::Rig)?,
+                TrialPhase::PreSpin => rig.move_to_pre_spin().map_err(Stop::Rig)?,
                 _ => {}
             }
             let event = PhaseEvent {
@@ -135,7 +218,7 @@ pub fn record_trial<R: Rig>(
             };
             w.write(topics::PHASE, t, &event)?;
             if let Some(targets) = step.targets_deg {
-                rig.command(&targets).map_err(rig_err)?;
+                rig.command(&targets).map_err(Stop::Rig)?;
                 let cmd = ServoCommand {
                     timestamp: Some(timestamp_from_ns(t)),
                     phase: step.phase as i32,
@@ -152,26 +235,30 @@ pub fn record_trial<R: Rig>(
                 w.write(topics::SERVO_COMMAND, t, &cmd)?;
             }
             if step.phase == TrialPhase::Release {
-                rig.release().map_err(rig_err)?;
+                rig.release().map_err(Stop::Rig)?;
             }
         }
-        let state = rig.read_state().map_err(rig_err)?;
-        let msg = ServoState {
-            timestamp: Some(timestamp_from_ns(t)),
-            servos: state
-                .iter()
-                .enumerate()
-                .map(|(i, s)| ServoReading {
-                    servo_id: i as u32,
-                    finger: SERVO_FINGERS[i].into(),
-                    position_deg: s.position_deg,
-                    current_ma: s.current_ma,
-                })
-                .collect(),
-        };
-        w.write(topics::SERVO_STATE, t, &msg)?;
+        if let Some(state) = rig.poll_state(t).map_err(Stop::Rig)? {
+            let msg = ServoState {
+                timestamp: Some(timestamp_from_ns(state.time_ns)),
+                servos: state
+                    .samples
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, s)| {
+                        s.map(|s| ServoReading {
+                            servo_id: i as u32,
+                            finger: SERVO_FINGERS[i].into(),
+                            position_deg: s.position_deg,
+                            current_ma: s.current_ma,
+                        })
+                    })
+                    .collect(),
+            };
+            w.write(topics::SERVO_STATE, state.time_ns, &msg)?;
+        }
         if tick.is_multiple_of(3) {
-            let hand = rig.world_from_hand().map_err(rig_err)?;
+            let hand = rig.world_from_hand().map_err(Stop::Rig)?;
             let pose = PoseInFrame {
                 timestamp: Some(timestamp_from_ns(t)),
                 frame_id: "world".into(),
@@ -184,16 +271,16 @@ pub fn record_trial<R: Rig>(
             w.write_transform(t, "world", "hand", &hand)?;
         }
         // Frames from 0 up to, not including, the end: 4 s at 30 fps is 120 frames.
-        let new_frames = rig.poll_frames().map_err(rig_err)?;
+        let new_frames = rig.poll_frames().map_err(Stop::Rig)?;
         let mut truths = rig.take_frame_truth();
         truths.retain(|t| t.time_ns < end_ns);
         for frame in new_frames.into_iter().filter(|f| f.time_ns < end_ns) {
             if let Some(prev) = last_seq {
-                dropped += frame.sequence.saturating_sub(prev + 1);
+                counts.dropped += frame.sequence.saturating_sub(prev + 1);
             }
             last_seq = Some(frame.sequence);
-            frames += 1;
-            w.write_frame(frame, &k)?;
+            counts.frames += 1;
+            w.write_frame(frame, k)?;
         }
         for truth in truths {
             let t_f = truth.time_ns;
@@ -228,19 +315,5 @@ pub fn record_trial<R: Rig>(
         }
         tick += 1;
     }
-    // The end-of-trial messages go in a chunk of their own (see `TrialWriter::flush_chunk`).
-    w.flush_chunk()?;
-    if let Some(o) = rig.outcome() {
-        let msg = TrialOutcome {
-            timestamp: Some(timestamp_from_ns(end_ns)),
-            total_rotation_turns: o.total_rotation_turns,
-            held_rotation_turns: o.held_rotation_turns,
-            dropped: o.dropped,
-            drop_time_secs: o.drop_time_secs.unwrap_or(-1.0),
-            success: o.success,
-        };
-        w.write(topics::SIM_OUTCOME, end_ns, &msg)?;
-    }
-    let meta = info.metadata(&rig_name, fps, frames, dropped, true);
-    Ok(w.finish(end_ns, &meta)?)
+    Ok(())
 }

@@ -32,6 +32,17 @@ pub enum RecordError {
         #[source]
         source: RigError,
     },
+    /// An earlier attempt's partial file could not be moved aside (it is never overwritten).
+    #[error("cannot move the earlier attempt {} aside to {}: {source}", partial.display(), aside.display())]
+    KeepAttempt {
+        /// The earlier attempt's partial file.
+        partial: PathBuf,
+        /// Where it was to go.
+        aside: PathBuf,
+        /// Underlying error.
+        #[source]
+        source: std::io::Error,
+    },
     /// A trial failed.
     #[error(transparent)]
     Trial(#[from] TrialError),
@@ -54,17 +65,71 @@ pub fn trial_seed(seed: u64, plan: &Plan, candidate_id: &str) -> u64 {
     )
 }
 
+/// The timeline every trial of a plan runs (the procedure's defaults). A rig that checks a
+/// whole plan before anything moves schedules each candidate with it.
+pub fn plan_timeline() -> Timeline {
+    Timeline::default()
+}
+
 /// Records the plan's candidates into `out_dir`. `make_rig` gives the rig of each trial (a
-/// fresh simulated rig per seed, or the one real rig reset for the next attempt); `on_trial`
-/// is called after each candidate (for progress output). A failed trial's `.partial` file is
-/// removed when `keep_partial` is false (the simulated rig reruns it exactly), and kept, for
-/// inspection, when true (a real rig's attempt cannot be replayed).
+/// fresh simulated rig per seed); `on_trial` is called after each candidate (for progress
+/// output). A failed trial's `.partial` file is removed when `keep_partial` is false (the
+/// simulated rig reruns it exactly), and kept, for inspection, when true (a real rig's
+/// attempt cannot be replayed; see [`record_plan_on`]).
 pub fn record_plan<R: Rig>(
     plan: &Plan,
     out_dir: &Path,
     seed: u64,
     keep_partial: bool,
     make_rig: &mut dyn FnMut(&TrialInfo) -> Result<R, RigError>,
+    on_trial: impl FnMut(usize, &TrialStatus),
+) -> Result<Vec<TrialStatus>, RecordError> {
+    record_each(
+        plan,
+        out_dir,
+        seed,
+        keep_partial,
+        &mut |info, timeline, path| {
+            let mut rig = make_rig(info).map_err(|source| RecordError::RigSetup {
+                trial: info.trial_id(),
+                source,
+            })?;
+            Ok(record_trial(&mut rig, info, timeline, path)?)
+        },
+        on_trial,
+    )
+}
+
+/// Records the plan's candidates into `out_dir` on one rig that stays up for the whole run
+/// (a real rig: its bus and drivers are opened once). Finished trials are skipped; a trial
+/// the rig failed in stops the run and its `.partial` file is kept (closed with
+/// `complete = false` and the fault, see [`record_trial`]). A `.partial` file already there
+/// from an earlier attempt is never overwritten: it is first moved aside to
+/// `NAME.mcap.attempt-N.partial` (the first free N), and the trial is recorded again.
+pub fn record_plan_on<R: Rig>(
+    plan: &Plan,
+    out_dir: &Path,
+    seed: u64,
+    rig: &mut R,
+    on_trial: impl FnMut(usize, &TrialStatus),
+) -> Result<Vec<TrialStatus>, RecordError> {
+    record_each(
+        plan,
+        out_dir,
+        seed,
+        true,
+        &mut |info, timeline, path| Ok(record_trial(rig, info, timeline, path)?),
+        on_trial,
+    )
+}
+
+/// The loop both entry points share: one candidate after the other, skipping finished ones.
+fn record_each(
+    plan: &Plan,
+    out_dir: &Path,
+    seed: u64,
+    keep_partial: bool,
+    record_one: &mut dyn FnMut(&TrialInfo, &Timeline, &Path) -> Result<PathBuf, RecordError>,
     mut on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
     std::fs::create_dir_all(out_dir).map_err(|source| RecordError::OutputDir {
@@ -72,7 +137,7 @@ pub fn record_plan<R: Rig>(
         source,
     })?;
     probe_writable(out_dir)?;
-    let timeline = Timeline::default();
+    let timeline = plan_timeline();
     let mut statuses = Vec::new();
     for (i, c) in plan.candidates.iter().enumerate() {
         let path = trial_path(out_dir, &c.id);
@@ -87,11 +152,10 @@ pub fn record_plan<R: Rig>(
                 action: c.action,
                 seed: trial_seed(seed, plan, &c.id),
             };
-            let mut rig = make_rig(&info).map_err(|source| RecordError::RigSetup {
-                trial: info.trial_id(),
-                source,
-            })?;
-            match record_trial(&mut rig, &info, &timeline, &path) {
+            if keep_partial {
+                move_aside_earlier_attempt(&path)?;
+            }
+            match record_one(&info, &timeline, &path) {
                 Ok(p) => TrialStatus::Recorded(p),
                 Err(e) => {
                     if !keep_partial {
@@ -99,7 +163,7 @@ pub fn record_plan<R: Rig>(
                         // file (the writer never created it) is not a further error.
                         let _ = std::fs::remove_file(partial_path(&path));
                     }
-                    return Err(e.into());
+                    return Err(e);
                 }
             }
         };
@@ -107,6 +171,33 @@ pub fn record_plan<R: Rig>(
         statuses.push(status);
     }
     Ok(statuses)
+}
+
+/// `NAME.mcap.attempt-N.partial`: where an earlier attempt's partial file of `final_path` is
+/// kept.
+pub fn attempt_path(final_path: &Path, attempt: u32) -> PathBuf {
+    let mut s = final_path.as_os_str().to_owned();
+    s.push(format!(".attempt-{attempt}.partial"));
+    PathBuf::from(s)
+}
+
+/// Moves `NAME.mcap.partial`, if there, to the first free `NAME.mcap.attempt-N.partial`.
+fn move_aside_earlier_attempt(final_path: &Path) -> Result<(), RecordError> {
+    let partial = partial_path(final_path);
+    if std::fs::symlink_metadata(&partial).is_err() {
+        return Ok(());
+    }
+    let mut attempt = 1;
+    let mut aside = attempt_path(final_path, attempt);
+    while std::fs::symlink_metadata(&aside).is_ok() {
+        attempt += 1;
+        aside = attempt_path(final_path, attempt);
+    }
+    std::fs::rename(&partial, &aside).map_err(|source| RecordError::KeepAttempt {
+        partial,
+        aside,
+        source,
+    })
 }
 
 fn probe_writable(dir: &Path) -> Result<(), RecordError> {

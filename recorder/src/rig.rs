@@ -4,6 +4,8 @@
 use softspin_schemas::action::SERVO_COUNT;
 pub use softspin_schemas::camera::{Intrinsics, Transform};
 
+use crate::schedule::Step;
+
 /// A failure reported by a rig component.
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
@@ -39,6 +41,16 @@ pub struct ServoSample {
     pub current_ma: f64,
 }
 
+/// One state reading of the hand, as the trial logs it on `/hand/servo_state`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandState {
+    /// When the reading was taken, nanoseconds on the rig clock.
+    pub time_ns: u64,
+    /// Each servo's sample, in the action's order; `None` for a servo this reading has no
+    /// fresh sample of (it is left out of the logged message).
+    pub samples: [Option<ServoSample>; SERVO_COUNT],
+}
+
 /// The time base every message is stamped with.
 pub trait Clock {
     /// Current time, nanoseconds since the trial's epoch.
@@ -65,6 +77,16 @@ pub trait Hand {
     fn command(&mut self, targets_deg: &[f64; SERVO_COUNT]) -> Result<(), RigError>;
     /// Reads present positions and currents of servo ids 0..5.
     fn read_state(&mut self) -> Result<[ServoSample; SERVO_COUNT], RigError>;
+    /// The state reading the trial logs at the control tick `tick_ns`, or `None` when the hand
+    /// has no fresh one (a real bus is read at its own servo-state rate, slower than the
+    /// ticks). The default reads [`Hand::read_state`] and stamps it with the tick.
+    fn poll_state(&mut self, tick_ns: u64) -> Result<Option<HandState>, RigError> {
+        let samples = self.read_state()?;
+        Ok(Some(HandState {
+            time_ns: tick_ns,
+            samples: samples.map(Some),
+        }))
+    }
 }
 
 /// The arm that carries the hand.
@@ -122,6 +144,12 @@ pub struct Outcome {
 pub trait Rig: Camera + Hand + Arm + Clock {
     /// Name written into the trial metadata (`sim`, or the real rig's name).
     fn name(&self) -> String;
+    /// Called once just before a trial's first control tick with the trial's timeline (step
+    /// times from the trial start). A real rig starts its clock at 0 here, checks the goals
+    /// against its limits and may keep its bus free for the goals' times. Default: nothing.
+    fn prepare_trial(&mut self, _steps: &[Step]) -> Result<(), RigError> {
+        Ok(())
+    }
     /// Ground truth of the frames returned by the last [`Camera::poll_frames`] (sim only).
     fn take_frame_truth(&mut self) -> Vec<FrameTruth> {
         Vec::new()

@@ -271,11 +271,49 @@ impl TrialWriter {
 
     /// Writes the complete metadata message and MCAP metadata record, finishes the summary,
     /// fsyncs, and renames the partial file into place.
-    pub fn finish(mut self, time_ns: u64, metadata: &TrialMetadata) -> Result<PathBuf, WriteError> {
+    pub fn finish(self, time_ns: u64, metadata: &TrialMetadata) -> Result<PathBuf, WriteError> {
+        let map = metadata_map(metadata);
+        let (partial, final_path) = self.close(time_ns, metadata, map)?;
+        if final_path.exists() {
+            return Err(WriteError::Exists { path: final_path });
+        }
+        std::fs::rename(&partial, &final_path).map_err(|source| WriteError::Io {
+            path: partial.clone(),
+            source,
+        })?;
+        if let Some(dir) = final_path.parent() {
+            sync_dir(dir);
+        }
+        Ok(final_path)
+    }
+
+    /// Closes an unfinished trial (a rig fault stopped it): writes `metadata` (its `complete`
+    /// false, its `fault` the reason) as the last message and in the MCAP metadata record,
+    /// finishes the summary so the file reads by index, fsyncs, and leaves the file at its
+    /// `.partial` path, which it returns.
+    pub fn abandon(self, time_ns: u64, metadata: &TrialMetadata) -> Result<PathBuf, WriteError> {
+        let mut map = metadata_map(metadata);
+        map.insert("complete".into(), metadata.complete.to_string());
+        map.insert("fault".into(), metadata.fault.clone());
+        let (partial, _) = self.close(time_ns, metadata, map)?;
+        if let Some(dir) = partial.parent() {
+            sync_dir(dir);
+        }
+        Ok(partial)
+    }
+
+    /// Writes the last metadata message and the metadata record, finishes the MCAP and
+    /// fsyncs the file; returns the partial and final paths.
+    fn close(
+        mut self,
+        time_ns: u64,
+        metadata: &TrialMetadata,
+        map: BTreeMap<String, String>,
+    ) -> Result<(PathBuf, PathBuf), WriteError> {
         self.write(topics::METADATA, time_ns, metadata)?;
         let record = mcap::records::Metadata {
             name: "softspin.trial".into(),
-            metadata: metadata_map(metadata),
+            metadata: map,
         };
         let r = self.writer.write_metadata(&record);
         r.map_err(|e| self.mcap_err(e))?;
@@ -293,16 +331,7 @@ impl TrialWriter {
             .map_err(|e| io(e.into_error()))?;
         file.sync_all().map_err(io)?;
         drop(file);
-        if self.final_path.exists() {
-            return Err(WriteError::Exists {
-                path: self.final_path,
-            });
-        }
-        std::fs::rename(&partial, &self.final_path).map_err(io)?;
-        if let Some(dir) = self.final_path.parent() {
-            sync_dir(dir);
-        }
-        Ok(self.final_path)
+        Ok((self.partial_path, self.final_path))
     }
 }
 

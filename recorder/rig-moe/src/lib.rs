@@ -5,6 +5,8 @@
 //!   `dynamixel2` crate, with start-up checks, limit checks and the watchdog.
 //! - [`torque_off`]: torque off from any thread, signal or panic.
 //! - [`doctor`]: checks a hand without moving it; [`bring_up`]: moves it by deltas and back.
+//! - [`hand_rig`]: [`HandOnlyRig`], the recorder's [`softspin_recorder::rig::Rig`] of the
+//!   hand alone (no arm, no camera), and the whole-plan limit check.
 //! - [`emulator`]: a Protocol 2.0 bus of X-series servos on a pseudo-terminal, with fault
 //!   injection and a wire log, for tests and bring-up.
 //! - [`control_table`], [`state_read`], [`watchdog`], [`hand_error`]: the parts they share.
@@ -15,6 +17,7 @@ pub mod doctor;
 pub mod driver;
 pub mod emulator;
 pub mod hand_error;
+pub mod hand_rig;
 pub mod rig_file;
 pub mod state_read;
 pub mod torque_off;
@@ -25,5 +28,8 @@ pub use doctor::{HandReport, ServoHealth, check};
 pub use driver::{DynamixelHand, ServoIdentity, StateReading, check_targets};
 pub use emulator::{Emulator, EmulatorConfig, Fault, ServoSpec};
 pub use hand_error::{HandError, HandFault};
+pub use hand_rig::{HandOnlyRig, HandRigError, check_plan, refuse_missing_drivers};
 pub use rig_file::{HandConfig, RigFile, RigFileError, ServoConfig, WatchdogConfig};
-pub use torque_off::{SignalStop, TorqueOff, install_stop_on_panic, install_stop_on_signals};
+pub use torque_off::{
+    SignalStop, StopSignals, TorqueOff, install_stop_on_panic, install_stop_on_signals,
+};

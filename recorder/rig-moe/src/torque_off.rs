@@ -179,6 +179,31 @@ pub fn install_stop_on_signals(handle: TorqueOff) -> Result<SignalStop, std::io:
     })
 }
 
+/// SIGINT and SIGTERM caught for a program that serves until stopped (`softspin-record
+/// emulate-hand`): listen first, then make what the signal will stop, then [`Self::wait`].
+#[derive(Debug)]
+pub struct StopSignals {
+    signals: signal_hook::iterator::Signals,
+}
+
+impl StopSignals {
+    /// Starts catching SIGINT and SIGTERM (they no longer end the process by themselves).
+    pub fn listen() -> Result<StopSignals, std::io::Error> {
+        use signal_hook::consts::{SIGINT, SIGTERM};
+        Ok(StopSignals {
+            signals: signal_hook::iterator::Signals::new([SIGINT, SIGTERM])?,
+        })
+    }
+
+    /// Blocks until one arrives; returns its number.
+    pub fn wait(&mut self) -> i32 {
+        self.signals
+            .forever()
+            .next()
+            .unwrap_or(signal_hook::consts::SIGTERM)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -44,7 +44,7 @@ use serial2::SerialPort;
 
 use crate::control_table::{self as ct, HardwareErrors, Register};
 pub use servo::{EmulatedServo, Fault, ServoSpec};
-pub use wire_log::{Instruction, WireRecord};
+pub use wire_log::{Instruction, StatusRecord, WireRecord};
 
 use packet::{BROADCAST_ID, InstructionPacket};
 
@@ -346,6 +346,14 @@ impl Emulator {
         self.with_servo(id, |s| s.fault = Some(fault))
     }
 
+    /// Reboots servo `id` as a Reboot instruction would (hardware errors cleared, torque
+    /// off, goal = present position), without anything on the wire: a lab power-cycling a
+    /// servo after fixing the cause of its hardware error.
+    pub fn reboot(&self, id: u8) -> bool {
+        let now = Instant::now();
+        self.with_servo(id, |s| s.reboot(now))
+    }
+
     /// Removes servo `id`'s injected fault.
     pub fn clear_fault(&self, id: u8) -> bool {
         self.with_servo(id, |s| s.fault = None)
@@ -452,15 +460,24 @@ fn handle(
         instruction: instruction.clone(),
         crc_ok: p.crc_ok,
         wire_bytes: p.wire_bytes,
+        replies: Vec::new(),
     });
     let mut replies = Vec::new();
+    let mut statuses = Vec::new();
     let mut answer = |servo: &EmulatedServo, id: u8, error: u8, params: &[u8]| {
         let mut bytes = packet::status_packet(id, error, params);
-        if servo.fault == Some(Fault::CorruptCrc) {
+        let corrupt = servo.fault == Some(Fault::CorruptCrc);
+        if corrupt {
             let last = bytes.len() - 1;
             bytes[last] ^= 0x5A;
         }
         replies.push((Duration::from_micros(servo.return_delay_us()), bytes));
+        statuses.push(StatusRecord {
+            id,
+            error,
+            params: params.to_vec(),
+            crc_ok: !corrupt,
+        });
     };
     let listening = |servo: &EmulatedServo| servo.fault != Some(Fault::Silent);
 
@@ -473,6 +490,9 @@ fn handle(
                 0x80
             };
             answer(servo, p.id, error, &[]);
+        }
+        if let Some(record) = bus.log.last_mut() {
+            record.replies = statuses;
         }
         return replies;
     }
@@ -550,6 +570,9 @@ fn handle(
                 answer(servo, p.id, error, &[]);
             }
         }
+    }
+    if let Some(record) = bus.log.last_mut() {
+        record.replies = statuses;
     }
     replies
 }

@@ -119,6 +119,35 @@ pub struct WireRecord {
     pub crc_ok: bool,
     /// Bytes on the wire, stuffed, with header and CRC.
     pub wire_bytes: usize,
+    /// The status packets the servos answered it with, in the order they were sent.
+    pub replies: Vec<StatusRecord>,
+}
+
+/// One status packet an emulated servo sent.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StatusRecord {
+    /// The answering servo.
+    pub id: u8,
+    /// Its error byte (alert bit included).
+    pub error: u8,
+    /// Its parameters (a read's data).
+    pub params: Vec<u8>,
+    /// Whether its CRC was sent right (false under an injected corrupt-CRC fault).
+    pub crc_ok: bool,
+}
+
+impl StatusRecord {
+    /// The value of `register` in a reply to a read that started at `first_address`, when
+    /// the reply carries it (signed when the register is 4 or 2 bytes).
+    pub fn value(&self, first_address: u16, register: Register) -> Option<i64> {
+        let at = usize::from(register.address.checked_sub(first_address)?);
+        let bytes = self.params.get(at..at + usize::from(register.size_bytes))?;
+        Some(match bytes.len() {
+            1 => i64::from(bytes[0]),
+            2 => i64::from(i16::from_le_bytes([bytes[0], bytes[1]])),
+            _ => i64::from(i32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]])),
+        })
+    }
 }
 
 impl WireRecord {
@@ -163,5 +192,18 @@ impl WireRecord {
     /// Whether this is a Sync Read (0x82).
     pub fn is_sync_read(&self) -> bool {
         matches!(self.instruction, Instruction::SyncRead { .. })
+    }
+
+    /// The values of `register` the servos reported in their replies to this read (a Read
+    /// or a Sync Read whose span covers it), as `(servo id, value)` in reply order.
+    pub fn reported(&self, register: Register) -> Vec<(u8, i64)> {
+        let first = match &self.instruction {
+            Instruction::Read { address, .. } | Instruction::SyncRead { address, .. } => *address,
+            _ => return Vec::new(),
+        };
+        self.replies
+            .iter()
+            .filter_map(|r| r.value(first, register).map(|v| (r.id, v)))
+            .collect()
     }
 }

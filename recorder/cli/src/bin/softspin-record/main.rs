@@ -1,8 +1,10 @@
-//! `softspin-record`: runs a plan's trials on the rig and writes one MCAP file per trial.
+//! `softspin-record`: runs a plan's trials on the rig and writes one MCAP file per trial; and
+//! the real hand's bring-up commands (`doctor`, `hand`, `emulate-hand`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod hand_commands;
 mod rig_choice;
 
 use anyhow::{Context, bail};
@@ -16,6 +18,10 @@ use softspin_schemas::plan::{Candidate, OBJECTS, Plan};
 /// Record pen-spinning trials on the soft-hand rig (or the built-in simulated rig), one MCAP
 /// file per trial. Trials already finished in the output folder are skipped, so a killed run
 /// is resumed by running the same command again.
+///
+/// On the real hand: describe it in a rig file (see recorder/rig-moe/RIG.example.toml), check
+/// it with `doctor`, try it with `hand`, then `run --rig RIG.toml`. `emulate-hand` serves an
+/// emulated bus to try all of this without servos.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Cli {
@@ -28,7 +34,13 @@ enum Command {
     /// Record every candidate of a plan.
     Run {
         /// Which rig to run on: `sim` (the built-in simulated rig: physics plus a ray-traced
-        /// RGB-D camera) or a rig file (`RIG.toml`) describing a real one.
+        /// RGB-D camera) or a rig file (`RIG.toml`) describing a real one. A rig file with
+        /// only a `[hand]` table runs the hand-only bring-up rig: the real hand in real time,
+        /// no arm (the object is placed by hand), no camera (no frames: the trials cannot be
+        /// scored). `[arm]` and `[camera]` are refused until their drivers are in this build.
+        /// The whole plan is checked against the servo limits before anything moves; a hand
+        /// fault stops the trial, keeps its `.partial` file (metadata `complete = false` and
+        /// the fault) and exits 1; running the same command again records it again.
         #[arg(long, default_value = "sim")]
         rig: RigChoice,
         /// Object in the slot; must match the plan's object.
@@ -40,7 +52,8 @@ enum Command {
         /// Folder for the trial files (`CANDIDATE.mcap`).
         #[arg(long)]
         out: PathBuf,
-        /// Seed of the simulated rig's noise; the same seed and plan give the same trials.
+        /// Seed of the simulated rig's noise; the same seed and plan give the same trials (a
+        /// real rig only writes it into each trial's metadata).
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
@@ -61,6 +74,46 @@ enum Command {
         /// Plan file to write.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Check the real hand without moving it: ping every servo of the rig file's `[hand]`,
+    /// read model, firmware, operating mode, torque, position (degrees from neutral),
+    /// temperature, input voltage and hardware error status. One line per servo on standard
+    /// output; exits 0 when healthy, 1 with each problem (naming its servo) on standard error.
+    /// Only pings and reads go on the bus.
+    Doctor {
+        /// The rig file (`RIG.toml`; see recorder/rig-moe/RIG.example.toml).
+        #[arg(long)]
+        rig: PathBuf,
+    },
+    /// Bring-up move: torque on, move every servo by its delta from neutral, hold, move back
+    /// to neutral, settle, torque off; prints target, reached and back per servo. Deltas
+    /// beyond a servo's limits are refused before anything moves. Ctrl-C turns torque off.
+    Hand {
+        /// The rig file (`RIG.toml`).
+        #[arg(long)]
+        rig: PathBuf,
+        /// Six deltas from neutral, degrees, in the action's order (ids of m1, m2, m3), comma
+        /// separated, e.g. `--deltas-deg -5,0,5,0,0,0`.
+        #[arg(long, allow_hyphen_values = true)]
+        deltas_deg: String,
+        /// How long to hold the deltas, seconds.
+        #[arg(long, default_value_t = 1.0)]
+        hold_s: f64,
+        /// How long to let the servos settle back at neutral before torque off, seconds.
+        #[arg(long, default_value_t = 1.0)]
+        settle_s: f64,
+    },
+    /// Serve an emulated MOE hand (six XL330-M288 at ids 0..5, Protocol 2.0, replies paced at
+    /// the baud rate) on a pseudo-terminal linked at PATH, until Ctrl-C or SIGTERM. Point a
+    /// rig file's `hand.port` at PATH to try `doctor`, `hand` and `run` without servos.
+    EmulateHand {
+        /// Where to put the symlink to the pseudo-terminal (an existing symlink there is
+        /// replaced; any other file is left alone and refused). Removed on exit.
+        #[arg(long)]
+        link: PathBuf,
+        /// Baud rate the emulated bus answers at, bits per second.
+        #[arg(long, default_value_t = 57_600)]
+        baud: u32,
     },
     /// Write a contact sheet PNG of a trial's colour (top) and depth (bottom) frames.
     ContactSheet {
@@ -161,6 +214,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Doctor { rig } => hand_commands::doctor(&rig),
+        Command::Hand {
+            rig,
+            deltas_deg,
+            hold_s,
+            settle_s,
+        } => hand_commands::bring_up(&rig, &deltas_deg, hold_s, settle_s),
+        Command::EmulateHand { link, baud } => hand_commands::emulate(&link, baud),
         Command::ContactSheet { trial, out, every } => {
             let t = softspin_trial::Trial::open(&trial)?;
             let (width, height) = (t.calibration.width, t.calibration.height);
@@ -189,11 +250,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// An error and its causes on one line, each cause added only when the text so far does not
+/// already say it (many errors here repeat their source in their own message).
+pub fn error_text(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if !text.contains(&s) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&s);
+        }
+    }
+    text
+}
+
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_text(&e));
             ExitCode::FAILURE
         }
     }

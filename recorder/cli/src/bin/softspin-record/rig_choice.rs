@@ -1,10 +1,19 @@
 //! The rig a run records on, from `--rig`: `sim` (the built-in simulated rig, when this binary
-//! is built with the `sim` feature) or the path of a lab's rig file (`RIG.toml`).
+//! is built with the `sim` feature) or the path of a lab's rig file (`RIG.toml`). A rig file
+//! with only a `[hand]` table gives the hand-only bring-up rig (`softspin_rig_moe::hand_rig`);
+//! one with `[arm]` or `[camera]` is refused until those drivers are in this build.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
-use softspin_recorder::record_plan::{RecordError, TrialStatus};
+#[cfg(not(feature = "sim"))]
+use anyhow::bail;
+use anyhow::{Context, anyhow};
+use softspin_recorder::procedure::TrialError;
+use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on};
+use softspin_rig_moe::{
+    HandOnlyRig, RigFile, check_plan, install_stop_on_panic, install_stop_on_signals,
+    refuse_missing_drivers,
+};
 use softspin_schemas::plan::Plan;
 
 /// What `--rig` named.
@@ -26,7 +35,7 @@ impl std::str::FromStr for RigChoice {
             Ok(RigChoice::File(PathBuf::from(s)))
         } else {
             Err(format!(
-                "{s:?} is neither `sim` nor a rig file (RIG.toml); see README, \"Running on the real rig\""
+                "{s:?} is neither `sim` nor a rig file (RIG.toml); see README, \"Running on the real hand\""
             ))
         }
     }
@@ -42,14 +51,72 @@ pub fn record(
 ) -> anyhow::Result<Vec<TrialStatus>> {
     match rig {
         RigChoice::Sim => record_sim(plan, out, seed, on_trial),
-        RigChoice::File(path) => {
-            std::fs::metadata(path)
-                .with_context(|| format!("cannot read rig file {}", path.display()))?;
-            bail!(
-                "rig file {}: this build has no real-rig drivers linked yet; record on the \
-                 simulated rig with --rig sim",
-                path.display()
-            )
+        RigChoice::File(path) => record_real(path, plan, out, seed, on_trial),
+    }
+}
+
+/// Records on the rig a rig file describes. Everything that can refuse the run does so before
+/// anything moves: the rig file, drivers this build lacks, and every goal of the plan against
+/// the servo limits. Torque goes off at the end, on an error, on SIGINT/SIGTERM and on a
+/// panic.
+fn record_real(
+    path: &Path,
+    plan: &Plan,
+    out: &Path,
+    seed: u64,
+    on_trial: impl FnMut(usize, &TrialStatus),
+) -> anyhow::Result<Vec<TrialStatus>> {
+    let rig_file = RigFile::load(path)?;
+    refuse_missing_drivers(&rig_file)?;
+    check_plan(&rig_file.hand, plan)?;
+    let mut rig = HandOnlyRig::open(&rig_file)?;
+    // From here torque is on: every way out turns it off.
+    let signals = match install_stop_on_signals(rig.torque_off_handle()) {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = rig.hand_mut().torque_off();
+            return Err(anyhow!(e).context("cannot catch SIGINT/SIGTERM; torque turned off"));
+        }
+    };
+    install_stop_on_panic(rig.torque_off_handle());
+    eprintln!("{}", rig.describe());
+    let result = record_plan_on(plan, out, seed, &mut rig, on_trial);
+    let off = rig.hand_mut().torque_off();
+    signals.uninstall();
+    match result {
+        Ok(statuses) => {
+            off.context("turning torque off at the end of the run")?;
+            eprintln!("torque off on every servo");
+            Ok(statuses)
+        }
+        Err(e) => {
+            // The failure is what to report; a torque-off that failed too (the bus lost) is
+            // added to it.
+            let mut text = match e {
+                RecordError::Trial(TrialError::Rig {
+                    trial,
+                    partial,
+                    source,
+                }) => {
+                    let kept = match partial {
+                        Some(p) => format!(
+                            "the unfinished trial is kept in {} (its last /trial/metadata has \
+                             complete = false and the fault)",
+                            p.display()
+                        ),
+                        None => "the unfinished trial's file could not be closed".into(),
+                    };
+                    format!(
+                        "trial {trial} stopped: {source}\n{kept}; run the same command again \
+                         to record it again (finished trials are skipped)"
+                    )
+                }
+                other => crate::error_text(&anyhow!(other)),
+            };
+            if let Err(off) = off {
+                text.push_str(&format!("\nalso: {off}"));
+            }
+            Err(anyhow!(text))
         }
     }
 }

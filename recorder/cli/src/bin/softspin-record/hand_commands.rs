@@ -1,0 +1,138 @@
+//! The real hand's bring-up commands: `doctor` (check without moving), `hand` (a move by
+//! deltas and back) and `emulate-hand` (an emulated bus on a pseudo-terminal).
+
+use std::path::Path;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use softspin_rig_moe::emulator::{Emulator, EmulatorConfig};
+use softspin_rig_moe::{
+    DynamixelHand, RigFile, StopSignals, check, check_targets, install_stop_on_panic,
+    install_stop_on_signals, move_and_return,
+};
+use softspin_schemas::action::SERVO_COUNT;
+
+/// Longest hold or settle a bring-up move accepts, seconds.
+const MAX_HOLD_S: f64 = 600.0;
+
+/// `softspin-record doctor --rig RIG.toml`.
+pub fn doctor(rig: &Path) -> anyhow::Result<()> {
+    let rig_file = RigFile::load(rig)?;
+    let report = check(&rig_file.hand);
+    println!(
+        "hand bus {} at {} baud:",
+        report.port.display(),
+        report.baud
+    );
+    for line in report.lines() {
+        println!("{line}");
+    }
+    for (table, what) in [
+        (rig_file.arm.is_some(), "[arm]: not checked (no xArm driver in this build yet)"),
+        (
+            rig_file.camera.is_some(),
+            "[camera]: not checked (no RealSense driver in this build yet)",
+        ),
+    ] {
+        if table {
+            println!("{what}");
+        }
+    }
+    let problems = report.problems();
+    if problems.is_empty() {
+        eprintln!("the hand is healthy ({} servos)", report.servos.len());
+        return Ok(());
+    }
+    for p in &problems {
+        eprintln!("problem: {p}");
+    }
+    bail!(
+        "{} problem(s) on the hand of rig {:?}: {}",
+        problems.len(),
+        rig_file.name,
+        problems.join("; ")
+    )
+}
+
+fn parse_deltas(text: &str) -> anyhow::Result<[f64; SERVO_COUNT]> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|v| {
+            v.trim()
+                .parse::<f64>()
+                .with_context(|| format!("--deltas-deg: {v:?} is not a number of degrees"))
+        })
+        .collect::<Result<_, _>>()?;
+    let deltas = <[f64; SERVO_COUNT]>::try_from(values.as_slice()).map_err(|_| {
+        anyhow::anyhow!(
+            "--deltas-deg has {} values; it needs {SERVO_COUNT}, one per servo in the action's order",
+            values.len()
+        )
+    })?;
+    Ok(deltas)
+}
+
+fn seconds(name: &str, value_s: f64) -> anyhow::Result<Duration> {
+    if !(value_s.is_finite() && (0.0..=MAX_HOLD_S).contains(&value_s)) {
+        bail!("{name} = {value_s} must be between 0 and {MAX_HOLD_S} seconds");
+    }
+    Ok(Duration::from_secs_f64(value_s))
+}
+
+/// `softspin-record hand --rig RIG.toml --deltas-deg a,b,c,d,e,f [--hold-s T]`.
+pub fn bring_up(rig: &Path, deltas_deg: &str, hold_s: f64, settle_s: f64) -> anyhow::Result<()> {
+    let rig_file = RigFile::load(rig)?;
+    let deltas = parse_deltas(deltas_deg)?;
+    let hold = seconds("--hold-s", hold_s)?;
+    let settle = seconds("--settle-s", settle_s)?;
+    // Refused before the bus is even opened.
+    check_targets(&rig_file.hand, &deltas)?;
+    check_targets(&rig_file.hand, &[0.0; SERVO_COUNT])?;
+    let mut hand = DynamixelHand::open(&rig_file.hand)?;
+    let signals = match install_stop_on_signals(hand.torque_off_handle()) {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = hand.torque_off();
+            return Err(anyhow::anyhow!(e).context("cannot catch SIGINT/SIGTERM; torque turned off"));
+        }
+    };
+    install_stop_on_panic(hand.torque_off_handle());
+    let ids = hand.config().ids();
+    eprintln!(
+        "moving the hand on {} by {deltas:?} deg, holding {hold_s} s, back to neutral",
+        rig_file.hand.port.display()
+    );
+    let result = move_and_return(&mut hand, &deltas, hold, settle);
+    // move_and_return turns torque off when it ends; on an error it may not have.
+    let off = hand.torque_off();
+    signals.uninstall();
+    let report = result?;
+    off.context("turning torque off after the move")?;
+    for line in report.lines(&ids) {
+        println!("{line}");
+    }
+    eprintln!("torque off on every servo ({} state reads)", report.reads);
+    Ok(())
+}
+
+/// `softspin-record emulate-hand --link PATH [--baud B]`.
+pub fn emulate(link: &Path, baud: u32) -> anyhow::Result<()> {
+    if baud == 0 {
+        bail!("--baud must be positive");
+    }
+    // Listen first, so a Ctrl-C right after the link appears still removes it.
+    let mut signals = StopSignals::listen().context("cannot catch SIGINT/SIGTERM")?;
+    let emulator = Emulator::serve_on_link(EmulatorConfig::moe_hand(baud), link)?;
+    eprintln!(
+        "emulated MOE hand (six XL330-M288, ids 0..5, {baud} baud) on {} -> {}; Ctrl-C to stop",
+        link.display(),
+        emulator.port_path().display()
+    );
+    let signal = signals.wait();
+    drop(emulator);
+    eprintln!(
+        "stopped by signal {signal}; {} removed",
+        link.display()
+    );
+    Ok(())
+}

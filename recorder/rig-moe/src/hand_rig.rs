@@ -114,13 +114,21 @@ pub fn check_plan(config: &HandConfig, plan: &Plan) -> Result<(), HandRigError> 
             if let Some(targets) = &step.targets_deg {
                 check_targets(config, targets).map_err(|source| HandRigError::BeyondLimits {
                     candidate: candidate.id.clone(),
-                    phase: step.phase.as_str_name().to_lowercase(),
+                    phase: phase_name(step.phase),
                     source,
                 })?;
             }
         }
     }
     Ok(())
+}
+
+/// `spin` for `TRIAL_PHASE_SPIN`.
+fn phase_name(phase: softspin_schemas::softspin::TrialPhase) -> String {
+    let name = phase.as_str_name();
+    name.strip_prefix("TRIAL_PHASE_")
+        .unwrap_or(name)
+        .to_lowercase()
 }
 
 /// The hand-only bring-up rig (see the module doc).

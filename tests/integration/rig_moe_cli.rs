@@ -1,0 +1,690 @@
+//! `softspin-record` on the real hand's code path against an emulated Protocol 2.0 bus: this
+//! test process hosts the emulator (`Emulator::serve_on_link` on a temporary path) and runs
+//! the real binary with a temporary `RIG.toml` pointing at it. Every assertion reads what the
+//! emulator saw on the wire (its log of instructions and of its servos' replies, its control
+//! table) or the files the binary wrote, not what the binary says about itself.
+//!
+//! The tests run one at a time (a trial is 4 s of real time, and the timing asserted is the
+//! binary's, on a machine that may have two cores).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use softspin_recorder::record_plan::plan_timeline;
+use softspin_recorder::schedule::schedule;
+use softspin_rig_moe::control_table::{self as ct, HardwareErrors};
+use softspin_rig_moe::emulator::{Emulator, EmulatorConfig, Fault, WireRecord};
+use softspin_schemas::action::Action;
+use softspin_schemas::softspin::{ServoCommand, ServoState, TrialMetadata};
+use softspin_schemas::topics;
+use softspin_trial::TrialFile;
+
+use crate::common::*;
+
+const BAUD: u32 = 57_600;
+const ALL: [u8; 6] = [0, 1, 2, 3, 4, 5];
+/// The hand-crafted initial action: spin at 0.5 s, catch at 0.95 s.
+const SPIN: ([f64; 6], f64, f64) = ([-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 0.0);
+/// Another action within the default limits (+-20 degrees).
+const SPIN_B: ([f64; 6], f64, f64) = ([-16.0, 3.0, 10.0, -4.0, 6.0, -2.0], 0.4, 5.0);
+
+/// One test at a time (see the module doc).
+fn serial() -> MutexGuard<'static, ()> {
+    static LOCK: Mutex<()> = Mutex::new(());
+    LOCK.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// An emulated hand on a link in a temporary folder, a rig file naming it, and a plan.
+struct Bench {
+    _dir: tempfile::TempDir,
+    emulator: Emulator,
+    rig: PathBuf,
+    plan: PathBuf,
+    out: PathBuf,
+}
+
+impl Bench {
+    /// `extra` goes into the rig file's `[hand]` table (or after it, e.g. `[arm]`).
+    fn new(extra: &str, candidates: &[(&str, ([f64; 6], f64, f64))]) -> Bench {
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("hand-bus");
+        let emulator = Emulator::serve_on_link(EmulatorConfig::moe_hand(BAUD), &link).unwrap();
+        let rig = dir.path().join("RIG.toml");
+        std::fs::write(
+            &rig,
+            format!(
+                "name = \"test-lab\"\n[hand]\nport = \"{}\"\nbaud = {BAUD}\n{extra}\n",
+                link.display()
+            ),
+        )
+        .unwrap();
+        let plan = dir.path().join("plan.json");
+        let cands: Vec<(&str, [f64; 6], f64, f64)> = candidates
+            .iter()
+            .map(|(id, (s, d, g))| (*id, *s, *d, *g))
+            .collect();
+        write_plan(&plan, "pen1", &cands);
+        let out = dir.path().join("trials");
+        Bench {
+            _dir: dir,
+            emulator,
+            rig,
+            plan,
+            out,
+        }
+    }
+
+    fn run_args(&self) -> Vec<std::ffi::OsString> {
+        vec![
+            "run".into(),
+            "--rig".into(),
+            self.rig.clone().into(),
+            "--object".into(),
+            "pen1".into(),
+            "--plan".into(),
+            self.plan.clone().into(),
+            "--out".into(),
+            self.out.clone().into(),
+        ]
+    }
+
+    /// `softspin-record run` to completion.
+    fn run(&self) -> Output {
+        TestCommand::new("softspin-record")
+            .args(self.run_args())
+            .output()
+    }
+
+    /// `softspin-record run` started in the background.
+    fn spawn(&self) -> Child {
+        Command::new(bin("softspin-record"))
+            .args(self.run_args())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    }
+
+    fn trial(&self, id: &str) -> PathBuf {
+        self.out.join(format!("{id}.mcap"))
+    }
+
+    fn partial(&self, id: &str) -> PathBuf {
+        self.out.join(format!("{id}.mcap.partial"))
+    }
+}
+
+/// The Sync Writes of goal position in the log (the trials' goals; start-up sets each goal
+/// with a plain Write), with their indices.
+fn goal_writes(log: &[WireRecord]) -> Vec<(usize, &WireRecord)> {
+    log.iter()
+        .enumerate()
+        .filter(|(_, r)| r.is_sync_write() && !r.register_writes(ct::GOAL_POSITION).is_empty())
+        .collect()
+}
+
+/// The first Sync Write of torque enable = 0 at or after `from`.
+fn torque_off_write(log: &[WireRecord], from: usize) -> Option<&WireRecord> {
+    log.iter().skip(from).find(|r| {
+        r.is_sync_write()
+            && r.register_writes(ct::TORQUE_ENABLE)
+                .iter()
+                .any(|(_, v)| *v == 0)
+    })
+}
+
+fn torque_off_on(emulator: &Emulator, ids: &[u8]) -> bool {
+    ids.iter()
+        .all(|&id| emulator.register(id, ct::TORQUE_ENABLE) == Some(0))
+}
+
+fn eventually(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    f()
+}
+
+/// The goal tick of `deg` on a default servo (neutral 2048, direction +1).
+fn tick_of(deg: f64) -> i64 {
+    2048 + (deg / ct::DEG_PER_TICK).round() as i64
+}
+
+fn deg_of(tick: i64) -> f64 {
+    (tick - 2048) as f64 * ct::DEG_PER_TICK
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+fn metadata(path: &Path) -> TrialMetadata {
+    TrialFile::open(path)
+        .unwrap()
+        .read_last::<TrialMetadata>(topics::METADATA)
+        .unwrap()
+        .unwrap()
+        .1
+}
+
+/// Waits until the run has sent its `n`-th trial goal (1-based), then for the next state read
+/// after it and 1 ms more: the worst moment to inject a fault, since that read is already
+/// answered and the next one starts a state period later.
+fn wait_for_goal_then_a_read(emulator: &Emulator, n: usize) {
+    assert!(
+        eventually(Duration::from_secs(15), || goal_writes(&emulator.wire_log()).len() >= n),
+        "goal {n} never reached the wire"
+    );
+    let log = emulator.wire_log();
+    let after = goal_writes(&log)[n - 1].0;
+    assert!(
+        eventually(Duration::from_secs(2), || emulator
+            .wire_log()
+            .iter()
+            .skip(after)
+            .any(|r| r.is_sync_read())),
+        "no state read after goal {n}"
+    );
+    std::thread::sleep(Duration::from_millis(1));
+}
+
+// ---- acceptance 1: the goals and states on the wire are the schedule and the MCAP ----------
+
+#[test]
+fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
+    let _serial = serial();
+    let bench = Bench::new("", &[("a", SPIN), ("b", SPIN_B)]);
+    let o = bench.run();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("hand-only bring-up rig \"test-lab\""), "{err}");
+    assert!(err.contains("torque off on every servo"), "{err}");
+    assert!(
+        eventually(Duration::from_millis(300), || torque_off_on(&bench.emulator, &ALL)),
+        "torque left on"
+    );
+    let log = bench.emulator.wire_log();
+    let goals = goal_writes(&log);
+    assert_eq!(goals.len(), 6, "three goals per trial (grasp, spin, catch)");
+
+    for (j, (id, (s, d, g))) in [("a", SPIN), ("b", SPIN_B)].into_iter().enumerate() {
+        let action = Action {
+            servo_deltas_deg: s,
+            catch_delay_secs: d,
+            grasp_offset_mm: g,
+        };
+        let steps: Vec<_> = schedule(&action, &plan_timeline())
+            .into_iter()
+            .filter_map(|s| s.targets_deg.map(|t| (s.time_ns, t)))
+            .collect();
+        let wire = &goals[3 * j..3 * j + 3];
+        let (first_index, first) = wire[0];
+        let mut worst_ms: f64 = 0.0;
+        for ((_, record), (time_ns, targets)) in wire.iter().zip(&steps) {
+            let want = Duration::from_nanos(*time_ns).as_secs_f64() * 1e3;
+            for at in [
+                record.at.duration_since(first.at),
+                record.on_wire.duration_since(first.on_wire),
+            ] {
+                let late_ms = ms(at) - want;
+                worst_ms = worst_ms.max(late_ms.abs());
+                assert!(late_ms.abs() <= 5.0, "trial {id}: goal due at {want} ms sent at {at:?}");
+            }
+            let ticks = record.register_writes(ct::GOAL_POSITION);
+            assert_eq!(ticks.iter().map(|t| t.0).collect::<Vec<_>>(), ALL);
+            for (i, (_, tick)) in ticks.iter().enumerate() {
+                assert!(
+                    (tick - tick_of(targets[i])).abs() <= 1,
+                    "trial {id}, servo {i}: tick {tick} for {} deg",
+                    targets[i]
+                );
+            }
+        }
+        eprintln!("trial {id}: goals on the wire within {worst_ms:.2} ms of the schedule");
+
+        // The MCAP against the wire: commands = the Sync Writes, in order.
+        let path = bench.trial(id);
+        let mut file = TrialFile::open(&path).unwrap();
+        let commands = file.read_all::<ServoCommand>(topics::SERVO_COMMAND).unwrap();
+        assert_eq!(commands.len(), 3);
+        for ((t, cmd), (_, record)) in commands.iter().zip(wire) {
+            let commanded: Vec<(u8, i64)> = cmd
+                .targets
+                .iter()
+                .map(|tg| (tg.servo_id as u8, tick_of(tg.target_deg)))
+                .collect();
+            assert_eq!(commanded, record.register_writes(ct::GOAL_POSITION), "at {t} ns");
+        }
+        // States = the positions the emulated servos reported, one message per Sync Read of
+        // this trial, in order, stamped when the read went out.
+        let end = goals.get(3 * j + 3).map_or(log.len(), |g| g.0);
+        let reads: Vec<&WireRecord> = log[first_index..end]
+            .iter()
+            .filter(|r| r.is_sync_read())
+            .collect();
+        let states = file.read_all::<ServoState>(topics::SERVO_STATE).unwrap();
+        assert_eq!(states.len(), reads.len(), "one /hand/servo_state per bus read");
+        assert!(states.len() >= 80, "{} state reads in a 4 s trial", states.len());
+        let mut moved = false;
+        for ((t, state), read) in states.iter().zip(&reads) {
+            let reported = read.reported(ct::PRESENT_POSITION);
+            assert_eq!(reported.len(), 6, "every servo answered");
+            assert_eq!(state.servos.len(), 6);
+            for (reading, (rid, tick)) in state.servos.iter().zip(&reported) {
+                assert_eq!(reading.servo_id as u8, *rid);
+                assert!(
+                    (reading.position_deg - deg_of(*tick)).abs() <= ct::DEG_PER_TICK,
+                    "servo {rid}: logged {} deg, reported tick {tick}",
+                    reading.position_deg
+                );
+            }
+            moved |= (state.servos[0].position_deg - s[0]).abs() < 0.5;
+            let read_ms = ms(read.at.duration_since(first.at));
+            let stamp_ms = *t as f64 / 1e6;
+            assert!(
+                (read_ms - stamp_ms).abs() <= 5.0,
+                "state stamped {stamp_ms} ms, read at {read_ms} ms"
+            );
+        }
+        assert!(moved, "trial {id}: the states never show servo 0 at its spin goal");
+        let meta = metadata(&path);
+        assert!(meta.complete && meta.fault.is_empty(), "{meta:?}");
+        assert_eq!(meta.rig, "test-lab");
+        assert_eq!(meta.frame_count, 0);
+    }
+}
+
+// ---- acceptance 2: safety ------------------------------------------------------------------
+
+#[test]
+fn rig_moe_a_plan_beyond_a_servo_limit_is_refused_with_nothing_on_the_wire() {
+    let _serial = serial();
+    // Servo 2 may go to +10 degrees; the second candidate's spin asks +12.
+    let bench = Bench::new(
+        "max_deg = [20.0, 20.0, 10.0, 20.0, 20.0, 20.0]",
+        &[("ok", ([-5.0, 0.0, 5.0, 0.0, 0.0, 0.0], 0.25, 0.0)), ("far", SPIN)],
+    );
+    bench.emulator.clear_wire_log();
+    let o = bench.run();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("plan refused before anything moved"), "{e}");
+    assert!(e.contains("candidate far, spin goal"), "{e}");
+    assert!(
+        e.contains("servo 2 (action index 2): target 12 deg is outside its limits [-20, 10] deg"),
+        "{e}"
+    );
+    std::thread::sleep(Duration::from_millis(50));
+    assert!(bench.emulator.wire_log().is_empty(), "{:?}", bench.emulator.wire_log());
+    assert!(!bench.out.exists(), "the refused run wrote into its output folder");
+}
+
+#[test]
+fn rig_moe_a_rig_file_with_an_arm_or_a_camera_is_refused_before_anything_moves() {
+    let _serial = serial();
+    for extra in ["[arm]\nhost = \"xarm.local\"", "[camera]\nserial = \"\""] {
+        let bench = Bench::new(extra, &[("a", SPIN)]);
+        bench.emulator.clear_wire_log();
+        let o = bench.run();
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        let e = stderr(&o);
+        let table = extra.lines().next().unwrap();
+        assert!(e.contains(&format!("this build has no {table} driver yet")), "{e}");
+        assert!(e.contains("nothing was moved"), "{e}");
+        assert!(bench.emulator.wire_log().is_empty());
+    }
+}
+
+/// A signal mid-trial (once the spin goal is on the wire): torque off on every servo, read
+/// back from the emulator; the process ends by the signal, the trial stays `.partial`.
+fn signal_mid_trial(signal: &str, number: i32) {
+    use std::os::unix::process::ExitStatusExt;
+    let _serial = serial();
+    let bench = Bench::new("", &[("a", SPIN)]);
+    let child = bench.spawn();
+    wait_for_goal_then_a_read(&bench.emulator, 2);
+    assert!(bench.emulator.servos().iter().all(|s| s.torque_on));
+    let sent_at = Instant::now();
+    let killed = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.signal(), Some(number), "{:?}: {}", o.status, stderr(&o));
+    assert!(
+        eventually(Duration::from_millis(300), || torque_off_on(&bench.emulator, &ALL)),
+        "torque still on: {:?}",
+        bench.emulator.servos()
+    );
+    let log = bench.emulator.wire_log();
+    let off = torque_off_write(&log, 0).expect("a torque-off Sync Write");
+    eprintln!(
+        "{signal}: torque off on the wire {:.1} ms after the signal was sent",
+        ms(off.at.duration_since(sent_at))
+    );
+    assert!(bench.partial("a").exists() && !bench.trial("a").exists());
+}
+
+#[test]
+fn rig_moe_sigterm_mid_trial_leaves_torque_off() {
+    signal_mid_trial("-TERM", 15);
+}
+
+#[test]
+fn rig_moe_sigint_mid_trial_leaves_torque_off() {
+    signal_mid_trial("-INT", 2);
+}
+
+/// Runs the plan, injects a fault once goal `goal` (1-based over the run) is on the wire, and
+/// checks the trial stopped as a trial outcome: within 100 ms of the injection the torque-off
+/// write is on the wire, torque is off on every servo that still listens, exit 1 naming the
+/// servo and the fault, the partial file kept with `complete = false` and the fault. Then
+/// clears the fault and reruns: the plan finishes, the faulted attempt moved aside.
+fn fault_mid_trial(
+    candidates: &[(&str, ([f64; 6], f64, f64))],
+    goal: usize,
+    inject: impl FnOnce(&Emulator),
+    clear: impl FnOnce(&Emulator),
+    listening: &[u8],
+    faulted: &str,
+    wants: &[&str],
+) {
+    let _serial = serial();
+    let bench = Bench::new("", candidates);
+    let child = bench.spawn();
+    wait_for_goal_then_a_read(&bench.emulator, goal);
+    let from = bench.emulator.wire_log().len();
+    let injected_at = Instant::now();
+    inject(&bench.emulator);
+    let o = child.wait_with_output().unwrap();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    let log = bench.emulator.wire_log();
+    let off = torque_off_write(&log, from).expect("a torque-off Sync Write after the fault");
+    let elapsed = off.at.duration_since(injected_at);
+    eprintln!(
+        "{}: torque off on the wire {:.1} ms after the injection",
+        wants[0],
+        ms(elapsed)
+    );
+    assert!(elapsed < Duration::from_millis(100), "{elapsed:?}");
+    assert_eq!(
+        off.register_writes(ct::TORQUE_ENABLE),
+        ALL.map(|id| (id, 0)).to_vec(),
+        "the torque-off write addresses every servo"
+    );
+    assert!(
+        torque_off_on(&bench.emulator, listening),
+        "torque still on: {:?}",
+        bench.emulator.servos()
+    );
+    for want in wants {
+        assert!(e.contains(want), "stderr lacks {want:?}:\n{e}");
+    }
+    assert!(e.contains("torque turned off on every servo"), "{e}");
+    let partial = bench.partial(faulted);
+    assert!(e.contains(&partial.display().to_string()), "{e}");
+    assert!(!bench.trial(faulted).exists());
+    let meta = metadata(&partial);
+    assert!(!meta.complete, "{meta:?}");
+    for want in wants {
+        assert!(meta.fault.contains(want), "fault {:?} lacks {want:?}", meta.fault);
+    }
+    let states = TrialFile::open(&partial)
+        .unwrap()
+        .read_all::<ServoState>(topics::SERVO_STATE)
+        .unwrap();
+    assert!(!states.is_empty(), "the partial trial keeps what was recorded");
+
+    // Fault cleared: the rerun skips finished trials and records the faulted one again.
+    clear(&bench.emulator);
+    let o = bench.run();
+    let e = stderr(&o);
+    assert!(o.status.success(), "{e}");
+    for (id, _) in candidates {
+        assert!(metadata(&bench.trial(id)).complete);
+    }
+    let finished_before = candidates.iter().take_while(|(id, _)| *id != faulted).count();
+    assert_eq!(
+        e.matches("skipped (already recorded)").count(),
+        finished_before,
+        "{e}"
+    );
+    let aside = bench.out.join(format!("{faulted}.mcap.attempt-1.partial"));
+    assert!(!partial.exists(), "the rerun left a partial file");
+    let kept = metadata(&aside);
+    assert!(!kept.complete && !kept.fault.is_empty(), "{kept:?}");
+    assert!(eventually(Duration::from_millis(300), || torque_off_on(
+        &bench.emulator,
+        &ALL
+    )));
+}
+
+#[test]
+fn rig_moe_a_silent_servo_stops_the_trial_and_the_rerun_resumes() {
+    // Two trials: the fault comes in the second (its spin is the run's fifth goal), so the
+    // rerun skips the first.
+    fault_mid_trial(
+        &[("a", SPIN), ("b", SPIN_B)],
+        5,
+        |e| {
+            e.inject(3, Fault::Silent);
+        },
+        |e| {
+            e.clear_fault(3);
+        },
+        &[0, 1, 2, 4, 5],
+        "b",
+        &["servo 3: no reply to a state read (silent)"],
+    );
+}
+
+#[test]
+fn rig_moe_a_crc_error_streak_stops_the_trial_and_the_rerun_resumes() {
+    fault_mid_trial(
+        &[("a", SPIN)],
+        2,
+        |e| {
+            e.inject(1, Fault::CorruptCrc);
+        },
+        |e| {
+            e.clear_fault(1);
+        },
+        &ALL,
+        "a",
+        &["servo 1: 2 replies in a row with a bad CRC"],
+    );
+}
+
+#[test]
+fn rig_moe_a_hardware_error_alert_stops_the_trial_and_the_rerun_resumes() {
+    fault_mid_trial(
+        &[("a", SPIN)],
+        2,
+        |e| {
+            e.raise_hardware_error(5, HardwareErrors::OVERLOAD);
+        },
+        |e| {
+            // The lab fixes the cause and reboots the servo.
+            e.reboot(5);
+        },
+        &ALL,
+        "a",
+        &["servo 5: hardware error alert: overload"],
+    );
+}
+
+// ---- acceptance 3: doctor ------------------------------------------------------------------
+
+fn doctor(bench: &Bench) -> Output {
+    TestCommand::new("softspin-record")
+        .arg("doctor")
+        .arg("--rig")
+        .arg(&bench.rig)
+        .output()
+}
+
+#[test]
+fn rig_moe_doctor_reports_a_healthy_hand_one_line_per_servo() {
+    let _serial = serial();
+    let bench = Bench::new("", &[]);
+    bench.emulator.clear_wire_log();
+    let o = doctor(&bench);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let servo_lines: Vec<&str> = out.lines().filter(|l| l.starts_with("servo ")).collect();
+    assert_eq!(servo_lines.len(), 6, "{out}");
+    for (id, line) in servo_lines.iter().enumerate() {
+        assert!(
+            line.starts_with(&format!("servo {id}: ping ok, XL330-M288 (1200), firmware 46, mode position (3), torque off, position +0.0 deg")),
+            "{line}"
+        );
+    }
+    // Nothing moved: only pings and reads went on the wire.
+    assert!(bench
+        .emulator
+        .wire_log()
+        .iter()
+        .all(|r| r.writes().is_empty()));
+}
+
+fn doctor_fails(inject: impl FnOnce(&Emulator), wants: &[&str]) {
+    let _serial = serial();
+    let bench = Bench::new("", &[]);
+    inject(&bench.emulator);
+    let o = doctor(&bench);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    for want in wants {
+        assert!(e.contains(want), "stderr lacks {want:?}:\n{e}");
+    }
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(out.lines().filter(|l| l.starts_with("servo ")).count(), 6, "{out}");
+}
+
+#[test]
+fn rig_moe_doctor_fails_on_a_silent_servo() {
+    doctor_fails(
+        |e| {
+            e.inject(4, Fault::Silent);
+        },
+        &["problem: servo 4: ping: no reply", "1 problem(s)"],
+    );
+}
+
+#[test]
+fn rig_moe_doctor_fails_on_an_error_byte() {
+    doctor_fails(
+        |e| {
+            e.inject(2, Fault::ErrorByte(1));
+        },
+        &["problem: servo 2: ping: status error 1 (result fail)"],
+    );
+}
+
+#[test]
+fn rig_moe_doctor_fails_on_a_hardware_error() {
+    doctor_fails(
+        |e| {
+            e.raise_hardware_error(0, HardwareErrors::OVERHEATING);
+        },
+        &["problem: servo 0: hardware error: overheating"],
+    );
+}
+
+#[test]
+fn rig_moe_doctor_fails_on_corrupted_crcs() {
+    doctor_fails(
+        |e| {
+            e.inject(1, Fault::CorruptCrc);
+        },
+        &["problem: servo 1: ping: reply with a bad CRC"],
+    );
+}
+
+// ---- bring-up: hand and emulate-hand -------------------------------------------------------
+
+#[test]
+fn rig_moe_hand_moves_by_the_deltas_and_back_then_torque_off() {
+    let _serial = serial();
+    let bench = Bench::new("", &[]);
+    bench.emulator.clear_wire_log();
+    let o = TestCommand::new("softspin-record")
+        .arg("hand")
+        .arg("--rig")
+        .arg(&bench.rig)
+        .args(["--deltas-deg", "-6,0,6,0,3,0", "--hold-s", "0.3", "--settle-s", "0.3"])
+        .assert_ok();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("servo 0: target -6.0 deg, reached -6.0 deg, back at +0.0 deg"), "{out}");
+    let log = bench.emulator.wire_log();
+    let goals: Vec<Vec<(u8, i64)>> = goal_writes(&log)
+        .iter()
+        .map(|(_, r)| r.register_writes(ct::GOAL_POSITION))
+        .collect();
+    let want = |d: [f64; 6]| -> Vec<(u8, i64)> { ALL.iter().map(|&i| (i, tick_of(d[i as usize]))).collect() };
+    assert_eq!(goals, vec![want([-6.0, 0.0, 6.0, 0.0, 3.0, 0.0]), want([0.0; 6])]);
+    // The last write may still be in the pseudo-terminal when the process has ended.
+    assert!(eventually(Duration::from_millis(300), || torque_off_on(
+        &bench.emulator,
+        &ALL
+    )));
+
+    // Beyond a limit: refused before the bus is opened.
+    bench.emulator.clear_wire_log();
+    let o = TestCommand::new("softspin-record")
+        .arg("hand")
+        .arg("--rig")
+        .arg(&bench.rig)
+        .args(["--deltas-deg", "0,0,25,0,0,0"])
+        .assert_fails();
+    assert!(stderr(&o).contains("servo 2 (action index 2): target 25 deg"), "{}", stderr(&o));
+    assert!(bench.emulator.wire_log().is_empty());
+}
+
+#[test]
+fn rig_moe_emulate_hand_serves_a_bus_the_doctor_finds_healthy_until_ctrl_c() {
+    use std::os::unix::process::ExitStatusExt;
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("bus");
+    let mut child = Command::new(bin("softspin-record"))
+        .arg("emulate-hand")
+        .arg("--link")
+        .arg(&link)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    assert!(eventually(Duration::from_secs(5), || link.exists()), "no link");
+    let rig = dir.path().join("RIG.toml");
+    std::fs::write(
+        &rig,
+        format!("name = \"x\"\n[hand]\nport = \"{}\"\n", link.display()),
+    )
+    .unwrap();
+    let o = TestCommand::new("softspin-record")
+        .arg("doctor")
+        .arg("--rig")
+        .arg(&rig)
+        .assert_ok();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(out.lines().filter(|l| l.contains(": ping ok, XL330-M288")).count(), 6, "{out}");
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?} (signal {:?})", status.signal());
+    assert!(std::fs::symlink_metadata(&link).is_err(), "the link was left behind");
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(err.contains("Ctrl-C to stop"), "{err}");
+}

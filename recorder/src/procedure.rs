@@ -123,14 +123,7 @@ pub fn record_trial<R: Rig>(
         Err(Stop::Write(e)) => return Err(e.into()),
         Err(Stop::Rig(source)) => {
             let fault = source.to_string();
-            let meta = info.metadata(
-                &rig_name,
-                fps,
-                counts.frames,
-                counts.dropped,
-                false,
-                &fault,
-            );
+            let meta = info.metadata(&rig_name, fps, counts.frames, counts.dropped, false, &fault);
             let time_ns = rig.now_ns().max(counts.last_tick_ns);
             // When the file cannot be closed either, the rig's failure is still the error to
             // report; the file then holds what its last flush wrote.
@@ -205,9 +198,7 @@ fn run_timeline<R: Rig>(
             let step = steps[next_step];
             next_step += 1;
             match step.phase {
-                TrialPhase::Grasp => rig
-                    .grasp(info.action.grasp_offset_mm)
-                    .map_err(Stop::Rig)?,
+                TrialPhase::Grasp => rig.grasp(info.action.grasp_offset_mm).map_err(Stop::Rig)?,
                 TrialPhase::PreSpin => rig.move_to_pre_spin().map_err(Stop::Rig)?,
                 _ => {}
             }

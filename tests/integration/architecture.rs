@@ -1,6 +1,6 @@
 //! The crate rules of ARCHITECTURE.md, checked on the real dependency graph
-//! (`cargo metadata`): the recorder stays thin and holds no simulator, the offline analysis
-//! depends on neither the simulator nor rig code.
+//! (`cargo metadata`): the recorder stays thin and holds no simulator, the real hand's crate
+//! is as light, the offline analysis depends on neither the simulator nor rig code.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -76,6 +76,32 @@ fn the_recorder_holds_no_simulator_and_nothing_heavy() {
     // The binary a lab copies to the rig's computer links the simulator (a default feature)
     // but still nothing heavy.
     assert_none_of(&g, "softspin-record", &HEAVY);
+}
+
+#[test]
+fn the_hand_crate_holds_no_simulator_and_nothing_heavy() {
+    let g = normal_dependency_graph();
+    let deps = closure(&g, "softspin-rig-moe");
+    for wanted in ["softspin-recorder", "dynamixel2", "serial2", "signal-hook"] {
+        assert!(deps.contains(wanted), "softspin-rig-moe lacks {wanted}");
+    }
+    let mut banned = HEAVY.to_vec();
+    banned.extend([
+        "ort-sys",
+        "onnxruntime",
+        "tract",
+        "softspin-sim",
+        "softspin-analysis",
+        "softspin-lab",
+        "softspin-trial",
+    ]);
+    assert_none_of(&g, "softspin-rig-moe", &banned);
+    // Nor any part of them (rerun's `re_*` crates, `polars-*`, `opencv-*`, `ort-*`).
+    let parts: Vec<&String> = deps
+        .iter()
+        .filter(|d| d.starts_with("re_") || HEAVY.iter().any(|h| d.starts_with(&format!("{h}-"))))
+        .collect();
+    assert!(parts.is_empty(), "softspin-rig-moe depends on {parts:?}");
 }
 
 #[test]

@@ -30,6 +30,15 @@ const SPIN: ([f64; 6], f64, f64) = ([-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 0.0
 /// Another action within the default limits (+-20 degrees).
 const SPIN_B: ([f64; 6], f64, f64) = ([-16.0, 3.0, 10.0, -4.0, 6.0, -2.0], 0.4, 5.0);
 
+/// Rig-file keys for the tests that do not measure how soon a silent servo is caught: the
+/// emulator is a thread of this test process, and a loaded test machine can delay its replies
+/// past the default 20 ms margin, which the watchdog would rightly call a silent servo. The
+/// silent-servo test keeps the default, since its detection time includes the margin.
+const TOLERANT: &str = "[hand.watchdog]\nreply_margin_ms = 60";
+
+/// A plan's candidate: its id and its action `(s, d, g)`.
+type Candidate<'a> = (&'a str, ([f64; 6], f64, f64));
+
 /// One test at a time (see the module doc).
 fn serial() -> MutexGuard<'static, ()> {
     static LOCK: Mutex<()> = Mutex::new(());
@@ -47,7 +56,7 @@ struct Bench {
 
 impl Bench {
     /// `extra` goes into the rig file's `[hand]` table (or after it, e.g. `[arm]`).
-    fn new(extra: &str, candidates: &[(&str, ([f64; 6], f64, f64))]) -> Bench {
+    fn new(extra: &str, candidates: &[Candidate<'_>]) -> Bench {
         let dir = tempfile::tempdir().unwrap();
         let link = dir.path().join("hand-bus");
         let emulator = Emulator::serve_on_link(EmulatorConfig::moe_hand(BAUD), &link).unwrap();
@@ -175,22 +184,35 @@ fn metadata(path: &Path) -> TrialMetadata {
 
 /// Waits until the run has sent its `n`-th trial goal (1-based), then for the next state read
 /// after it and 1 ms more: the worst moment to inject a fault, since that read is already
-/// answered and the next one starts a state period later.
-fn wait_for_goal_then_a_read(emulator: &Emulator, n: usize) {
-    assert!(
-        eventually(Duration::from_secs(15), || goal_writes(&emulator.wire_log()).len() >= n),
-        "goal {n} never reached the wire"
-    );
-    let log = emulator.wire_log();
-    let after = goal_writes(&log)[n - 1].0;
-    assert!(
-        eventually(Duration::from_secs(2), || emulator
-            .wire_log()
-            .iter()
-            .skip(after)
-            .any(|r| r.is_sync_read())),
-        "no state read after goal {n}"
-    );
+/// answered and the next one starts a state period later. Fails with the run's standard
+/// error if it ended before.
+fn wait_for_goal_then_a_read(emulator: &Emulator, n: usize, child: &mut Child) {
+    let mut ended_early = |child: &mut Child| {
+        if let Ok(Some(status)) = child.try_wait() {
+            let mut err = String::new();
+            if let Some(mut pipe) = child.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut pipe, &mut err);
+            }
+            panic!("the run ended ({status}) before goal {n} and a read after it:\n{err}");
+        }
+    };
+    let until = Instant::now() + Duration::from_secs(15);
+    while goal_writes(&emulator.wire_log()).len() < n {
+        ended_early(child);
+        assert!(Instant::now() < until, "goal {n} never reached the wire");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let after = goal_writes(&emulator.wire_log())[n - 1].0;
+    while !emulator
+        .wire_log()
+        .iter()
+        .skip(after)
+        .any(|r| r.is_sync_read())
+    {
+        ended_early(child);
+        assert!(Instant::now() < until, "no state read after goal {n}");
+        std::thread::sleep(Duration::from_micros(200));
+    }
     std::thread::sleep(Duration::from_millis(1));
 }
 
@@ -199,14 +221,17 @@ fn wait_for_goal_then_a_read(emulator: &Emulator, n: usize) {
 #[test]
 fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
     let _serial = serial();
-    let bench = Bench::new("", &[("a", SPIN), ("b", SPIN_B)]);
+    let bench = Bench::new(TOLERANT, &[("a", SPIN), ("b", SPIN_B)]);
     let o = bench.run();
     assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(err.contains("hand-only bring-up rig \"test-lab\""), "{err}");
     assert!(err.contains("torque off on every servo"), "{err}");
     assert!(
-        eventually(Duration::from_millis(300), || torque_off_on(&bench.emulator, &ALL)),
+        eventually(Duration::from_millis(300), || torque_off_on(
+            &bench.emulator,
+            &ALL
+        )),
         "torque left on"
     );
     let log = bench.emulator.wire_log();
@@ -234,7 +259,10 @@ fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
             ] {
                 let late_ms = ms(at) - want;
                 worst_ms = worst_ms.max(late_ms.abs());
-                assert!(late_ms.abs() <= 5.0, "trial {id}: goal due at {want} ms sent at {at:?}");
+                assert!(
+                    late_ms.abs() <= 5.0,
+                    "trial {id}: goal due at {want} ms sent at {at:?}"
+                );
             }
             let ticks = record.register_writes(ct::GOAL_POSITION);
             assert_eq!(ticks.iter().map(|t| t.0).collect::<Vec<_>>(), ALL);
@@ -251,7 +279,9 @@ fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
         // The MCAP against the wire: commands = the Sync Writes, in order.
         let path = bench.trial(id);
         let mut file = TrialFile::open(&path).unwrap();
-        let commands = file.read_all::<ServoCommand>(topics::SERVO_COMMAND).unwrap();
+        let commands = file
+            .read_all::<ServoCommand>(topics::SERVO_COMMAND)
+            .unwrap();
         assert_eq!(commands.len(), 3);
         for ((t, cmd), (_, record)) in commands.iter().zip(wire) {
             let commanded: Vec<(u8, i64)> = cmd
@@ -259,7 +289,11 @@ fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
                 .iter()
                 .map(|tg| (tg.servo_id as u8, tick_of(tg.target_deg)))
                 .collect();
-            assert_eq!(commanded, record.register_writes(ct::GOAL_POSITION), "at {t} ns");
+            assert_eq!(
+                commanded,
+                record.register_writes(ct::GOAL_POSITION),
+                "at {t} ns"
+            );
         }
         // States = the positions the emulated servos reported, one message per Sync Read of
         // this trial, in order, stamped when the read went out.
@@ -269,8 +303,16 @@ fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
             .filter(|r| r.is_sync_read())
             .collect();
         let states = file.read_all::<ServoState>(topics::SERVO_STATE).unwrap();
-        assert_eq!(states.len(), reads.len(), "one /hand/servo_state per bus read");
-        assert!(states.len() >= 80, "{} state reads in a 4 s trial", states.len());
+        assert_eq!(
+            states.len(),
+            reads.len(),
+            "one /hand/servo_state per bus read"
+        );
+        assert!(
+            states.len() >= 80,
+            "{} state reads in a 4 s trial",
+            states.len()
+        );
         let mut moved = false;
         for ((t, state), read) in states.iter().zip(&reads) {
             let reported = read.reported(ct::PRESENT_POSITION);
@@ -292,7 +334,10 @@ fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
                 "state stamped {stamp_ms} ms, read at {read_ms} ms"
             );
         }
-        assert!(moved, "trial {id}: the states never show servo 0 at its spin goal");
+        assert!(
+            moved,
+            "trial {id}: the states never show servo 0 at its spin goal"
+        );
         let meta = metadata(&path);
         assert!(meta.complete && meta.fault.is_empty(), "{meta:?}");
         assert_eq!(meta.rig, "test-lab");
@@ -308,7 +353,10 @@ fn rig_moe_a_plan_beyond_a_servo_limit_is_refused_with_nothing_on_the_wire() {
     // Servo 2 may go to +10 degrees; the second candidate's spin asks +12.
     let bench = Bench::new(
         "max_deg = [20.0, 20.0, 10.0, 20.0, 20.0, 20.0]",
-        &[("ok", ([-5.0, 0.0, 5.0, 0.0, 0.0, 0.0], 0.25, 0.0)), ("far", SPIN)],
+        &[
+            ("ok", ([-5.0, 0.0, 5.0, 0.0, 0.0, 0.0], 0.25, 0.0)),
+            ("far", SPIN),
+        ],
     );
     bench.emulator.clear_wire_log();
     let o = bench.run();
@@ -321,8 +369,15 @@ fn rig_moe_a_plan_beyond_a_servo_limit_is_refused_with_nothing_on_the_wire() {
         "{e}"
     );
     std::thread::sleep(Duration::from_millis(50));
-    assert!(bench.emulator.wire_log().is_empty(), "{:?}", bench.emulator.wire_log());
-    assert!(!bench.out.exists(), "the refused run wrote into its output folder");
+    assert!(
+        bench.emulator.wire_log().is_empty(),
+        "{:?}",
+        bench.emulator.wire_log()
+    );
+    assert!(
+        !bench.out.exists(),
+        "the refused run wrote into its output folder"
+    );
 }
 
 #[test]
@@ -335,7 +390,10 @@ fn rig_moe_a_rig_file_with_an_arm_or_a_camera_is_refused_before_anything_moves()
         assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
         let e = stderr(&o);
         let table = extra.lines().next().unwrap();
-        assert!(e.contains(&format!("this build has no {table} driver yet")), "{e}");
+        assert!(
+            e.contains(&format!("this build has no {table} driver yet")),
+            "{e}"
+        );
         assert!(e.contains("nothing was moved"), "{e}");
         assert!(bench.emulator.wire_log().is_empty());
     }
@@ -346,9 +404,9 @@ fn rig_moe_a_rig_file_with_an_arm_or_a_camera_is_refused_before_anything_moves()
 fn signal_mid_trial(signal: &str, number: i32) {
     use std::os::unix::process::ExitStatusExt;
     let _serial = serial();
-    let bench = Bench::new("", &[("a", SPIN)]);
-    let child = bench.spawn();
-    wait_for_goal_then_a_read(&bench.emulator, 2);
+    let bench = Bench::new(TOLERANT, &[("a", SPIN)]);
+    let mut child = bench.spawn();
+    wait_for_goal_then_a_read(&bench.emulator, 2, &mut child);
     assert!(bench.emulator.servos().iter().all(|s| s.torque_on));
     let sent_at = Instant::now();
     let killed = Command::new("kill")
@@ -357,9 +415,18 @@ fn signal_mid_trial(signal: &str, number: i32) {
         .unwrap();
     assert!(killed.success());
     let o = child.wait_with_output().unwrap();
-    assert_eq!(o.status.signal(), Some(number), "{:?}: {}", o.status, stderr(&o));
+    assert_eq!(
+        o.status.signal(),
+        Some(number),
+        "{:?}: {}",
+        o.status,
+        stderr(&o)
+    );
     assert!(
-        eventually(Duration::from_millis(300), || torque_off_on(&bench.emulator, &ALL)),
+        eventually(Duration::from_millis(300), || torque_off_on(
+            &bench.emulator,
+            &ALL
+        )),
         "torque still on: {:?}",
         bench.emulator.servos()
     );
@@ -388,7 +455,8 @@ fn rig_moe_sigint_mid_trial_leaves_torque_off() {
 /// servo and the fault, the partial file kept with `complete = false` and the fault. Then
 /// clears the fault and reruns: the plan finishes, the faulted attempt moved aside.
 fn fault_mid_trial(
-    candidates: &[(&str, ([f64; 6], f64, f64))],
+    rig_extra: &str,
+    candidates: &[Candidate<'_>],
     goal: usize,
     inject: impl FnOnce(&Emulator),
     clear: impl FnOnce(&Emulator),
@@ -397,9 +465,9 @@ fn fault_mid_trial(
     wants: &[&str],
 ) {
     let _serial = serial();
-    let bench = Bench::new("", candidates);
-    let child = bench.spawn();
-    wait_for_goal_then_a_read(&bench.emulator, goal);
+    let bench = Bench::new(rig_extra, candidates);
+    let mut child = bench.spawn();
+    wait_for_goal_then_a_read(&bench.emulator, goal, &mut child);
     let from = bench.emulator.wire_log().len();
     let injected_at = Instant::now();
     inject(&bench.emulator);
@@ -435,13 +503,20 @@ fn fault_mid_trial(
     let meta = metadata(&partial);
     assert!(!meta.complete, "{meta:?}");
     for want in wants {
-        assert!(meta.fault.contains(want), "fault {:?} lacks {want:?}", meta.fault);
+        assert!(
+            meta.fault.contains(want),
+            "fault {:?} lacks {want:?}",
+            meta.fault
+        );
     }
     let states = TrialFile::open(&partial)
         .unwrap()
         .read_all::<ServoState>(topics::SERVO_STATE)
         .unwrap();
-    assert!(!states.is_empty(), "the partial trial keeps what was recorded");
+    assert!(
+        !states.is_empty(),
+        "the partial trial keeps what was recorded"
+    );
 
     // Fault cleared: the rerun skips finished trials and records the faulted one again.
     clear(&bench.emulator);
@@ -451,7 +526,10 @@ fn fault_mid_trial(
     for (id, _) in candidates {
         assert!(metadata(&bench.trial(id)).complete);
     }
-    let finished_before = candidates.iter().take_while(|(id, _)| *id != faulted).count();
+    let finished_before = candidates
+        .iter()
+        .take_while(|(id, _)| *id != faulted)
+        .count();
     assert_eq!(
         e.matches("skipped (already recorded)").count(),
         finished_before,
@@ -472,6 +550,7 @@ fn rig_moe_a_silent_servo_stops_the_trial_and_the_rerun_resumes() {
     // Two trials: the fault comes in the second (its spin is the run's fifth goal), so the
     // rerun skips the first.
     fault_mid_trial(
+        "",
         &[("a", SPIN), ("b", SPIN_B)],
         5,
         |e| {
@@ -489,6 +568,7 @@ fn rig_moe_a_silent_servo_stops_the_trial_and_the_rerun_resumes() {
 #[test]
 fn rig_moe_a_crc_error_streak_stops_the_trial_and_the_rerun_resumes() {
     fault_mid_trial(
+        TOLERANT,
         &[("a", SPIN)],
         2,
         |e| {
@@ -506,6 +586,7 @@ fn rig_moe_a_crc_error_streak_stops_the_trial_and_the_rerun_resumes() {
 #[test]
 fn rig_moe_a_hardware_error_alert_stops_the_trial_and_the_rerun_resumes() {
     fault_mid_trial(
+        TOLERANT,
         &[("a", SPIN)],
         2,
         |e| {
@@ -548,11 +629,13 @@ fn rig_moe_doctor_reports_a_healthy_hand_one_line_per_servo() {
         );
     }
     // Nothing moved: only pings and reads went on the wire.
-    assert!(bench
-        .emulator
-        .wire_log()
-        .iter()
-        .all(|r| r.writes().is_empty()));
+    assert!(
+        bench
+            .emulator
+            .wire_log()
+            .iter()
+            .all(|r| r.writes().is_empty())
+    );
 }
 
 fn doctor_fails(inject: impl FnOnce(&Emulator), wants: &[&str]) {
@@ -566,7 +649,11 @@ fn doctor_fails(inject: impl FnOnce(&Emulator), wants: &[&str]) {
         assert!(e.contains(want), "stderr lacks {want:?}:\n{e}");
     }
     let out = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(out.lines().filter(|l| l.starts_with("servo ")).count(), 6, "{out}");
+    assert_eq!(
+        out.lines().filter(|l| l.starts_with("servo ")).count(),
+        6,
+        "{out}"
+    );
 }
 
 #[test]
@@ -614,23 +701,38 @@ fn rig_moe_doctor_fails_on_corrupted_crcs() {
 #[test]
 fn rig_moe_hand_moves_by_the_deltas_and_back_then_torque_off() {
     let _serial = serial();
-    let bench = Bench::new("", &[]);
+    let bench = Bench::new(TOLERANT, &[]);
     bench.emulator.clear_wire_log();
     let o = TestCommand::new("softspin-record")
         .arg("hand")
         .arg("--rig")
         .arg(&bench.rig)
-        .args(["--deltas-deg", "-6,0,6,0,3,0", "--hold-s", "0.3", "--settle-s", "0.3"])
+        .args([
+            "--deltas-deg",
+            "-6,0,6,0,3,0",
+            "--hold-s",
+            "0.3",
+            "--settle-s",
+            "0.3",
+        ])
         .assert_ok();
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(out.contains("servo 0: target -6.0 deg, reached -6.0 deg, back at +0.0 deg"), "{out}");
+    assert!(
+        out.contains("servo 0: target -6.0 deg, reached -6.0 deg, back at +0.0 deg"),
+        "{out}"
+    );
     let log = bench.emulator.wire_log();
     let goals: Vec<Vec<(u8, i64)>> = goal_writes(&log)
         .iter()
         .map(|(_, r)| r.register_writes(ct::GOAL_POSITION))
         .collect();
-    let want = |d: [f64; 6]| -> Vec<(u8, i64)> { ALL.iter().map(|&i| (i, tick_of(d[i as usize]))).collect() };
-    assert_eq!(goals, vec![want([-6.0, 0.0, 6.0, 0.0, 3.0, 0.0]), want([0.0; 6])]);
+    let want = |d: [f64; 6]| -> Vec<(u8, i64)> {
+        ALL.iter().map(|&i| (i, tick_of(d[i as usize]))).collect()
+    };
+    assert_eq!(
+        goals,
+        vec![want([-6.0, 0.0, 6.0, 0.0, 3.0, 0.0]), want([0.0; 6])]
+    );
     // The last write may still be in the pseudo-terminal when the process has ended.
     assert!(eventually(Duration::from_millis(300), || torque_off_on(
         &bench.emulator,
@@ -645,7 +747,11 @@ fn rig_moe_hand_moves_by_the_deltas_and_back_then_torque_off() {
         .arg(&bench.rig)
         .args(["--deltas-deg", "0,0,25,0,0,0"])
         .assert_fails();
-    assert!(stderr(&o).contains("servo 2 (action index 2): target 25 deg"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("servo 2 (action index 2): target 25 deg"),
+        "{}",
+        stderr(&o)
+    );
     assert!(bench.emulator.wire_log().is_empty());
 }
 
@@ -662,7 +768,10 @@ fn rig_moe_emulate_hand_serves_a_bus_the_doctor_finds_healthy_until_ctrl_c() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    assert!(eventually(Duration::from_secs(5), || link.exists()), "no link");
+    assert!(
+        eventually(Duration::from_secs(5), || link.exists()),
+        "no link"
+    );
     let rig = dir.path().join("RIG.toml");
     std::fs::write(
         &rig,
@@ -675,15 +784,28 @@ fn rig_moe_emulate_hand_serves_a_bus_the_doctor_finds_healthy_until_ctrl_c() {
         .arg(&rig)
         .assert_ok();
     let out = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(out.lines().filter(|l| l.contains(": ping ok, XL330-M288")).count(), 6, "{out}");
+    assert_eq!(
+        out.lines()
+            .filter(|l| l.contains(": ping ok, XL330-M288"))
+            .count(),
+        6,
+        "{out}"
+    );
     let killed = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
         .unwrap();
     assert!(killed.success());
     let status = child.wait().unwrap();
-    assert!(status.success(), "{status:?} (signal {:?})", status.signal());
-    assert!(std::fs::symlink_metadata(&link).is_err(), "the link was left behind");
+    assert!(
+        status.success(),
+        "{status:?} (signal {:?})",
+        status.signal()
+    );
+    assert!(
+        std::fs::symlink_metadata(&link).is_err(),
+        "the link was left behind"
+    );
     let mut err = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
     assert!(err.contains("Ctrl-C to stop"), "{err}");

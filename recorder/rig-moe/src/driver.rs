@@ -20,9 +20,9 @@
 use std::time::{Duration, Instant};
 
 use dynamixel2::instructions::SyncWriteData;
-use softspin_schemas::action::SERVO_COUNT;
 use softspin_recorder::rig::{Hand, RigError, ServoSample};
 use softspin_recorder::schedule::Step;
+use softspin_schemas::action::SERVO_COUNT;
 
 use crate::control_table::{self as ct, CurrentSense, HardwareErrors, OperatingMode, XModel};
 use crate::hand_error::{HandError, HandFault};

@@ -61,9 +61,7 @@ pub enum HandRigError {
         path: PathBuf,
     },
     /// A goal of the plan is beyond a servo's limits.
-    #[error(
-        "plan refused before anything moved: candidate {candidate}, {phase} goal: {source}"
-    )]
+    #[error("plan refused before anything moved: candidate {candidate}, {phase} goal: {source}")]
     BeyondLimits {
         /// The candidate's id.
         candidate: String,
@@ -145,7 +143,8 @@ impl HandOnlyRig {
     /// and brings it up (torque on, goals at the present positions).
     pub fn open(rig: &RigFile) -> Result<HandOnlyRig, HandRigError> {
         refuse_missing_drivers(rig)?;
-        let hand = DynamixelHand::open(&rig.hand).map_err(|source| HandRigError::Hand { source })?;
+        let hand =
+            DynamixelHand::open(&rig.hand).map_err(|source| HandRigError::Hand { source })?;
         Ok(HandOnlyRig {
             name: rig.name.clone(),
             hand,

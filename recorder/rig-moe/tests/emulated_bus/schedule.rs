@@ -3,11 +3,11 @@
 
 use std::time::{Duration, Instant};
 
-use softspin_schemas::action::Action;
 use softspin_recorder::rig::Hand;
 use softspin_recorder::schedule::{Timeline, schedule};
 use softspin_rig_moe::DynamixelHand;
 use softspin_rig_moe::control_table as ct;
+use softspin_schemas::action::Action;
 
 use crate::common::{expected_tick, hand_bus, timing};
 

@@ -2,12 +2,12 @@
 
 use std::time::Duration;
 
-use softspin_schemas::action::Action;
 use softspin_recorder::rig::Hand;
 use softspin_recorder::schedule::{Timeline, schedule};
 use softspin_rig_moe::control_table as ct;
 use softspin_rig_moe::emulator::Instruction;
 use softspin_rig_moe::{DynamixelHand, HandError};
+use softspin_schemas::action::Action;
 
 use crate::common::{eventually, expected_tick, hand_bus};
 

@@ -16,15 +16,23 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
 
     let info = inspect(&file)?;
     println!("{}", file.display());
+    let fault = info
+        .metadata
+        .as_ref()
+        .filter(|m| !m.complete && !m.fault.is_empty())
+        .map(|m| m.fault.as_str());
     println!(
         "  {}, {:.3} s of messages",
-        if info.complete {
-            "complete (summary present)"
-        } else {
-            "UNFINISHED: no summary"
+        match (info.complete, fault) {
+            (_, Some(_)) => "UNFINISHED: stopped by a rig fault (file closed, summary present)",
+            (true, None) => "complete (summary present)",
+            (false, None) => "UNFINISHED: no summary",
         },
         info.duration_secs()
     );
+    if let Some(fault) = fault {
+        println!("  fault: {fault}");
+    }
     if let Some(why) = &info.truncated {
         println!("  readable up to a cut: {why}");
     }

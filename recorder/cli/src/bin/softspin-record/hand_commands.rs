@@ -28,7 +28,10 @@ pub fn doctor(rig: &Path) -> anyhow::Result<()> {
         println!("{line}");
     }
     for (table, what) in [
-        (rig_file.arm.is_some(), "[arm]: not checked (no xArm driver in this build yet)"),
+        (
+            rig_file.arm.is_some(),
+            "[arm]: not checked (no xArm driver in this build yet)",
+        ),
         (
             rig_file.camera.is_some(),
             "[camera]: not checked (no RealSense driver in this build yet)",
@@ -93,7 +96,9 @@ pub fn bring_up(rig: &Path, deltas_deg: &str, hold_s: f64, settle_s: f64) -> any
         Ok(s) => s,
         Err(e) => {
             let _ = hand.torque_off();
-            return Err(anyhow::anyhow!(e).context("cannot catch SIGINT/SIGTERM; torque turned off"));
+            return Err(
+                anyhow::anyhow!(e).context("cannot catch SIGINT/SIGTERM; torque turned off")
+            );
         }
     };
     install_stop_on_panic(hand.torque_off_handle());
@@ -130,9 +135,6 @@ pub fn emulate(link: &Path, baud: u32) -> anyhow::Result<()> {
     );
     let signal = signals.wait();
     drop(emulator);
-    eprintln!(
-        "stopped by signal {signal}; {} removed",
-        link.display()
-    );
+    eprintln!("stopped by signal {signal}; {} removed", link.display());
     Ok(())
 }

@@ -202,6 +202,12 @@ fn run_timeline<R: Rig>(
                 TrialPhase::PreSpin => rig.move_to_pre_spin().map_err(Stop::Rig)?,
                 _ => {}
             }
+            // The goals go out before anything is written: a write can end a chunk (every
+            // 0.5 s of recorded time, the spin's time with the default timeline), and a real
+            // hand's goal must not wait for its compression.
+            if let Some(targets) = &step.targets_deg {
+                rig.command(targets).map_err(Stop::Rig)?;
+            }
             let event = PhaseEvent {
                 timestamp: Some(timestamp_from_ns(t)),
                 phase: step.phase as i32,
@@ -209,7 +215,6 @@ fn run_timeline<R: Rig>(
             };
             w.write(topics::PHASE, t, &event)?;
             if let Some(targets) = step.targets_deg {
-                rig.command(&targets).map_err(Stop::Rig)?;
                 let cmd = ServoCommand {
                     timestamp: Some(timestamp_from_ns(t)),
                     phase: step.phase as i32,

@@ -291,6 +291,18 @@ impl Emulator {
         self.shared.lock().log.clone()
     }
 
+    /// The instructions received after the first `from` ones (for a caller that polls the log
+    /// as it grows without copying all of it each time). Counts restart when the log is
+    /// cleared or its oldest half is dropped.
+    pub fn wire_log_since(&self, from: usize) -> Vec<WireRecord> {
+        self.shared
+            .lock()
+            .log
+            .get(from..)
+            .map(<[WireRecord]>::to_vec)
+            .unwrap_or_default()
+    }
+
     /// Forgets the instructions received so far.
     pub fn clear_wire_log(&self) {
         self.shared.lock().log.clear();

@@ -31,7 +31,7 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Record every candidate of a plan.
+    /// Record every candidate of a plan (on the simulated rig, or the real hand: --rig RIG.toml).
     Run {
         /// Which rig to run on: `sim` (the built-in simulated rig: physics plus a ray-traced
         /// RGB-D camera) or a rig file (`RIG.toml`) describing a real one. A rig file with
@@ -75,8 +75,10 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Check the real hand without moving it: ping every servo of the rig file's `[hand]`,
-    /// read model, firmware, operating mode, torque, position (degrees from neutral),
+    /// Check the real hand without moving it (one line per servo; exit 1 naming each problem).
+    ///
+    /// Pings every servo of the rig file's `[hand]` and reads model, firmware, operating
+    /// mode, torque, position (degrees from neutral),
     /// temperature, input voltage and hardware error status. One line per servo on standard
     /// output; exits 0 when healthy, 1 with each problem (naming its servo) on standard error.
     /// Only pings and reads go on the bus.
@@ -85,8 +87,10 @@ enum Command {
         #[arg(long)]
         rig: PathBuf,
     },
-    /// Bring-up move: torque on, move every servo by its delta from neutral, hold, move back
-    /// to neutral, settle, torque off; prints target, reached and back per servo. Deltas
+    /// Bring-up move: every servo by its delta from neutral and back, then torque off.
+    ///
+    /// Torque on, move every servo by its delta from neutral, hold, move back to neutral,
+    /// settle, torque off; prints target, reached and back per servo. Deltas
     /// beyond a servo's limits are refused before anything moves. Ctrl-C turns torque off.
     Hand {
         /// The rig file (`RIG.toml`).
@@ -103,8 +107,10 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         settle_s: f64,
     },
-    /// Serve an emulated MOE hand (six XL330-M288 at ids 0..5, Protocol 2.0, replies paced at
-    /// the baud rate) on a pseudo-terminal linked at PATH, until Ctrl-C or SIGTERM. Point a
+    /// Serve an emulated MOE hand on a pseudo-terminal linked at PATH, until Ctrl-C.
+    ///
+    /// Six XL330-M288 at ids 0..5, Protocol 2.0, replies paced at the baud rate; SIGTERM
+    /// stops it too. Point a
     /// rig file's `hand.port` at PATH to try `doctor`, `hand` and `run` without servos.
     EmulateHand {
         /// Where to put the symlink to the pseudo-terminal (an existing symlink there is

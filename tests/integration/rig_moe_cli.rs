@@ -7,6 +7,7 @@
 //! The tests run one at a time (a trial is 4 s of real time, and the timing asserted is the
 //! binary's, on a machine that may have two cores).
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::{Mutex, MutexGuard};
@@ -15,7 +16,7 @@ use std::time::{Duration, Instant};
 use softspin_recorder::record_plan::plan_timeline;
 use softspin_recorder::schedule::schedule;
 use softspin_rig_moe::control_table::{self as ct, HardwareErrors};
-use softspin_rig_moe::emulator::{Emulator, EmulatorConfig, Fault, WireRecord};
+use softspin_rig_moe::emulator::{Emulator, EmulatorConfig, Fault, Instruction, WireRecord};
 use softspin_schemas::action::Action;
 use softspin_schemas::softspin::{ServoCommand, ServoState, TrialMetadata};
 use softspin_schemas::topics;
@@ -296,16 +297,27 @@ fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
             );
         }
         // States = the positions the emulated servos reported, one message per Sync Read of
-        // this trial, in order, stamped when the read went out.
+        // this trial, in order, stamped when the read went out. A servo whose reply the
+        // driver could not use is read again alone at once (the watchdog's confirming read):
+        // its logged sample is then what it answered to that read.
         let end = goals.get(3 * j + 3).map_or(log.len(), |g| g.0);
-        let reads: Vec<&WireRecord> = log[first_index..end]
-            .iter()
-            .filter(|r| r.is_sync_read())
-            .collect();
+        let mut readings: Vec<(&WireRecord, BTreeMap<u8, i64>)> = Vec::new();
+        let mut confirms = 0;
+        for record in &log[first_index..end] {
+            if record.is_sync_read() {
+                let reported = record.reported(ct::PRESENT_POSITION).into_iter().collect();
+                readings.push((record, reported));
+            } else if let (Instruction::Read { .. }, Some((_, reported))) =
+                (&record.instruction, readings.last_mut())
+            {
+                confirms += 1;
+                reported.extend(record.reported(ct::PRESENT_POSITION));
+            }
+        }
         let states = file.read_all::<ServoState>(topics::SERVO_STATE).unwrap();
         assert_eq!(
             states.len(),
-            reads.len(),
+            readings.len(),
             "one /hand/servo_state per bus read"
         );
         assert!(
@@ -315,27 +327,31 @@ fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
         );
         let mut moved = false;
         let mut worst_stamp_ms: f64 = 0.0;
-        for ((t, state), read) in states.iter().zip(&reads) {
-            let reported = read.reported(ct::PRESENT_POSITION);
-            assert_eq!(reported.len(), 6, "every servo answered");
-            assert_eq!(state.servos.len(), 6);
-            for (reading, (rid, tick)) in state.servos.iter().zip(&reported) {
-                assert_eq!(reading.servo_id as u8, *rid);
+        for (k, ((t, state), (read, reported))) in states.iter().zip(&readings).enumerate() {
+            assert_eq!(state.servos.len(), 6, "every servo answered read {k}");
+            for reading in &state.servos {
+                let rid = reading.servo_id as u8;
+                let tick = reported[&rid];
                 assert!(
-                    (reading.position_deg - deg_of(*tick)).abs() <= ct::DEG_PER_TICK,
-                    "servo {rid}: logged {} deg, reported tick {tick}",
-                    reading.position_deg
+                    (reading.position_deg - deg_of(tick)).abs() <= ct::DEG_PER_TICK,
+                    "trial {id}, state {k} of {}: servo {rid} logged {} deg, reported tick {tick}",
+                    states.len(),
+                    reading.position_deg,
                 );
             }
             moved |= (state.servos[0].position_deg - s[0]).abs() < 0.5;
-            // Stamped when the read was sent: the emulator got it just after (a pty carries
-            // the bytes at once; a loaded machine may wake the emulator's thread late).
+            // Stamped when the read was sent: before the emulator's thread got it (a loaded
+            // machine may wake that thread late), and after the read before it.
             let read_ms = ms(read.at.duration_since(first.at));
             let stamp_ms = *t as f64 / 1e6;
-            worst_stamp_ms = worst_stamp_ms.max((read_ms - stamp_ms).abs());
+            worst_stamp_ms = worst_stamp_ms.max(read_ms - stamp_ms);
+            let previous_ms = k.checked_sub(1).map_or(f64::NEG_INFINITY, |p| {
+                ms(readings[p].0.at.duration_since(first.at))
+            });
             assert!(
-                (read_ms - stamp_ms).abs() <= 15.0,
-                "state stamped {stamp_ms} ms, read at {read_ms} ms"
+                stamp_ms <= read_ms + 0.5 && stamp_ms > previous_ms,
+                "state {k} stamped {stamp_ms} ms, its read reached the emulator at {read_ms} ms, \
+                 the read before at {previous_ms} ms"
             );
         }
         assert!(
@@ -343,9 +359,10 @@ fn rig_moe_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
             "trial {id}: the states never show servo 0 at its spin goal"
         );
         eprintln!(
-            "trial {id}: {} state messages = {} bus reads, stamps within {worst_stamp_ms:.2} ms",
+            "trial {id}: {} state messages = {} bus reads ({confirms} confirming reads), the \
+             emulator saw each read {worst_stamp_ms:.2} ms after its stamp at most",
             states.len(),
-            reads.len()
+            readings.len()
         );
         let meta = metadata(&path);
         assert!(meta.complete && meta.fault.is_empty(), "{meta:?}");

@@ -15,7 +15,6 @@ mod optimize_cli;
 mod recorder_cli;
 mod regression;
 mod report_cli;
-mod rig_moe_cli;
 mod score_cli;
 mod scoring;
 mod segmenter;

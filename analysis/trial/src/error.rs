@@ -1,6 +1,50 @@
-//! Why a trial could not be read.
+//! Why a trial could not be read, and where a damaged one is damaged.
 
+use std::fmt;
 use std::path::PathBuf;
+
+/// Where a trial file is damaged and how: the record (`chunk 3 of 51`, `data end`,
+/// `summary`, `/trial/metadata`), its offset in the file when the damage has one, and the
+/// reason (a cut, a CRC that does not match, a size that is not the declared one, a count
+/// that is not the summary's or the metadata's).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    /// The record, e.g. `chunk 3 of 51` or `data end`.
+    pub record: String,
+    /// Byte offset of the record in the file (none for a count that does not match).
+    pub offset: Option<u64>,
+    /// What is wrong.
+    pub reason: String,
+}
+
+impl Damage {
+    /// Damage at a record that starts at `offset`.
+    pub fn at(record: impl Into<String>, offset: u64, reason: impl Into<String>) -> Damage {
+        Damage {
+            record: record.into(),
+            offset: Some(offset),
+            reason: reason.into(),
+        }
+    }
+
+    /// Damage that has no one offset (a count held against the summary or the metadata).
+    pub fn of(record: impl Into<String>, reason: impl Into<String>) -> Damage {
+        Damage {
+            record: record.into(),
+            offset: None,
+            reason: reason.into(),
+        }
+    }
+}
+
+impl fmt::Display for Damage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.offset {
+            Some(o) => write!(f, "{} at offset {o}: {}", self.record, self.reason),
+            None => write!(f, "{}: {}", self.record, self.reason),
+        }
+    }
+}
 
 /// Why a trial could not be read; every variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -14,22 +58,22 @@ pub enum ReadError {
         #[source]
         source: std::io::Error,
     },
-    /// Not an MCAP file, or its structure is damaged.
-    #[error("{path} is not a readable MCAP file: {source}")]
-    Mcap {
-        /// Trial file.
-        path: PathBuf,
-        /// What the MCAP reader said.
-        #[source]
-        source: mcap::McapError,
-    },
     /// The file does not start with the MCAP magic.
     #[error("{path} is not an MCAP file (no MCAP magic at the start)")]
     NotMcap {
         /// Trial file.
         path: PathBuf,
     },
-    /// A topic the caller needs is absent.
+    /// The file is cut, fails a CRC, holds a chunk of another size than it declares, or holds
+    /// other message or frame counts than its summary and metadata say.
+    #[error("{path} is damaged: {damage}")]
+    Damaged {
+        /// Trial file.
+        path: PathBuf,
+        /// Where and how.
+        damage: Damage,
+    },
+    /// A topic the caller needs is absent from a file that is otherwise intact.
     #[error(
         "{path} has no {topic} messages; record it with softspin-record (or check the rig's camera driver)"
     )]
@@ -60,4 +104,14 @@ pub enum ReadError {
         /// What is wrong.
         problem: String,
     },
+}
+
+impl ReadError {
+    /// The damage, when this error is a damaged file.
+    pub fn damage(&self) -> Option<&Damage> {
+        match self {
+            ReadError::Damaged { damage, .. } => Some(damage),
+            _ => None,
+        }
+    }
 }

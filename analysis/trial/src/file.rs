@@ -1,18 +1,20 @@
 //! [`TrialFile`]: a trial file opened through its summary, so one topic is read by reading
-//! only the chunks that hold it (the chunk indexes say which); a cut file is scanned linearly.
+//! only the chunks that hold it (the chunk indexes say which), each chunk checked against its
+//! declared size and CRC and the messages read against the summary's counts; a file without a
+//! summary it can trust is read linearly, up to its first damaged record.
 
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
-use mcap::sans_io::indexed_reader::{
-    IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder,
-};
-use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 use prost::Message;
-use softspin_schemas::topics::Topic;
+use softspin_schemas::softspin::TrialMetadata;
+use softspin_schemas::topics::{self, Topic};
 
-use crate::error::ReadError;
+use crate::error::{Damage, ReadError};
+use crate::records::{self, MAGIC, op};
+use crate::scan::{self, ChunkCheck, FramePairs};
+use crate::summary::{self, Summary};
 
 /// One message as stored: its channel's topic, schema name and encoding, and its payload.
 #[derive(Debug, Clone, Copy)]
@@ -46,14 +48,41 @@ pub struct TopicInfo {
     pub message_count: u64,
 }
 
+/// What a verified read of a whole trial file found ([`TrialFile::verify`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verification {
+    /// Every chunk of the data section, in file order, with why it fails if it does.
+    pub chunks: Vec<ChunkCheck>,
+    /// Every problem found, in file order: cuts, chunks that fail their CRC or size, the data
+    /// section's CRC, counts that are not the summary's or the metadata's.
+    pub problems: Vec<Damage>,
+    /// The data section is all there (its data end record was reached).
+    pub data_section_complete: bool,
+    /// Why the file has no summary that can be trusted (`None`: it has one).
+    pub summary_problem: Option<Damage>,
+    /// Topics and message counts as read (not as the summary says), sorted by topic.
+    pub topics: Vec<TopicInfo>,
+    /// First and last message log times as read, nanoseconds.
+    pub time_range_ns: Option<(u64, u64)>,
+    /// The last `/trial/metadata` message read.
+    pub metadata: Option<TrialMetadata>,
+}
+
+impl Verification {
+    /// Nothing is wrong with the data section, the summary's counts or the metadata's.
+    pub fn is_intact(&self) -> bool {
+        self.problems.is_empty()
+    }
+}
+
 /// A trial file opened for reading, over any seekable source (a file, or a wrapper that
 /// counts what is read).
 pub struct TrialFile<R = BufReader<File>> {
     path: PathBuf,
     reader: R,
     len_bytes: u64,
-    summary: Option<mcap::Summary>,
-    truncation: Option<String>,
+    summary: Result<Summary, Damage>,
+    truncation: Option<Damage>,
 }
 
 impl TrialFile<BufReader<File>> {
@@ -82,11 +111,12 @@ impl<R: Read + Seek> TrialFile<R> {
             return Err(ReadError::NotMcap { path: path.into() });
         }
         reader.read_exact(&mut magic).map_err(io)?;
-        if magic != *mcap::MAGIC {
+        if magic != *MAGIC {
             return Err(ReadError::NotMcap { path: path.into() });
         }
-        // A file without a readable footer and summary (cut while recording) is read linearly.
-        let summary = read_summary(&mut reader, len_bytes).ok().flatten();
+        // A file without a footer and a summary that passes its CRC (cut while recording, or
+        // damaged at its end) is read linearly.
+        let summary = summary::read_summary(&mut reader, len_bytes).map_err(io)?;
         Ok(TrialFile {
             path: path.into(),
             reader,
@@ -106,37 +136,39 @@ impl<R: Read + Seek> TrialFile<R> {
         self.len_bytes
     }
 
-    /// The file has a summary: its recording finished and it can be read by index.
+    /// The file has a summary that passes its CRC: its recording finished and it can be read
+    /// by index.
     pub fn has_summary(&self) -> bool {
-        self.summary.is_some()
+        self.summary.is_ok()
+    }
+
+    /// Why the file has no summary that can be trusted (`None` when it has one).
+    pub fn summary_problem(&self) -> Option<&Damage> {
+        self.summary.as_ref().err()
     }
 
     /// First and last message log times from the summary's statistics, nanoseconds.
     pub fn time_range_ns(&self) -> Option<(u64, u64)> {
-        let stats = self.summary.as_ref()?.stats.as_ref()?;
+        let stats = self.summary.as_ref().ok()?.stats.as_ref()?;
         Some((stats.message_start_time, stats.message_end_time))
     }
 
-    /// Why the last linear scan of a file without a summary stopped before its end (the
-    /// damaged or cut record), `None` when it read to the end.
-    pub fn truncation(&self) -> Option<&str> {
-        self.truncation.as_deref()
+    /// Where and why the last linear read of a file without a summary stopped before the
+    /// file's data end record (the cut or damaged record), `None` when it read it all.
+    pub fn truncation(&self) -> Option<&Damage> {
+        self.truncation.as_ref()
     }
 
     /// Channels listed in the summary, by topic (`None` for a file without one).
     pub fn topics(&self) -> Option<Vec<TopicInfo>> {
-        let summary = self.summary.as_ref()?;
+        let summary = self.summary.as_ref().ok()?;
         let counts = summary.stats.as_ref().map(|s| &s.channel_message_counts);
         let mut out: Vec<TopicInfo> = summary
             .channels
             .iter()
             .map(|(id, c)| TopicInfo {
                 topic: c.topic.clone(),
-                schema: c
-                    .schema
-                    .as_ref()
-                    .map(|s| s.name.clone())
-                    .unwrap_or_default(),
+                schema: c.schema.clone(),
                 message_encoding: c.message_encoding.clone(),
                 message_count: counts.and_then(|m| m.get(id).copied()).unwrap_or(0),
             })
@@ -146,23 +178,103 @@ impl<R: Read + Seek> TrialFile<R> {
     }
 
     /// Calls `on_message` for every message on `topics` (every topic when `None`), in file
-    /// order. With a summary only the chunks holding those topics are read; without one the
-    /// file is scanned and reading stops at the first damaged record (what was flushed before
-    /// a cut is still read).
+    /// order. With a summary only the chunks holding those topics are read, each checked
+    /// against its declared size and CRC, and the messages read against the summary's
+    /// counts: a chunk that fails is a [`ReadError::Damaged`]. Without one the file is read
+    /// linearly and reading stops at the first damaged record (what was flushed before a cut
+    /// is still read; [`TrialFile::truncation`] says where it stopped).
     pub fn for_each_message<E: From<ReadError>>(
         &mut self,
         topics: Option<&[&str]>,
         on_message: &mut dyn FnMut(RawMessage<'_>) -> Result<(), E>,
     ) -> Result<(), E> {
         match &self.summary {
-            Some(summary) => {
-                read_indexed(&self.path, &mut self.reader, summary, topics, on_message)
-            }
-            None => {
-                self.truncation = read_linear(&self.path, &mut self.reader, topics, on_message)?;
+            Ok(summary) => read_indexed(
+                &self.path,
+                &mut self.reader,
+                self.len_bytes,
+                summary,
+                topics,
+                on_message,
+            ),
+            Err(_) => {
+                let bytes = self.read_all_bytes()?;
+                let scanned = scan::scan(&self.path, &bytes, None, topics, false, on_message)?;
+                self.truncation = scanned.damage.into_iter().next();
                 Ok(())
             }
         }
+    }
+
+    fn read_all_bytes(&mut self) -> Result<Vec<u8>, ReadError> {
+        let io = |source| ReadError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        self.reader.seek(SeekFrom::Start(0)).map_err(io)?;
+        let mut bytes = Vec::new();
+        self.reader.read_to_end(&mut bytes).map_err(io)?;
+        Ok(bytes)
+    }
+
+    /// Reads the whole file and checks all of it: every chunk (listing each one that fails
+    /// its CRC or declared size, and reading on past it), the data section's CRC, the
+    /// summary's message and chunk counts, and the trial's last metadata (it completed, with
+    /// as many colour and depth frames as the file holds).
+    pub fn verify(&mut self) -> Result<Verification, ReadError> {
+        let bytes = self.read_all_bytes()?;
+        let known = self.summary.as_ref().ok().map(|s| &s.channels);
+        let mut pairs = FramePairs::default();
+        let mut metadata: Option<TrialMetadata> = None;
+        let mut metadata_error = None;
+        let scanned = scan::scan(&self.path, &bytes, known, None, true, &mut |m| {
+            if m.topic == topics::COLOR.name {
+                pairs.color(m.log_time_ns);
+            } else if m.topic == topics::DEPTH.name {
+                pairs.depth(m.log_time_ns);
+            } else if m.topic == topics::METADATA.name {
+                match TrialMetadata::decode(m.data) {
+                    Ok(meta) => metadata = Some(meta),
+                    Err(e) => metadata_error = Some(e.to_string()),
+                }
+            }
+            Ok::<(), ReadError>(())
+        })?;
+        let mut problems = scanned.damage.clone();
+        if let Ok(summary) = &self.summary {
+            problems.extend(scan::against_summary(&scanned, summary));
+        }
+        if let Some(e) = metadata_error {
+            problems.push(Damage::of(topics::METADATA.name, format!("does not decode: {e}")));
+        }
+        if let Some(meta) = &metadata
+            && let Some(d) = scan::against_metadata(meta, pairs.frames)
+        {
+            problems.push(d);
+        }
+        let mut topics: Vec<TopicInfo> = scanned
+            .channels
+            .iter()
+            .filter_map(|(id, c)| {
+                let n = scanned.counts.get(id).copied()?;
+                Some(TopicInfo {
+                    topic: c.topic.clone(),
+                    schema: c.schema.clone(),
+                    message_encoding: c.message_encoding.clone(),
+                    message_count: n,
+                })
+            })
+            .collect();
+        topics.sort_by(|a, b| a.topic.cmp(&b.topic));
+        Ok(Verification {
+            chunks: scanned.chunks,
+            problems,
+            data_section_complete: scanned.data_end,
+            summary_problem: self.summary.as_ref().err().cloned(),
+            topics,
+            time_range_ns: scanned.time_range,
+            metadata,
+        })
     }
 
     /// The last message on `topic` decoded as `M`, with its log time; `None` when the topic
@@ -208,134 +320,128 @@ impl<R: Read + Seek> TrialFile<R> {
     }
 }
 
-fn read_summary<R: Read + Seek>(
-    reader: &mut R,
-    len_bytes: u64,
-) -> Result<Option<mcap::Summary>, mcap::McapError> {
-    let mut sr =
-        SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len_bytes));
-    while let Some(event) = sr.next_event() {
-        match event? {
-            SummaryReadEvent::ReadRequest(need) => {
-                let n = reader.read(sr.insert(need))?;
-                sr.notify_read(n);
-            }
-            SummaryReadEvent::SeekRequest(to) => {
-                let pos = reader.seek(to)?;
-                sr.notify_seeked(pos);
-            }
-        }
-    }
-    Ok(sr.finish())
-}
-
-fn read_indexed<R: Read + Seek, E: From<ReadError>>(
+/// Reads the chunks of `summary` that hold `topics` (all when `None`), in file order, each
+/// checked, and holds the messages read against the summary's per-channel counts.
+pub(crate) fn read_indexed<R: Read + Seek, E: From<ReadError>>(
     path: &Path,
     reader: &mut R,
-    summary: &mcap::Summary,
+    len_bytes: u64,
+    summary: &Summary,
     topics: Option<&[&str]>,
     on_message: &mut dyn FnMut(RawMessage<'_>) -> Result<(), E>,
 ) -> Result<(), E> {
-    let mcap_err = |source| ReadError::Mcap {
+    let damaged = |damage| ReadError::Damaged {
         path: path.into(),
-        source,
+        damage,
     };
-    let mut options = IndexedReaderOptions::new().with_order(ReadOrder::File);
-    if let Some(t) = topics {
-        options = options.include_topics(t.iter().map(|s| s.to_string()));
-    }
-    let mut ir = IndexedReader::new_with_options(summary, options).map_err(mcap_err)?;
-    let mut buf = Vec::new();
-    while let Some(event) = ir.next_event() {
-        match event.map_err(mcap_err)? {
-            IndexedReadEvent::ReadChunkRequest { offset, length } => {
-                let io = |source| ReadError::Io {
-                    path: path.into(),
-                    source,
-                };
-                reader.seek(SeekFrom::Start(offset)).map_err(io)?;
-                buf.resize(length, 0);
-                reader.read_exact(&mut buf).map_err(io)?;
-                ir.insert_chunk_record_data(offset, &buf)
-                    .map_err(mcap_err)?;
-            }
-            IndexedReadEvent::Message { header, data } => {
-                let Some(channel) = summary.channels.get(&header.channel_id) else {
-                    continue; // a message on a channel the summary does not list
-                };
-                if topics.is_some_and(|t| !t.contains(&channel.topic.as_str())) {
-                    continue;
-                }
-                on_message(RawMessage {
-                    topic: &channel.topic,
-                    schema: channel
-                        .schema
-                        .as_ref()
-                        .map(|s| s.name.as_str())
-                        .unwrap_or(""),
-                    message_encoding: &channel.message_encoding,
-                    sequence: header.sequence,
-                    log_time_ns: header.log_time,
-                    publish_time_ns: header.publish_time,
-                    data,
-                })?;
-            }
-        }
-    }
-    Ok(())
-}
-
-fn read_linear<R: Read + Seek, E: From<ReadError>>(
-    path: &Path,
-    reader: &mut R,
-    topics: Option<&[&str]>,
-    on_message: &mut dyn FnMut(RawMessage<'_>) -> Result<(), E>,
-) -> Result<Option<String>, E> {
     let io = |source| ReadError::Io {
         path: path.into(),
         source,
     };
-    reader.seek(SeekFrom::Start(0)).map_err(io)?;
-    let mut bytes = Vec::new();
-    reader.read_to_end(&mut bytes).map_err(io)?;
-    for_each_in_bytes(path, &bytes, topics, on_message)
-}
-
-/// Scans `bytes` (a whole trial file) in file order, stopping at the first damaged record;
-/// returns why it stopped early, if it did.
-pub(crate) fn for_each_in_bytes<E: From<ReadError>>(
-    path: &Path,
-    bytes: &[u8],
-    topics: Option<&[&str]>,
-    on_message: &mut dyn FnMut(RawMessage<'_>) -> Result<(), E>,
-) -> Result<Option<String>, E> {
-    let stream = mcap::MessageStream::new(bytes).map_err(|source| ReadError::Mcap {
-        path: path.into(),
-        source,
-    })?;
-    for m in stream {
-        // A cut file ends in a partial record: what came before it is the readable trial.
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => return Ok(Some(e.to_string())),
-        };
-        if topics.is_some_and(|t| !t.contains(&m.channel.topic.as_str())) {
+    let wanted: Option<Vec<u16>> = topics.map(|t| summary.channel_ids(t));
+    let mut counts: std::collections::BTreeMap<u16, u64> = Default::default();
+    let total = summary.chunk_indexes.len();
+    let mut buf = Vec::new();
+    for (i, ci) in summary.chunk_indexes.iter().enumerate() {
+        // A chunk without message indexes may hold anything: read it.
+        if let Some(ids) = &wanted
+            && !ci.channels.is_empty()
+            && !ci.channels.iter().any(|c| ids.contains(c))
+        {
             continue;
         }
-        on_message(RawMessage {
-            topic: &m.channel.topic,
-            schema: m
-                .channel
-                .schema
-                .as_ref()
-                .map(|s| s.name.as_str())
-                .unwrap_or(""),
-            message_encoding: &m.channel.message_encoding,
-            sequence: m.sequence,
-            log_time_ns: m.log_time,
-            publish_time_ns: m.publish_time,
-            data: &m.data,
-        })?;
+        let name = format!("chunk {} of {total}", i + 1);
+        let offset = ci.chunk_start_offset;
+        let fits = offset
+            .checked_add(ci.chunk_length)
+            .is_some_and(|end| end <= summary.start.min(len_bytes));
+        if !fits || ci.chunk_length < records::PREFIX as u64 {
+            return Err(damaged(Damage::at(
+                name,
+                offset,
+                format!(
+                    "the summary's chunk index gives it {} bytes, outside the data section's {}",
+                    ci.chunk_length, summary.start
+                ),
+            ))
+            .into());
+        }
+        reader.seek(SeekFrom::Start(offset)).map_err(io)?;
+        buf.resize(ci.chunk_length as usize, 0);
+        reader.read_exact(&mut buf).map_err(io)?;
+        let record = match records::record_at(&buf, 0) {
+            Ok(r) if r.opcode == op::CHUNK && r.end() == buf.len() => r,
+            Ok(r) => {
+                return Err(damaged(Damage::at(
+                    name,
+                    offset,
+                    format!(
+                        "the summary's chunk index points at a {} of {} bytes, not a chunk of {}",
+                        records::kind(r.opcode),
+                        r.end(),
+                        buf.len()
+                    ),
+                ))
+                .into());
+            }
+            Err(e) => return Err(damaged(Damage::at(name, offset, e)).into()),
+        };
+        let inner = records::chunk(record.body)
+            .and_then(|c| records::chunk_records(&c))
+            .map_err(|e| damaged(Damage::at(name.clone(), offset, e)))?;
+        let mut at = 0;
+        while at < inner.len() {
+            let r = records::record_at(&inner, at)
+                .map_err(|e| damaged(Damage::at(name.clone(), offset, e)))?;
+            at = r.end();
+            if r.opcode != op::MESSAGE {
+                continue; // schemas and channels: the summary's are used
+            }
+            let m = records::message(r.body)
+                .map_err(|e| damaged(Damage::at(name.clone(), offset, e)))?;
+            let Some(channel) = summary.channels.get(&m.channel_id) else {
+                return Err(damaged(Damage::at(
+                    name,
+                    offset,
+                    format!(
+                        "a message on channel {}, which the summary does not list",
+                        m.channel_id
+                    ),
+                ))
+                .into());
+            };
+            if wanted.as_ref().is_some_and(|w| !w.contains(&m.channel_id)) {
+                continue;
+            }
+            *counts.entry(m.channel_id).or_insert(0) += 1;
+            on_message(RawMessage {
+                topic: &channel.topic,
+                schema: &channel.schema,
+                message_encoding: &channel.message_encoding,
+                sequence: m.sequence,
+                log_time_ns: m.log_time,
+                publish_time_ns: m.publish_time,
+                data: m.data,
+            })?;
+        }
     }
-    Ok(None)
+    if let Some(stats) = &summary.stats {
+        let ids: Vec<u16> = match &wanted {
+            Some(w) => w.clone(),
+            None => summary.channels.keys().copied().collect(),
+        };
+        for id in ids {
+            let listed = stats.channel_message_counts.get(&id).copied().unwrap_or(0);
+            let read = counts.get(&id).copied().unwrap_or(0);
+            if listed != read {
+                let topic = summary.channels.get(&id).map_or("?", |c| c.topic.as_str());
+                return Err(damaged(Damage::of(
+                    "summary",
+                    format!("lists {listed} messages on {topic}, its chunks hold {read}"),
+                ))
+                .into());
+            }
+        }
+    }
+    Ok(())
 }

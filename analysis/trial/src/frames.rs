@@ -1,7 +1,9 @@
 //! [`Trial`]: the scoring view of a trial file: calibration, metadata, and the colour and
-//! depth frames paired by time, streamed one at a time from a finished file or from the
-//! readable part of a cut one.
+//! depth frames paired by time, streamed one at a time, and the whole file verified as they
+//! stream (chunk sizes and CRCs, the data section's CRC, the summary's counts, the trial's own
+//! metadata). A damaged trial is an error unless it is opened to read what survived.
 
+use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
 use prost::Message;
@@ -10,8 +12,11 @@ use softspin_schemas::foxglove::{CameraCalibration, RawImage};
 use softspin_schemas::softspin::TrialMetadata;
 use softspin_schemas::topics;
 
-use crate::error::ReadError;
-use crate::file::for_each_in_bytes;
+use crate::error::{Damage, ReadError};
+use crate::file::read_indexed;
+use crate::records::MAGIC;
+use crate::scan;
+use crate::summary::{self, Summary};
 
 /// One RGB-D frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,16 +31,42 @@ pub struct Frame {
     pub depth_mm: Vec<u16>,
 }
 
+/// What to do with a damaged trial (cut, failing a CRC or a declared size, holding fewer
+/// frames or messages than its metadata or summary say).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DamagePolicy {
+    /// A damaged trial is a [`ReadError::Damaged`].
+    #[default]
+    Refuse,
+    /// Read what survived: the frames up to the first damaged record, with the damage
+    /// reported beside them ([`FrameScan::damage`]).
+    ReadWhatSurvived,
+}
+
+/// What [`Trial::for_each_frame`] read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FrameScan {
+    /// Frames yielded.
+    pub frames: u32,
+    /// Where the trial is damaged (only with [`DamagePolicy::ReadWhatSurvived`]; with
+    /// [`DamagePolicy::Refuse`] damage is an error).
+    pub damage: Option<Damage>,
+}
+
 /// A trial opened for scoring: the whole file is held (its content hash keys the segment
 /// cache), frames are decoded one at a time.
 pub struct Trial {
     path: PathBuf,
     bytes: Vec<u8>,
+    policy: DamagePolicy,
+    summary: Option<Summary>,
+    /// Damage found while opening (only when reading what survived).
+    opened_damage: Option<Damage>,
     /// Camera intrinsics.
     pub calibration: Intrinsics,
     /// The last metadata message (the complete one in a finished trial).
     pub metadata: Option<TrialMetadata>,
-    /// The file has a summary (the recording finished).
+    /// The file has a summary that passes its CRC (the recording finished).
     pub complete: bool,
 }
 
@@ -86,10 +117,11 @@ fn decode_image(
     (w, h): (u32, u32),
 ) -> Result<RawImage, ReadError> {
     let img: RawImage = decode(path, topic, data)?;
+    let expected = u64::from(w) * u64::from(h) * u64::from(bytes_per_pixel);
     if img.encoding != encoding
         || img.width != w
         || img.height != h
-        || img.data.len() != (w * h * bytes_per_pixel) as usize
+        || img.data.len() as u64 != expected
     {
         return Err(ReadError::Layout {
             path: path.into(),
@@ -106,40 +138,110 @@ fn decode_image(
     Ok(img)
 }
 
+/// The calibration (the first) and metadata (the last) messages of a trial.
+#[derive(Default)]
+struct Header {
+    calibration: Option<Intrinsics>,
+    metadata: Option<TrialMetadata>,
+}
+
+impl Header {
+    fn take(&mut self, path: &Path, m: crate::file::RawMessage<'_>) -> Result<(), ReadError> {
+        if m.topic == topics::CALIBRATION.name {
+            if self.calibration.is_none() {
+                self.calibration = Some(decode_calibration(path, m.data)?);
+            }
+        } else {
+            self.metadata = Some(decode(path, topics::METADATA.name, m.data)?);
+        }
+        Ok(())
+    }
+}
+
 impl Trial {
-    /// Opens a trial: checks it is MCAP and reads its calibration and metadata.
+    /// Opens a trial, refusing a damaged one: checks it is MCAP and reads its calibration and
+    /// metadata (through the summary's index when it has one).
     pub fn open(path: &Path) -> Result<Trial, ReadError> {
+        Self::open_with(path, DamagePolicy::Refuse)
+    }
+
+    /// Opens a trial with `policy` for damage.
+    pub fn open_with(path: &Path, policy: DamagePolicy) -> Result<Trial, ReadError> {
         let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
             path: path.into(),
             source,
         })?;
-        if !bytes.starts_with(mcap::MAGIC) {
+        if !bytes.starts_with(MAGIC) {
             return Err(ReadError::NotMcap { path: path.into() });
         }
-        let complete = matches!(mcap::Summary::read(&bytes), Ok(Some(_)));
-        let mut calibration = None;
-        let mut metadata = None;
+        let len = bytes.len() as u64;
+        let summary = summary::read_summary(&mut Cursor::new(bytes.as_slice()), len)
+            .map_err(|source| ReadError::Io {
+                path: path.into(),
+                source,
+            })?
+            .ok();
         let wanted = [topics::CALIBRATION.name, topics::METADATA.name];
-        for_each_in_bytes(path, &bytes, Some(&wanted), &mut |m| {
-            if m.topic == topics::CALIBRATION.name {
-                if calibration.is_none() {
-                    calibration = Some(decode_calibration(path, m.data)?);
-                }
-            } else {
-                metadata = Some(decode(path, topics::METADATA.name, m.data)?);
+        let mut header = Header::default();
+        let indexed = summary.as_ref().map(|s| {
+            read_indexed(
+                path,
+                &mut Cursor::new(bytes.as_slice()),
+                len,
+                s,
+                Some(&wanted),
+                &mut |m| header.take(path, m),
+            )
+        });
+        let mut opened_damage = None;
+        match indexed {
+            Some(Ok(())) => {}
+            Some(Err(e)) if policy == DamagePolicy::Refuse || e.damage().is_none() => {
+                return Err(e);
             }
-            Ok::<(), ReadError>(())
-        })?;
-        let calibration = calibration.ok_or(ReadError::MissingTopic {
-            path: path.into(),
-            topic: topics::CALIBRATION.name,
-        })?;
+            // Without a summary, or reading what survived a damaged chunk: read linearly.
+            _ => {
+                header = Header::default();
+                let scanned = scan::scan(path, &bytes, None, Some(&wanted), false, &mut |m| {
+                    header.take(path, m)
+                })?;
+                if let Some(d) = scanned.damage.into_iter().next() {
+                    if policy == DamagePolicy::Refuse {
+                        return Err(ReadError::Damaged {
+                            path: path.into(),
+                            damage: d,
+                        });
+                    }
+                    opened_damage = Some(d);
+                }
+            }
+        }
+        let Header {
+            calibration,
+            metadata,
+        } = header;
+        let Some(calibration) = calibration else {
+            // A damaged header is its damage, not a missing topic to record again.
+            return Err(match opened_damage {
+                Some(damage) => ReadError::Damaged {
+                    path: path.into(),
+                    damage,
+                },
+                None => ReadError::MissingTopic {
+                    path: path.into(),
+                    topic: topics::CALIBRATION.name,
+                },
+            });
+        };
         Ok(Trial {
             path: path.into(),
             bytes,
+            policy,
+            complete: summary.is_some(),
+            summary,
+            opened_damage,
             calibration,
             metadata,
-            complete,
         })
     }
 
@@ -164,12 +266,16 @@ impl Trial {
     }
 
     /// Streams the complete colour and depth pairs (same log time) in order, one frame in
-    /// memory at a time; a cut file yields what was flushed. `on_frame` may stop the stream
-    /// with its own error.
+    /// memory at a time, while checking the whole file: every chunk's size and CRC, the data
+    /// section's CRC, the summary's message and chunk counts, and the last metadata (the
+    /// recording completed, with as many frames as were yielded). Damage is then a
+    /// [`ReadError::Damaged`] (frames already handed on are to be dropped), or, reading what
+    /// survived, ends the stream at the first damaged record and is reported in the
+    /// [`FrameScan`]. `on_frame` may stop the stream with its own error.
     pub fn for_each_frame<E: From<ReadError>>(
         &self,
         on_frame: &mut dyn FnMut(Frame) -> Result<(), E>,
-    ) -> Result<(), E> {
+    ) -> Result<FrameScan, E> {
         let path = self.path.as_path();
         let size = (self.calibration.width, self.calibration.height);
         let mut count = 0_u32;
@@ -177,12 +283,20 @@ impl Trial {
         let mut depth: Option<(u64, Vec<u16>)> = None;
         let mut saw_color = false;
         let mut saw_depth = false;
-        let wanted = [topics::COLOR.name, topics::DEPTH.name];
-        for_each_in_bytes(
+        let mut metadata: Option<TrialMetadata> = None;
+        let wanted = [topics::COLOR.name, topics::DEPTH.name, topics::METADATA.name];
+        let known = self.summary.as_ref().map(|s| &s.channels);
+        let scanned = scan::scan(
             path,
             &self.bytes,
+            known,
             Some(&wanted),
+            false,
             &mut |m| -> Result<(), E> {
+                if m.topic == topics::METADATA.name {
+                    metadata = Some(decode(path, topics::METADATA.name, m.data)?);
+                    return Ok(());
+                }
                 if m.topic == topics::COLOR.name {
                     saw_color = true;
                     let img = decode_image(path, topics::COLOR.name, m.data, "rgb8", 3, size)?;
@@ -213,20 +327,47 @@ impl Trial {
                 Ok(())
             },
         )?;
-        if !saw_color {
-            return Err(ReadError::MissingTopic {
-                path: path.into(),
-                topic: topics::COLOR.name,
-            }
-            .into());
+        // The first damage: a damaged record, then counts the summary and metadata disagree
+        // with (checked only when the data section read cleanly).
+        let mut damage = self
+            .opened_damage
+            .clone()
+            .or_else(|| scanned.damage.first().cloned());
+        if damage.is_none()
+            && let Some(s) = &self.summary
+        {
+            damage = scan::against_summary(&scanned, s).into_iter().next();
         }
-        if !saw_depth {
-            return Err(ReadError::MissingTopic {
+        let missing = |topic| -> Result<FrameScan, E> {
+            Err(ReadError::MissingTopic {
                 path: path.into(),
-                topic: topics::DEPTH.name,
+                topic,
             }
-            .into());
+            .into())
+        };
+        match (&damage, saw_color, saw_depth) {
+            // Intact but without images: a recording problem, not damage.
+            (None, false, _) => return missing(topics::COLOR.name),
+            (None, _, false) => return missing(topics::DEPTH.name),
+            _ => {}
         }
-        Ok(())
+        if damage.is_none()
+            && let Some(meta) = &metadata
+        {
+            damage = scan::against_metadata(meta, u64::from(count));
+        }
+        match damage {
+            Some(damage) if self.policy == DamagePolicy::Refuse || count == 0 => {
+                Err(ReadError::Damaged {
+                    path: path.into(),
+                    damage,
+                }
+                .into())
+            }
+            damage => Ok(FrameScan {
+                frames: count,
+                damage,
+            }),
+        }
     }
 }

@@ -1,17 +1,33 @@
-//! The one reader of softspin trial files (MCAP, protobuf channels).
+//! The one reader of softspin trial files (MCAP, protobuf channels), and the one place that
+//! says whether a trial is intact.
 //!
 //! - [`TrialFile`] opens a file through its summary and chunk indexes, so one topic (the
-//!   metadata, the calibration, `/sim/outcome`) is read without reading the images; a cut file
-//!   with no summary is scanned linearly instead.
+//!   metadata, the calibration, `/sim/outcome`) is read without reading the images; a file
+//!   without a summary it can trust is read linearly instead. [`TrialFile::verify`] checks all
+//!   of a file and lists what is wrong with it, chunk by chunk.
 //! - [`Trial`] is the scoring view: calibration, metadata and the colour and depth frames
-//!   paired by time, streamed one at a time, with the file's bytes for its content hash.
+//!   paired by time, streamed one at a time, with the file's bytes for its content hash; the
+//!   whole file is verified as the frames stream, and a damaged one is an error unless it is
+//!   opened to read what survived ([`DamagePolicy`]).
+//!
+//! Damaged means: cut (no data end record), a chunk that fails its CRC, does not decompress,
+//! or decompresses to another size than it declares, a data section that fails its CRC, a
+//! summary whose message or chunk counts are not what the data section holds, or a trial whose
+//! last metadata says it did not complete or had another number of frames. Damage confined to
+//! the summary or the footer (the data section checks out) is not: such a file reads as a
+//! whole. Chunks are decompressed here, bounded by their declared size (the `mcap` crate's
+//! streaming decompression loops forever on a chunk that declares fewer bytes than it holds).
 //!
 //! Every error names the file. The writer is the recorder's `trial_writer`.
 
 mod error;
 mod file;
 mod frames;
+mod records;
+mod scan;
+mod summary;
 
-pub use error::ReadError;
-pub use file::{RawMessage, TopicInfo, TrialFile};
-pub use frames::{Frame, Trial, decode_calibration};
+pub use error::{Damage, ReadError};
+pub use file::{RawMessage, TopicInfo, TrialFile, Verification};
+pub use frames::{DamagePolicy, Frame, FrameScan, Trial, decode_calibration};
+pub use scan::ChunkCheck;

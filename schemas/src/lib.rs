@@ -28,6 +28,7 @@ pub mod softspin {
 pub mod action;
 pub mod atomic_file;
 pub mod camera;
+pub mod error_chain;
 pub mod mask_runs;
 pub mod plan;
 pub mod rng;

@@ -33,7 +33,11 @@ pub const REWARD: &str = "reward";
 pub const SUCCESS: &str = "success";
 /// Frames scored.
 pub const FRAME_COUNT: &str = "frame_count";
-/// Why scoring failed (null when it did not).
+/// Where and how the trial file is damaged, for a trial scored anyway (`softspin score
+/// --allow-damaged`: the frames up to the first damaged record); null for an intact file.
+/// Tables written before this column existed read as all null.
+pub const DAMAGED: &str = "damaged";
+/// Why scoring failed (null when it did not). The last column.
 pub const ERROR: &str = "error";
 
 /// Per-frame table: frame index.

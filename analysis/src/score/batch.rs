@@ -16,7 +16,7 @@ use crate::score::tables::TrialRow;
 use crate::segment::Segmenter;
 use crate::segment::region::RegionSegmenter;
 use crate::segment::sam::{ModelError, RuntimeOptions, SamModel};
-use softspin_trial::{ReadError, Trial};
+use softspin_trial::{DamagePolicy, ReadError, Trial};
 
 /// One scored (or failed) trial.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,6 +27,12 @@ pub struct TrialResult {
     pub frames: Vec<FrameRow>,
     /// The segmentation came from the cache: no model ran and the trial file was not read.
     pub masks_from_cache: bool,
+    /// The trial failed because its file is damaged (`--allow-damaged` would score what
+    /// survived).
+    pub refused_as_damaged: bool,
+    /// Things worth telling the user that did not stop the trial (a damaged cache entry
+    /// computed again).
+    pub notes: Vec<String>,
 }
 
 /// Why the trial list could not be built.
@@ -166,12 +172,24 @@ pub fn default_segmenters(jobs: usize) -> Segmenters {
     )
 }
 
-/// Scores one trial; never fails: problems become the row's `error`.
+/// Scores one trial, refusing a damaged file; never fails: problems become the row's `error`.
 pub fn score_trial(
     path: &Path,
     config: &ScoreConfig,
     cache_dir: Option<&Path>,
     segmenters: &Segmenters,
+) -> TrialResult {
+    score_trial_with(path, config, cache_dir, segmenters, DamagePolicy::Refuse)
+}
+
+/// Scores one trial with `policy` for a damaged file (read what survived: the row's
+/// `damaged` says where and how); never fails: problems become the row's `error`.
+pub fn score_trial_with(
+    path: &Path,
+    config: &ScoreConfig,
+    cache_dir: Option<&Path>,
+    segmenters: &Segmenters,
+    policy: DamagePolicy,
 ) -> TrialResult {
     let stem = path
         .file_stem()
@@ -182,35 +200,57 @@ pub fn score_trial(
         path: path.display().to_string(),
         ..Default::default()
     };
-    match score_inner(path, config, cache_dir, segmenters, &mut row) {
+    let mut notes = Vec::new();
+    let scoring = Scoring {
+        path,
+        config,
+        cache_dir,
+        segmenters,
+        policy,
+    };
+    match scoring.run(&mut row, &mut notes) {
         Ok((frames, from_cache)) => TrialResult {
             row,
             frames,
             masks_from_cache: from_cache,
+            refused_as_damaged: false,
+            notes,
         },
-        Err(Failure(e)) => {
-            row.error = Some(e);
+        Err(f) => {
+            row.error = Some(f.message);
             TrialResult {
                 row,
                 frames: Vec::new(),
                 masks_from_cache: false,
+                refused_as_damaged: f.damaged,
+                notes,
             }
         }
     }
 }
 
 /// A trial's failure, as the message its row carries.
-struct Failure(String);
+struct Failure {
+    message: String,
+    /// The file is damaged.
+    damaged: bool,
+}
 
 impl From<ReadError> for Failure {
     fn from(e: ReadError) -> Self {
-        Failure(e.to_string())
+        Failure {
+            damaged: e.damage().is_some(),
+            message: e.to_string(),
+        }
     }
 }
 
 impl From<String> for Failure {
-    fn from(e: String) -> Self {
-        Failure(e)
+    fn from(message: String) -> Self {
+        Failure {
+            message,
+            damaged: false,
+        }
     }
 }
 
@@ -223,129 +263,182 @@ fn fill_terms(row: &mut TrialRow, score: TrialScore) -> Vec<FrameRow> {
     score.rows
 }
 
-fn from_cache(
-    dir: &Path,
-    content_sha256: &str,
-    segmenters: &Segmenters,
-    config: &ScoreConfig,
-    row: &mut TrialRow,
-) -> Option<Vec<FrameRow>> {
-    let id = segmenters.id().ok()?;
-    let (header, frames) = cache::load(dir, &cache_key(content_sha256, &id))?;
-    if header.segmenter != id {
-        return None;
-    }
-    header.fill(row);
-    Some(fill_terms(
-        row,
-        score_segmented(&frames, &header.calibration(), config),
-    ))
+/// One trial being scored.
+struct Scoring<'a> {
+    path: &'a Path,
+    config: &'a ScoreConfig,
+    cache_dir: Option<&'a Path>,
+    segmenters: &'a Segmenters,
+    policy: DamagePolicy,
 }
 
-fn score_inner(
-    path: &Path,
-    config: &ScoreConfig,
-    cache_dir: Option<&Path>,
-    segmenters: &Segmenters,
-    row: &mut TrialRow,
-) -> Result<(Vec<FrameRow>, bool), Failure> {
-    // An unchanged file already in the cache is scored without reading it.
-    if let Some(dir) = cache_dir
-        && let Some(hash) = cache::known_content_hash(dir, path)
-        && let Some(rows) = from_cache(dir, &hash, segmenters, config, row)
-    {
-        return Ok((rows, true));
-    }
-    let trial = Trial::open(path)?;
-    if let Some(m) = &trial.metadata {
-        row.trial_id = m.trial_id.clone();
-        row.object = m.object.clone();
-        row.campaign = m.campaign.clone();
-        row.generation = Some(m.generation);
-        row.candidate = m.candidate_id.clone();
-        if let Some(a) = &m.action {
-            let mut s = [0.0; 6];
-            for (d, v) in s.iter_mut().zip(&a.servo_deltas_deg) {
-                *d = *v;
+impl Scoring<'_> {
+    /// The rows from the cache entry of `content_sha256`, if it holds a sound one; a damaged
+    /// entry is a note and a miss (it is computed again and rewritten).
+    fn from_cache(
+        &self,
+        dir: &Path,
+        content_sha256: &str,
+        row: &mut TrialRow,
+        notes: &mut Vec<String>,
+    ) -> Option<Vec<FrameRow>> {
+        let id = self.segmenters.id().ok()?;
+        let (header, frames) = match cache::load(dir, &cache_key(content_sha256, &id)) {
+            Ok(found) => found?,
+            Err(e) => {
+                notes.push(format!("{}: {e}", self.path.display()));
+                return None;
             }
-            row.servo_deltas_deg = Some(s);
-            row.catch_delay_secs = Some(a.catch_delay_secs);
-            row.grasp_offset_mm = Some(a.grasp_offset_mm);
-        }
-    }
-    let content = cache_dir.map(|dir| {
-        let hash = sha256_hex(trial.bytes());
-        // A failed write only costs hashing the file again next time.
-        let _ = cache::remember_content_hash(dir, path, &hash);
-        hash
-    });
-    if let (Some(dir), Some(hash)) = (cache_dir, &content)
-        && let Some(rows) = from_cache(dir, hash, segmenters, config, row)
-    {
-        return Ok((rows, true));
-    }
-
-    let k = trial.calibration;
-    let mut acc = Accumulator::new(k, config);
-    let mut segmenter: Option<Box<dyn Segmenter>> = None;
-    let mut kept: Vec<SegmentedFrame> = Vec::new();
-    let mut any_depth = false;
-    let mut frames = 0_usize;
-    trial.for_each_frame(&mut |frame| -> Result<(), Failure> {
-        frames += 1;
-        any_depth |= frame.depth_mm.iter().any(|d| *d != 0);
-        let mask = match segmenter.as_mut() {
-            None => {
-                let prompts = find_prompts(&frame, k.width, k.height)
-                    .map_err(|e| format!("{}: {e}", path.display()))?;
-                let mut s = segmenters
-                    .make(k.width, k.height)
-                    .map_err(|e| format!("{}: {e}", path.display()))?;
-                let m = s
-                    .prompt(&frame, &prompts)
-                    .map_err(|e| format!("{}: {e}", path.display()))?;
-                segmenter = Some(s);
-                m
-            }
-            Some(s) => s
-                .propagate(&frame)
-                .map_err(|e| format!("{}: {e}", path.display()))?,
         };
-        let seg = SegmentedFrame::new(&frame, &mask);
-        acc.push(&seg);
-        if cache_dir.is_some() {
-            kept.push(seg);
+        if header.segmenter != id || header.content_sha256 != content_sha256 {
+            notes.push(format!(
+                "{}: cache entry for another trial or segmenter under its key; computing it again",
+                self.path.display()
+            ));
+            return None;
         }
-        Ok(())
-    })?;
-    if frames == 0 {
-        return Err(Failure(format!(
-            "{}: no complete colour and depth frame",
-            path.display()
-        )));
+        header.fill(row);
+        Some(fill_terms(
+            row,
+            score_segmented(&frames, &header.calibration(), self.config),
+        ))
     }
-    if !any_depth {
-        return Err(Failure(format!(
-            "{}: the depth images hold no valid reading (all zero)",
-            path.display()
-        )));
+
+    fn run(
+        &self,
+        row: &mut TrialRow,
+        notes: &mut Vec<String>,
+    ) -> Result<(Vec<FrameRow>, bool), Failure> {
+        let Scoring {
+            path,
+            config,
+            cache_dir,
+            segmenters,
+            policy,
+        } = *self;
+        // An unchanged file already in the cache is scored without reading it.
+        if let Some(dir) = cache_dir
+            && let Some(hash) = cache::known_content_hash(dir, path)
+            && let Some(rows) = self.from_cache(dir, &hash, row, notes)
+        {
+            return Ok((rows, true));
+        }
+        let trial = Trial::open_with(path, policy)?;
+        if let Some(m) = &trial.metadata {
+            row.trial_id = m.trial_id.clone();
+            row.object = m.object.clone();
+            row.campaign = m.campaign.clone();
+            row.generation = Some(m.generation);
+            row.candidate = m.candidate_id.clone();
+            if let Some(a) = &m.action {
+                let mut s = [0.0; 6];
+                for (d, v) in s.iter_mut().zip(&a.servo_deltas_deg) {
+                    *d = *v;
+                }
+                row.servo_deltas_deg = Some(s);
+                row.catch_delay_secs = Some(a.catch_delay_secs);
+                row.grasp_offset_mm = Some(a.grasp_offset_mm);
+            }
+        }
+        let content = cache_dir.map(|dir| {
+            let hash = sha256_hex(trial.bytes());
+            // A failed write only costs hashing the file again next time.
+            let _ = cache::remember_content_hash(dir, path, &hash);
+            hash
+        });
+        if let (Some(dir), Some(hash)) = (cache_dir, &content)
+            && let Some(rows) = self.from_cache(dir, hash, row, notes)
+        {
+            return Ok((rows, true));
+        }
+
+        let k = trial.calibration;
+        let mut acc = Accumulator::new(k, config);
+        let mut segmenter: Option<Box<dyn Segmenter>> = None;
+        let mut kept: Vec<SegmentedFrame> = Vec::new();
+        let mut any_depth = false;
+        let scan = trial.for_each_frame(&mut |frame| -> Result<(), Failure> {
+            any_depth |= frame.depth_mm.iter().any(|d| *d != 0);
+            let mask = match segmenter.as_mut() {
+                None => {
+                    let prompts = find_prompts(&frame, k.width, k.height)
+                        .map_err(|e| format!("{}: {e}", path.display()))?;
+                    let mut s = segmenters
+                        .make(k.width, k.height)
+                        .map_err(|e| format!("{}: {e}", path.display()))?;
+                    let m = s
+                        .prompt(&frame, &prompts)
+                        .map_err(|e| format!("{}: {e}", path.display()))?;
+                    segmenter = Some(s);
+                    m
+                }
+                Some(s) => s
+                    .propagate(&frame)
+                    .map_err(|e| format!("{}: {e}", path.display()))?,
+            };
+            let seg = SegmentedFrame::new(&frame, &mask);
+            acc.push(&seg);
+            if cache_dir.is_some() {
+                kept.push(seg);
+            }
+            Ok(())
+        })?;
+        if scan.frames == 0 {
+            return Err(Failure::from(format!(
+                "{}: no complete colour and depth frame",
+                path.display()
+            )));
+        }
+        if !any_depth {
+            return Err(Failure::from(format!(
+                "{}: the depth images hold no valid reading (all zero)",
+                path.display()
+            )));
+        }
+        let rows = fill_terms(row, acc.finish());
+        row.damaged = scan.damage.map(|d| d.to_string());
+        // What survived of a damaged file is not cached: a later run refusing damage must read
+        // the file and refuse it.
+        if row.damaged.is_none()
+            && let (Some(dir), Some(hash), Ok(id)) = (cache_dir, &content, segmenters.id())
+        {
+            let header = CachedHeader::new(&id, hash, &k, row);
+            // A failed cache write only costs a recompute next time.
+            let _ = cache::store(dir, &cache_key(hash, &id), &header, &kept);
+        }
+        Ok((rows, false))
     }
-    let rows = fill_terms(row, acc.finish());
-    if let (Some(dir), Some(hash), Ok(id)) = (cache_dir, &content, segmenters.id()) {
-        let header = CachedHeader::new(&id, &k, row);
-        // A failed cache write only costs a recompute next time.
-        let _ = cache::store(dir, &cache_key(hash, &id), &header, &kept);
-    }
-    Ok((rows, false))
 }
 
-/// Scores every trial with `jobs` threads; `on_done` is called after each (progress).
+/// Scores every trial with `jobs` threads, refusing damaged files; `on_done` is called after
+/// each (progress).
 pub fn score_all(
     trials: &[PathBuf],
     config: &ScoreConfig,
     cache_dir: Option<&Path>,
     segmenters: &Segmenters,
     jobs: usize,
+    on_done: &(dyn Fn(&TrialResult) + Sync),
+) -> Result<Vec<TrialResult>, rayon::ThreadPoolBuildError> {
+    score_all_with(
+        trials,
+        config,
+        cache_dir,
+        segmenters,
+        jobs,
+        DamagePolicy::Refuse,
+        on_done,
+    )
+}
+
+/// [`score_all`] with `policy` for damaged files.
+pub fn score_all_with(
+    trials: &[PathBuf],
+    config: &ScoreConfig,
+    cache_dir: Option<&Path>,
+    segmenters: &Segmenters,
+    jobs: usize,
+    policy: DamagePolicy,
     on_done: &(dyn Fn(&TrialResult) + Sync),
 ) -> Result<Vec<TrialResult>, rayon::ThreadPoolBuildError> {
     let pool = rayon::ThreadPoolBuilder::new()
@@ -355,7 +448,7 @@ pub fn score_all(
         trials
             .par_iter()
             .map(|p| {
-                let r = score_trial(p, config, cache_dir, segmenters);
+                let r = score_trial_with(p, config, cache_dir, segmenters, policy);
                 on_done(&r);
                 r
             })

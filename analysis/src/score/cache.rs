@@ -7,10 +7,15 @@
 //! content hash) lets a re-score skip reading and hashing an unchanged file, as git's index
 //! does; a file whose size or time changed is hashed again.
 //!
+//! Every entry ends in the SHA-256 of all its bytes before it, and its header names the trial
+//! content it was made from: an entry with any byte changed is a damaged entry, a miss that
+//! is computed again and rewritten ([`load`] says why), never a hit with other masks.
+//!
 //! ```text
-//! CACHE/KEY.seg          magic "SSSEG002", u32 header length, JSON header, then per frame:
+//! CACHE/KEY.seg          magic "SSSEG003", u32 header length, JSON header, then per frame:
 //!                        u32 index, u64 time_ns, u32 runs, runs x (u32 start, u16 length),
-//!                        u32 pixels, depth u16 x pixels, marker class u8 x pixels
+//!                        u32 pixels, depth u16 x pixels, marker class u8 x pixels;
+//!                        then SHA-256 (32 bytes) of everything before it
 //! CACHE/stat/PATHKEY.json  {"len", "modified_ns", "sha256"} of one trial path
 //! ```
 
@@ -24,7 +29,10 @@ use crate::score::segmented::SegmentedFrame;
 use crate::score::tables::TrialRow;
 use softspin_schemas::camera::Intrinsics;
 
-const MAGIC: &[u8; 8] = b"SSSEG002";
+const MAGIC: &[u8; 8] = b"SSSEG003";
+
+/// Bytes of the checksum at the end of an entry.
+const CHECKSUM_BYTES: usize = 32;
 
 /// Hex SHA-256 of bytes.
 pub fn sha256_hex(bytes: &[u8]) -> String {
@@ -98,6 +106,8 @@ pub fn remember_content_hash(dir: &Path, trial: &Path, sha256: &str) -> std::io:
 pub struct CachedHeader {
     /// Segmenter that made the masks.
     pub segmenter: String,
+    /// SHA-256 of the trial file the masks were made from.
+    pub content_sha256: String,
     /// Intrinsics `[width, height, fx, fy, cx, cy]`.
     pub calibration: [f64; 6],
     /// Trial id, object, campaign, candidate.
@@ -114,9 +124,15 @@ pub struct CachedHeader {
 
 impl CachedHeader {
     /// The header of a trial about to be cached.
-    pub fn new(segmenter: &str, k: &Intrinsics, row: &TrialRow) -> CachedHeader {
+    pub fn new(
+        segmenter: &str,
+        content_sha256: &str,
+        k: &Intrinsics,
+        row: &TrialRow,
+    ) -> CachedHeader {
         CachedHeader {
             segmenter: segmenter.into(),
+            content_sha256: content_sha256.into(),
             calibration: [
                 f64::from(k.width),
                 f64::from(k.height),
@@ -192,10 +208,45 @@ impl Bytes<'_> {
     }
 }
 
-/// Loads an entry; `None` when absent, truncated or corrupt (then it is computed again).
-pub fn load(dir: &Path, key: &str) -> Option<(CachedHeader, Vec<SegmentedFrame>)> {
-    let bytes = std::fs::read(entry_path(dir, key)).ok()?;
-    let mut r = Bytes(&bytes);
+/// A cache entry that exists but cannot be used: changed bytes, cut, or not what it names.
+#[derive(Debug, thiserror::Error)]
+#[error("cache entry {path} is damaged ({reason}); computing it again")]
+pub struct CacheDamage {
+    /// The entry.
+    pub path: PathBuf,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+/// Loads an entry: `Ok(None)` when there is none, an error when it is there but cannot be
+/// used (its checksum fails, it is cut, it does not parse, or an older softspin wrote it);
+/// either way it is computed again.
+pub fn load(
+    dir: &Path,
+    key: &str,
+) -> Result<Option<(CachedHeader, Vec<SegmentedFrame>)>, CacheDamage> {
+    let path = entry_path(dir, key);
+    let Ok(bytes) = std::fs::read(&path) else {
+        return Ok(None);
+    };
+    let damaged = |reason: &str| CacheDamage {
+        path: path.clone(),
+        reason: reason.into(),
+    };
+    if bytes.len() < MAGIC.len() + CHECKSUM_BYTES || !bytes.starts_with(MAGIC) {
+        return Err(damaged(
+            "too short, or not an SSSEG003 entry (damaged, or written by an older softspin)",
+        ));
+    }
+    let (body, sum) = bytes.split_at(bytes.len() - CHECKSUM_BYTES);
+    if Sha256::digest(body).as_slice() != sum {
+        return Err(damaged("its SHA-256 does not match its content"));
+    }
+    parse(body).map(Some).ok_or_else(|| damaged("its checksum matches but it does not parse"))
+}
+
+fn parse(bytes: &[u8]) -> Option<(CachedHeader, Vec<SegmentedFrame>)> {
+    let mut r = Bytes(bytes);
     if r.take(8)? != MAGIC {
         return None;
     }
@@ -232,7 +283,7 @@ pub fn load(dir: &Path, key: &str) -> Option<(CachedHeader, Vec<SegmentedFrame>)
         f.marker = r.take(n)?.to_vec();
         frames.push(f);
     }
-    Some((header, frames))
+    r.0.is_empty().then_some((header, frames))
 }
 
 /// Stores an entry atomically (temporary file, then rename).
@@ -271,6 +322,8 @@ pub fn store(
         }
         out.extend_from_slice(&f.marker);
     }
+    let sum = Sha256::digest(&out);
+    out.extend_from_slice(&sum);
     write_atomically(&entry_path(dir, key), &out)
 }
 
@@ -298,6 +351,7 @@ mod tests {
     fn header() -> CachedHeader {
         CachedHeader::new(
             "onnx:test",
+            "c0ffee",
             &Intrinsics {
                 width: 640,
                 height: 480,
@@ -319,7 +373,7 @@ mod tests {
     fn an_entry_reads_back_as_written() {
         let dir = tempfile::tempdir().unwrap();
         store(dir.path(), "k", &header(), &frames()).unwrap();
-        let (h, f) = load(dir.path(), "k").unwrap();
+        let (h, f) = load(dir.path(), "k").unwrap().unwrap();
         assert_eq!(h, header());
         assert_eq!(f, frames());
     }
@@ -332,8 +386,27 @@ mod tests {
         let bytes = std::fs::read(&p).unwrap();
         for cut in [0, 7, 12, bytes.len() / 2, bytes.len() - 1] {
             std::fs::write(&p, &bytes[..cut]).unwrap();
-            assert!(load(dir.path(), "k").is_none(), "cut at {cut}");
+            assert!(load(dir.path(), "k").is_err(), "cut at {cut}");
         }
+    }
+
+    #[test]
+    fn any_changed_byte_of_an_entry_is_damage_not_a_hit() {
+        let dir = tempfile::tempdir().unwrap();
+        store(dir.path(), "k", &header(), &frames()).unwrap();
+        let p = entry_path(dir.path(), "k");
+        let bytes = std::fs::read(&p).unwrap();
+        for at in 0..bytes.len() {
+            let mut changed = bytes.clone();
+            changed[at] ^= 0x01;
+            std::fs::write(&p, &changed).unwrap();
+            let e = load(dir.path(), "k").unwrap_err();
+            assert!(e.to_string().contains("damaged"), "byte {at}: {e}");
+        }
+        std::fs::write(&p, &bytes).unwrap();
+        assert!(load(dir.path(), "k").unwrap().is_some());
+        std::fs::remove_file(&p).unwrap();
+        assert!(load(dir.path(), "k").unwrap().is_none(), "absent is a plain miss");
     }
 
     #[test]

@@ -39,6 +39,8 @@ pub struct TrialRow {
     pub success: Option<bool>,
     /// Frames scored.
     pub frame_count: u32,
+    /// Where the file is damaged, when it was scored anyway (`--allow-damaged`).
+    pub damaged: Option<String>,
     /// Why scoring failed.
     pub error: Option<String>,
 }
@@ -113,6 +115,11 @@ pub fn read_trial_rows(path: &Path) -> Result<Vec<TrialRow>, TableError> {
         let success = df.column(scores::SUCCESS)?.bool()?.clone();
         let frames = df.column(scores::FRAME_COUNT)?.u32()?.clone();
         let error = text(scores::ERROR)?;
+        // Tables from before the column existed: no trial was scored damaged.
+        let damaged = match df.column(scores::DAMAGED) {
+            Ok(c) => Some(c.str()?.clone()),
+            Err(_) => None,
+        };
         let owned = |c: &StringChunked, i: usize| c.get(i).unwrap_or("").to_string();
         Ok((0..df.height())
             .map(|i| {
@@ -135,6 +142,10 @@ pub fn read_trial_rows(path: &Path) -> Result<Vec<TrialRow>, TableError> {
                     reward: reward.get(i),
                     success: success.get(i),
                     frame_count: frames.get(i).unwrap_or(0),
+                    damaged: damaged
+                        .as_ref()
+                        .and_then(|c| c.get(i))
+                        .map(str::to_string),
                     error: error.get(i).map(str::to_string),
                 }
             })
@@ -207,6 +218,10 @@ pub fn trials_frame(rows: &[TrialRow]) -> PolarsResult<DataFrame> {
         Column::new(
             scores::FRAME_COUNT.into(),
             rows.iter().map(|r| r.frame_count).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            scores::DAMAGED.into(),
+            rows.iter().map(|r| r.damaged.clone()).collect::<Vec<_>>(),
         ),
         Column::new(
             scores::ERROR.into(),

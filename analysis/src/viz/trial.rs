@@ -98,8 +98,9 @@ fn cached_masks(
     let id = segmenters.id().ok()?;
     let hash =
         cache::known_content_hash(dir, path).unwrap_or_else(|| cache::sha256_hex(trial.bytes()));
-    let (header, segs) = cache::load(dir, &cache::cache_key(&hash, &id))?;
-    if header.segmenter != id || segs.len() != frames {
+    // A damaged entry is not used here; `softspin score` reports and rewrites it.
+    let (header, segs) = cache::load(dir, &cache::cache_key(&hash, &id)).ok()??;
+    if header.segmenter != id || header.content_sha256 != hash || segs.len() != frames {
         return None;
     }
     let k = trial.calibration;

@@ -247,7 +247,9 @@ impl<R: Read + Seek> TrialFile<R> {
         if let Some(e) = metadata_error {
             problems.push(Damage::of(topics::METADATA.name, format!("does not decode: {e}")));
         }
-        if let Some(meta) = &metadata
+        // A cut data section is its cut: the metadata read before it is the first one.
+        if scanned.data_end
+            && let Some(meta) = &metadata
             && let Some(d) = scan::against_metadata(meta, pairs.frames)
         {
             problems.push(d);

@@ -58,6 +58,11 @@ pub(crate) fn kind(opcode: u8) -> String {
     }
 }
 
+/// The kind of the record that starts at `offset`, as far as its opcode byte says.
+pub(crate) fn kind_at(bytes: &[u8], offset: usize) -> String {
+    bytes.get(offset).map_or_else(|| "record".into(), |o| kind(*o))
+}
+
 /// One record of a buffer: its opcode, where it starts in the buffer, and its body.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Record<'a> {
@@ -73,7 +78,8 @@ impl Record<'_> {
     }
 }
 
-/// The record at `offset` of `bytes`; the error says how the buffer ends inside it.
+/// The record at `offset` of `bytes`; the error says how the buffer ends inside it (name the
+/// record with [`kind_at`]).
 pub(crate) fn record_at(bytes: &[u8], offset: usize) -> Result<Record<'_>, String> {
     let left = bytes.len().saturating_sub(offset);
     let Some(prefix) = bytes.get(offset..offset + PREFIX) else {
@@ -88,8 +94,7 @@ pub(crate) fn record_at(bytes: &[u8], offset: usize) -> Result<Record<'_>, Strin
     let available = (left - PREFIX) as u64;
     if len > available {
         return Err(format!(
-            "cut: the {} declares {len} bytes, {available} follow",
-            kind(opcode)
+            "cut: it declares {len} bytes, {available} follow"
         ));
     }
     let start = offset + PREFIX;

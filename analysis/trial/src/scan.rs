@@ -192,7 +192,9 @@ pub(crate) fn scan<E: From<ReadError>>(
         let r = match records::record_at(bytes, at) {
             Ok(r) => r,
             Err(e) => {
-                s.out.damage.push(Damage::at("record", at as u64, e));
+                s.out
+                    .damage
+                    .push(Damage::at(records::kind_at(bytes, at), at as u64, e));
                 break;
             }
         };

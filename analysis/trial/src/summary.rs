@@ -122,7 +122,13 @@ fn parse(section: &[u8], start: u64) -> Result<Summary, Damage> {
     let mut at = 0;
     while at < section.len() {
         let offset = start + at as u64;
-        let r = records::record_at(section, at).map_err(|e| Damage::at("summary", offset, e))?;
+        let r = records::record_at(section, at).map_err(|e| {
+            Damage::at(
+                format!("summary's {}", records::kind_at(section, at)),
+                offset,
+                e,
+            )
+        })?;
         let bad = |e: String| Damage::at(records::kind(r.opcode), offset, e);
         match r.opcode {
             op::SCHEMA => {

@@ -12,14 +12,14 @@ pub struct Args {
     /// Object to learn.
     #[arg(long)]
     pub object: String,
-    /// Generations to run (the paper: 10).
-    #[arg(long, default_value_t = 10)]
+    /// Generations to run (the paper: 10; at least 1).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
     pub generations: u64,
     /// `full` searches (s, d, g); `sd` keeps the grasp at the centre.
     #[arg(long, value_enum, default_value = "full")]
     pub space: SpaceArg,
-    /// Candidates per generation.
-    #[arg(long, default_value_t = 13)]
+    /// Candidates per generation (at least 2).
+    #[arg(long, default_value_t = 13, value_parser = at_least(2))]
     pub popsize: usize,
     /// Initial step size, as a fraction of each parameter's range.
     #[arg(long, default_value_t = 0.05)]
@@ -27,8 +27,8 @@ pub struct Args {
     /// Seed of the optimiser and of the simulated rig's noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Trials scored in parallel.
-    #[arg(long, default_value_t = 2)]
+    /// Trials scored in parallel (at least 1).
+    #[arg(long, default_value_t = 2, value_parser = jobs_parser())]
     pub jobs: usize,
     /// Campaign folder.
     #[arg(long)]
@@ -94,11 +94,18 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             c.trials,
             out.join("chosen.json").display()
         ),
-        None => eprintln!(
-            "campaign {} done; best action in {}",
-            out.display(),
-            out.join("best.json").display()
-        ),
+        // Name only a file that is there: a run that told no generation wrote none.
+        None => match out.join("best.json") {
+            best if best.is_file() => eprintln!(
+                "campaign {} done; best action in {}",
+                out.display(),
+                best.display()
+            ),
+            _ => eprintln!(
+                "campaign {} done; no generation was told, so there is no best action yet",
+                out.display()
+            ),
+        },
     }
     Ok(true)
 }

@@ -20,7 +20,7 @@ pub struct Args {
     #[arg(long)]
     pub campaign: Option<PathBuf>,
     /// Trials to run.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = at_least(1))]
     pub trials: usize,
     /// Seed of the simulated rig's noise.
     #[arg(long, default_value_t = 1000)]

@@ -1,9 +1,12 @@
-//! `softspin inspect`: Print a trial file's topics, message counts, duration and metadata.
+//! `softspin inspect`: Print a trial file's topics, message counts, duration and metadata,
+//! and whether it is intact.
 
 use super::*;
-use softspin_analysis::inspect::inspect;
+use softspin_analysis::inspect::{Integrity, inspect};
 
-/// Print a trial file's topics, message counts, duration and metadata.
+/// Print a trial file's topics, message counts, duration and metadata, and check all of it:
+/// every chunk against its CRC and declared size, the data section against its CRC, the
+/// summary's and the metadata's counts against what the file holds. A damaged file exits 1.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Trial file (`.mcap`, or an unfinished `.mcap.partial`).
@@ -16,18 +19,40 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
 
     let info = inspect(&file)?;
     println!("{}", file.display());
-    println!(
-        "  {}, {:.3} s of messages",
-        if info.complete {
-            "complete (summary present)"
-        } else {
-            "UNFINISHED: no summary"
-        },
-        info.duration_secs()
-    );
-    if let Some(why) = &info.truncated {
-        println!("  readable up to a cut: {why}");
+    let summary = if info.complete {
+        "summary present"
+    } else {
+        "no summary"
+    };
+    let status = match &info.integrity {
+        Integrity::Complete {
+            summary_problem: None,
+        } => "complete (summary present)".to_string(),
+        Integrity::Complete {
+            summary_problem: Some(p),
+        } => format!("complete (no summary to trust: {p}; the data section checks out)"),
+        Integrity::Unfinished { .. } => "UNFINISHED: no summary".to_string(),
+        Integrity::Damaged { .. } => format!("DAMAGED ({summary})"),
+    };
+    println!("  {status}, {:.3} s of messages", info.duration_secs());
+    match &info.integrity {
+        Integrity::Unfinished { cut } => println!("  readable up to a cut: {cut}"),
+        Integrity::Damaged { problems } => {
+            for p in problems {
+                println!("  damaged: {p}");
+            }
+        }
+        Integrity::Complete { .. } => {}
     }
+    let (chunks, failing) = info.chunks;
+    println!(
+        "  {chunks} chunk(s) checked against their CRC and declared size: {}",
+        if failing == 0 {
+            "all pass".to_string()
+        } else {
+            format!("{failing} fail")
+        }
+    );
     println!("  {:<28} {:<28} {:>9}", "topic", "schema", "messages");
     for (topic, t) in &info.topics {
         println!("  {topic:<28} {:<28} {:>9}", t.schema, t.messages);
@@ -50,6 +75,13 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             }
         }
         None => println!("  no /trial/metadata message"),
+    }
+    if info.is_damaged() {
+        eprintln!(
+            "{} is damaged (see above); `softspin score --allow-damaged` scores what survived",
+            file.display()
+        );
+        return Ok(false);
     }
     Ok(true)
 }

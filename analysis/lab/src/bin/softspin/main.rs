@@ -60,7 +60,7 @@ enum Command {
     Segment(segment::Args),
     /// Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
     /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when
-    /// any trial failed.
+    /// any trial failed. A damaged trial file fails unless --allow-damaged.
     Score(score::Args),
     /// Visualise a trial or a campaign in Rerun: write an .rrd file (or --spawn a viewer).
     ///
@@ -82,8 +82,21 @@ enum Command {
     /// (TRIAL.rrd, CAMPAIGN/campaign.rrd), atomically; an existing file that softspin did not
     /// write is never replaced without --force.
     Viz(viz::Args),
-    /// Print a trial file's topics, message counts, duration and metadata.
+    /// Print a trial file's topics, message counts, duration and metadata, and check all of it
+    /// (every chunk's CRC and declared size, the data section's CRC, the summary's and the
+    /// metadata's counts); a damaged file exits 1.
     Inspect(inspect::Args),
+}
+
+/// A count given on the command line that must be at least `min` (`--jobs`, `--trials`,
+/// `--popsize`): 0 is refused by clap with the range in the message.
+fn at_least(min: u64) -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(min..)
+}
+
+/// `--jobs`: at least one trial at a time.
+fn jobs_parser() -> clap::builder::RangedU64ValueParser<usize> {
+    at_least(1)
 }
 
 /// `--keep-trials` values: which trial files a loop keeps once scored.
@@ -249,7 +262,9 @@ fn main() -> ExitCode {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::FAILURE,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // Each cause once: many errors already include their source in their message.
+            let chain = softspin_schemas::error_chain::error_chain(e.as_ref());
+            eprintln!("error: {chain}");
             ExitCode::FAILURE
         }
     }

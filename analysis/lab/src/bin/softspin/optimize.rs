@@ -31,7 +31,7 @@ pub struct InitArgs {
     #[arg(long, value_enum, default_value = "full")]
     pub space: SpaceArg,
     /// Candidates per generation (the paper: 13).
-    #[arg(long, default_value_t = 13)]
+    #[arg(long, default_value_t = 13, value_parser = at_least(2))]
     pub popsize: usize,
     /// Initial step size, as a fraction of each parameter's range.
     #[arg(long, default_value_t = 0.05)]

@@ -22,8 +22,8 @@ pub struct Args {
     /// Seed of the simulated rig for the traced trials.
     #[arg(long, default_value_t = 1000)]
     pub seed: u64,
-    /// Trials scored in parallel.
-    #[arg(long, default_value_t = 2)]
+    /// Trials scored in parallel (at least 1).
+    #[arg(long, default_value_t = 2, value_parser = jobs_parser())]
     pub jobs: usize,
     /// Skip recording the traces of the initial and the best action.
     #[arg(long)]

@@ -2,12 +2,14 @@
 
 use super::*;
 use indicatif::{ProgressBar, ProgressStyle};
-use softspin_analysis::score::batch::{find_trials, score_all};
+use softspin_analysis::score::batch::{find_trials, score_all_with};
+use softspin_trial::DamagePolicy;
 use softspin_analysis::score::tables::{frames_frame, trials_frame, write_table};
 
 /// Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
 /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when
-/// any trial failed.
+/// any trial failed. A damaged trial file (cut, failing a CRC or its declared sizes, fewer
+/// frames or messages than its metadata and summary say) fails, unless --allow-damaged.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Trial files or folders (searched recursively for `.mcap` files).
@@ -22,8 +24,8 @@ pub struct Args {
     /// Scoring settings (TOML: lambda, n_points, success_min_turns, fingertip_box).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Trials scored in parallel.
-    #[arg(long, default_value_t = 2)]
+    /// Trials scored in parallel (at least 1).
+    #[arg(long, default_value_t = 2, value_parser = jobs_parser())]
     pub jobs: usize,
     /// Folder of cached masks: re-scoring with other settings skips segmentation.
     #[arg(long, default_value = ".softspin-cache")]
@@ -31,6 +33,11 @@ pub struct Args {
     /// Do not read or write the mask cache.
     #[arg(long)]
     pub no_cache: bool,
+    /// Score what survived of damaged trial files (the frames up to the first damaged record)
+    /// instead of failing them; such rows say where and how in the `damaged` column, and are
+    /// not cached.
+    #[arg(long)]
+    pub allow_damaged: bool,
     #[command(flatten)]
     pub segmenter: SegmenterArgs,
 }
@@ -45,8 +52,14 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         jobs,
         cache,
         no_cache,
+        allow_damaged,
         segmenter,
     } = args;
+    let policy = if allow_damaged {
+        DamagePolicy::ReadWhatSurvived
+    } else {
+        DamagePolicy::Refuse
+    };
 
     let config = match config {
         Some(p) => ScoreConfig::load(&p)?,
@@ -67,12 +80,20 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         // Every trial needs the model: fail once, clearly, if it cannot run.
         segmenters.check().map_err(anyhow::Error::msg)?;
     }
-    let results = score_all(&trials, &config, cache_dir, &segmenters, jobs, &|r| {
-        bar.inc(1);
-        if let Some(e) = &r.row.error {
-            bar.println(format!("failed: {e}"));
-        }
-    })?;
+    let results = score_all_with(
+        &trials,
+        &config,
+        cache_dir,
+        &segmenters,
+        jobs,
+        policy,
+        &|r| {
+            bar.inc(1);
+            if let Some(e) = &r.row.error {
+                bar.println(format!("failed: {e}"));
+            }
+        },
+    )?;
     bar.finish_and_clear();
     let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
     let mut df = trials_frame(&rows).context("building the trials table")?;
@@ -91,9 +112,40 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         .iter()
         .filter(|r| r.row.success == Some(true))
         .count();
+    // The console lists what went wrong by trial, not only how many (the progress bar's
+    // lines are not shown when the output is not a terminal).
+    for r in &results {
+        for n in &r.notes {
+            eprintln!("note: {n}");
+        }
+    }
+    for r in results.iter().filter(|r| r.row.damaged.is_some()) {
+        eprintln!(
+            "damaged (scored anyway): {}: {}",
+            r.row.path,
+            r.row.damaged.as_deref().unwrap_or("")
+        );
+    }
+    for r in &results {
+        if let Some(e) = &r.row.error {
+            eprintln!("failed: {e}");
+        }
+    }
+    let refused = results.iter().filter(|r| r.refused_as_damaged).count();
+    if refused > 0 {
+        eprintln!(
+            "{refused} trial file(s) are damaged; --allow-damaged scores what survived of them (marked in the damaged column)"
+        );
+    }
+    let damaged = results.iter().filter(|r| r.row.damaged.is_some()).count();
     eprintln!(
-        "scored {} trial(s): {wins} successes, {failed} failed; masks: {} segmented, {cached} from cache; wrote {}",
+        "scored {} trial(s): {wins} successes, {failed} failed{}; masks: {} segmented, {cached} from cache; wrote {}",
         results.len(),
+        if damaged > 0 {
+            format!(", {damaged} damaged scored anyway")
+        } else {
+            String::new()
+        },
         results.len() - failed - cached,
         out.display()
     );

@@ -13,8 +13,8 @@ pub struct Args {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// Only the first N frames.
-    #[arg(long)]
+    /// Only the first N frames (at least 1).
+    #[arg(long, value_parser = at_least(1))]
     pub frames: Option<usize>,
     /// Also write logits and decoder calls.
     #[arg(long)]

@@ -11,13 +11,13 @@ pub struct Args {
     pub out: PathBuf,
     /// Populations of 13 trials per campaign: all but the last are CMA-ES generations, the
     /// last re-tries the most promising actions to choose the one evaluated (the paper: 10).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
     pub generations: u64,
     /// Candidates per generation (the paper: 13); smaller for a quick smoke run.
     #[arg(long, default_value_t = 13, value_parser = clap::value_parser!(u64).range(2..))]
     pub popsize: u64,
     /// Trials per evaluation.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = at_least(1))]
     pub trials: usize,
     /// Seed of the optimisers and the rig.
     #[arg(long, default_value_t = 1)]

@@ -52,8 +52,8 @@ enum Command {
         /// Campaign name.
         #[arg(long, default_value = "manual")]
         campaign: String,
-        /// Number of trials.
-        #[arg(long, default_value_t = 1)]
+        /// Number of trials (at least 1).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         trials: u32,
         /// Action JSON file (`servo_deltas_deg`, `catch_delay_secs`, `grasp_offset_mm`).
         #[arg(long)]
@@ -145,7 +145,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 generation: 0,
                 object,
                 space: SearchSpace::Full,
-                candidates: (0..trials.max(1))
+                candidates: (0..trials)
                     .map(|i| Candidate {
                         id: format!("t{i:03}"),
                         action,
@@ -193,7 +193,9 @@ fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // Each cause once: many errors already include their source in their message.
+            let chain = softspin_schemas::error_chain::error_chain(e.as_ref());
+            eprintln!("error: {chain}");
             ExitCode::FAILURE
         }
     }

@@ -7,8 +7,10 @@
 
 mod analysis_cli;
 mod architecture;
+mod arguments_cli;
 mod campaign_cli;
 mod common;
+mod damage;
 mod eval_cli;
 mod golden;
 mod optimize_cli;

@@ -90,3 +90,64 @@ fn screwdriver_trial_failed_to_score_with_only_one_marker_visible() {
     let row = table.lines().nth(1).unwrap();
     assert!(row.ends_with(','), "the error column must be empty: {row}");
 }
+
+/// Fixed for issue 22: a chunk whose declared `uncompressed_size` is smaller than its data (one
+/// flipped bit) made every reader spin at 100% CPU forever inside the `mcap` crate's streaming
+/// zstd decompression: its remaining-size counter wrapped below zero, and with the chunk's
+/// compressed bytes used up it kept asking zstd for output from an empty input, counting the
+/// file's bytes after the chunk as input it had. Chunks are now decompressed by the trial
+/// reader into at most their declared size; the trial must be an error row, quickly.
+#[test]
+fn chunk_declaring_fewer_uncompressed_bytes_than_it_holds_hung_zstd_decompression() {
+    use crate::damage::{chunk_fields, op, record_one, records, run_limited};
+    use std::time::Duration;
+
+    let dir = tempfile::tempdir().unwrap();
+    let clean = record_one(dir.path());
+    let mut bytes = std::fs::read(&clean).unwrap();
+    // The first image chunk's uncompressed size with its highest set bit cleared.
+    let chunk = records(&bytes)
+        .into_iter()
+        .filter(|r| r.opcode == op::CHUNK)
+        .nth(1)
+        .unwrap();
+    let (fields, _) = chunk_fields(&bytes, chunk);
+    let (_, at, _) = fields
+        .into_iter()
+        .find(|f| f.0 == "uncompressed size")
+        .unwrap();
+    let size = u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+    let top = 63 - size.leading_zeros() as usize;
+    bytes[at + top / 8] ^= 1 << (top % 8);
+    let smaller = u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+    assert!(smaller < size);
+    let trials = dir.path().join("flipped");
+    std::fs::create_dir_all(&trials).unwrap();
+    std::fs::write(trials.join("flipped.mcap"), &bytes).unwrap();
+
+    let out = dir.path().join("scores.csv");
+    let mut cmd = std::process::Command::new(bin("softspin"));
+    cmd.arg("score")
+        .arg(&trials)
+        .arg("--out")
+        .arg(&out)
+        .arg("--no-cache");
+    let (o, took) = run_limited(&mut cmd, Duration::from_secs(60));
+    assert!(took < Duration::from_secs(5), "took {took:?}: {}", stderr(&o));
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let table = std::fs::read_to_string(&out).unwrap();
+    let row = table.lines().nth(1).unwrap();
+    assert!(
+        row.contains("flipped.mcap is damaged")
+            && row.contains(&format!("chunk 2 at offset {}", chunk.offset))
+            && row.contains(&format!("more than the {smaller} bytes"))
+            && row.contains("uncompressed_size"),
+        "{row}"
+    );
+    // inspect and the indexed reader end too.
+    let mut cmd = std::process::Command::new(bin("softspin"));
+    cmd.arg("inspect").arg(trials.join("flipped.mcap"));
+    let (o, took) = run_limited(&mut cmd, Duration::from_secs(60));
+    assert!(took < Duration::from_secs(5), "inspect took {took:?}");
+    assert_eq!(o.status.code(), Some(1));
+}

@@ -248,7 +248,7 @@ impl<R: Read + Seek> TrialFile<R> {
             problems.push(Damage::of(topics::METADATA.name, format!("does not decode: {e}")));
         }
         // A cut data section is its cut: the metadata read before it is the first one.
-        if scanned.data_end
+        if scanned.data_end.is_some()
             && let Some(meta) = &metadata
             && let Some(d) = scan::against_metadata(meta, pairs.frames)
         {
@@ -271,7 +271,7 @@ impl<R: Read + Seek> TrialFile<R> {
         Ok(Verification {
             chunks: scanned.chunks,
             problems,
-            data_section_complete: scanned.data_end,
+            data_section_complete: scanned.data_end.is_some(),
             summary_problem: self.summary.as_ref().err().cloned(),
             topics,
             time_range_ns: scanned.time_range,

@@ -36,8 +36,9 @@ pub(crate) struct Scanned {
     pub(crate) chunks: Vec<ChunkCheck>,
     /// Every problem, in file order; a read that does not keep going stops at the first.
     pub(crate) damage: Vec<Damage>,
-    /// The data end record was reached (the data section is all there).
-    pub(crate) data_end: bool,
+    /// The data end record was reached (the data section is all there): its offset and where
+    /// it ends.
+    pub(crate) data_end: Option<(u64, u64)>,
     pub(crate) time_range: Option<(u64, u64)>,
 }
 
@@ -172,7 +173,7 @@ pub(crate) fn scan<E: From<ReadError>>(
             channels: known.cloned().unwrap_or_default(),
             chunks: Vec::new(),
             damage: Vec::new(),
-            data_end: false,
+            data_end: None,
             time_range: None,
         },
     };
@@ -243,7 +244,7 @@ pub(crate) fn scan<E: From<ReadError>>(
                     }
                     Err(e) => s.out.damage.push(Damage::at("data end", offset, e)),
                 }
-                s.out.data_end = true;
+                s.out.data_end = Some((offset, r.end() as u64));
                 break;
             }
             op::MESSAGE_INDEX | op::ATTACHMENT | op::METADATA => Ok(()),
@@ -318,6 +319,20 @@ pub(crate) fn against_summary(scanned: &Scanned, summary: &Summary) -> Vec<Damag
                 ),
             ));
         }
+    }
+    // The data end record's own length is covered by no CRC: it must end where the summary
+    // starts.
+    if let Some((offset, end)) = scanned.data_end
+        && end != summary.start
+    {
+        out.push(Damage::at(
+            "data end",
+            offset,
+            format!(
+                "it ends at offset {end}, the footer says the summary starts at {}",
+                summary.start
+            ),
+        ));
     }
     for ci in &summary.chunk_indexes {
         if !scanned

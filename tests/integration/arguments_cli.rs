@@ -7,7 +7,11 @@ use crate::common::*;
 fn assert_refused(name: &str, args: &[&str], arg: &str) -> String {
     let o = run(name, args);
     let e = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{name} {args:?} was accepted:\n{e}");
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{name} {args:?} was accepted:\n{e}"
+    );
     assert!(
         e.contains(arg) && e.contains("invalid value '0'"),
         "{name} {args:?}: {e}"

@@ -214,7 +214,11 @@ fn corpus(bytes: &[u8], seed: u64) -> Vec<Copy> {
         .find(|r| r.opcode == op::DATA_END)
         .map(|r| r.offset + r.len)
         .unwrap();
-    let footer = recs.iter().find(|r| r.opcode == op::FOOTER).copied().unwrap();
+    let footer = recs
+        .iter()
+        .find(|r| r.opcode == op::FOOTER)
+        .copied()
+        .unwrap();
     let chunks: Vec<Rec> = recs
         .iter()
         .filter(|r| r.opcode == op::CHUNK)
@@ -256,7 +260,10 @@ fn corpus(bytes: &[u8], seed: u64) -> Vec<Copy> {
         );
     }
     let last = *chunks.last().unwrap();
-    add("cut-in-last-chunk".into(), Edit::Cut(last.offset + last.len / 2));
+    add(
+        "cut-in-last-chunk".into(),
+        Edit::Cut(last.offset + last.len / 2),
+    );
     add("cut-after-magic".into(), Edit::Cut(8));
     add("cut-at-data-end".into(), Edit::Cut(data_end));
     add("cut-in-end-magic".into(), Edit::Cut(bytes.len() - 3));
@@ -290,7 +297,10 @@ fn corpus(bytes: &[u8], seed: u64) -> Vec<Copy> {
             .into_iter()
             .filter(|f| f.0 == "uncompressed size" || f.0 == "compressed size")
         {
-            add(format!("flip-{name}-high-bit-{at}"), Edit::Flip(at + 5, 0x01));
+            add(
+                format!("flip-{name}-high-bit-{at}"),
+                Edit::Flip(at + 5, 0x01),
+            );
             let size = u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
             let top = 63 - size.leading_zeros() as usize;
             add(
@@ -300,15 +310,13 @@ fn corpus(bytes: &[u8], seed: u64) -> Vec<Copy> {
         }
     }
     // Bit flips in the other records of the data section.
-    for kind in [
-        op::HEADER,
-        op::MESSAGE_INDEX,
-        op::METADATA,
-        op::DATA_END,
-    ] {
+    for kind in [op::HEADER, op::MESSAGE_INDEX, op::METADATA, op::DATA_END] {
         let r = recs.iter().find(|r| r.opcode == kind).copied().unwrap();
         let at = r.offset + pick(r.len);
-        add(format!("flip-op{kind:02x}-{at}"), Edit::Flip(at, 1 << pick(8)));
+        add(
+            format!("flip-op{kind:02x}-{at}"),
+            Edit::Flip(at, 1 << pick(8)),
+        );
     }
     add("flip-start-magic".into(), Edit::Flip(1, 0x20));
     // Bit flips in the summary (random records), the footer's fields and the end magic.
@@ -375,7 +383,10 @@ fn every_damaged_copy_is_an_error_row_or_scores_as_the_clean_trial_without_panic
         op::SUMMARY_OFFSET,
         op::FOOTER,
     ] {
-        assert!(kinds.contains(&k), "the trial has no record of opcode {k:#x} to cut");
+        assert!(
+            kinds.contains(&k),
+            "the trial has no record of opcode {k:#x} to cut"
+        );
     }
 
     let batch_dir = dir.path().join("batch");
@@ -416,7 +427,10 @@ fn every_damaged_copy_is_an_error_row_or_scores_as_the_clean_trial_without_panic
             "batch {b}: exit code vs error rows\n{e}"
         );
         if b == 0 {
-            let r = rows.iter().find(|r| r["path"].ends_with("clean.mcap")).unwrap();
+            let r = rows
+                .iter()
+                .find(|r| r["path"].ends_with("clean.mcap"))
+                .unwrap();
             assert!(r["error"].is_empty() && r["frame_count"] == "120", "{r:?}");
             reference = Some(r.clone());
         }
@@ -448,7 +462,8 @@ fn every_damaged_copy_is_an_error_row_or_scores_as_the_clean_trial_without_panic
             let (o, took) = run_limited(&mut cmd, Duration::from_secs(120));
             longest = longest.max(took);
             let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
-            if took > limit || text.contains("panicked") || !matches!(o.status.code(), Some(0 | 1)) {
+            if took > limit || text.contains("panicked") || !matches!(o.status.code(), Some(0 | 1))
+            {
                 problems.push(format!("inspect of {} ({took:?}): {text}", copy.name));
             }
             let reported = o.status.code() == Some(1) || text.contains("UNFINISHED");
@@ -559,7 +574,11 @@ fn a_cache_entry_with_a_changed_byte_is_recomputed_rewritten_and_noted() {
         .arg(&clean)
         .args(args(&first))
         .assert_ok();
-    assert!(stderr(&o).contains("1 segmented, 0 from cache"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("1 segmented, 0 from cache"),
+        "{}",
+        stderr(&o)
+    );
     let entries: Vec<PathBuf> = std::fs::read_dir(&cache)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -590,7 +609,11 @@ fn a_cache_entry_with_a_changed_byte_is_recomputed_rewritten_and_noted() {
             std::fs::read_to_string(&first).unwrap(),
             "byte {at}: the result differs from the clean one"
         );
-        assert_eq!(std::fs::read(entry).unwrap(), good, "byte {at}: not rewritten");
+        assert_eq!(
+            std::fs::read(entry).unwrap(),
+            good,
+            "byte {at}: not rewritten"
+        );
     }
     // The rewritten entry is a hit again.
     let last = dir.path().join("last.csv");
@@ -599,6 +622,10 @@ fn a_cache_entry_with_a_changed_byte_is_recomputed_rewritten_and_noted() {
         .arg(&clean)
         .args(args(&last))
         .assert_ok();
-    assert!(stderr(&o).contains("0 segmented, 1 from cache"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("0 segmented, 1 from cache"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!stderr(&o).contains("note:"), "{}", stderr(&o));
 }

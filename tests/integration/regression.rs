@@ -133,7 +133,11 @@ fn chunk_declaring_fewer_uncompressed_bytes_than_it_holds_hung_zstd_decompressio
         .arg(&out)
         .arg("--no-cache");
     let (o, took) = run_limited(&mut cmd, Duration::from_secs(60));
-    assert!(took < Duration::from_secs(5), "took {took:?}: {}", stderr(&o));
+    assert!(
+        took < Duration::from_secs(5),
+        "took {took:?}: {}",
+        stderr(&o)
+    );
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let table = std::fs::read_to_string(&out).unwrap();
     let row = table.lines().nth(1).unwrap();

@@ -208,9 +208,11 @@ fn bad_trials_become_rows_with_errors_and_the_batch_goes_on() {
         "good row has no error: {}",
         row("a-good")
     );
-    // The cut recording is scored from what was flushed before the cut.
+    // A cut recording is damaged: an error row saying where it is cut (issue 22), not a
+    // reward from what was flushed before the cut (that takes --allow-damaged).
     assert!(
-        row("b-truncated").contains("/good,") || row("b-truncated").contains(",,"),
+        row("b-truncated").contains("b-truncated.mcap is damaged")
+            && row("b-truncated").contains("cut"),
         "{}",
         row("b-truncated")
     );
@@ -240,7 +242,23 @@ fn bad_trials_become_rows_with_errors_and_the_batch_goes_on() {
         row("g-no-markers")
     );
     let e = stderr(&o);
-    assert!(e.contains("5 failed") || e.contains("6 failed"), "{e}");
+    assert!(e.contains("6 failed"), "{e}");
+    // The console names each failed trial and why, not only how many.
+    for name in [
+        "b-truncated",
+        "c-not-mcap",
+        "d-no-depth",
+        "e-no-calibration",
+        "f-zero-depth",
+        "g-no-markers",
+    ] {
+        assert!(
+            e.lines()
+                .any(|l| l.starts_with("failed: ") && l.contains(&format!("{name}.mcap"))),
+            "{name} not listed:\n{e}"
+        );
+    }
+    assert!(!e.contains("a-good.mcap"), "{e}");
 }
 
 #[test]

@@ -242,7 +242,9 @@ pub fn load(
     if Sha256::digest(body).as_slice() != sum {
         return Err(damaged("its SHA-256 does not match its content"));
     }
-    parse(body).map(Some).ok_or_else(|| damaged("its checksum matches but it does not parse"))
+    parse(body)
+        .map(Some)
+        .ok_or_else(|| damaged("its checksum matches but it does not parse"))
 }
 
 fn parse(bytes: &[u8]) -> Option<(CachedHeader, Vec<SegmentedFrame>)> {
@@ -406,7 +408,10 @@ mod tests {
         std::fs::write(&p, &bytes).unwrap();
         assert!(load(dir.path(), "k").unwrap().is_some());
         std::fs::remove_file(&p).unwrap();
-        assert!(load(dir.path(), "k").unwrap().is_none(), "absent is a plain miss");
+        assert!(
+            load(dir.path(), "k").unwrap().is_none(),
+            "absent is a plain miss"
+        );
     }
 
     #[test]

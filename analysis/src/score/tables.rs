@@ -142,10 +142,7 @@ pub fn read_trial_rows(path: &Path) -> Result<Vec<TrialRow>, TableError> {
                     reward: reward.get(i),
                     success: success.get(i),
                     frame_count: frames.get(i).unwrap_or(0),
-                    damaged: damaged
-                        .as_ref()
-                        .and_then(|c| c.get(i))
-                        .map(str::to_string),
+                    damaged: damaged.as_ref().and_then(|c| c.get(i)).map(str::to_string),
                     error: error.get(i).map(str::to_string),
                 }
             })

@@ -245,7 +245,10 @@ impl<R: Read + Seek> TrialFile<R> {
             problems.extend(scan::against_summary(&scanned, summary));
         }
         if let Some(e) = metadata_error {
-            problems.push(Damage::of(topics::METADATA.name, format!("does not decode: {e}")));
+            problems.push(Damage::of(
+                topics::METADATA.name,
+                format!("does not decode: {e}"),
+            ));
         }
         // A cut data section is its cut: the metadata read before it is the first one.
         if scanned.data_end.is_some()

@@ -284,7 +284,11 @@ impl Trial {
         let mut saw_color = false;
         let mut saw_depth = false;
         let mut metadata: Option<TrialMetadata> = None;
-        let wanted = [topics::COLOR.name, topics::DEPTH.name, topics::METADATA.name];
+        let wanted = [
+            topics::COLOR.name,
+            topics::DEPTH.name,
+            topics::METADATA.name,
+        ];
         let known = self.summary.as_ref().map(|s| &s.channels);
         let scanned = scan::scan(
             path,

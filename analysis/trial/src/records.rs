@@ -60,7 +60,9 @@ pub(crate) fn kind(opcode: u8) -> String {
 
 /// The kind of the record that starts at `offset`, as far as its opcode byte says.
 pub(crate) fn kind_at(bytes: &[u8], offset: usize) -> String {
-    bytes.get(offset).map_or_else(|| "record".into(), |o| kind(*o))
+    bytes
+        .get(offset)
+        .map_or_else(|| "record".into(), |o| kind(*o))
 }
 
 /// One record of a buffer: its opcode, where it starts in the buffer, and its body.
@@ -93,9 +95,7 @@ pub(crate) fn record_at(bytes: &[u8], offset: usize) -> Result<Record<'_>, Strin
     let len = u64::from_le_bytes(len);
     let available = (left - PREFIX) as u64;
     if len > available {
-        return Err(format!(
-            "cut: it declares {len} bytes, {available} follow"
-        ));
+        return Err(format!("cut: it declares {len} bytes, {available} follow"));
     }
     let start = offset + PREFIX;
     Ok(Record {
@@ -155,7 +155,8 @@ impl<'a> Fields<'a> {
     /// A `u32`-length-prefixed UTF-8 string.
     pub(crate) fn string(&mut self, field: &str) -> Result<&'a str, String> {
         let b = self.prefixed(field)?;
-        std::str::from_utf8(b).map_err(|_| format!("the {} record's {field} is not UTF-8", self.what))
+        std::str::from_utf8(b)
+            .map_err(|_| format!("the {} record's {field} is not UTF-8", self.what))
     }
 
     /// A map of `u16` keys to `u64` values (a `u32` byte length, then pairs).
@@ -176,10 +177,7 @@ impl<'a> Fields<'a> {
                 .insert(u16::from_le_bytes([e[0], e[1]]), u64::from_le_bytes(v))
                 .is_some()
             {
-                return Err(format!(
-                    "the {} record's {field} repeats a key",
-                    self.what
-                ));
+                return Err(format!("the {} record's {field} repeats a key", self.what));
             }
         }
         Ok(map)

@@ -57,14 +57,13 @@ impl Scanner<'_> {
 
     fn channel(&mut self, body: &[u8]) -> Result<(), String> {
         let c = records::channel(body)?;
-        let schema = match c.schema_id {
-            0 => String::new(),
-            id => self
-                .schemas
-                .get(&id)
-                .cloned()
-                .ok_or_else(|| format!("{} names schema {id}, not declared before it", c.topic))?,
-        };
+        let schema =
+            match c.schema_id {
+                0 => String::new(),
+                id => self.schemas.get(&id).cloned().ok_or_else(|| {
+                    format!("{} names schema {id}, not declared before it", c.topic)
+                })?,
+            };
         let info = ChannelInfo {
             topic: c.topic,
             schema,
@@ -178,7 +177,10 @@ pub(crate) fn scan<E: From<ReadError>>(
         },
     };
     if !bytes.starts_with(MAGIC) {
-        return Err(ReadError::NotMcap { path: s.path.into() }.into());
+        return Err(ReadError::NotMcap {
+            path: s.path.into(),
+        }
+        .into());
     }
     let mut at = MAGIC.len();
     loop {

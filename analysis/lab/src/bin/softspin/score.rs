@@ -3,8 +3,8 @@
 use super::*;
 use indicatif::{ProgressBar, ProgressStyle};
 use softspin_analysis::score::batch::{find_trials, score_all_with};
-use softspin_trial::DamagePolicy;
 use softspin_analysis::score::tables::{frames_frame, trials_frame, write_table};
+use softspin_trial::DamagePolicy;
 
 /// Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
 /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when

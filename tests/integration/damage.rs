@@ -62,9 +62,11 @@ pub fn records(bytes: &[u8]) -> Vec<Rec> {
     out
 }
 
-/// Where a chunk record's fields are: (field name, offset in the file, width in bytes), and
-/// the range of its compressed records.
-pub fn chunk_fields(bytes: &[u8], c: Rec) -> (Vec<(&'static str, usize, usize)>, (usize, usize)) {
+/// A field of a record: its name, offset in the file and width in bytes.
+pub type Field = (&'static str, usize, usize);
+
+/// Where a chunk record's fields are, and the range of its compressed records.
+pub fn chunk_fields(bytes: &[u8], c: Rec) -> (Vec<Field>, (usize, usize)) {
     let b = c.offset + 9;
     let comp_len = u32::from_le_bytes(bytes[b + 28..b + 32].try_into().unwrap()) as usize;
     let size_at = b + 32 + comp_len;

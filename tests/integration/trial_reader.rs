@@ -77,7 +77,7 @@ fn the_outcome_of_a_full_size_trial_is_read_through_the_index_in_under_a_megabyt
         .iter()
         .filter(|m| m.0 == topics::SIM_OUTCOME.name)
         .map(|m| (m.1, m.2.clone()))
-        .last()
+        .next_back()
         .unwrap();
     assert_eq!(
         (t, outcome),

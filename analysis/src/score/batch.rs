@@ -275,7 +275,7 @@ struct Scoring<'a> {
 impl Scoring<'_> {
     /// The rows from the cache entry of `content_sha256`, if it holds a sound one; a damaged
     /// entry is a note and a miss (it is computed again and rewritten).
-    fn from_cache(
+    fn cached_rows(
         &self,
         dir: &Path,
         content_sha256: &str,
@@ -319,7 +319,7 @@ impl Scoring<'_> {
         // An unchanged file already in the cache is scored without reading it.
         if let Some(dir) = cache_dir
             && let Some(hash) = cache::known_content_hash(dir, path)
-            && let Some(rows) = self.from_cache(dir, &hash, row, notes)
+            && let Some(rows) = self.cached_rows(dir, &hash, row, notes)
         {
             return Ok((rows, true));
         }
@@ -347,7 +347,7 @@ impl Scoring<'_> {
             hash
         });
         if let (Some(dir), Some(hash)) = (cache_dir, &content)
-            && let Some(rows) = self.from_cache(dir, hash, row, notes)
+            && let Some(rows) = self.cached_rows(dir, hash, row, notes)
         {
             return Ok((rows, true));
         }

@@ -24,9 +24,9 @@ pub enum ExportError {
     Model {
         /// Trial file.
         path: PathBuf,
-        /// What the model said.
+        /// What the model said (boxed: a model error is large, and this one is rare).
         #[source]
-        source: ModelError,
+        source: Box<ModelError>,
     },
     /// No markers to prompt with on the first frame.
     #[error("{path}: {source}")]
@@ -119,7 +119,7 @@ pub fn export(
         .segmenter(k.width, k.height)
         .map_err(|source| ExportError::Model {
             path: trial_path.into(),
-            source,
+            source: Box::new(source),
         })?;
     let mut calls: Vec<DecodeCall> = Vec::new();
     let mut count = 0usize;

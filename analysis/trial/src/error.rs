@@ -70,8 +70,8 @@ pub enum ReadError {
     Damaged {
         /// Trial file.
         path: PathBuf,
-        /// Where and how.
-        damage: Damage,
+        /// Where and how (boxed: the error stays small for the results that carry it).
+        damage: Box<Damage>,
     },
     /// A topic the caller needs is absent from a file that is otherwise intact.
     #[error(

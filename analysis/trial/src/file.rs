@@ -337,7 +337,7 @@ pub(crate) fn read_indexed<R: Read + Seek, E: From<ReadError>>(
 ) -> Result<(), E> {
     let damaged = |damage| ReadError::Damaged {
         path: path.into(),
-        damage,
+        damage: Box::new(damage),
     };
     let io = |source| ReadError::Io {
         path: path.into(),

@@ -209,7 +209,7 @@ impl Trial {
                     if policy == DamagePolicy::Refuse {
                         return Err(ReadError::Damaged {
                             path: path.into(),
-                            damage: d,
+                            damage: Box::new(d),
                         });
                     }
                     opened_damage = Some(d);
@@ -225,7 +225,7 @@ impl Trial {
             return Err(match opened_damage {
                 Some(damage) => ReadError::Damaged {
                     path: path.into(),
-                    damage,
+                    damage: Box::new(damage),
                 },
                 None => ReadError::MissingTopic {
                     path: path.into(),
@@ -364,7 +364,7 @@ impl Trial {
             Some(damage) if self.policy == DamagePolicy::Refuse || count == 0 => {
                 Err(ReadError::Damaged {
                     path: path.into(),
-                    damage,
+                    damage: Box::new(damage),
                 }
                 .into())
             }

@@ -450,3 +450,135 @@ pub(crate) fn read_indexed<R: Read + Seek, E: From<ReadError>>(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+    use std::collections::BTreeMap;
+    use std::io::Cursor;
+
+    use super::*;
+
+    /// A small file of two topics in several zstd chunks, as the recorder writes trials.
+    fn small_file() -> Vec<u8> {
+        let mut out = Cursor::new(Vec::new());
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(600))
+            .create(&mut out)
+            .unwrap();
+        let schema = w
+            .add_schema("test.Blob", "protobuf", b"descriptor")
+            .unwrap();
+        let a = w
+            .add_channel(schema, "/a", "protobuf", &BTreeMap::new())
+            .unwrap();
+        let b = w
+            .add_channel(schema, "/b", "protobuf", &BTreeMap::new())
+            .unwrap();
+        for i in 0..40u32 {
+            let channel_id = if i % 3 == 0 { b } else { a };
+            let header = mcap::records::MessageHeader {
+                channel_id,
+                sequence: i,
+                log_time: u64::from(i) * 1000,
+                publish_time: u64::from(i) * 1000,
+            };
+            let data: Vec<u8> = (0..(20 + i * 7)).map(|k| (k * 31 + i) as u8).collect();
+            w.write_to_known_channel(&header, &data).unwrap();
+        }
+        w.finish().unwrap();
+        drop(w);
+        out.into_inner()
+    }
+
+    fn open(bytes: &[u8]) -> Result<TrialFile<Cursor<&[u8]>>, ReadError> {
+        TrialFile::from_reader(Path::new("t.mcap"), Cursor::new(bytes))
+    }
+
+    type Messages = Vec<(String, u64, Vec<u8>)>;
+
+    fn messages(f: &mut TrialFile<Cursor<&[u8]>>) -> Result<Messages, ReadError> {
+        let mut out = Vec::new();
+        f.for_each_message(None, &mut |m| {
+            out.push((m.topic.to_string(), m.log_time_ns, m.data.to_vec()));
+            Ok::<(), ReadError>(())
+        })?;
+        Ok(out)
+    }
+
+    #[test]
+    fn the_index_and_a_linear_read_give_the_same_messages() {
+        let bytes = small_file();
+        let mut f = open(&bytes).unwrap();
+        assert!(f.has_summary());
+        let indexed = messages(&mut f).unwrap();
+        assert_eq!(indexed.len(), 40);
+        let v = f.verify().unwrap();
+        assert!(v.is_intact(), "{:?}", v.problems);
+        assert!(v.chunks.len() > 3, "{} chunks", v.chunks.len());
+        // A summary that fails its CRC is not used: the file is read linearly, all of it.
+        let footer_crc = bytes.len() - 8 - 4;
+        let mut no_summary = bytes.clone();
+        no_summary[footer_crc] ^= 0x01;
+        let mut f = open(&no_summary).unwrap();
+        assert!(!f.has_summary());
+        assert!(f.summary_problem().unwrap().reason.contains("CRC"));
+        assert_eq!(messages(&mut f).unwrap(), indexed);
+        assert!(f.truncation().is_none());
+        assert!(f.verify().unwrap().is_intact());
+    }
+
+    #[test]
+    fn every_flipped_bit_is_reported_or_changes_nothing_read() {
+        let bytes = small_file();
+        let clean = messages(&mut open(&bytes).unwrap()).unwrap();
+        let data_end = {
+            let f = open(&bytes).unwrap();
+            f.summary.as_ref().unwrap().start as usize
+        };
+        for at in 0..bytes.len() {
+            for bit in [0x01u8, 0x80] {
+                let mut b = bytes.clone();
+                b[at] ^= bit;
+                let Ok(mut f) = open(&b) else {
+                    assert!(at < 8, "byte {at}: refused to open");
+                    continue;
+                };
+                let v = f.verify().unwrap();
+                if at < data_end {
+                    assert!(!v.is_intact(), "byte {at} bit {bit:#x}: damage not found");
+                } else {
+                    assert!(v.is_intact(), "byte {at}: {:?}", v.problems);
+                }
+                // Through the index (or linearly when the summary fails): an error, or the
+                // messages as written.
+                if let Ok(got) = messages(&mut f)
+                    && f.truncation().is_none()
+                {
+                    assert_eq!(got, clean, "byte {at} bit {bit:#x}: other messages read");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn every_cut_is_a_truncation_or_the_whole_data_section() {
+        let bytes = small_file();
+        let data_end = open(&bytes).unwrap().summary.unwrap().start as usize;
+        for cut in 8..bytes.len() {
+            let mut f = open(&bytes[..cut]).unwrap();
+            assert!(!f.has_summary(), "cut at {cut}");
+            let v = f.verify().unwrap();
+            assert_eq!(
+                v.is_intact(),
+                cut >= data_end,
+                "cut at {cut}: {:?}",
+                v.problems
+            );
+            messages(&mut f).unwrap();
+            assert_eq!(f.truncation().is_none(), cut >= data_end, "cut at {cut}");
+        }
+    }
+}

@@ -24,7 +24,7 @@ pub enum ExportError {
     Model {
         /// Trial file.
         path: PathBuf,
-        /// What the model said (boxed: it is large, and rare).
+        /// What the model said (boxed: a model error is large, and this one is rare).
         #[source]
         source: Box<ModelError>,
     },

@@ -65,8 +65,8 @@ enum Command {
         /// Campaign name.
         #[arg(long, default_value = "manual")]
         campaign: String,
-        /// Number of trials.
-        #[arg(long, default_value_t = 1)]
+        /// Number of trials (at least 1).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         trials: u32,
         /// Action JSON file (`servo_deltas_deg`, `catch_delay_secs`, `grasp_offset_mm`).
         #[arg(long)]
@@ -204,7 +204,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 generation: 0,
                 object,
                 space: SearchSpace::Full,
-                candidates: (0..trials.max(1))
+                candidates: (0..trials)
                     .map(|i| Candidate {
                         id: format!("t{i:03}"),
                         action,
@@ -256,26 +256,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-/// An error and its causes on one line, each cause added only when the text so far does not
-/// already say it (many errors here repeat their source in their own message).
+/// An error and its causes on one line, each cause once (the shared `error_chain`).
 pub fn error_text(e: &anyhow::Error) -> String {
-    let mut text = String::new();
-    for cause in e.chain() {
-        let s = cause.to_string();
-        if !text.contains(&s) {
-            if !text.is_empty() {
-                text.push_str(": ");
-            }
-            text.push_str(&s);
-        }
-    }
-    text
+    softspin_schemas::error_chain::error_chain(e.as_ref())
 }
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
+            // Each cause once: many errors already include their source in their message.
             eprintln!("error: {}", error_text(&e));
             ExitCode::FAILURE
         }

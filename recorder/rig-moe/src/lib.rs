@@ -9,6 +9,8 @@
 //!   hand alone (no arm, no camera), and the whole-plan limit check.
 //! - [`emulator`]: a Protocol 2.0 bus of X-series servos on a pseudo-terminal, with fault
 //!   injection and a wire log, for tests and bring-up.
+//! - [`xarm`]: a client of the UFactory xArm controller's TCP protocol (command port and
+//!   report stream), checked against [`emulator::xarm`], an xArm controller on loopback.
 //! - [`control_table`], [`state_read`], [`watchdog`], [`hand_error`]: the parts they share.
 
 pub mod bring_up;
@@ -22,6 +24,7 @@ pub mod rig_file;
 pub mod state_read;
 pub mod torque_off;
 pub mod watchdog;
+pub mod xarm;
 
 pub use bring_up::{BringUpReport, move_and_return};
 pub use doctor::{HandReport, ServoHealth, check};

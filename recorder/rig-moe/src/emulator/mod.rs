@@ -31,6 +31,7 @@
 pub mod packet;
 pub mod servo;
 pub mod wire_log;
+pub mod xarm;
 
 use std::collections::BTreeMap;
 use std::os::unix::io::AsRawFd;

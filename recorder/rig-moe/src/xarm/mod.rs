@@ -1,0 +1,20 @@
+//! A client of UFactory's xArm controller over its TCP protocol, on `std::net`.
+//!
+//! - [`frame`]: the command frame, registers, state bits, heartbeat and the real report
+//!   frame (port 30003), with the facts taken from `xarm-python-sdk` 1.18.4.
+//! - [`client`]: [`XArmClient`]: version, state, error and warning codes decoded into the
+//!   SDK's messages ([`codes`]), clean error, motion enable, mode, state, stop, linear moves,
+//!   the TCP pose and joints; the report stream read on a thread, and
+//!   [`XArmClient::wait_until_reached`] waiting on it; heartbeats every second.
+//!
+//! What is shown only against the emulator ([`crate::emulator::xarm`]) and the official SDK
+//! talking to that emulator, never against a real controller: no test here has met one.
+
+pub mod client;
+pub mod codes;
+pub mod frame;
+
+pub use client::{
+    ArmReport, ClientConfig, ControllerCode, ErrorWarning, Pose, Tolerance, XArmClient, XArmError,
+    error_message, warning_message,
+};

@@ -268,9 +268,13 @@ impl XArmEmulator {
         });
         let mut threads = Vec::new();
         let s = Arc::clone(&shared);
-        threads.push(std::thread::spawn(move || accept(&command, &s, serve_commands)));
+        threads.push(std::thread::spawn(move || {
+            accept(&command, &s, serve_commands)
+        }));
         let s = Arc::clone(&shared);
-        threads.push(std::thread::spawn(move || accept(&report, &s, serve_reports)));
+        threads.push(std::thread::spawn(move || {
+            accept(&report, &s, serve_reports)
+        }));
         Ok(Self {
             shared,
             port,

@@ -132,7 +132,7 @@ fn lookup(table: &[(u8, &str, &str)], code: u8, kind: &str) -> String {
         return format!("no {kind}");
     }
     match table.iter().find(|(c, _, _)| *c == code) {
-        Some((_, title, advice)) if advice.is_empty() => (*title).to_owned(),
+        Some((_, title, "")) => (*title).to_owned(),
         Some((_, title, advice)) => format!("{title} ({advice})"),
         None => format!("unknown {kind} code"),
     }
@@ -315,7 +315,13 @@ impl XArmClient {
     pub fn connect(config: &ClientConfig) -> Result<Self, XArmError> {
         let arm = format!("{}:{}", config.host, config.port);
         let command = connect(&config.host, config.port, config.timeout, &arm, "command")?;
-        let report = connect(&config.host, config.report_port, config.timeout, &arm, "report")?;
+        let report = connect(
+            &config.host,
+            config.report_port,
+            config.timeout,
+            &arm,
+            "report",
+        )?;
         let io = |source| XArmError::Connect {
             arm: arm.clone(),
             port_name: "command",
@@ -343,7 +349,9 @@ impl XArmClient {
             let writer = Arc::clone(&writer);
             let stop = Arc::clone(&stop);
             let period = config.heartbeat_period;
-            threads.push(std::thread::spawn(move || heartbeat(&writer, &stop, period)));
+            threads.push(std::thread::spawn(move || {
+                heartbeat(&writer, &stop, period)
+            }));
         }
         Ok(Self {
             arm,
@@ -374,7 +382,11 @@ impl XArmClient {
     /// Sends one command and returns the reply's state byte and params.
     fn command(&mut self, register: u8, params: &[u8]) -> Result<(u8, Vec<u8>), XArmError> {
         let trans_id = self.trans_id;
-        self.trans_id = if self.trans_id == u16::MAX { 1 } else { self.trans_id + 1 };
+        self.trans_id = if self.trans_id == u16::MAX {
+            1
+        } else {
+            self.trans_id + 1
+        };
         let request = frame::encode_request(trans_id, self.protocol, register, params);
         let io = |arm: &str, source: std::io::Error| {
             if matches!(
@@ -510,7 +522,8 @@ impl XArmClient {
 
     /// Enables (or disables) all joints' motors (`MOTION_EN`, axis 8).
     pub fn motion_enable(&mut self, enable: bool) -> Result<(), XArmError> {
-        self.checked(reg::MOTION_EN, &[8, u8::from(enable)]).map(|_| ())
+        self.checked(reg::MOTION_EN, &[8, u8::from(enable)])
+            .map(|_| ())
     }
 
     /// Sets the mode (`SET_MODE`; 0 is position mode, the one used here).
@@ -626,53 +639,53 @@ impl XArmClient {
         let deadline = Instant::now() + timeout;
         let start_count = self.reports.lock().count;
         let fault = {
-                let mut s = self.reports.lock();
-                loop {
-                    if let Some(reason) = &s.closed {
-                        return Err(self.lost("report", reason.clone()));
-                    }
-                    if let Some(r) = s.latest
-                        && s.count > start_count
-                    {
-                        if r.state >= 4 {
-                            break r.state;
-                        }
-                        if r.state != 1
-                            && r.pose.distance_mm(target) <= tolerance.position_mm
-                            && r.pose.max_angle_error_deg(target) <= tolerance.angle_deg
-                        {
-                            return Ok(r);
-                        }
-                    }
-                    let now = Instant::now();
-                    if now >= deadline {
-                        return Err(XArmError::Timeout {
-                            arm: self.arm.clone(),
-                            timeout_ms: timeout.as_millis(),
-                            last: s.latest.map(|r| r.pose),
-                            state: s.latest.map_or(255, |r| r.state),
-                        });
-                    }
-                    s = self
-                        .reports
-                        .changed
-                        .wait_timeout(s, deadline - now)
-                        .unwrap_or_else(|p| p.into_inner())
-                        .0;
+            let mut s = self.reports.lock();
+            loop {
+                if let Some(reason) = &s.closed {
+                    return Err(self.lost("report", reason.clone()));
                 }
-            };
-            let ew = self.error_warning()?;
-            if ew.error.code != 0 {
-                return Err(XArmError::Controller {
-                    arm: self.arm.clone(),
-                    code: ew.error.code,
-                    message: ew.error.message,
-                });
+                if let Some(r) = s.latest
+                    && s.count > start_count
+                {
+                    if r.state >= 4 {
+                        break r.state;
+                    }
+                    if r.state != 1
+                        && r.pose.distance_mm(target) <= tolerance.position_mm
+                        && r.pose.max_angle_error_deg(target) <= tolerance.angle_deg
+                    {
+                        return Ok(r);
+                    }
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    return Err(XArmError::Timeout {
+                        arm: self.arm.clone(),
+                        timeout_ms: timeout.as_millis(),
+                        last: s.latest.map(|r| r.pose),
+                        state: s.latest.map_or(255, |r| r.state),
+                    });
+                }
+                s = self
+                    .reports
+                    .changed
+                    .wait_timeout(s, deadline - now)
+                    .unwrap_or_else(|p| p.into_inner())
+                    .0;
             }
-            Err(XArmError::Stopped {
+        };
+        let ew = self.error_warning()?;
+        if ew.error.code != 0 {
+            return Err(XArmError::Controller {
                 arm: self.arm.clone(),
-                state: fault,
-            })
+                code: ew.error.code,
+                message: ew.error.message,
+            });
+        }
+        Err(XArmError::Stopped {
+            arm: self.arm.clone(),
+            state: fault,
+        })
     }
 }
 

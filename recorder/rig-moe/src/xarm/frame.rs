@@ -72,7 +72,13 @@ pub fn encode_request(trans_id: u16, protocol: u16, register: u8, params: &[u8])
 }
 
 /// A reply frame: header, state byte and params.
-pub fn encode_reply(trans_id: u16, protocol: u16, register: u8, state: u8, params: &[u8]) -> Vec<u8> {
+pub fn encode_reply(
+    trans_id: u16,
+    protocol: u16,
+    register: u8,
+    state: u8,
+    params: &[u8],
+) -> Vec<u8> {
     let mut out = Vec::with_capacity(8 + params.len());
     out.extend_from_slice(&trans_id.to_be_bytes());
     out.extend_from_slice(&protocol.to_be_bytes());
@@ -187,7 +193,7 @@ mod tests {
             mode: 0,
             cmdnum: 3,
             joints_rad: [0.1; 7],
-            pose_mm_rad: [300.0, 0.0, 200.0, 3.14, 0.0, 0.0],
+            pose_mm_rad: [300.0, 0.0, 200.0, 3.0, 0.0, 0.0],
             torques: [0.0; 7],
         };
         let bytes = r.encode();

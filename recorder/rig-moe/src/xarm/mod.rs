@@ -6,15 +6,18 @@
 //!   SDK's messages ([`codes`]), clean error, motion enable, mode, state, stop, linear moves,
 //!   the TCP pose and joints; the report stream read on a thread, and
 //!   [`XArmClient::wait_until_reached`] waiting on it; heartbeats every second.
+//! - [`config`]: [`ArmConfig`], the rig file's `[arm]` table typed (host, ports, limits).
 //!
 //! What is shown only against the emulator ([`crate::emulator::xarm`]) and the official SDK
 //! talking to that emulator, never against a real controller: no test here has met one.
 
 pub mod client;
 pub mod codes;
+pub mod config;
 pub mod frame;
 
 pub use client::{
     ArmReport, ClientConfig, ControllerCode, ErrorWarning, Pose, Tolerance, XArmClient, XArmError,
     error_message, warning_message,
 };
+pub use config::ArmConfig;

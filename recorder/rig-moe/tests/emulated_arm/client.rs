@@ -106,7 +106,11 @@ fn an_error_mid_move_ends_the_wait_naming_the_code() {
     let err = client
         .wait_until_reached(&target, TOL, Duration::from_secs(3))
         .unwrap_err();
-    assert!(t0.elapsed() < Duration::from_millis(200), "{:?}", t0.elapsed());
+    assert!(
+        t0.elapsed() < Duration::from_millis(200),
+        "{:?}",
+        t0.elapsed()
+    );
     let XArmError::Controller { code, .. } = &err else {
         panic!("{err}")
     };
@@ -119,7 +123,10 @@ fn an_error_mid_move_ends_the_wait_naming_the_code() {
     // The decoded codes; then recovery as the SDK documents it.
     let ew = client.error_warning().unwrap();
     assert_eq!(ew.error.code, 22);
-    assert!(client.motion_enable(true).is_err(), "refused while in error");
+    assert!(
+        client.motion_enable(true).is_err(),
+        "refused while in error"
+    );
     client.clean_error().unwrap();
     assert_eq!(emulator.error_warning(), (0, 0));
     ready(&mut client);
@@ -147,7 +154,13 @@ fn a_dropped_connection_ends_the_wait_and_the_commands() {
         .unwrap_err();
     assert!(t0.elapsed() < Duration::from_millis(200));
     assert!(
-        matches!(err, XArmError::ConnectionLost { port_name: "report", .. }),
+        matches!(
+            err,
+            XArmError::ConnectionLost {
+                port_name: "report",
+                ..
+            }
+        ),
         "{err}"
     );
     assert!(err.to_string().starts_with("xArm 127.0.0.1:"), "{err}");
@@ -155,7 +168,10 @@ fn a_dropped_connection_ends_the_wait_and_the_commands() {
     assert!(
         matches!(
             err,
-            XArmError::ConnectionLost { port_name: "command", .. } | XArmError::Io { .. }
+            XArmError::ConnectionLost {
+                port_name: "command",
+                ..
+            } | XArmError::Io { .. }
         ),
         "{err}"
     );

@@ -1,0 +1,165 @@
+//! [`ArmConfig`]: the rig file's `[arm]` table, typed.
+//!
+//! ```toml
+//! [arm]
+//! host = "xarm.local"     # or an address
+//! port = 502              # command port
+//! report_port = 30003     # the real report stream (87-byte frames)
+//! speed_mm_s = 100.0      # linear moves' speed limit
+//! acc_mm_s2 = 2000.0      # linear moves' acceleration limit
+//! ```
+//!
+//! Keys not named here are refused (a misspelt limit must not fall back to a default); the
+//! procedure's poses are added by the slice that wires the arm into the rig.
+
+use std::path::Path;
+
+use crate::rig_file::{RigFile, RigFileError};
+
+/// Default linear speed limit, mm/s.
+pub const DEFAULT_SPEED_MM_S: f64 = 100.0;
+/// Default linear acceleration limit, mm/s^2.
+pub const DEFAULT_ACC_MM_S2: f64 = 2000.0;
+/// The highest linear speed accepted, mm/s (the xArm's documented TCP maximum is 1000).
+pub const MAX_SPEED_MM_S: f64 = 1000.0;
+/// The highest linear acceleration accepted, mm/s^2 (the SDK's default TCP limit is 50000).
+pub const MAX_ACC_MM_S2: f64 = 50_000.0;
+
+/// The arm's connection and motion limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmConfig {
+    /// Host name or address of the controller.
+    pub host: String,
+    /// Command port.
+    pub port: u16,
+    /// Real report port.
+    pub report_port: u16,
+    /// Linear speed limit, mm/s.
+    pub speed_mm_s: f64,
+    /// Linear acceleration limit, mm/s^2.
+    pub acc_mm_s2: f64,
+}
+
+impl ArmConfig {
+    /// Parses an `[arm]` table; `path` names the rig file in errors, which name the key.
+    pub fn from_table(table: &toml::Table, path: &Path) -> Result<Self, RigFileError> {
+        let invalid = |key: &str, problem: String| RigFileError::Invalid {
+            path: path.to_path_buf(),
+            key: format!("arm.{key}"),
+            problem,
+        };
+        const KEYS: [&str; 5] = ["host", "port", "report_port", "speed_mm_s", "acc_mm_s2"];
+        if let Some(key) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
+            return Err(invalid(
+                key,
+                format!("is not a key of [arm] (known: {})", KEYS.join(", ")),
+            ));
+        }
+        let host = match table.get("host") {
+            Some(toml::Value::String(s)) if !s.trim().is_empty() => s.trim().to_owned(),
+            Some(toml::Value::String(_)) => return Err(invalid("host", "is empty".into())),
+            Some(v) => return Err(invalid("host", format!("must be a string, not {v}"))),
+            None => return Err(invalid("host", "is missing".into())),
+        };
+        let port_key = |key: &str, default: u16| -> Result<u16, RigFileError> {
+            match table.get(key) {
+                None => Ok(default),
+                Some(toml::Value::Integer(i)) => u16::try_from(*i)
+                    .ok()
+                    .filter(|p| *p > 0)
+                    .ok_or_else(|| invalid(key, format!("= {i} is not a TCP port (1..=65535)"))),
+                Some(v) => Err(invalid(key, format!("must be an integer, not {v}"))),
+            }
+        };
+        let limit = |key: &str, default: f64, max: f64| -> Result<f64, RigFileError> {
+            let v = match table.get(key) {
+                None => return Ok(default),
+                Some(toml::Value::Float(f)) => *f,
+                Some(toml::Value::Integer(i)) => *i as f64,
+                Some(v) => return Err(invalid(key, format!("must be a number, not {v}"))),
+            };
+            if !(v.is_finite() && v > 0.0 && v <= max) {
+                return Err(invalid(key, format!("= {v} is outside (0, {max}]")));
+            }
+            Ok(v)
+        };
+        Ok(Self {
+            host,
+            port: port_key("port", 502)?,
+            report_port: port_key("report_port", 30003)?,
+            speed_mm_s: limit("speed_mm_s", DEFAULT_SPEED_MM_S, MAX_SPEED_MM_S)?,
+            acc_mm_s2: limit("acc_mm_s2", DEFAULT_ACC_MM_S2, MAX_ACC_MM_S2)?,
+        })
+    }
+
+    /// The `[arm]` table of a parsed rig file, typed; `None` when the file has none.
+    pub fn from_rig_file(rig: &RigFile) -> Result<Option<Self>, RigFileError> {
+        rig.arm
+            .as_ref()
+            .map(|t| Self::from_table(t, &rig.path))
+            .transpose()
+    }
+
+    /// The client settings for this arm (timeouts and heartbeat at their defaults).
+    pub fn client_config(&self) -> super::ClientConfig {
+        let mut c = super::ClientConfig::new(self.host.clone());
+        c.port = self.port;
+        c.report_port = self.report_port;
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<ArmConfig, RigFileError> {
+        let table: toml::Table = toml::from_str(text).unwrap();
+        ArmConfig::from_table(&table, Path::new("RIG.toml"))
+    }
+
+    #[test]
+    fn defaults_and_every_key() {
+        let c = parse("host = \"xarm.local\"").unwrap();
+        assert_eq!(
+            (c.port, c.report_port, c.speed_mm_s, c.acc_mm_s2),
+            (502, 30003, DEFAULT_SPEED_MM_S, DEFAULT_ACC_MM_S2)
+        );
+        let c = parse(
+            "host = \"10.0.0.2\"\nport = 1502\nreport_port = 31003\nspeed_mm_s = 50\nacc_mm_s2 = 500.5",
+        )
+        .unwrap();
+        assert_eq!(c.host, "10.0.0.2");
+        assert_eq!((c.port, c.report_port), (1502, 31003));
+        assert_eq!((c.speed_mm_s, c.acc_mm_s2), (50.0, 500.5));
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        for (text, key) in [
+            ("port = 502", "arm.host"),
+            ("host = \"\"", "arm.host"),
+            ("host = 3", "arm.host"),
+            ("host = \"a\"\nport = 70000", "arm.port"),
+            ("host = \"a\"\nreport_port = \"x\"", "arm.report_port"),
+            ("host = \"a\"\nspeed_mm_s = 0", "arm.speed_mm_s"),
+            ("host = \"a\"\nspeed_mm_s = 5000", "arm.speed_mm_s"),
+            ("host = \"a\"\nacc_mm_s2 = -1", "arm.acc_mm_s2"),
+            ("host = \"a\"\nspeed = 10", "arm.speed"),
+        ] {
+            let err = parse(text).unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.contains(&format!("`{key}`")), "{text}: {msg}");
+            assert!(msg.contains("RIG.toml"), "{msg}");
+        }
+    }
+
+    #[test]
+    fn the_shipped_example_has_an_arm_table_that_parses() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("RIG.example.toml");
+        let rig = RigFile::load(&path).unwrap();
+        let arm = ArmConfig::from_rig_file(&rig).unwrap().unwrap();
+        assert_eq!(arm.host, "xarm.local");
+        assert_eq!(arm.client_config().report_port, 30003);
+    }
+}

@@ -753,3 +753,40 @@ fn heartbeat(writer: &Mutex<TcpStream>, stop: &AtomicBool, period: Duration) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn codes_decode_into_the_sdks_messages() {
+        assert_eq!(error_message(0), "no error");
+        assert!(error_message(1).starts_with("The Emergency Stop Button"));
+        assert!(error_message(22).starts_with("Self-Collision Error ("));
+        assert_eq!(error_message(250), "unknown error code");
+        assert_eq!(warning_message(11), "Current controller cache is full");
+        assert_eq!(warning_message(0), "no warning");
+    }
+
+    #[test]
+    fn poses_go_to_the_wire_in_radians_and_compare_wrapped() {
+        let p = Pose {
+            x_mm: 1.0,
+            y_mm: 2.0,
+            z_mm: 3.0,
+            roll_deg: 180.0,
+            pitch_deg: -90.0,
+            yaw_deg: 45.0,
+        };
+        let w = p.to_wire();
+        assert!((w[3] - std::f32::consts::PI).abs() < 1e-6);
+        assert!((w[4] + std::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        let back = Pose::from_wire(&w);
+        assert!(back.distance_mm(&p) < 1e-6 && back.max_angle_error_deg(&p) < 1e-4);
+        let flipped = Pose {
+            roll_deg: -180.0,
+            ..p
+        };
+        assert!(flipped.max_angle_error_deg(&p) < 1e-9);
+    }
+}

@@ -205,3 +205,50 @@ fn stop_sets_state_4_and_abandons_the_move() {
     assert!(matches!(err, XArmError::Stopped { state: 4, .. }), "{err}");
     assert!(!emulator.moving());
 }
+
+#[test]
+fn a_target_not_reached_in_time_is_a_timeout_with_the_last_pose() {
+    let (_emulator, mut client) = start();
+    ready(&mut client);
+    let target = Pose {
+        x_mm: 600.0,
+        y_mm: 0.0,
+        z_mm: 300.0,
+        roll_deg: 180.0,
+        pitch_deg: 0.0,
+        yaw_deg: 0.0,
+    };
+    // 300 mm at 100 mm/s: 3 s; the wait gives it 150 ms.
+    client.move_line(&target, 100.0, 1000.0).unwrap();
+    let err = client
+        .wait_until_reached(&target, TOL, Duration::from_millis(150))
+        .unwrap_err();
+    let XArmError::Timeout { last, state, .. } = &err else {
+        panic!("{err}")
+    };
+    assert_eq!(*state, 1, "still moving");
+    let x = last.unwrap().x_mm;
+    assert!(x > 300.0 && x < 330.0, "part-way: {x}");
+    client.stop().unwrap();
+}
+
+#[test]
+fn the_report_stream_carries_state_mode_and_pose() {
+    let (emulator, mut client) = start();
+    let first = client.next_report(Duration::from_secs(1)).unwrap();
+    assert_eq!((first.state, first.mode), (4, 0));
+    assert!((first.pose.z_mm - 300.0).abs() < 1e-3);
+    ready(&mut client);
+    let r = client.next_report(Duration::from_secs(1)).unwrap();
+    assert_eq!(r.state, 0);
+    // About 100 reports a second.
+    let (_, before) = client.latest_report();
+    std::thread::sleep(Duration::from_millis(300));
+    let (_, after) = client.latest_report();
+    assert!(
+        (15..=45).contains(&(after - before)),
+        "{} reports in 300 ms",
+        after - before
+    );
+    assert_eq!(emulator.state(), 0);
+}

@@ -49,12 +49,14 @@ def main():
     out = {'sdk_version': xarm.__version__}
     arm = XArmAPI('127.0.0.1', report_type='real', forbid_uds=True, check_robot_sn=False)
     try:
-        # Wait for the first report, as the SDK's users do.
+        # Wait until the SDK has parsed a report frame: the emulator starts at (300, 0, 300).
         deadline = time.monotonic() + 3
-        while arm.state is None or (arm.position == [201.5, 0, 140.5, 3.1415926, 0, 0] and time.monotonic() < deadline):
-            time.sleep(0.02)
+        while [round(v, 3) for v in arm.position[:3]] != [300, 0, 300]:
             if time.monotonic() > deadline:
                 break
+            time.sleep(0.02)
+        out['first_report_position'] = list(arm.position)
+        out['report_state'] = arm.state
         out['connected'] = arm.connected
         out['version'] = arm.version
         out['version_number'] = list(arm.version_number)

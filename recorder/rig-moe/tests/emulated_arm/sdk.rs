@@ -68,6 +68,17 @@ fn the_official_sdk_enables_moves_with_wait_and_reads_the_pose() {
     );
     let r = last_json(&stdout);
     assert_eq!(r["connected"], Value::Bool(true), "{r}");
+    // The SDK parsed the emulator's 87-byte report frames (report_type='real'): the start
+    // pose, x y z in mm and roll in degrees, and state 4.
+    let first = &r["first_report_position"];
+    for (i, w) in [300.0, 0.0, 300.0].iter().enumerate() {
+        assert!((first[i].as_f64().unwrap() - w).abs() < 1e-3, "{r}");
+    }
+    assert!(
+        (first[3].as_f64().unwrap().abs() - 180.0).abs() < 1e-3,
+        "{r}"
+    );
+    assert_eq!(int(&r["report_state"]), 4, "{r}");
     assert_eq!(r["version_number"], serde_json::json!([1, 10, 0]), "{r}");
     // get_state: (code, state); a fresh controller is stopped, motors off.
     assert_eq!(r["initial_state"], serde_json::json!([0, 4]), "{r}");
@@ -100,6 +111,13 @@ fn the_official_sdk_enables_moves_with_wait_and_reads_the_pose() {
             d.min(360.0 - d)
         };
         assert!(err < 0.01, "get_position[{i}] = {got}, want {w}: {r}");
+    }
+    // The report stream's pose (what the SDK's own wait and `position` read) is there too.
+    for (i, w) in want.iter().take(3).enumerate() {
+        assert!(
+            (r["report_position"][i].as_f64().unwrap() - w).abs() < 0.01,
+            "{r}"
+        );
     }
     assert_eq!(r["state_after_move"], serde_json::json!([0, 2]), "{r}");
     assert_eq!(int(&r["set_state_stop"]), 0);

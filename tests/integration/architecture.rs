@@ -93,8 +93,9 @@ fn the_hand_crate_holds_no_simulator_and_nothing_heavy() {
         "softspin-sim",
         "softspin-analysis",
         "softspin-lab",
-        "softspin-trial",
     ]);
+    // `softspin-trial` is allowed (the replay camera reads a trial with it): it is light, and
+    // it holds nothing heavy itself (checked below).
     assert_none_of(&g, "softspin-rig-moe", &banned);
     // Nor any part of them (rerun's `re_*` crates, `polars-*`, `opencv-*`, `ort-*`).
     let parts: Vec<&String> = deps

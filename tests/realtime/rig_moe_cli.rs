@@ -29,35 +29,35 @@ const ALL: [u8; 6] = [0, 1, 2, 3, 4, 5];
 /// The hand-crafted initial action: spin at 0.5 s, catch at 0.95 s.
 const SPIN: ([f64; 6], f64, f64) = ([-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 0.0);
 /// Another action within the default limits (+-20 degrees).
-const SPIN_B: ([f64; 6], f64, f64) = ([-16.0, 3.0, 10.0, -4.0, 6.0, -2.0], 0.4, 5.0);
+pub(crate) const SPIN_B: ([f64; 6], f64, f64) = ([-16.0, 3.0, 10.0, -4.0, 6.0, -2.0], 0.4, 5.0);
 
 /// Rig-file keys for the tests that do not measure how soon a silent servo is caught: the
 /// emulator is a thread of this test process, and a loaded test machine can delay its replies
 /// past the default 20 ms margin, which the watchdog would rightly call a silent servo. The
 /// silent-servo test keeps the default, since its detection time includes the margin.
-const TOLERANT: &str = "[hand.watchdog]\nreply_margin_ms = 60";
+pub(crate) const TOLERANT: &str = "[hand.watchdog]\nreply_margin_ms = 60";
 
 /// A plan's candidate: its id and its action `(s, d, g)`.
 type Candidate<'a> = (&'a str, ([f64; 6], f64, f64));
 
 /// One test at a time (see the module doc).
-fn serial() -> MutexGuard<'static, ()> {
+pub(crate) fn serial() -> MutexGuard<'static, ()> {
     static LOCK: Mutex<()> = Mutex::new(());
     LOCK.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// An emulated hand on a link in a temporary folder, a rig file naming it, and a plan.
-struct Bench {
-    _dir: tempfile::TempDir,
-    emulator: Emulator,
-    rig: PathBuf,
-    plan: PathBuf,
-    out: PathBuf,
+pub(crate) struct Bench {
+    pub(crate) _dir: tempfile::TempDir,
+    pub(crate) emulator: Emulator,
+    pub(crate) rig: PathBuf,
+    pub(crate) plan: PathBuf,
+    pub(crate) out: PathBuf,
 }
 
 impl Bench {
     /// `extra` goes into the rig file's `[hand]` table (or after it, e.g. `[arm]`).
-    fn new(extra: &str, candidates: &[Candidate<'_>]) -> Bench {
+    pub(crate) fn new(extra: &str, candidates: &[Candidate<'_>]) -> Bench {
         let dir = tempfile::tempdir().unwrap();
         let link = dir.path().join("hand-bus");
         let emulator = Emulator::serve_on_link(EmulatorConfig::moe_hand(BAUD), &link).unwrap();
@@ -101,7 +101,7 @@ impl Bench {
     }
 
     /// `softspin-record run` to completion.
-    fn run(&self) -> Output {
+    pub(crate) fn run(&self) -> Output {
         TestCommand::new("softspin-record")
             .args(self.run_args())
             .output()
@@ -117,7 +117,7 @@ impl Bench {
             .unwrap()
     }
 
-    fn trial(&self, id: &str) -> PathBuf {
+    pub(crate) fn trial(&self, id: &str) -> PathBuf {
         self.out.join(format!("{id}.mcap"))
     }
 
@@ -128,7 +128,7 @@ impl Bench {
 
 /// The Sync Writes of goal position in the log (the trials' goals; start-up sets each goal
 /// with a plain Write), with their indices.
-fn goal_writes(log: &[WireRecord]) -> Vec<(usize, &WireRecord)> {
+pub(crate) fn goal_writes(log: &[WireRecord]) -> Vec<(usize, &WireRecord)> {
     log.iter()
         .enumerate()
         .filter(|(_, r)| r.is_sync_write() && !r.register_writes(ct::GOAL_POSITION).is_empty())
@@ -407,9 +407,12 @@ fn rig_moe_a_plan_beyond_a_servo_limit_is_refused_with_nothing_on_the_wire() {
 }
 
 #[test]
-fn rig_moe_a_rig_file_with_an_arm_or_a_camera_is_refused_before_anything_moves() {
+fn rig_moe_a_rig_file_with_an_arm_or_a_camera_alone_is_refused_before_anything_moves() {
     let _serial = serial();
-    for extra in ["[arm]\nhost = \"xarm.local\"", "[camera]\nserial = \"\""] {
+    for (extra, missing) in [
+        ("[arm]\nhost = \"xarm.local\"", "[camera]"),
+        ("[camera]\nkind = \"replay\"\nfile = \"t.mcap\"", "[arm]"),
+    ] {
         let bench = Bench::new(extra, &[("a", SPIN)]);
         bench.emulator.clear_wire_log();
         let o = bench.run();
@@ -417,7 +420,7 @@ fn rig_moe_a_rig_file_with_an_arm_or_a_camera_is_refused_before_anything_moves()
         let e = stderr(&o);
         let table = extra.lines().next().unwrap();
         assert!(
-            e.contains(&format!("this build has no {table} driver yet")),
+            e.contains(&format!("it has {table} but no {missing} table")),
             "{e}"
         );
         assert!(e.contains("nothing was moved"), "{e}");

@@ -1,8 +1,8 @@
 //! The hand-only bring-up rig: the real MOE hand on its Dynamixel bus, a real-time clock, an
 //! arm that does nothing and reports a fixed pose, and a camera that yields no frames. It is
-//! what `softspin-record run --rig RIG.toml` records on while the arm (xArm) and camera
-//! (RealSense) drivers are not in this build: a rig file with an `[arm]` or `[camera]` table
-//! is refused ([`refuse_missing_drivers`]) rather than run without them.
+//! what `softspin-record run --rig RIG.toml` records on when the rig file has neither an
+//! `[arm]` nor a `[camera]` table (with both it is [`crate::RealRig`]); [`HandOnlyRig::open`]
+//! refuses a rig file with either ([`refuse_missing_drivers`]) rather than run without them.
 //!
 //! Its trials hold the whole hand part of the procedure (phases, every goal sent, every state
 //! read) but no images, so they cannot be scored. Before anything moves, a whole plan is
@@ -39,9 +39,9 @@ pub const FIXED_POSE: Transform = Transform {
 pub enum HandRigError {
     /// The rig file names devices this build has no driver for.
     #[error(
-        "rig file {}: this build has no {tables} driver yet (the xArm and RealSense drivers come \
-         with a later issue); nothing was moved. Remove the {tables} table(s) for a hand-only \
-         bring-up run, or record on the simulated rig with --rig sim",
+        "rig file {}: the hand-only bring-up rig drives no {tables}; nothing was moved. Remove \
+         the {tables} table(s) for a hand-only bring-up run, give both [arm] and [camera] for \
+         the full rig (`RealRig`), or record on the simulated rig with --rig sim",
         path.display()
     )]
     DriversMissing {
@@ -80,7 +80,8 @@ pub enum HandRigError {
     },
 }
 
-/// Refuses a rig file with an `[arm]` or `[camera]` table: this build would run without them.
+/// Refuses a rig file with an `[arm]` or `[camera]` table: the hand-only rig would run without
+/// them.
 pub fn refuse_missing_drivers(rig: &RigFile) -> Result<(), HandRigError> {
     let tables: Vec<&str> = [
         rig.arm.as_ref().map(|_| "[arm]"),

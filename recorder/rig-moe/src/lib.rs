@@ -7,6 +7,8 @@
 //! - [`doctor`]: checks a hand without moving it; [`bring_up`]: moves it by deltas and back.
 //! - [`hand_rig`]: [`HandOnlyRig`], the recorder's [`softspin_recorder::rig::Rig`] of the
 //!   hand alone (no arm, no camera), and the whole-plan limit check.
+//! - [`real_rig`]: [`RealRig`], the full rig: the hand, the xArm ([`XArm`], the recorder's
+//!   [`softspin_recorder::rig::Arm`]), the replay camera and a real-time clock.
 //! - [`emulator`]: a Protocol 2.0 bus of X-series servos on a pseudo-terminal, with fault
 //!   injection and a wire log, for tests and bring-up.
 //! - [`xarm`]: a client of the UFactory xArm controller's TCP protocol (command port and
@@ -20,6 +22,7 @@ pub mod driver;
 pub mod emulator;
 pub mod hand_error;
 pub mod hand_rig;
+pub mod real_rig;
 pub mod rig_file;
 pub mod state_read;
 pub mod torque_off;
@@ -32,6 +35,7 @@ pub use driver::{DynamixelHand, ServoIdentity, StateReading, check_targets};
 pub use emulator::{Emulator, EmulatorConfig, Fault, ServoSpec};
 pub use hand_error::{HandError, HandFault};
 pub use hand_rig::{HandOnlyRig, HandRigError, check_plan, refuse_missing_drivers};
+pub use real_rig::{RealRig, RealRigError, ReplayCamera, RigKind, XArm, rig_kind};
 pub use rig_file::{HandConfig, RigFile, RigFileError, ServoConfig, WatchdogConfig};
 pub use torque_off::{
     SignalStop, StopSignals, TorqueOff, install_stop_on_panic, install_stop_on_signals,

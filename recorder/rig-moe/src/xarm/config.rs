@@ -7,14 +7,22 @@
 //! report_port = 30003     # the real report stream (87-byte frames)
 //! speed_mm_s = 100.0      # linear moves' speed limit
 //! acc_mm_s2 = 2000.0      # linear moves' acceleration limit
+//! # The procedure's poses, [x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg] as the xArm uses them
+//! above_slot = [300, 0, 250, 180, 0, 0]  # above the object in its slot
+//! grasp = [300, 0, 150, 180, 0, 0]       # the object's centre at grasp height
+//! pre_spin = [300, 200, 300, 180, 0, 0]  # where the fingers spin
+//! home = [300, 0, 300, 180, 0, 0]        # the start, where the object drops into the cage
+//! object_axis_deg = 0.0   # the object's axis in the slot (base xy plane, towards green)
 //! ```
 //!
-//! Keys not named here are refused (a misspelt limit must not fall back to a default); the
-//! procedure's poses are added by the slice that wires the arm into the rig.
+//! Keys not named here are refused (a misspelt limit must not fall back to a default). The
+//! poses are all given or all left out ([`ArmConfig::poses`] is `None`: the client alone, e.g.
+//! for the doctor); the rig's [`crate::real_rig::XArm`] needs them.
 
 use std::path::Path;
 
 use crate::rig_file::{RigFile, RigFileError};
+use crate::xarm::Pose;
 
 /// Default linear speed limit, mm/s.
 pub const DEFAULT_SPEED_MM_S: f64 = 100.0;
@@ -38,7 +46,41 @@ pub struct ArmConfig {
     pub speed_mm_s: f64,
     /// Linear acceleration limit, mm/s^2.
     pub acc_mm_s2: f64,
+    /// The procedure's poses; `None` when the table gives none.
+    pub poses: Option<ProcedurePoses>,
 }
+
+/// The poses of the paper's procedure, in the xArm's base frame (mm and degrees).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcedurePoses {
+    /// Above the object in its slot (`above_slot`).
+    pub above_slot: Pose,
+    /// The object's centre at grasp height (`grasp`); the grasp offset g is applied along
+    /// the object's axis from here.
+    pub grasp: Pose,
+    /// Where the fingers spin (`pre_spin`).
+    pub pre_spin: Pose,
+    /// The start pose the arm returns to, dropping the object into the cage (`home`).
+    pub home: Pose,
+    /// The direction of the object's axis in the base's xy plane, towards the green marker,
+    /// degrees from +x towards +y (`object_axis_deg`).
+    pub object_axis_deg: f64,
+}
+
+impl ProcedurePoses {
+    /// The grasp pose offset by `grasp_offset_mm` along the object's axis.
+    pub fn grasp_at(&self, grasp_offset_mm: f64) -> Pose {
+        let a = self.object_axis_deg.to_radians();
+        Pose {
+            x_mm: self.grasp.x_mm + grasp_offset_mm * a.cos(),
+            y_mm: self.grasp.y_mm + grasp_offset_mm * a.sin(),
+            ..self.grasp
+        }
+    }
+}
+
+/// The keys of the procedure's poses.
+const POSE_KEYS: [&str; 4] = ["above_slot", "grasp", "pre_spin", "home"];
 
 impl ArmConfig {
     /// Parses an `[arm]` table; `path` names the rig file in errors, which name the key.
@@ -48,7 +90,18 @@ impl ArmConfig {
             key: format!("arm.{key}"),
             problem,
         };
-        const KEYS: [&str; 5] = ["host", "port", "report_port", "speed_mm_s", "acc_mm_s2"];
+        const KEYS: [&str; 10] = [
+            "host",
+            "port",
+            "report_port",
+            "speed_mm_s",
+            "acc_mm_s2",
+            "above_slot",
+            "grasp",
+            "pre_spin",
+            "home",
+            "object_axis_deg",
+        ];
         if let Some(key) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
             return Err(invalid(
                 key,
@@ -83,7 +136,81 @@ impl ArmConfig {
             }
             Ok(v)
         };
+        let pose = |key: &str| -> Result<Pose, RigFileError> {
+            let values = match table.get(key) {
+                Some(toml::Value::Array(a)) => a,
+                Some(v) => {
+                    return Err(invalid(
+                        key,
+                        format!("must be an array of 6 numbers, not {v}"),
+                    ));
+                }
+                None => {
+                    return Err(invalid(
+                        key,
+                        "is missing (the poses are given together)".into(),
+                    ));
+                }
+            };
+            let mut out = [0.0; 6];
+            if values.len() != 6 {
+                return Err(invalid(
+                    key,
+                    format!(
+                        "has {} values; it is [x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg]",
+                        values.len()
+                    ),
+                ));
+            }
+            for (o, v) in out.iter_mut().zip(values) {
+                *o = match v {
+                    toml::Value::Float(f) if f.is_finite() => *f,
+                    toml::Value::Integer(i) => *i as f64,
+                    v => return Err(invalid(key, format!("holds {v}, not a finite number"))),
+                };
+            }
+            Ok(Pose {
+                x_mm: out[0],
+                y_mm: out[1],
+                z_mm: out[2],
+                roll_deg: out[3],
+                pitch_deg: out[4],
+                yaw_deg: out[5],
+            })
+        };
+        let any_pose = POSE_KEYS
+            .iter()
+            .chain(["object_axis_deg"].iter())
+            .any(|k| table.contains_key(*k));
+        let poses = if any_pose {
+            let object_axis_deg = match table.get("object_axis_deg") {
+                Some(toml::Value::Float(f)) if f.is_finite() => *f,
+                Some(toml::Value::Integer(i)) => *i as f64,
+                Some(v) => {
+                    return Err(invalid(
+                        "object_axis_deg",
+                        format!("must be a finite number, not {v}"),
+                    ));
+                }
+                None => {
+                    return Err(invalid(
+                        "object_axis_deg",
+                        "is missing (the poses are given together)".into(),
+                    ));
+                }
+            };
+            Some(ProcedurePoses {
+                above_slot: pose("above_slot")?,
+                grasp: pose("grasp")?,
+                pre_spin: pose("pre_spin")?,
+                home: pose("home")?,
+                object_axis_deg,
+            })
+        } else {
+            None
+        };
         Ok(Self {
+            poses,
             host,
             port: port_key("port", 502)?,
             report_port: port_key("report_port", 30003)?,
@@ -151,6 +278,40 @@ mod tests {
             let msg = err.to_string();
             assert!(msg.contains(&format!("`{key}`")), "{text}: {msg}");
             assert!(msg.contains("RIG.toml"), "{msg}");
+        }
+    }
+
+    #[test]
+    fn poses_parse_and_g_goes_along_the_axis() {
+        let c = parse(
+            "host = \"a\"\nabove_slot = [300, 0, 250, 180, 0, 0]\ngrasp = [310.5, -20, 150, 180, 0, 90]\n\
+             pre_spin = [300, 200, 300, 180, 0, 0]\nhome = [250, 0, 300, 180, 0, 0]\nobject_axis_deg = 90",
+        )
+        .unwrap();
+        let p = c.poses.unwrap();
+        assert_eq!(p.grasp.x_mm, 310.5);
+        assert_eq!(p.grasp.yaw_deg, 90.0);
+        let g = p.grasp_at(12.0);
+        assert!((g.x_mm - 310.5).abs() < 1e-9 && (g.y_mm - (-8.0)).abs() < 1e-9);
+        assert_eq!((g.z_mm, g.yaw_deg), (150.0, 90.0));
+        assert!(parse("host = \"a\"").unwrap().poses.is_none());
+        for (text, key) in [
+            (
+                "host = \"a\"\ngrasp = [1, 2, 3, 4, 5, 6]",
+                "arm.object_axis_deg",
+            ),
+            ("host = \"a\"\nobject_axis_deg = 0", "arm.above_slot"),
+            (
+                "host = \"a\"\nobject_axis_deg = 0\nabove_slot = [1, 2, 3]",
+                "arm.above_slot",
+            ),
+            (
+                "host = \"a\"\nobject_axis_deg = 0\nabove_slot = [1, 2, 3, 4, 5, \"x\"]",
+                "arm.above_slot",
+            ),
+        ] {
+            let msg = parse(text).unwrap_err().to_string();
+            assert!(msg.contains(&format!("`{key}`")), "{text}: {msg}");
         }
     }
 

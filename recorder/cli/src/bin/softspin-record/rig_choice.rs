@@ -1,7 +1,8 @@
 //! The rig a run records on, from `--rig`: `sim` (the built-in simulated rig, when this binary
 //! is built with the `sim` feature) or the path of a lab's rig file (`RIG.toml`). A rig file
 //! with only a `[hand]` table gives the hand-only bring-up rig (`softspin_rig_moe::hand_rig`);
-//! one with `[arm]` or `[camera]` is refused until those drivers are in this build.
+//! one with `[hand]`, `[arm]` and `[camera]` the full rig (`softspin_rig_moe::real_rig`); one
+//! of `[arm]` and `[camera]` without the other is refused before anything moves.
 
 use std::path::{Path, PathBuf};
 
@@ -10,9 +11,10 @@ use anyhow::bail;
 use anyhow::{Context, anyhow};
 use softspin_recorder::procedure::TrialError;
 use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on};
+use softspin_recorder::rig::Rig;
 use softspin_rig_moe::{
-    HandOnlyRig, RigFile, check_plan, install_stop_on_panic, install_stop_on_signals,
-    refuse_missing_drivers,
+    HandError, HandOnlyRig, RealRig, RigFile, RigKind, TorqueOff, check_plan,
+    install_stop_on_panic, install_stop_on_signals, refuse_missing_drivers, rig_kind,
 };
 use softspin_schemas::plan::Plan;
 
@@ -56,9 +58,8 @@ pub fn record(
 }
 
 /// Records on the rig a rig file describes. Everything that can refuse the run does so before
-/// anything moves: the rig file, drivers this build lacks, and every goal of the plan against
-/// the servo limits. Torque goes off at the end, on an error, on SIGINT/SIGTERM and on a
-/// panic.
+/// anything moves: the rig file, a RealSense camera (not in this build), and every goal of the plan
+/// against the servo limits. See [`run_on`] for how it stops.
 fn record_real(
     path: &Path,
     plan: &Plan,
@@ -67,21 +68,85 @@ fn record_real(
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     let rig_file = RigFile::load(path)?;
-    refuse_missing_drivers(&rig_file)?;
-    check_plan(&rig_file.hand, plan)?;
-    let mut rig = HandOnlyRig::open(&rig_file)?;
+    match rig_kind(&rig_file)? {
+        RigKind::HandOnly => {
+            refuse_missing_drivers(&rig_file)?;
+            check_plan(&rig_file.hand, plan)?;
+            let rig = HandOnlyRig::open(&rig_file)?;
+            run_on(rig, plan, out, seed, on_trial)
+        }
+        RigKind::Full => {
+            check_plan(&rig_file.hand, plan)?;
+            let rig = RealRig::open(&rig_file)?;
+            run_on(rig, plan, out, seed, on_trial)
+        }
+    }
+}
+
+/// What [`run_on`] needs of a real rig beyond [`Rig`]: its safety handles.
+trait RealRun: Rig {
+    /// Turns torque off from any thread.
+    fn torque_off_handle(&self) -> TorqueOff;
+    /// Turns torque off now.
+    fn torque_off(&mut self) -> Result<(), HandError>;
+    /// Stops the arm, if the rig has one; a failure is described.
+    fn stop_arm(&mut self) -> Result<(), String>;
+    /// For the operator.
+    fn describe(&self) -> String;
+}
+
+impl RealRun for HandOnlyRig {
+    fn torque_off_handle(&self) -> TorqueOff {
+        HandOnlyRig::torque_off_handle(self)
+    }
+    fn torque_off(&mut self) -> Result<(), HandError> {
+        self.hand_mut().torque_off()
+    }
+    fn stop_arm(&mut self) -> Result<(), String> {
+        Ok(())
+    }
+    fn describe(&self) -> String {
+        HandOnlyRig::describe(self)
+    }
+}
+
+impl RealRun for RealRig {
+    fn torque_off_handle(&self) -> TorqueOff {
+        RealRig::torque_off_handle(self)
+    }
+    fn torque_off(&mut self) -> Result<(), HandError> {
+        self.hand_mut().torque_off()
+    }
+    fn stop_arm(&mut self) -> Result<(), String> {
+        self.arm_mut().stop().map_err(|e| e.to_string())
+    }
+    fn describe(&self) -> String {
+        RealRig::describe(self)
+    }
+}
+
+/// Records the plan on an opened real rig. Torque goes off at the end, on an error, on
+/// SIGINT/SIGTERM and on a panic; the arm is stopped on an error.
+fn run_on<R: RealRun>(
+    mut rig: R,
+    plan: &Plan,
+    out: &Path,
+    seed: u64,
+    on_trial: impl FnMut(usize, &TrialStatus),
+) -> anyhow::Result<Vec<TrialStatus>> {
     // From here torque is on: every way out turns it off.
     let signals = match install_stop_on_signals(rig.torque_off_handle()) {
         Ok(s) => s,
         Err(e) => {
-            let _ = rig.hand_mut().torque_off();
+            let _ = rig.torque_off();
+            let _ = rig.stop_arm();
             return Err(anyhow!(e).context("cannot catch SIGINT/SIGTERM; torque turned off"));
         }
     };
     install_stop_on_panic(rig.torque_off_handle());
     eprintln!("{}", rig.describe());
     let result = record_plan_on(plan, out, seed, &mut rig, on_trial);
-    let off = rig.hand_mut().torque_off();
+    let off = rig.torque_off();
     signals.uninstall();
     match result {
         Ok(statuses) => {
@@ -90,6 +155,7 @@ fn record_real(
             Ok(statuses)
         }
         Err(e) => {
+            let stopped = rig.stop_arm();
             // The failure is what to report; a torque-off that failed too (the bus lost) is
             // added to it.
             let mut text = match e {
@@ -115,6 +181,9 @@ fn record_real(
             };
             if let Err(off) = off {
                 text.push_str(&format!("\nalso: {off}"));
+            }
+            if let Err(stop) = stopped {
+                text.push_str(&format!("\nalso: stopping the arm: {stop}"));
             }
             Err(anyhow!(text))
         }

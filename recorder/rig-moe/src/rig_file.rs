@@ -1,6 +1,6 @@
-//! `RIG.toml`, the one place a lab describes its rig. This crate reads its `[hand]` table; the
-//! `[arm]` and `[camera]` tables are kept as they are for the drivers that will read them, so
-//! a whole rig file parses here. The commented example is `RIG.example.toml` beside this
+//! `RIG.toml`, the one place a lab describes its rig. This module reads its `[hand]` table; the
+//! `[arm]` and `[camera]` tables are kept as they are here and typed by the arm's and the
+//! camera's code (`xarm::config`, `real_rig`), so a whole rig file parses here. The commented example is `RIG.example.toml` beside this
 //! crate's `Cargo.toml`; every key, its unit and its default are documented there.
 
 use std::path::{Path, PathBuf};
@@ -65,9 +65,9 @@ pub struct RigFile {
     pub name: String,
     /// The soft hand's bus and servos.
     pub hand: HandConfig,
-    /// The arm's table, read by the arm driver (a later issue).
+    /// The arm's table, typed by [`crate::xarm::ArmConfig`].
     pub arm: Option<toml::Table>,
-    /// The camera's table, read by the camera driver (a later issue).
+    /// The camera's table, typed by [`crate::real_rig::CameraConfig`].
     pub camera: Option<toml::Table>,
 }
 

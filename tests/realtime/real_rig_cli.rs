@@ -6,14 +6,27 @@
 //! the trial the binary wrote.
 
 use std::collections::BTreeSet;
+use std::io::Read;
 use std::path::Path;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use softspin_rig_moe::emulator::xarm::{ArmCommand, ArmRecord, XArmEmulator, XArmEmulatorConfig};
 use softspin_trial::{Trial, TrialFile};
 
 use crate::common::*;
-use crate::rig_moe_cli::{Bench, SPIN_B, TOLERANT, goal_writes, serial};
+use crate::rig_moe_cli::{Bench, SPIN_B, TOLERANT, goal_writes, serial, torque_off_write};
+
+/// Records the replay camera's source trial on the simulated rig; returns its folder and path.
+fn source_trial() -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    let (s, d, g) = SPIN_B;
+    write_plan(&plan, "pen1", &[("src", s, d, g)]);
+    let out = dir.path().join("trials");
+    record("pen1", &plan, &out, 7);
+    let source = out.join("src.mcap");
+    (dir, source)
+}
 
 /// Linear speed limit in the rig file, mm/s.
 const SPEED_MM_S: f32 = 500.0;
@@ -103,13 +116,8 @@ fn topic_set(path: &Path) -> BTreeSet<String> {
 fn real_rig_records_a_trial_with_the_arm_and_the_replay_camera() {
     let _serial = serial();
     // The replay camera's source: one trial on the simulated rig.
-    let source_dir = tempfile::tempdir().unwrap();
-    let source_plan = source_dir.path().join("plan.json");
-    let (s, d, g) = SPIN_B;
-    write_plan(&source_plan, "pen1", &[("src", s, d, g)]);
-    let source_out = source_dir.path().join("trials");
-    record("pen1", &source_plan, &source_out, 7);
-    let source = source_out.join("src.mcap");
+    let (_source_dir, source) = source_trial();
+    let g = SPIN_B.2;
 
     let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
     let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
@@ -238,4 +246,67 @@ fn real_rig_a_realsense_camera_is_refused_at_start_up_naming_the_library() {
     assert!(arm.log().is_empty(), "{:?}", arm.log());
     assert!(!arm.motors_on());
     assert!(!bench.out.exists());
+}
+
+#[test]
+fn real_rig_an_arm_error_mid_trial_stops_the_arm_and_the_hand_and_names_the_fault() {
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
+    let mut child = bench.spawn();
+    // Wait for the spin goal on the hand's wire, then the arm's controller reports error 1
+    // (its emergency stop) while the arm holds the pre-spin pose.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while goal_writes(&bench.emulator.wire_log()).len() < 2 {
+        assert!(Instant::now() < deadline, "no spin goal");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let spin_index = goal_writes(&bench.emulator.wire_log())[1].0;
+    let injected = Instant::now();
+    arm.inject_error(1);
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() > injected + Duration::from_secs(10) {
+            let _ = child.kill();
+            panic!("the run did not end after the arm's error");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("xArm 127.0.0.1:{}", arm.port())),
+        "{err}"
+    );
+    assert!(err.contains("controller error 1"), "{err}");
+    assert!(
+        err.contains("The Emergency Stop Button on the xArm Controller"),
+        "{err}"
+    );
+    assert!(err.contains("arm stopped (state 4)"), "{err}");
+    // The arm was told to stop (state 4) and the hand's torque went off, both within 200 ms.
+    let stop = arm
+        .log()
+        .into_iter()
+        .find(|r| r.at > injected && r.command == ArmCommand::SetState(4))
+        .expect("a stop after the error");
+    let stop_after = stop.at - injected;
+    assert!(stop_after < Duration::from_millis(200), "{stop_after:?}");
+    let log = bench.emulator.wire_log();
+    let off = torque_off_write(&log, spin_index).expect("torque off");
+    let off_after = off.at.saturating_duration_since(injected);
+    assert!(off_after < Duration::from_millis(200), "{off_after:?}");
+    assert!(bench.partial("a").exists());
+    assert!(!bench.trial("a").exists());
 }

@@ -108,7 +108,7 @@ impl Bench {
     }
 
     /// `softspin-record run` started in the background.
-    fn spawn(&self) -> Child {
+    pub(crate) fn spawn(&self) -> Child {
         Command::new(bin("softspin-record"))
             .args(self.run_args())
             .stdout(Stdio::null())
@@ -121,7 +121,7 @@ impl Bench {
         self.out.join(format!("{id}.mcap"))
     }
 
-    fn partial(&self, id: &str) -> PathBuf {
+    pub(crate) fn partial(&self, id: &str) -> PathBuf {
         self.out.join(format!("{id}.mcap.partial"))
     }
 }
@@ -136,7 +136,7 @@ pub(crate) fn goal_writes(log: &[WireRecord]) -> Vec<(usize, &WireRecord)> {
 }
 
 /// The first Sync Write of torque enable = 0 at or after `from`.
-fn torque_off_write(log: &[WireRecord], from: usize) -> Option<&WireRecord> {
+pub(crate) fn torque_off_write(log: &[WireRecord], from: usize) -> Option<&WireRecord> {
     log.iter().skip(from).find(|r| {
         r.is_sync_write()
             && r.register_writes(ct::TORQUE_ENABLE)

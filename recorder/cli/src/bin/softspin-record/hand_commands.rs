@@ -30,11 +30,11 @@ pub fn doctor(rig: &Path) -> anyhow::Result<()> {
     for (table, what) in [
         (
             rig_file.arm.is_some(),
-            "[arm]: not checked (no xArm driver in this build yet)",
+            "[arm]: not checked (the doctor does not check the xArm yet)",
         ),
         (
             rig_file.camera.is_some(),
-            "[camera]: not checked (no RealSense driver in this build yet)",
+            "[camera]: not checked (the doctor does not check the camera yet)",
         ),
     ] {
         if table {

@@ -37,7 +37,9 @@ enum Command {
         /// RGB-D camera) or a rig file (`RIG.toml`) describing a real one. A rig file with
         /// only a `[hand]` table runs the hand-only bring-up rig: the real hand in real time,
         /// no arm (the object is placed by hand), no camera (no frames: the trials cannot be
-        /// scored). `[arm]` and `[camera]` are refused until their drivers are in this build.
+        /// scored). With `[arm]` (an xArm) and `[camera]` too it runs the full rig (`kind =
+        /// "replay"` plays a trial's frames; `kind = "realsense"` is refused: no driver yet);
+        /// one of them without the other is refused.
         /// The whole plan is checked against the servo limits before anything moves; a hand
         /// fault stops the trial, keeps its `.partial` file (metadata `complete = false` and
         /// the fault) and exits 1; running the same command again records it again.

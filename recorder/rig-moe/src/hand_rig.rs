@@ -12,7 +12,6 @@
 //! with only the servos that answered it ([`DynamixelHand::poll_state`]).
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
 
 use softspin_recorder::record_plan::plan_timeline;
 use softspin_recorder::rig::{
@@ -27,6 +26,7 @@ use crate::driver::{DynamixelHand, check_targets};
 use crate::hand_error::HandError;
 use crate::rig_file::{HandConfig, RigFile};
 use crate::torque_off::TorqueOff;
+use crate::trial_clock::TrialClock;
 
 /// The pose the hand-only rig reports for the hand and the camera: the world origin.
 pub const FIXED_POSE: Transform = Transform {
@@ -136,7 +136,7 @@ pub struct HandOnlyRig {
     name: String,
     hand: DynamixelHand,
     /// Time 0 of the current trial (of the rig's start before the first trial).
-    epoch: Instant,
+    clock: TrialClock,
 }
 
 impl HandOnlyRig {
@@ -149,7 +149,7 @@ impl HandOnlyRig {
         Ok(HandOnlyRig {
             name: rig.name.clone(),
             hand,
-            epoch: Instant::now(),
+            clock: TrialClock::new(),
         })
     }
 
@@ -182,22 +182,15 @@ impl HandOnlyRig {
     pub fn torque_off_handle(&self) -> TorqueOff {
         self.hand.torque_off_handle()
     }
-
-    fn since_epoch_ns(&self, at: Instant) -> u64 {
-        u64::try_from(at.saturating_duration_since(self.epoch).as_nanos()).unwrap_or(u64::MAX)
-    }
 }
 
 impl Clock for HandOnlyRig {
     fn now_ns(&self) -> u64 {
-        self.since_epoch_ns(Instant::now())
+        self.clock.now_ns()
     }
 
     fn sleep_until_ns(&mut self, time_ns: u64) -> Result<(), RigError> {
-        let at = self.epoch + Duration::from_nanos(time_ns);
-        if let Some(wait) = at.checked_duration_since(Instant::now()) {
-            std::thread::sleep(wait);
-        }
+        self.clock.sleep_until_ns(time_ns);
         Ok(())
     }
 }
@@ -241,19 +234,7 @@ impl Hand for HandOnlyRig {
     /// A bus read when one is due at the servo-state rate and fits before the next goal,
     /// stamped when its instruction was sent; only the servos that answered it.
     fn poll_state(&mut self, _tick_ns: u64) -> Result<Option<HandState>, RigError> {
-        let Some(reading) = self.hand.poll_state().map_err(RigError::from)? else {
-            return Ok(None);
-        };
-        let mut samples = [None; SERVO_COUNT];
-        for (i, sample) in samples.iter_mut().enumerate() {
-            if reading.fresh[i] {
-                *sample = Some(reading.samples[i]);
-            }
-        }
-        Ok(Some(HandState {
-            time_ns: self.since_epoch_ns(reading.sent_at),
-            samples,
-        }))
+        self.clock.poll_hand(&mut self.hand)
     }
 }
 
@@ -284,9 +265,7 @@ impl Rig for HandOnlyRig {
     /// Checks the trial's goals, starts the trial clock at 0 now, and keeps the bus free for
     /// the goals' times.
     fn prepare_trial(&mut self, steps: &[Step]) -> Result<(), RigError> {
-        self.hand.check_steps(steps).map_err(RigError::from)?;
-        self.epoch = Instant::now();
-        self.hand.reserve_schedule(self.epoch, steps);
+        self.clock.start_trial(&mut self.hand, steps)?;
         Ok(())
     }
 }

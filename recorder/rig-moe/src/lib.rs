@@ -26,6 +26,7 @@ pub mod real_rig;
 pub mod rig_file;
 pub mod state_read;
 pub mod torque_off;
+mod trial_clock;
 pub mod watchdog;
 pub mod xarm;
 

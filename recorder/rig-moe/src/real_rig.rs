@@ -13,7 +13,7 @@
 //! - [`RealRig`]: the four together; [`rig_kind`] says which rig a rig file describes.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use softspin_recorder::rig::{
     Arm, Camera, Clock, Hand, HandState, Intrinsics, RgbdFrame, Rig, RigError, ServoSample,
@@ -28,6 +28,7 @@ use crate::hand_error::HandError;
 use crate::hand_rig::FIXED_POSE;
 use crate::rig_file::{RigFile, RigFileError};
 use crate::torque_off::TorqueOff;
+use crate::trial_clock::TrialClock;
 use crate::xarm::config::ProcedurePoses;
 use crate::xarm::{ArmConfig, Pose, Tolerance, XArmClient, XArmError};
 
@@ -529,7 +530,7 @@ pub struct RealRig {
     arm: XArm,
     camera: ReplayCamera,
     /// Time 0 of the current trial (of the rig's start before the first trial).
-    epoch: Instant,
+    clock: TrialClock,
 }
 
 impl RealRig {
@@ -584,7 +585,7 @@ impl RealRig {
             hand,
             arm,
             camera,
-            epoch: Instant::now(),
+            clock: TrialClock::new(),
         })
     }
 
@@ -619,22 +620,15 @@ impl RealRig {
     pub fn torque_off_handle(&self) -> TorqueOff {
         self.hand.torque_off_handle()
     }
-
-    fn since_epoch_ns(&self, at: Instant) -> u64 {
-        u64::try_from(at.saturating_duration_since(self.epoch).as_nanos()).unwrap_or(u64::MAX)
-    }
 }
 
 impl Clock for RealRig {
     fn now_ns(&self) -> u64 {
-        self.since_epoch_ns(Instant::now())
+        self.clock.now_ns()
     }
 
     fn sleep_until_ns(&mut self, time_ns: u64) -> Result<(), RigError> {
-        let at = self.epoch + Duration::from_nanos(time_ns);
-        if let Some(wait) = at.checked_duration_since(Instant::now()) {
-            std::thread::sleep(wait);
-        }
+        self.clock.sleep_until_ns(time_ns);
         Ok(())
     }
 }
@@ -670,19 +664,7 @@ impl Hand for RealRig {
 
     /// As [`crate::HandOnlyRig`]: a bus read when one is due, stamped when it was sent.
     fn poll_state(&mut self, _tick_ns: u64) -> Result<Option<HandState>, RigError> {
-        let Some(reading) = self.hand.poll_state().map_err(RigError::from)? else {
-            return Ok(None);
-        };
-        let mut samples = [None; SERVO_COUNT];
-        for (i, sample) in samples.iter_mut().enumerate() {
-            if reading.fresh[i] {
-                *sample = Some(reading.samples[i]);
-            }
-        }
-        Ok(Some(HandState {
-            time_ns: self.since_epoch_ns(reading.sent_at),
-            samples,
-        }))
+        self.clock.poll_hand(&mut self.hand)
     }
 }
 
@@ -712,9 +694,7 @@ impl Rig for RealRig {
     /// Checks the trial's goals, starts the trial clock at 0 now, keeps the bus free for the
     /// goals' times and plays the replayed frames from the first.
     fn prepare_trial(&mut self, steps: &[Step]) -> Result<(), RigError> {
-        self.hand.check_steps(steps).map_err(RigError::from)?;
-        self.epoch = Instant::now();
-        self.hand.reserve_schedule(self.epoch, steps);
+        self.clock.start_trial(&mut self.hand, steps)?;
         self.camera.restart();
         Ok(())
     }

@@ -595,6 +595,21 @@ impl XArmClient {
 
     /// Waits, on the report stream, for a report newer than the call.
     pub fn next_report(&self, timeout: Duration) -> Result<ArmReport, XArmError> {
+        self.wait_for_report(timeout, |r| Some(Ok(r)))?
+            .map_err(|state| XArmError::Stopped {
+                arm: self.arm.clone(),
+                state,
+            })
+    }
+
+    /// Waits on the report stream, through reports newer than the call, until `judge` gives a
+    /// verdict (`Ok(report)` done, `Err(state)` a fault), the report connection closes, or
+    /// `timeout` passes.
+    fn wait_for_report(
+        &self,
+        timeout: Duration,
+        mut judge: impl FnMut(ArmReport) -> Option<Result<ArmReport, u8>>,
+    ) -> Result<Result<ArmReport, u8>, XArmError> {
         let deadline = Instant::now() + timeout;
         let mut s = self.reports.lock();
         let seen = s.count;
@@ -604,8 +619,9 @@ impl XArmClient {
             }
             if s.count > seen
                 && let Some(r) = s.latest
+                && let Some(verdict) = judge(r)
             {
-                return Ok(r);
+                return Ok(verdict);
             }
             let now = Instant::now();
             if now >= deadline {
@@ -636,43 +652,20 @@ impl XArmClient {
         tolerance: Tolerance,
         timeout: Duration,
     ) -> Result<ArmReport, XArmError> {
-        let deadline = Instant::now() + timeout;
-        let start_count = self.reports.lock().count;
-        let fault = {
-            let mut s = self.reports.lock();
-            loop {
-                if let Some(reason) = &s.closed {
-                    return Err(self.lost("report", reason.clone()));
-                }
-                if let Some(r) = s.latest
-                    && s.count > start_count
-                {
-                    if r.state >= 4 {
-                        break r.state;
-                    }
-                    if r.state != 1
-                        && r.pose.distance_mm(target) <= tolerance.position_mm
-                        && r.pose.max_angle_error_deg(target) <= tolerance.angle_deg
-                    {
-                        return Ok(r);
-                    }
-                }
-                let now = Instant::now();
-                if now >= deadline {
-                    return Err(XArmError::Timeout {
-                        arm: self.arm.clone(),
-                        timeout_ms: timeout.as_millis(),
-                        last: s.latest.map(|r| r.pose),
-                        state: s.latest.map_or(255, |r| r.state),
-                    });
-                }
-                s = self
-                    .reports
-                    .changed
-                    .wait_timeout(s, deadline - now)
-                    .unwrap_or_else(|p| p.into_inner())
-                    .0;
+        let fault = match self.wait_for_report(timeout, |r| {
+            if r.state >= 4 {
+                Some(Err(r.state))
+            } else if r.state != 1
+                && r.pose.distance_mm(target) <= tolerance.position_mm
+                && r.pose.max_angle_error_deg(target) <= tolerance.angle_deg
+            {
+                Some(Ok(r))
+            } else {
+                None
             }
+        })? {
+            Ok(r) => return Ok(r),
+            Err(state) => state,
         };
         let ew = self.error_warning()?;
         if ew.error.code != 0 {

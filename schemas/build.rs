@@ -6,6 +6,7 @@ use std::path::PathBuf;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let files = [
         "proto/foxglove/RawImage.proto",
+        "proto/foxglove/CompressedImage.proto",
         "proto/foxglove/CameraCalibration.proto",
         "proto/foxglove/FrameTransform.proto",
         "proto/foxglove/PoseInFrame.proto",

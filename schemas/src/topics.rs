@@ -85,3 +85,8 @@ pub const ALL: [Topic; 12] = [
     SIM_OBJECT_MASK,
     SIM_OUTCOME,
 ];
+
+/// The schema of colour and depth frames in a compressed trial (`softspin-record run --images
+/// png|jpeg`): the same topics as [`COLOR`] and [`DEPTH`], `format` `png` (depth: 16-bit
+/// greyscale, millimetres, lossless; colour: 8-bit RGB) or `jpeg` (colour only).
+pub const COMPRESSED_IMAGE_SCHEMA: &str = "foxglove.CompressedImage";

@@ -104,6 +104,40 @@ pub enum ReadError {
         /// What is wrong.
         problem: String,
     },
+    /// A ROS 2 bag that lacks what scoring needs (a colour, aligned depth or camera info
+    /// topic, or messages on it).
+    #[error("{path} is not an RGB-D recording softspin can score: {missing}")]
+    NotATrial {
+        /// Bag file.
+        path: PathBuf,
+        /// What is missing, and the names looked for.
+        missing: String,
+    },
+    /// A ROS 2 message that does not decode, or holds an encoding or size softspin does not
+    /// read.
+    #[error("{path}: {topic}: {problem}")]
+    BadMessage {
+        /// Bag file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// What is wrong (an unsupported encoding is named).
+        problem: String,
+    },
+    /// Colour and depth frames none of which are within half a frame of each other.
+    #[error(
+        "{path}: colour and depth have no matching stamps: {color} colour and {depth} depth frame(s), {detail}"
+    )]
+    NoMatchingStamps {
+        /// Bag file.
+        path: PathBuf,
+        /// Colour frames.
+        color: u64,
+        /// Depth frames.
+        depth: u64,
+        /// The nearest pair and the tolerance.
+        detail: String,
+    },
 }
 
 impl ReadError {

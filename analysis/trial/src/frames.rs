@@ -8,12 +8,15 @@ use std::path::{Path, PathBuf};
 
 use prost::Message;
 use softspin_schemas::camera::Intrinsics;
-use softspin_schemas::foxglove::{CameraCalibration, RawImage};
+use softspin_schemas::foxglove::{CameraCalibration, CompressedImage, RawImage};
 use softspin_schemas::softspin::TrialMetadata;
 use softspin_schemas::topics;
 
+use crate::bag;
 use crate::error::{Damage, ReadError};
 use crate::file::read_indexed;
+use crate::image_decode;
+use crate::input::{BagTopics, InputTopics};
 use crate::records::MAGIC;
 use crate::scan;
 use crate::summary::{self, Summary};
@@ -51,6 +54,11 @@ pub struct FrameScan {
     /// Where the trial is damaged (only with [`DamagePolicy::ReadWhatSurvived`]; with
     /// [`DamagePolicy::Refuse`] damage is an error).
     pub damage: Option<Damage>,
+    /// Colour frames without a depth frame to pair with (a ROS 2 bag: none within half a
+    /// frame; softspin's trials: none at the same time), not yielded.
+    pub unpaired_color: u32,
+    /// Depth frames without a colour frame to pair with, not yielded.
+    pub unpaired_depth: u32,
 }
 
 /// A trial opened for scoring: the whole file is held (its content hash keys the segment
@@ -68,6 +76,15 @@ pub struct Trial {
     pub metadata: Option<TrialMetadata>,
     /// The file has a summary that passes its CRC (the recording finished).
     pub complete: bool,
+    source: Source,
+}
+
+/// Where a trial's frames come from.
+enum Source {
+    /// softspin's own topics (protobuf).
+    Softspin,
+    /// A ROS 2 bag's topics.
+    Bag(BagTopics),
 }
 
 fn decode<M: Message + Default>(
@@ -138,6 +155,53 @@ fn decode_image(
     Ok(img)
 }
 
+/// A softspin colour frame's RGB pixels: `foxglove.RawImage` `rgb8`, or
+/// `foxglove.CompressedImage` `png`/`jpeg` (`softspin-record run --images`).
+fn color_pixels(
+    path: &Path,
+    m: &crate::file::RawMessage<'_>,
+    size: (u32, u32),
+) -> Result<Vec<u8>, ReadError> {
+    let topic = topics::COLOR.name;
+    if m.schema == topics::COMPRESSED_IMAGE_SCHEMA {
+        let img: CompressedImage = decode(path, topic, m.data)?;
+        return image_decode::compressed_rgb(&img.format, &img.data, size).map_err(|problem| {
+            ReadError::Layout {
+                path: path.into(),
+                topic,
+                problem,
+            }
+        });
+    }
+    Ok(decode_image(path, topic, m.data, "rgb8", 3, size)?.data)
+}
+
+/// A softspin depth frame in millimetres: `foxglove.RawImage` `16UC1` (little-endian), or
+/// `foxglove.CompressedImage` `png` (16-bit greyscale).
+fn depth_pixels(
+    path: &Path,
+    m: &crate::file::RawMessage<'_>,
+    size: (u32, u32),
+) -> Result<Vec<u16>, ReadError> {
+    let topic = topics::DEPTH.name;
+    if m.schema == topics::COMPRESSED_IMAGE_SCHEMA {
+        let img: CompressedImage = decode(path, topic, m.data)?;
+        return image_decode::compressed_depth(&img.format, &img.data, size).map_err(|problem| {
+            ReadError::Layout {
+                path: path.into(),
+                topic,
+                problem,
+            }
+        });
+    }
+    let img = decode_image(path, topic, m.data, "16UC1", 2, size)?;
+    Ok(img
+        .data
+        .chunks_exact(2)
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect())
+}
+
 /// The calibration (the first) and metadata (the last) messages of a trial.
 #[derive(Default)]
 struct Header {
@@ -158,6 +222,45 @@ impl Header {
     }
 }
 
+/// Reads the messages on `wanted` for a trial's header: through the summary's index when it
+/// has one, else (or, reading what survived, past a damaged chunk) linearly; returns the damage
+/// a linear read found (refused unless reading what survived).
+fn read_header(
+    path: &Path,
+    bytes: &[u8],
+    summary: Option<&Summary>,
+    wanted: &[&str],
+    policy: DamagePolicy,
+    take: &mut dyn FnMut(crate::file::RawMessage<'_>) -> Result<(), ReadError>,
+) -> Result<Option<Damage>, ReadError> {
+    let len = bytes.len() as u64;
+    let indexed = summary.map(|s| {
+        read_indexed(
+            path,
+            &mut Cursor::new(bytes),
+            len,
+            s,
+            Some(wanted),
+            &mut *take,
+        )
+    });
+    match indexed {
+        Some(Ok(())) => Ok(None),
+        Some(Err(e)) if policy == DamagePolicy::Refuse || e.damage().is_none() => Err(e),
+        // Without a summary, or reading what survived a damaged chunk: read linearly.
+        _ => {
+            let scanned = scan::scan(path, bytes, None, Some(wanted), false, take)?;
+            match scanned.damage.into_iter().next() {
+                Some(d) if policy == DamagePolicy::Refuse => Err(ReadError::Damaged {
+                    path: path.into(),
+                    damage: Box::new(d),
+                }),
+                d => Ok(d),
+            }
+        }
+    }
+}
+
 impl Trial {
     /// Opens a trial, refusing a damaged one: checks it is MCAP and reads its calibration and
     /// metadata (through the summary's index when it has one).
@@ -165,8 +268,19 @@ impl Trial {
         Self::open_with(path, DamagePolicy::Refuse)
     }
 
-    /// Opens a trial with `policy` for damage.
+    /// Opens a trial with `policy` for damage (a ROS 2 bag's topics by realsense-ros's names).
     pub fn open_with(path: &Path, policy: DamagePolicy) -> Result<Trial, ReadError> {
+        Self::open_input(path, policy, &InputTopics::default())
+    }
+
+    /// Opens a softspin trial, or a ROS 2 bag (rosbag2, MCAP storage, CDR messages: any
+    /// channel with the `cdr` message encoding) with its topics chosen by `input`, with
+    /// `policy` for damage.
+    pub fn open_input(
+        path: &Path,
+        policy: DamagePolicy,
+        input: &InputTopics,
+    ) -> Result<Trial, ReadError> {
         let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
             path: path.into(),
             source,
@@ -181,41 +295,33 @@ impl Trial {
                 source,
             })?
             .ok();
+        let channels = match &summary {
+            Some(s) => s.channels.clone(),
+            None => {
+                scan::scan::<ReadError>(path, &bytes, None, Some(&[]), false, &mut |_| Ok(()))?
+                    .channels
+            }
+        };
+        if bag::is_ros2(&channels) {
+            let opened = bag::open(path, &bytes, summary.as_ref(), &channels, input, policy)?;
+            return Ok(Trial {
+                path: path.into(),
+                complete: summary.is_some(),
+                bytes,
+                policy,
+                summary,
+                opened_damage: opened.damage,
+                calibration: opened.calibration,
+                metadata: None,
+                source: Source::Bag(opened.topics),
+            });
+        }
         let wanted = [topics::CALIBRATION.name, topics::METADATA.name];
         let mut header = Header::default();
-        let indexed = summary.as_ref().map(|s| {
-            read_indexed(
-                path,
-                &mut Cursor::new(bytes.as_slice()),
-                len,
-                s,
-                Some(&wanted),
-                &mut |m| header.take(path, m),
-            )
-        });
-        let mut opened_damage = None;
-        match indexed {
-            Some(Ok(())) => {}
-            Some(Err(e)) if policy == DamagePolicy::Refuse || e.damage().is_none() => {
-                return Err(e);
-            }
-            // Without a summary, or reading what survived a damaged chunk: read linearly.
-            _ => {
-                header = Header::default();
-                let scanned = scan::scan(path, &bytes, None, Some(&wanted), false, &mut |m| {
-                    header.take(path, m)
-                })?;
-                if let Some(d) = scanned.damage.into_iter().next() {
-                    if policy == DamagePolicy::Refuse {
-                        return Err(ReadError::Damaged {
-                            path: path.into(),
-                            damage: Box::new(d),
-                        });
-                    }
-                    opened_damage = Some(d);
-                }
-            }
-        }
+        let opened_damage =
+            read_header(path, &bytes, summary.as_ref(), &wanted, policy, &mut |m| {
+                header.take(path, m)
+            })?;
         let Header {
             calibration,
             metadata,
@@ -242,7 +348,13 @@ impl Trial {
             opened_damage,
             calibration,
             metadata,
+            source: Source::Softspin,
         })
+    }
+
+    /// The file is a ROS 2 bag (CDR messages), not a trial softspin recorded.
+    pub fn is_ros2_bag(&self) -> bool {
+        matches!(self.source, Source::Bag(_))
     }
 
     /// The file's bytes (for its content hash).
@@ -276,13 +388,27 @@ impl Trial {
         &self,
         on_frame: &mut dyn FnMut(Frame) -> Result<(), E>,
     ) -> Result<FrameScan, E> {
+        if let Source::Bag(bag_topics) = &self.source {
+            return bag::for_each_frame(
+                &bag::Opened {
+                    path: &self.path,
+                    bytes: &self.bytes,
+                    summary: self.summary.as_ref(),
+                    policy: self.policy,
+                    opened_damage: self.opened_damage.as_ref(),
+                    calibration: &self.calibration,
+                    topics: bag_topics,
+                },
+                on_frame,
+            );
+        }
         let path = self.path.as_path();
         let size = (self.calibration.width, self.calibration.height);
         let mut count = 0_u32;
         let mut color: Option<(u64, Vec<u8>)> = None;
         let mut depth: Option<(u64, Vec<u16>)> = None;
-        let mut saw_color = false;
-        let mut saw_depth = false;
+        let mut color_messages = 0_u32;
+        let mut depth_messages = 0_u32;
         let mut metadata: Option<TrialMetadata> = None;
         let wanted = [
             topics::COLOR.name,
@@ -302,18 +428,11 @@ impl Trial {
                     return Ok(());
                 }
                 if m.topic == topics::COLOR.name {
-                    saw_color = true;
-                    let img = decode_image(path, topics::COLOR.name, m.data, "rgb8", 3, size)?;
-                    color = Some((m.log_time_ns, img.data));
+                    color_messages += 1;
+                    color = Some((m.log_time_ns, color_pixels(path, &m, size)?));
                 } else {
-                    saw_depth = true;
-                    let img = decode_image(path, topics::DEPTH.name, m.data, "16UC1", 2, size)?;
-                    let d = img
-                        .data
-                        .chunks_exact(2)
-                        .map(|b| u16::from_le_bytes([b[0], b[1]]))
-                        .collect();
-                    depth = Some((m.log_time_ns, d));
+                    depth_messages += 1;
+                    depth = Some((m.log_time_ns, depth_pixels(path, &m, size)?));
                 }
                 if let (Some((tc, _)), Some((td, _))) = (&color, &depth)
                     && tc == td
@@ -349,6 +468,7 @@ impl Trial {
             }
             .into())
         };
+        let (saw_color, saw_depth) = (color_messages > 0, depth_messages > 0);
         match (&damage, saw_color, saw_depth) {
             // Intact but without images: a recording problem, not damage.
             (None, false, _) => return missing(topics::COLOR.name),
@@ -371,6 +491,8 @@ impl Trial {
             damage => Ok(FrameScan {
                 frames: count,
                 damage,
+                unpaired_color: color_messages - count,
+                unpaired_depth: depth_messages - count,
             }),
         }
     }

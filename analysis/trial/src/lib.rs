@@ -18,16 +18,28 @@
 //! whole. Chunks are decompressed here, bounded by their declared size (the `mcap` crate's
 //! streaming decompression loops forever on a chunk that declares fewer bytes than it holds).
 //!
+//! ROS 2 bags (rosbag2 with MCAP storage: channels of message encoding `cdr`, schemas
+//! `ros2msg`) read through the same [`Trial`]: `sensor_msgs/msg/Image` (`rgb8`, `bgr8`,
+//! `16UC1` mm, `32FC1` m), `CompressedImage` (jpeg or png colour; `16UC1; compressedDepth png`
+//! depth) and `CameraInfo`, on realsense-ros's topics or those an [`InputTopics`] names;
+//! colour and depth paired by header stamp. softspin's own trials may hold
+//! `foxglove.CompressedImage` frames (`png` depth, `png` or `jpeg` colour) as well as raw ones.
+//!
 //! Every error names the file. The writer is the recorder's `trial_writer`.
 
+mod bag;
 mod error;
 mod file;
 mod frames;
+mod image_decode;
+mod input;
 mod records;
+mod ros2_msgs;
 mod scan;
 mod summary;
 
 pub use error::{Damage, ReadError};
 pub use file::{RawMessage, TopicInfo, TrialFile, Verification};
 pub use frames::{DamagePolicy, Frame, FrameScan, Trial, decode_calibration};
+pub use input::{DEFAULT_CAMERA_INFO, DEFAULT_COLOR, DEFAULT_DEPTH, InputTopics};
 pub use scan::ChunkCheck;

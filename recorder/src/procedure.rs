@@ -9,6 +9,7 @@ use softspin_schemas::softspin::{
 };
 use softspin_schemas::{timestamp_from_ns, topics};
 
+use crate::image_encoding::ImageFormat;
 use crate::rig::{Intrinsics, Rig, RigError};
 use crate::schedule::{Step, Timeline, ns, schedule};
 use crate::trial_writer::{TrialWriter, WriteError, quaternion, vector3};
@@ -97,8 +98,19 @@ pub fn record_trial<R: Rig>(
     timeline: &Timeline,
     path: &Path,
 ) -> Result<PathBuf, TrialError> {
+    record_trial_with(rig, info, timeline, path, ImageFormat::Raw)
+}
+
+/// [`record_trial`] storing the frames as `images` says.
+pub fn record_trial_with<R: Rig>(
+    rig: &mut R,
+    info: &TrialInfo,
+    timeline: &Timeline,
+    path: &Path,
+    images: ImageFormat,
+) -> Result<PathBuf, TrialError> {
     let sim = rig.name() == "sim";
-    let mut w = TrialWriter::create(path, sim)?;
+    let mut w = TrialWriter::create_with_images(path, sim, images)?;
     let k = rig.intrinsics();
     let fps = rig.fps();
     let rig_name = rig.name();

@@ -7,7 +7,8 @@ use softspin_schemas::plan::Plan;
 pub use softspin_schemas::plan::trial_path;
 use softspin_schemas::rng::derive_seed;
 
-use crate::procedure::{TrialError, TrialInfo, record_trial};
+use crate::image_encoding::ImageFormat;
+use crate::procedure::{TrialError, TrialInfo, record_trial_with};
 use crate::rig::{Rig, RigError};
 use crate::schedule::Timeline;
 use crate::trial_writer::partial_path;
@@ -84,6 +85,27 @@ pub fn record_plan<R: Rig>(
     make_rig: &mut dyn FnMut(&TrialInfo) -> Result<R, RigError>,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
+    record_plan_with(
+        plan,
+        out_dir,
+        seed,
+        keep_partial,
+        ImageFormat::Raw,
+        make_rig,
+        on_trial,
+    )
+}
+
+/// [`record_plan`] storing the frames as `images` says.
+pub fn record_plan_with<R: Rig>(
+    plan: &Plan,
+    out_dir: &Path,
+    seed: u64,
+    keep_partial: bool,
+    images: ImageFormat,
+    make_rig: &mut dyn FnMut(&TrialInfo) -> Result<R, RigError>,
+    on_trial: impl FnMut(usize, &TrialStatus),
+) -> Result<Vec<TrialStatus>, RecordError> {
     record_each(
         plan,
         out_dir,
@@ -94,7 +116,7 @@ pub fn record_plan<R: Rig>(
                 trial: info.trial_id(),
                 source,
             })?;
-            Ok(record_trial(&mut rig, info, timeline, path)?)
+            Ok(record_trial_with(&mut rig, info, timeline, path, images)?)
         },
         on_trial,
     )
@@ -113,12 +135,24 @@ pub fn record_plan_on<R: Rig>(
     rig: &mut R,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
+    record_plan_on_with(plan, out_dir, seed, ImageFormat::Raw, rig, on_trial)
+}
+
+/// [`record_plan_on`] storing the frames as `images` says.
+pub fn record_plan_on_with<R: Rig>(
+    plan: &Plan,
+    out_dir: &Path,
+    seed: u64,
+    images: ImageFormat,
+    rig: &mut R,
+    on_trial: impl FnMut(usize, &TrialStatus),
+) -> Result<Vec<TrialStatus>, RecordError> {
     record_each(
         plan,
         out_dir,
         seed,
         true,
-        &mut |info, timeline, path| Ok(record_trial(rig, info, timeline, path)?),
+        &mut |info, timeline, path| Ok(record_trial_with(rig, info, timeline, path, images)?),
         on_trial,
     )
 }

@@ -9,12 +9,13 @@ use std::path::{Path, PathBuf};
 
 use prost::Message;
 use softspin_schemas::foxglove::{
-    CameraCalibration, FrameTransform, Quaternion, RawImage, Vector3,
+    CameraCalibration, CompressedImage, FrameTransform, Quaternion, RawImage, Vector3,
 };
 use softspin_schemas::softspin::TrialMetadata;
 use softspin_schemas::topics::{self, Topic};
 use softspin_schemas::{DESCRIPTOR_SET, timestamp_from_ns};
 
+use crate::image_encoding::{self, EncodeError, ImageFormat};
 use crate::rig::{Intrinsics, RgbdFrame, Transform};
 use softspin_schemas::atomic_file::sync_dir;
 
@@ -40,6 +41,15 @@ pub enum WriteError {
         path: PathBuf,
         /// Underlying error.
         source: std::io::Error,
+    },
+    /// A frame could not be encoded (`--images png|jpeg`).
+    #[error("cannot write {path}: {source}")]
+    Encode {
+        /// File being written.
+        path: PathBuf,
+        /// What the encoder said.
+        #[source]
+        source: EncodeError,
     },
     /// The MCAP writer failed.
     #[error("cannot write MCAP {path}: {source}")]
@@ -67,19 +77,37 @@ pub struct TrialWriter {
     partial_path: PathBuf,
     last_flush_ns: u64,
     buf: Vec<u8>,
+    images: ImageFormat,
 }
 
 impl TrialWriter {
     /// Creates `final_path.partial` (replacing a stale partial from a killed run) with every
     /// topic's schema and channel. Fails if `final_path` exists.
     pub fn create(final_path: &Path, sim_topics: bool) -> Result<TrialWriter, WriteError> {
-        Self::create_with_threads(final_path, sim_topics, 0)
+        Self::create_with_threads(final_path, sim_topics, 0, ImageFormat::Raw)
+    }
+
+    /// Like [`TrialWriter::create`], storing frames as `images` says.
+    pub fn create_with_images(
+        final_path: &Path,
+        sim_topics: bool,
+        images: ImageFormat,
+    ) -> Result<TrialWriter, WriteError> {
+        Self::create_with_threads(final_path, sim_topics, 0, images)
     }
 
     /// Like [`TrialWriter::create`] with all topics and compression on the calling thread only
     /// (for the one-core write benchmark).
     pub fn create_single_threaded(final_path: &Path) -> Result<TrialWriter, WriteError> {
-        Self::create_with_threads(final_path, true, 1)
+        Self::create_with_threads(final_path, true, 1, ImageFormat::Raw)
+    }
+
+    /// [`TrialWriter::create_single_threaded`] storing frames as `images` says.
+    pub fn create_single_threaded_with_images(
+        final_path: &Path,
+        images: ImageFormat,
+    ) -> Result<TrialWriter, WriteError> {
+        Self::create_with_threads(final_path, true, 1, images)
     }
 
     /// `compression_threads = 0` uses zstd's own worker threads (one per physical core).
@@ -87,6 +115,7 @@ impl TrialWriter {
         final_path: &Path,
         sim_topics: bool,
         compression_threads: u32,
+        images: ImageFormat,
     ) -> Result<TrialWriter, WriteError> {
         if final_path.exists() {
             return Err(WriteError::Exists {
@@ -124,13 +153,20 @@ impl TrialWriter {
             if topic.name.starts_with("/sim/") && !sim_topics {
                 continue;
             }
-            let schema_id = match schemas.get(topic.schema) {
+            let schema = if images.is_compressed()
+                && (topic.name == topics::COLOR.name || topic.name == topics::DEPTH.name)
+            {
+                topics::COMPRESSED_IMAGE_SCHEMA
+            } else {
+                topic.schema
+            };
+            let schema_id = match schemas.get(schema) {
                 Some(id) => *id,
                 None => {
                     let id = writer
-                        .add_schema(topic.schema, "protobuf", DESCRIPTOR_SET)
+                        .add_schema(schema, "protobuf", DESCRIPTOR_SET)
                         .map_err(mcap_err)?;
-                    schemas.insert(topic.schema, id);
+                    schemas.insert(schema, id);
                     id
                 }
             };
@@ -147,6 +183,7 @@ impl TrialWriter {
             partial_path: partial,
             last_flush_ns: 0,
             buf: Vec::with_capacity(1 << 20),
+            images,
         })
     }
 
@@ -203,8 +240,24 @@ impl TrialWriter {
         Ok(())
     }
 
-    /// Writes the colour and depth images of one frame.
+    /// How this trial stores its frames.
+    pub fn images(&self) -> ImageFormat {
+        self.images
+    }
+
+    fn encode_err(&self, source: EncodeError) -> WriteError {
+        WriteError::Encode {
+            path: self.partial_path.clone(),
+            source,
+        }
+    }
+
+    /// Writes the colour and depth images of one frame (raw, or encoded as the writer's
+    /// [`ImageFormat`] says).
     pub fn write_frame(&mut self, frame: RgbdFrame, k: &Intrinsics) -> Result<(), WriteError> {
+        if self.images.is_compressed() {
+            return self.write_compressed_frame(&frame, k);
+        }
         let t = frame.time_ns;
         let depth_bytes: Vec<u8> = frame
             .depth_mm
@@ -231,6 +284,56 @@ impl TrialWriter {
             data: depth_bytes,
         };
         self.write(topics::DEPTH, t, &depth)
+    }
+
+    /// A frame as `foxglove.CompressedImage`: colour `png` or `jpeg`, depth `png`.
+    fn write_compressed_frame(
+        &mut self,
+        frame: &RgbdFrame,
+        k: &Intrinsics,
+    ) -> Result<(), WriteError> {
+        let t = frame.time_ns;
+        let color = image_encoding::encode_color(self.images, &frame.rgb, k.width, k.height)
+            .map_err(|e| self.encode_err(e))?;
+        let depth = image_encoding::depth_png(&frame.depth_mm, k.width, k.height)
+            .map_err(|e| self.encode_err(e))?;
+        if let Some((format, data)) = color {
+            self.write_encoded_color(t, format, data)?;
+        }
+        self.write_encoded_depth(t, "png", depth)
+    }
+
+    /// Writes an already encoded colour frame (`format` `png` or `jpeg`) stamped `time_ns`,
+    /// for a trial of compressed frames (`softspin convert`).
+    pub fn write_encoded_color(
+        &mut self,
+        time_ns: u64,
+        format: &str,
+        data: Vec<u8>,
+    ) -> Result<(), WriteError> {
+        let msg = CompressedImage {
+            timestamp: Some(timestamp_from_ns(time_ns)),
+            frame_id: CAMERA_FRAME.into(),
+            data,
+            format: format.into(),
+        };
+        self.write(topics::COLOR, time_ns, &msg)
+    }
+
+    /// Writes an already encoded depth frame (`png`, 16-bit millimetres) stamped `time_ns`.
+    pub fn write_encoded_depth(
+        &mut self,
+        time_ns: u64,
+        format: &str,
+        data: Vec<u8>,
+    ) -> Result<(), WriteError> {
+        let msg = CompressedImage {
+            timestamp: Some(timestamp_from_ns(time_ns)),
+            frame_id: CAMERA_FRAME.into(),
+            data,
+            format: format.into(),
+        };
+        self.write(topics::DEPTH, time_ns, &msg)
     }
 
     /// Writes the camera calibration (pinhole, no distortion).

@@ -17,6 +17,7 @@ mod optimize_cli;
 mod recorder_cli;
 mod regression;
 mod report_cli;
+mod rosbag_input;
 mod score_cli;
 mod scoring;
 mod segmenter;

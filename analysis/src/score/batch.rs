@@ -323,7 +323,7 @@ impl Scoring<'_> {
         {
             return Ok((rows, true));
         }
-        let trial = Trial::open_with(path, policy)?;
+        let trial = Trial::open_input(path, policy, &config.input)?;
         if let Some(m) = &trial.metadata {
             row.trial_id = m.trial_id.clone();
             row.object = m.object.clone();
@@ -395,6 +395,9 @@ impl Scoring<'_> {
                 path.display()
             )));
         }
+        if scan.unpaired_color + scan.unpaired_depth > 0 {
+            notes.push(unpaired_note(path, &scan));
+        }
         let rows = fill_terms(row, acc.finish());
         row.damaged = scan.damage.map(|d| d.to_string());
         // What survived of a damaged file is not cached: a later run refusing damage must read
@@ -408,6 +411,17 @@ impl Scoring<'_> {
         }
         Ok((rows, false))
     }
+}
+
+/// What a trial's unpaired frames are, for the console.
+fn unpaired_note(path: &Path, scan: &softspin_trial::FrameScan) -> String {
+    format!(
+        "{}: {} colour and {} depth frame(s) had no partner (a ROS 2 bag: none within half a frame of their stamp) and were not scored; {} frame pairs were",
+        path.display(),
+        scan.unpaired_color,
+        scan.unpaired_depth,
+        scan.frames
+    )
 }
 
 /// Scores every trial with `jobs` threads, refusing damaged files; `on_done` is called after

@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use softspin_trial::InputTopics;
 
 /// A box in the camera's optical frame, metres, that keeps the object's points near the
 /// fingertips.
@@ -33,8 +34,8 @@ impl FingertipBox {
     }
 }
 
-/// The reward and labelling settings.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The reward and labelling settings, and where a ROS 2 bag's frames are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScoreConfig {
     /// Weight of the fall penalty in `r = r_rot - lambda * p_fall` (paper: unpublished).
@@ -47,6 +48,9 @@ pub struct ScoreConfig {
     pub success_min_turns: f64,
     /// The fingertip box.
     pub fingertip_box: FingertipBox,
+    /// `[input]`: a ROS 2 bag's colour, depth and camera info topics, when they are not
+    /// realsense-ros's (`color`, `depth`, `camera_info`; softspin's own trials ignore it).
+    pub input: InputTopics,
 }
 
 impl Default for ScoreConfig {
@@ -56,6 +60,7 @@ impl Default for ScoreConfig {
             n_points: 500,
             success_min_turns: 0.9,
             fingertip_box: FingertipBox::default(),
+            input: InputTopics::default(),
         }
     }
 }
@@ -113,7 +118,7 @@ impl ScoreConfig {
                 c.success_min_turns
             )));
         }
-        let b = c.fingertip_box;
+        let b = &c.fingertip_box;
         if (0..3).any(|i| b.min_m[i].partial_cmp(&b.max_m[i]) != Some(std::cmp::Ordering::Less)) {
             return Err(invalid(format!(
                 "fingertip_box min {:?} must be below max {:?}",

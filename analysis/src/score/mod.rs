@@ -1,5 +1,6 @@
 //! Scoring: markers, point cloud, orientation, reward, the settings, the per-frame pipeline,
-//! the tables, the segment cache and the batch over many trials.
+//! the tables, the segment cache, the batch over many trials and the actions sidecar of trials
+//! without softspin metadata.
 
 pub mod batch;
 pub mod cache;
@@ -10,4 +11,5 @@ pub mod orientation;
 pub mod pipeline;
 pub mod reward;
 pub mod segmented;
+pub mod sidecar;
 pub mod tables;

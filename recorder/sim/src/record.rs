@@ -3,7 +3,8 @@
 
 use std::path::Path;
 
-use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan};
+use softspin_recorder::image_encoding::ImageFormat;
+use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_with};
 use softspin_recorder::rig::RigError;
 use softspin_schemas::plan::Plan;
 
@@ -18,6 +19,17 @@ pub fn record_plan_sim(
     seed: u64,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
+    record_plan_sim_with(plan, out_dir, seed, ImageFormat::Raw, on_trial)
+}
+
+/// [`record_plan_sim`] storing the frames as `images` says (`--images png|jpeg`).
+pub fn record_plan_sim_with(
+    plan: &Plan,
+    out_dir: &Path,
+    seed: u64,
+    images: ImageFormat,
+    on_trial: impl FnMut(usize, &TrialStatus),
+) -> Result<Vec<TrialStatus>, RecordError> {
     let object = objects::by_name(&plan.object).ok_or_else(|| RecordError::RigSetup {
         trial: plan.campaign.clone(),
         source: RigError::Device {
@@ -29,11 +41,12 @@ pub fn record_plan_sim(
             ),
         },
     })?;
-    record_plan(
+    record_plan_with(
         plan,
         out_dir,
         seed,
         false,
+        images,
         &mut |info| Ok(SimRig::new(object.clone(), info.seed, true)),
         on_trial,
     )

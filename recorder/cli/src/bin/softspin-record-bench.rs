@@ -1,6 +1,10 @@
 //! Benchmarks of the recorder (run on demand, prints figures):
 //! `raw-write`: MB/s of raw 640x480 RGB-D frames written to MCAP on one core, as a multiple of
 //! the camera's data rate, and the compression ratio;
+//! `images`: for `--images raw`, `png` and `jpeg` (several qualities): MB/s of camera data
+//! and frames per second written on one core (encoding, zstd and MCAP included), as a
+//! multiple of the camera's 30 fps, the trial file's size, and whether the decoded pixels
+//! equal the recorded ones;
 //! `trial`: wall time to simulate and record one 4-second trial (120 frames);
 //! `search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every
 //! object, with the trials each needed;
@@ -26,6 +30,9 @@ fn main() -> anyhow::Result<()> {
     let dir = tempdir()?;
     if what == "raw-write" || what == "all" {
         raw_write(&dir)?;
+    }
+    if what == "images" || what == "all" {
+        images(&dir)?;
     }
     if what == "trial" || what == "all" {
         trial(&dir)?;
@@ -105,6 +112,132 @@ fn raw_write(dir: &std::path::Path) -> anyhow::Result<()> {
         size as f64 / 1e6,
         raw_bytes as f64 / size as f64
     );
+    Ok(())
+}
+
+/// 120 simulated frames (one trial's) with their times, rendered once.
+fn sim_frames(dir: &std::path::Path) -> anyhow::Result<(std::path::PathBuf, Vec<RgbdFrame>)> {
+    let mut rig = SimRig::new(objects::pen1(), 7, true);
+    let info = TrialInfo {
+        campaign: "bench".into(),
+        generation: 0,
+        candidate_id: "src".into(),
+        object: "pen1".into(),
+        action: Action::INITIAL,
+        seed: 7,
+    };
+    let src = record_trial(
+        &mut rig,
+        &info,
+        &Timeline::default(),
+        &dir.join("images-src.mcap"),
+    )?;
+    let frames = softspin_trial::Trial::open(&src)?
+        .frames()?
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| RgbdFrame {
+            time_ns: f.time_ns,
+            sequence: i as u32,
+            rgb: f.rgb,
+            depth_mm: f.depth_mm,
+        })
+        .collect();
+    Ok((src, frames))
+}
+
+/// Writes the frames of one trial as each `--images` mode on one thread: throughput, size,
+/// and the decoded pixels held against the recorded ones.
+fn images(dir: &std::path::Path) -> anyhow::Result<()> {
+    use softspin_recorder::image_encoding::ImageFormat;
+    let (src, frames) = sim_frames(dir)?;
+    let raw_bytes: usize = frames
+        .iter()
+        .map(|f| f.rgb.len() + 2 * f.depth_mm.len())
+        .sum();
+    let camera_mbps = 640.0 * 480.0 * 5.0 * 30.0 / 1e6;
+    println!(
+        "images: {} frames of 640x480 RGB-D ({:.1} MB raw; a whole raw trial with every topic: {:.1} MB), one core, best of 3",
+        frames.len(),
+        raw_bytes as f64 / 1e6,
+        std::fs::metadata(&src)?.len() as f64 / 1e6
+    );
+    println!(
+        "images: mode            file MB  vs raw  MB/s camera data (camera: {camera_mbps:.1})  frames/s  x camera 30 fps  pixels"
+    );
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let modes = [
+        ImageFormat::Raw,
+        ImageFormat::Png,
+        ImageFormat::Jpeg { quality: 75 },
+        ImageFormat::Jpeg { quality: 85 },
+        ImageFormat::Jpeg { quality: 90 },
+        ImageFormat::Jpeg { quality: 95 },
+    ];
+    let mut raw_size = 0u64;
+    for mode in modes {
+        let mut best = f64::INFINITY;
+        let mut size = 0u64;
+        let mut path = dir.to_path_buf();
+        for rep in 0..3 {
+            path = dir.join(format!(
+                "images-{}-{rep}.mcap",
+                mode.to_string().replace([' ', '(', ')'], "")
+            ));
+            let frames = frames.clone();
+            let t = Instant::now();
+            pool.install(|| -> anyhow::Result<()> {
+                let mut w = TrialWriter::create_single_threaded_with_images(&path, mode)?;
+                for f in frames {
+                    w.write_frame(f, &INTRINSICS)?;
+                }
+                w.finish(4_000_000_000, &Default::default())?;
+                Ok(())
+            })?;
+            best = best.min(t.elapsed().as_secs_f64());
+            size = std::fs::metadata(&path)?.len();
+        }
+        if mode == ImageFormat::Raw {
+            raw_size = size;
+        }
+        // Decoded pixels against the frames written.
+        let back = softspin_trial::Trial::open(&path)?.frames()?;
+        let depth_equal = back.len() == frames.len()
+            && back
+                .iter()
+                .zip(&frames)
+                .all(|(b, f)| b.depth_mm == f.depth_mm);
+        let color_equal =
+            back.len() == frames.len() && back.iter().zip(&frames).all(|(b, f)| b.rgb == f.rgb);
+        let mean_abs: f64 = back
+            .iter()
+            .zip(&frames)
+            .map(|(b, f)| {
+                b.rgb
+                    .iter()
+                    .zip(&f.rgb)
+                    .map(|(x, y)| f64::from(x.abs_diff(*y)))
+                    .sum::<f64>()
+                    / f.rgb.len() as f64
+            })
+            .sum::<f64>()
+            / frames.len().max(1) as f64;
+        let fps = frames.len() as f64 / best;
+        let pixels = match (color_equal, depth_equal) {
+            (true, true) => "colour and depth equal".to_string(),
+            (false, true) => format!("depth equal, colour mean |error| {mean_abs:.2}"),
+            _ => "DEPTH DIFFERS".to_string(),
+        };
+        println!(
+            "images: {:<15} {:7.1}  {:5.1}x  {:14.0}  {:8.0}  {:14.1}x  {pixels}",
+            mode.to_string(),
+            size as f64 / 1e6,
+            raw_size as f64 / size as f64,
+            raw_bytes as f64 / 1e6 / best,
+            fps,
+            fps / 30.0,
+        );
+    }
     Ok(())
 }
 

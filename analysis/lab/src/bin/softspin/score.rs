@@ -21,7 +21,9 @@ pub struct Args {
     /// Per-frame table (`.parquet`, or `.csv`).
     #[arg(long)]
     pub frames: Option<PathBuf>,
-    /// Scoring settings (TOML: lambda, n_points, success_min_turns, fingertip_box).
+    /// Scoring settings (TOML: lambda, n_points, success_min_turns, fingertip_box, and an
+    /// `[input]` table naming a ROS 2 bag's `color`, `depth` and `camera_info` topics when
+    /// they are not realsense-ros's).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Trials scored in parallel (at least 1).
@@ -38,6 +40,12 @@ pub struct Args {
     /// not cached.
     #[arg(long)]
     pub allow_damaged: bool,
+    /// Actions table (`.csv` or `.parquet`) for trials without softspin metadata (ROS 2 bags):
+    /// a `file_stem` column (the trial file's name without `.mcap`) and any of `object`,
+    /// `campaign`, `generation`, `candidate`, `trial_id`, `s0_deg`..`s5_deg`,
+    /// `catch_delay_secs`, `grasp_offset_mm`; it fills only what a trial's metadata left empty.
+    #[arg(long)]
+    pub actions: Option<PathBuf>,
     #[command(flatten)]
     pub segmenter: SegmenterArgs,
 }
@@ -53,8 +61,12 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         cache,
         no_cache,
         allow_damaged,
+        actions,
         segmenter,
     } = args;
+    let actions = actions
+        .map(|p| softspin_analysis::score::sidecar::Actions::load(&p))
+        .transpose()?;
     let policy = if allow_damaged {
         DamagePolicy::ReadWhatSurvived
     } else {
@@ -95,6 +107,12 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         },
     )?;
     bar.finish_and_clear();
+    let mut results = results;
+    if let Some(actions) = &actions {
+        for r in &mut results {
+            actions.apply(&mut r.row);
+        }
+    }
     let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
     let mut df = trials_frame(&rows).context("building the trials table")?;
     write_table(&mut df, &out)?;

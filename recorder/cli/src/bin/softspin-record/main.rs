@@ -11,6 +11,7 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use rig_choice::RigChoice;
 use softspin_recorder::contact_sheet::{SheetFrame, write_contact_sheet};
+use softspin_recorder::image_encoding::ImageFormat;
 use softspin_recorder::record_plan::TrialStatus;
 use softspin_schemas::action::{Action, SearchSpace};
 use softspin_schemas::plan::{Candidate, OBJECTS, Plan};
@@ -58,6 +59,17 @@ enum Command {
         /// real rig only writes it into each trial's metadata).
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// How frames are stored: `raw` (RawImage rgb8 and 16UC1; about 85 MB a simulated
+        /// trial), `png` (CompressedImage, colour and depth lossless) or `jpeg` (colour JPEG at
+        /// --jpeg-quality, depth lossless PNG; about a tenth of raw). Every softspin reader
+        /// takes all three.
+        #[arg(long, default_value = "raw", value_parser = ["raw", "png", "jpeg"])]
+        images: String,
+        /// JPEG quality of `--images jpeg`, 1 to 100 (90 and above keep full-resolution
+        /// chroma).
+        #[arg(long, default_value_t = softspin_recorder::image_encoding::DEFAULT_JPEG_QUALITY,
+              value_parser = clap::value_parser!(u8).range(1..=100))]
+        jpeg_quality: u8,
     },
     /// Write a plan that repeats one action (the hand-crafted initial action by default).
     InitPlan {
@@ -144,7 +156,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             plan,
             out,
             seed,
+            images,
+            jpeg_quality,
         } => {
+            let images = match images.as_str() {
+                "png" => ImageFormat::Png,
+                "jpeg" => ImageFormat::Jpeg {
+                    quality: jpeg_quality,
+                },
+                _ => ImageFormat::Raw,
+            };
             let p = Plan::load(&plan)?;
             if p.object != object {
                 bail!(
@@ -156,7 +177,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             let total = p.candidates.len();
             let started = std::time::Instant::now();
-            let statuses = rig_choice::record(&rig, &p, &out, seed, |i, status| {
+            let statuses = rig_choice::record(&rig, &p, &out, seed, images, |i, status| {
                 let (what, path) = match status {
                     TrialStatus::Recorded(path) => ("recorded", path),
                     TrialStatus::Skipped(path) => ("skipped (already recorded)", path),

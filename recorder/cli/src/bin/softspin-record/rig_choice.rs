@@ -9,8 +9,9 @@ use std::path::{Path, PathBuf};
 #[cfg(not(feature = "sim"))]
 use anyhow::bail;
 use anyhow::{Context, anyhow};
+use softspin_recorder::image_encoding::ImageFormat;
 use softspin_recorder::procedure::TrialError;
-use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on};
+use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on_with};
 use softspin_recorder::rig::Rig;
 use softspin_rig_moe::{
     HandError, HandOnlyRig, RealRig, RigFile, RigKind, TorqueOff, check_plan,
@@ -43,17 +44,19 @@ impl std::str::FromStr for RigChoice {
     }
 }
 
-/// Records `plan` into `out` on the chosen rig; `on_trial` reports each candidate.
+/// Records `plan` into `out` on the chosen rig, frames stored as `images` says; `on_trial`
+/// reports each candidate.
 pub fn record(
     rig: &RigChoice,
     plan: &Plan,
     out: &Path,
     seed: u64,
+    images: ImageFormat,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     match rig {
-        RigChoice::Sim => record_sim(plan, out, seed, on_trial),
-        RigChoice::File(path) => record_real(path, plan, out, seed, on_trial),
+        RigChoice::Sim => record_sim(plan, out, seed, images, on_trial),
+        RigChoice::File(path) => record_real(path, plan, out, seed, images, on_trial),
     }
 }
 
@@ -65,6 +68,7 @@ fn record_real(
     plan: &Plan,
     out: &Path,
     seed: u64,
+    images: ImageFormat,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     let rig_file = RigFile::load(path)?;
@@ -73,12 +77,12 @@ fn record_real(
             refuse_missing_drivers(&rig_file)?;
             check_plan(&rig_file.hand, plan)?;
             let rig = HandOnlyRig::open(&rig_file)?;
-            run_on(rig, plan, out, seed, on_trial)
+            run_on(rig, plan, out, seed, images, on_trial)
         }
         RigKind::Full => {
             check_plan(&rig_file.hand, plan)?;
             let rig = RealRig::open(&rig_file)?;
-            run_on(rig, plan, out, seed, on_trial)
+            run_on(rig, plan, out, seed, images, on_trial)
         }
     }
 }
@@ -132,6 +136,7 @@ fn run_on<R: RealRun>(
     plan: &Plan,
     out: &Path,
     seed: u64,
+    images: ImageFormat,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     // From here torque is on: every way out turns it off.
@@ -145,7 +150,7 @@ fn run_on<R: RealRun>(
     };
     install_stop_on_panic(rig.torque_off_handle());
     eprintln!("{}", rig.describe());
-    let result = record_plan_on(plan, out, seed, &mut rig, on_trial);
+    let result = record_plan_on_with(plan, out, seed, images, &mut rig, on_trial);
     let off = rig.torque_off();
     signals.uninstall();
     match result {
@@ -195,9 +200,11 @@ fn record_sim(
     plan: &Plan,
     out: &Path,
     seed: u64,
+    images: ImageFormat,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
-    softspin_sim::record_plan_sim(plan, out, seed, on_trial).map_err(|e: RecordError| e.into())
+    softspin_sim::record::record_plan_sim_with(plan, out, seed, images, on_trial)
+        .map_err(|e: RecordError| e.into())
 }
 
 #[cfg(not(feature = "sim"))]
@@ -205,6 +212,7 @@ fn record_sim(
     _plan: &Plan,
     _out: &Path,
     _seed: u64,
+    _images: ImageFormat,
     _on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     bail!(

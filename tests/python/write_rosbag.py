@@ -1,0 +1,148 @@
+"""Writes a softspin trial's frames as a ROS 2 bag (rosbag2, MCAP storage, CDR) with the
+`rosbags` package: a writer independent of softspin's, laid out as realsense-ros records.
+
+    write_rosbag.py TRIAL.mcap OUT_BAG_DIR [--colour bgr8|rgb8|jpeg|png]
+                    [--depth 16UC1|32FC1|compressedDepth|ENCODING] [--namespace single|double]
+                    [--no-camera-info] [--depth-offset-ms MS] [--drop-depth N,...]
+
+Colour and depth are stamped at the trial's frame times (plus 1.7e9 s, as a driver stamps
+from the epoch); depth is stamped `--depth-offset-ms` later (3 ms by default) so pairing has to
+find the nearest stamp. `--depth` with another encoding writes the 16-bit depth labelled so
+(to test that it is refused naming it). Prints a JSON line: topics and counts.
+"""
+
+import argparse
+import io
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+from PIL import Image as PilImage
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+EPOCH_NS = 1_700_000_000 * 1_000_000_000
+
+
+def read_trial(path):
+    """Colour (rgb8), depth (mm) frames with their times, and the calibration."""
+    color, depth, calib = {}, {}, None
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _schema, channel, message, msg in reader.iter_decoded_messages(
+            topics=["/camera/color/image_raw", "/camera/depth/image_raw", "/camera/calibration"]
+        ):
+            if channel.topic == "/camera/calibration":
+                calib = calib or msg
+            elif channel.topic == "/camera/color/image_raw":
+                color[message.log_time] = msg
+            else:
+                depth[message.log_time] = msg
+    times = sorted(set(color) & set(depth))
+    return times, color, depth, calib
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("trial")
+    ap.add_argument("out")
+    ap.add_argument("--colour", default="bgr8")
+    ap.add_argument("--depth", default="16UC1")
+    ap.add_argument("--namespace", default="double", choices=["single", "double"])
+    ap.add_argument("--no-camera-info", action="store_true")
+    ap.add_argument("--depth-offset-ms", type=float, default=3.0)
+    ap.add_argument("--jpeg-quality", type=int, default=90)
+    a = ap.parse_args()
+
+    times, color, depth, calib = read_trial(a.trial)
+    if not times or calib is None:
+        sys.exit(f"{a.trial}: no frames or no calibration")
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    Image, Compressed = T["sensor_msgs/msg/Image"], T["sensor_msgs/msg/CompressedImage"]
+    Info, Roi = T["sensor_msgs/msg/CameraInfo"], T["sensor_msgs/msg/RegionOfInterest"]
+
+    ns = "/camera/camera" if a.namespace == "double" else "/camera"
+    compressed_colour = a.colour in ("jpeg", "png")
+    compressed_depth = a.depth == "compressedDepth"
+    colour_topic = f"{ns}/color/image_raw" + ("/compressed" if compressed_colour else "")
+    depth_topic = f"{ns}/aligned_depth_to_color/image_raw" + (
+        "/compressedDepth" if compressed_depth else ""
+    )
+    info_topic = f"{ns}/color/camera_info"
+
+    def header(t_ns, frame):
+        return Header(stamp=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id=frame)
+
+    w, h = calib.width, calib.height
+    counts = {}
+    with Writer(Path(a.out), version=9, storage_plugin=StoragePlugin.MCAP) as bag:
+        ctype = Compressed.__msgtype__ if compressed_colour else Image.__msgtype__
+        dtype = Compressed.__msgtype__ if compressed_depth else Image.__msgtype__
+        c_conn = bag.add_connection(colour_topic, ctype, typestore=ts)
+        d_conn = bag.add_connection(depth_topic, dtype, typestore=ts)
+        i_conn = None if a.no_camera_info else bag.add_connection(info_topic, Info.__msgtype__, typestore=ts)
+
+        def write(conn, t, msg):
+            bag.write(conn, t, ts.serialize_cdr(msg, msg.__msgtype__))
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+
+        for t in times:
+            tc = EPOCH_NS + t
+            td = tc + int(a.depth_offset_ms * 1e6)
+            rgb = np.frombuffer(color[t].data, dtype=np.uint8).reshape(h, w, 3)
+            mm = np.frombuffer(depth[t].data, dtype="<u2").reshape(h, w)
+            if i_conn is not None:
+                k = np.array(calib.k, dtype=np.float64)
+                p = np.array(calib.p, dtype=np.float64)
+                write(i_conn, tc, Info(
+                    header=header(tc, "camera_color_optical_frame"), height=h, width=w,
+                    distortion_model="plumb_bob", d=np.zeros(5), k=k,
+                    r=np.eye(3).reshape(9), p=p, binning_x=0, binning_y=0,
+                    roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)))
+            if compressed_colour:
+                buf = io.BytesIO()
+                img = PilImage.fromarray(rgb, "RGB")
+                if a.colour == "jpeg":
+                    img.save(buf, format="JPEG", quality=a.jpeg_quality)
+                    fmt = "rgb8; jpeg compressed bgr8"
+                else:
+                    img.save(buf, format="PNG")
+                    fmt = "rgb8; png compressed bgr8"
+                write(c_conn, tc, Compressed(header=header(tc, "camera_color_optical_frame"),
+                                             format=fmt, data=np.frombuffer(buf.getvalue(), dtype=np.uint8)))
+            else:
+                px = rgb[:, :, ::-1] if a.colour == "bgr8" else rgb
+                write(c_conn, tc, Image(header=header(tc, "camera_color_optical_frame"), height=h, width=w,
+                                        encoding=a.colour, is_bigendian=0, step=w * 3,
+                                        data=np.ascontiguousarray(px).reshape(-1)))
+            dframe = "camera_color_optical_frame"
+            if compressed_depth:
+                buf = io.BytesIO()
+                PilImage.fromarray(mm.astype(np.uint16), "I;16").save(buf, format="PNG")
+                # compressed_depth_image_transport's ConfigHeader: format (PNG = 1), two
+                # quantisation floats (unused for 16UC1), then the PNG.
+                cfg = np.array([1], dtype="<i4").tobytes() + np.zeros(2, dtype="<f4").tobytes()
+                data = np.frombuffer(cfg + buf.getvalue(), dtype=np.uint8)
+                write(d_conn, td, Compressed(header=header(td, dframe),
+                                             format="16UC1; compressedDepth png", data=data))
+            elif a.depth == "32FC1":
+                m = (mm.astype(np.float32) / 1000.0).astype("<f4")
+                m[mm == 0] = np.nan
+                write(d_conn, td, Image(header=header(td, dframe), height=h, width=w, encoding="32FC1",
+                                        is_bigendian=0, step=w * 4,
+                                        data=np.frombuffer(m.tobytes(), dtype=np.uint8)))
+            else:
+                write(d_conn, td, Image(header=header(td, dframe), height=h, width=w, encoding=a.depth,
+                                        is_bigendian=0, step=w * 2,
+                                        data=np.frombuffer(mm.astype("<u2").tobytes(), dtype=np.uint8)))
+    files = sorted(str(p) for p in Path(a.out).glob("*.mcap"))
+    print(json.dumps({"files": files, "counts": counts}))
+
+
+if __name__ == "__main__":
+    main()

@@ -220,6 +220,38 @@ impl TrialWriter {
         self.maybe_flush(time_ns)
     }
 
+    /// Writes a message's payload as it is (already serialized) on the channel of `topic`,
+    /// with its log and publish times (`softspin convert` keeps every message it does not
+    /// re-encode byte for byte); a topic this trial has no channel for is refused.
+    pub fn write_payload(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        let Some(&channel_id) = self.channels.get(topic) else {
+            return Err(WriteError::Io {
+                path: self.partial_path.clone(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::InvalidInput,
+                    format!("{topic} is not a topic of a softspin trial"),
+                ),
+            });
+        };
+        let seq = self.sequences.entry(channel_id).or_insert(0);
+        *seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: *seq,
+            log_time: log_time_ns,
+            publish_time: publish_time_ns,
+        };
+        let result = self.writer.write_to_known_channel(&header, data);
+        result.map_err(|e| self.mcap_err(e))?;
+        self.maybe_flush(log_time_ns)
+    }
+
     /// Ends the current chunk and hands everything to the OS when 0.5 s of recorded time have
     /// passed since the last flush, so a crash loses at most that much.
     /// Ends the current chunk now, so the messages that follow start a new one. The recorder

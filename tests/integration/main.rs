@@ -10,6 +10,7 @@ mod architecture;
 mod arguments_cli;
 mod campaign_cli;
 mod common;
+mod compressed_trials;
 mod damage;
 mod eval_cli;
 mod golden;

@@ -110,7 +110,12 @@ def check_trial_rows(rows, name):
     missing = [e for e in TRIAL_ENTITIES if e not in rows]
     if missing:
         fail(f"{name}: entities missing: {missing}")
-    rgb = [t for t, c in rows["/world/camera/image/rgb"] if "Image:buffer" in c]
+    # Colour is JPEG (EncodedImage:blob); raw pixels (Image:buffer) in files from before.
+    rgb = [
+        t
+        for t, c in rows["/world/camera/image/rgb"]
+        if "EncodedImage:blob" in c or "Image:buffer" in c
+    ]
     frames = sorted({t["frame"] for t in rgb})
     if frames != list(range(len(frames))):
         fail(f"{name}: colour frames are not 0..n-1: {frames[:5]}...")

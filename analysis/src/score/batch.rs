@@ -273,6 +273,23 @@ struct Scoring<'a> {
 }
 
 impl Scoring<'_> {
+    /// What the cached segmentation depends on besides the file: the segmenter, and a ROS 2
+    /// bag's topics when the config's `[input]` names them (other topics, other frames).
+    fn cache_id(&self) -> Result<String, Arc<ModelError>> {
+        let id = self.segmenters.id()?;
+        let i = &self.config.input;
+        Ok(if *i == softspin_trial::InputTopics::default() {
+            id
+        } else {
+            format!(
+                "{id} input {}|{}|{}",
+                i.color.as_deref().unwrap_or(""),
+                i.depth.as_deref().unwrap_or(""),
+                i.camera_info.as_deref().unwrap_or("")
+            )
+        })
+    }
+
     /// The rows from the cache entry of `content_sha256`, if it holds a sound one; a damaged
     /// entry is a note and a miss (it is computed again and rewritten).
     fn cached_rows(
@@ -282,7 +299,7 @@ impl Scoring<'_> {
         row: &mut TrialRow,
         notes: &mut Vec<String>,
     ) -> Option<Vec<FrameRow>> {
-        let id = self.segmenters.id().ok()?;
+        let id = self.cache_id().ok()?;
         let (header, frames) = match cache::load(dir, &cache_key(content_sha256, &id)) {
             Ok(found) => found?,
             Err(e) => {
@@ -403,7 +420,7 @@ impl Scoring<'_> {
         // What survived of a damaged file is not cached: a later run refusing damage must read
         // the file and refuse it.
         if row.damaged.is_none()
-            && let (Some(dir), Some(hash), Ok(id)) = (cache_dir, &content, segmenters.id())
+            && let (Some(dir), Some(hash), Ok(id)) = (cache_dir, &content, self.cache_id())
         {
             let header = CachedHeader::new(&id, hash, &k, row);
             // A failed cache write only costs a recompute next time.

@@ -335,13 +335,23 @@ fn log_frame(
     Ok(())
 }
 
-/// The colour and depth frames, moved into the recording (no copy of the pixels).
+/// JPEG quality of the colour frames in a trial's `.rrd` (4:4:4 chroma at 90 and above).
+pub const RRD_JPEG_QUALITY: u8 = 90;
+
+/// The colour frames as JPEG (Rerun's `EncodedImage`: the `.rrd` holds a tenth of the raw
+/// pixels) and the depth frames as `DepthImage` (16-bit millimetres, moved into the recording
+/// with no copy).
 fn log_images(rec: &RecordingStream, k: &Intrinsics, frames: Vec<Frame>) -> Result<(), VizError> {
     let res = [k.width, k.height];
     for f in frames {
         set_frame_time(rec, f.index, f.time_ns);
-        rec.log(RGB, &rerun::Image::from_rgb24(f.rgb, res))
-            .map_err(rerun_err)?;
+        let jpeg = encode_jpeg(&f.rgb, k.width, k.height)?;
+        rec.log(
+            RGB,
+            &rerun::EncodedImage::from_file_contents(jpeg)
+                .with_media_type(rerun::components::MediaType::JPEG),
+        )
+        .map_err(rerun_err)?;
         // 16-bit depth in native (little-endian) order, as Rerun reads it.
         let depth = rerun::external::arrow::buffer::Buffer::from_vec(f.depth_mm);
         rec.log(
@@ -352,6 +362,19 @@ fn log_images(rec: &RecordingStream, k: &Intrinsics, frames: Vec<Frame>) -> Resu
         .map_err(rerun_err)?;
     }
     Ok(())
+}
+
+/// An `rgb8` frame as a baseline JPEG of [`RRD_JPEG_QUALITY`].
+fn encode_jpeg(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, VizError> {
+    let fail = |message: String| VizError::Message(format!("cannot encode a colour frame as JPEG: {message}"));
+    let (Ok(w), Ok(h)) = (u16::try_from(width), u16::try_from(height)) else {
+        return Err(fail(format!("{width}x{height} is too large for JPEG")));
+    };
+    let mut out = Vec::with_capacity(rgb.len() / 8);
+    jpeg_encoder::Encoder::new(&mut out, RRD_JPEG_QUALITY)
+        .encode(rgb, w, h, jpeg_encoder::ColorType::Rgb)
+        .map_err(|e| fail(e.to_string()))?;
+    Ok(out)
 }
 
 fn log_markers(rec: &RecordingStream, first: &Frame, found: &[Option<Marker>; 2]) {

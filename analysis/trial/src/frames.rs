@@ -155,9 +155,10 @@ fn decode_image(
     Ok(img)
 }
 
-/// A softspin colour frame's RGB pixels: `foxglove.RawImage` `rgb8`, or
-/// `foxglove.CompressedImage` `png`/`jpeg` (`softspin-record run --images`).
-fn color_pixels(
+/// A softspin colour message's RGB pixels (`/camera/color/image_raw`): `foxglove.RawImage`
+/// `rgb8`, or `foxglove.CompressedImage` `png`/`jpeg` (`softspin-record run --images`),
+/// checked against the calibration's `size`.
+pub fn color_pixels(
     path: &Path,
     m: &crate::file::RawMessage<'_>,
     size: (u32, u32),
@@ -176,9 +177,10 @@ fn color_pixels(
     Ok(decode_image(path, topic, m.data, "rgb8", 3, size)?.data)
 }
 
-/// A softspin depth frame in millimetres: `foxglove.RawImage` `16UC1` (little-endian), or
-/// `foxglove.CompressedImage` `png` (16-bit greyscale).
-fn depth_pixels(
+/// A softspin depth message in millimetres (`/camera/depth/image_raw`): `foxglove.RawImage`
+/// `16UC1` (little-endian), or `foxglove.CompressedImage` `png` (16-bit greyscale), checked
+/// against the calibration's `size`.
+pub fn depth_pixels(
     path: &Path,
     m: &crate::file::RawMessage<'_>,
     size: (u32, u32),

@@ -40,6 +40,8 @@ mod summary;
 
 pub use error::{Damage, ReadError};
 pub use file::{RawMessage, TopicInfo, TrialFile, Verification};
-pub use frames::{DamagePolicy, Frame, FrameScan, Trial, decode_calibration};
+pub use frames::{
+    DamagePolicy, Frame, FrameScan, Trial, color_pixels, decode_calibration, depth_pixels,
+};
 pub use input::{DEFAULT_CAMERA_INFO, DEFAULT_COLOR, DEFAULT_DEPTH, InputTopics};
 pub use scan::ChunkCheck;

@@ -2,6 +2,7 @@
 //! subcommand, the options they share (segmenter, trial retention, device) here.
 
 mod campaign;
+mod convert;
 mod eval;
 mod inspect;
 mod optimize;
@@ -86,6 +87,9 @@ enum Command {
     /// (every chunk's CRC and declared size, the data section's CRC, the summary's and the
     /// metadata's counts); a damaged file exits 1.
     Inspect(inspect::Args),
+    /// Re-encode trials' frames into another folder (`--images png|jpeg|raw`), every other
+    /// message byte for byte; atomic and resumable.
+    Convert(convert::Args),
 }
 
 /// A count given on the command line that must be at least `min` (`--jobs`, `--trials`,
@@ -206,6 +210,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Score(args) => score::run(args),
         Command::Viz(args) => viz::run(args),
         Command::Inspect(args) => inspect::run(args),
+        Command::Convert(args) => convert::run(args),
     }
 }
 

@@ -58,7 +58,10 @@ fn a_png_trial_holds_the_raw_trials_pixels_and_every_other_message() {
     let raw_frames = softspin_trial::Trial::open(&raw).unwrap().frames().unwrap();
     let png_frames = softspin_trial::Trial::open(&png).unwrap().frames().unwrap();
     assert_eq!(raw_frames.len(), 120);
-    assert!(png_frames == raw_frames, "decoded PNG frames differ from the raw ones");
+    assert!(
+        png_frames == raw_frames,
+        "decoded PNG frames differ from the raw ones"
+    );
     assert_eq!(other_messages(&png), other_messages(&raw));
     for (_, schema) in schemas_of(&png) {
         assert_eq!(schema, "foxglove.CompressedImage");
@@ -69,7 +72,10 @@ fn a_png_trial_holds_the_raw_trials_pixels_and_every_other_message() {
     );
     assert!(p < r, "png {p} bytes, raw {r}");
     // The inspector reads it as intact and counts its frames.
-    let o = TestCommand::new("softspin").arg("inspect").arg(&png).assert_ok();
+    let o = TestCommand::new("softspin")
+        .arg("inspect")
+        .arg(&png)
+        .assert_ok();
     assert!(String::from_utf8_lossy(&o.stdout).contains("complete"));
 }
 
@@ -163,10 +169,17 @@ fn convert_keeps_every_other_message_byte_for_byte_and_the_scores_and_resumes() 
     // Run again: the converted trial is kept as it is.
     let before = std::fs::read(&png).unwrap();
     let o = convert();
-    assert!(stderr(&o).contains("skipped (already converted)"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("skipped (already converted)"),
+        "{}",
+        stderr(&o)
+    );
     assert_eq!(std::fs::read(&png).unwrap(), before);
     // Scores identical, bit for bit.
-    let (a, b) = (dir.path().join("raw.parquet"), dir.path().join("png.parquet"));
+    let (a, b) = (
+        dir.path().join("raw.parquet"),
+        dir.path().join("png.parquet"),
+    );
     for (trial, table) in [(&raw, &a), (&png, &b)] {
         let o = score(&[trial], table, &["--no-cache"]);
         assert!(o.status.success(), "{}", stderr(&o));

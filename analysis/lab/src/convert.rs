@@ -31,7 +31,9 @@ pub enum ConvertError {
     #[error(transparent)]
     Read(#[from] ReadError),
     /// The trial is damaged: converting it would pass the damage on as an intact file.
-    #[error("{path} is damaged ({problems}); `softspin inspect` lists what is wrong, nothing was written")]
+    #[error(
+        "{path} is damaged ({problems}); `softspin inspect` lists what is wrong, nothing was written"
+    )]
     Damaged {
         /// The trial.
         path: PathBuf,
@@ -140,8 +142,7 @@ pub fn convert_trial(
             } else if m.topic == topics::DEPTH.name {
                 let mm = softspin_trial::depth_pixels(src, &m, size)?;
                 if images.is_compressed() {
-                    let png =
-                        image_encoding::depth_png(&mm, size.0, size.1).map_err(encode_err)?;
+                    let png = image_encoding::depth_png(&mm, size.0, size.1).map_err(encode_err)?;
                     w.write_encoded_depth(m.log_time_ns, "png", png)?;
                 } else {
                     let bytes = mm.iter().flat_map(|d| d.to_le_bytes()).collect();

@@ -366,7 +366,9 @@ fn log_images(rec: &RecordingStream, k: &Intrinsics, frames: Vec<Frame>) -> Resu
 
 /// An `rgb8` frame as a baseline JPEG of [`RRD_JPEG_QUALITY`].
 fn encode_jpeg(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, VizError> {
-    let fail = |message: String| VizError::Message(format!("cannot encode a colour frame as JPEG: {message}"));
+    let fail = |message: String| {
+        VizError::Message(format!("cannot encode a colour frame as JPEG: {message}"))
+    };
     let (Ok(w), Ok(h)) = (u16::try_from(width), u16::try_from(height)) else {
         return Err(fail(format!("{width}x{height} is too large for JPEG")));
     };

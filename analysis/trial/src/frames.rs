@@ -297,11 +297,24 @@ impl Trial {
                 source,
             })?
             .ok();
-        let channels = match &summary {
-            Some(s) => s.channels.clone(),
+        let wanted = [topics::CALIBRATION.name, topics::METADATA.name];
+        let mut header = Header::default();
+        // Without a summary the header is read by the same linear pass that finds the
+        // channels (a file whose channels are CDR is a ROS 2 bag, and its header is not
+        // softspin's: a decoding error is kept until the format is known).
+        let mut header_error: Option<ReadError> = None;
+        let (channels, linear_damage) = match &summary {
+            Some(s) => (s.channels.clone(), None),
             None => {
-                scan::scan::<ReadError>(path, &bytes, None, Some(&[]), false, &mut |_| Ok(()))?
-                    .channels
+                let scanned = scan::scan(path, &bytes, None, Some(&wanted), false, &mut |m| {
+                    if header_error.is_none()
+                        && let Err(e) = header.take(path, m)
+                    {
+                        header_error = Some(e);
+                    }
+                    Ok::<(), ReadError>(())
+                })?;
+                (scanned.channels, Some(scanned.damage.into_iter().next()))
             }
         };
         if bag::is_ros2(&channels) {
@@ -318,12 +331,21 @@ impl Trial {
                 source: Source::Bag(opened.topics),
             });
         }
-        let wanted = [topics::CALIBRATION.name, topics::METADATA.name];
-        let mut header = Header::default();
-        let opened_damage =
-            read_header(path, &bytes, summary.as_ref(), &wanted, policy, &mut |m| {
+        if let Some(e) = header_error {
+            return Err(e);
+        }
+        let opened_damage = match linear_damage {
+            Some(Some(d)) if policy == DamagePolicy::Refuse => {
+                return Err(ReadError::Damaged {
+                    path: path.into(),
+                    damage: Box::new(d),
+                });
+            }
+            Some(d) => d,
+            None => read_header(path, &bytes, summary.as_ref(), &wanted, policy, &mut |m| {
                 header.take(path, m)
-            })?;
+            })?,
+        };
         let Header {
             calibration,
             metadata,

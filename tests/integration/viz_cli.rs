@@ -69,6 +69,16 @@ fn a_trial_rrd_passes_rerun_verify_and_its_series_equal_the_scoring_tables() {
         String::from_utf8_lossy(&v.stdout),
         stderr(&v)
     );
+    // Colour as JPEG: the recording is smaller than the raw trial it shows.
+    let (rrd_bytes, mcap_bytes) = (
+        std::fs::metadata(&rrd).unwrap().len(),
+        std::fs::metadata(&trial).unwrap().len(),
+    );
+    eprintln!("rrd {rrd_bytes} bytes, raw trial {mcap_bytes} bytes");
+    assert!(
+        rrd_bytes < mcap_bytes,
+        "rrd {rrd_bytes} bytes, raw trial {mcap_bytes}"
+    );
 
     let scores = dir.path().join("s.parquet");
     let frames = dir.path().join("f.parquet");

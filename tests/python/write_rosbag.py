@@ -97,8 +97,8 @@ def main():
             rgb = np.frombuffer(color[t].data, dtype=np.uint8).reshape(h, w, 3)
             mm = np.frombuffer(depth[t].data, dtype="<u2").reshape(h, w)
             if i_conn is not None:
-                k = np.array(calib.k, dtype=np.float64)
-                p = np.array(calib.p, dtype=np.float64)
+                k = np.array(calib.K, dtype=np.float64)
+                p = np.array(calib.P, dtype=np.float64)
                 write(i_conn, tc, Info(
                     header=header(tc, "camera_color_optical_frame"), height=h, width=w,
                     distortion_model="plumb_bob", d=np.zeros(5), k=k,
@@ -106,7 +106,7 @@ def main():
                     roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)))
             if compressed_colour:
                 buf = io.BytesIO()
-                img = PilImage.fromarray(rgb, "RGB")
+                img = PilImage.fromarray(np.ascontiguousarray(rgb))
                 if a.colour == "jpeg":
                     img.save(buf, format="JPEG", quality=a.jpeg_quality)
                     fmt = "rgb8; jpeg compressed bgr8"
@@ -123,7 +123,7 @@ def main():
             dframe = "camera_color_optical_frame"
             if compressed_depth:
                 buf = io.BytesIO()
-                PilImage.fromarray(mm.astype(np.uint16), "I;16").save(buf, format="PNG")
+                PilImage.fromarray(np.ascontiguousarray(mm.astype(np.uint16))).save(buf, format="PNG")
                 # compressed_depth_image_transport's ConfigHeader: format (PNG = 1), two
                 # quantisation floats (unused for 16UC1), then the PNG.
                 cfg = np.array([1], dtype="<i4").tobytes() + np.zeros(2, dtype="<f4").tobytes()

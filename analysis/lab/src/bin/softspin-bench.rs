@@ -254,7 +254,7 @@ fn viz_bench() -> anyhow::Result<()> {
                 input: trial.clone(),
                 target: Some(viz::Target::File(out.clone())),
                 force: false,
-                config,
+                config: config.clone(),
                 segmenters: softspin_analysis::score::batch::default_segmenters(1),
                 cache,
             })?;

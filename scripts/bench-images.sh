@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Benchmark of `--images jpeg` against raw trials (issue 18, acceptance 3): records N simulated
 # trials (varied actions around pen 1's spin, so both labels occur) raw, converts them to
-# jpeg (`softspin convert`: the recorder's encoder on the same pixels) and png, scores all
-# three sets with the shipped segmenter, and prints the sizes, the largest reward difference
-# and the label mismatches against raw.
+# jpeg (`softspin convert`: the recorder's encoder on the same pixels; with PNG=1 also png),
+# scores the sets with the shipped segmenter, and prints the sizes, the largest reward
+# difference and the label mismatches against raw.
 #
-#   scripts/bench-images.sh [OUT_DIR] [N] [JPEG_QUALITY]     (defaults: /tmp/bench-images 50 90)
+#   scripts/bench-images.sh [OUT_DIR] [N] [JPEG_QUALITY]     (defaults: /tmp/bench-images 50 85)
 #
 # Binaries from target/release (or $SOFTSPIN_BIN_DIR); Python from .venv. Resumable: finished
 # trials, conversions and score tables are kept.
@@ -13,7 +13,7 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 out="${1:-/tmp/bench-images}"
 n="${2:-50}"
-q="${3:-90}"
+q="${3:-85}"
 bin="${SOFTSPIN_BIN_DIR:-$root/target/release}"
 py="$root/.venv/bin/python"
 mkdir -p "$out"
@@ -24,11 +24,11 @@ path, n = sys.argv[1], int(sys.argv[2])
 rng = random.Random(18)
 cands = []
 for i in range(n):
-    s = [-20 + rng.uniform(-6, 6), rng.uniform(-2, 2), 14 + rng.uniform(-6, 6),
+    s = [rng.uniform(-20, -10), rng.uniform(-2, 2), 14 + rng.uniform(-6, 6),
          rng.uniform(-2, 2), rng.uniform(-2, 2), 0.0]
     cands.append({"id": f"c{i:03d}", "action": {
         "servo_deltas_deg": [round(v, 2) for v in s],
-        "catch_delay_secs": round(0.4 + rng.uniform(-0.15, 0.15), 3),
+        "catch_delay_secs": round(rng.uniform(0.25, 0.5), 3),
         "grasp_offset_mm": round(rng.uniform(-8, 8), 2)}})
 json.dump({"campaign": "bench-images", "generation": 0, "object": "pen1", "space": "full",
            "candidates": cands}, open(path, "w"), indent=1)
@@ -39,14 +39,18 @@ t0=$(date +%s)
 t1=$(date +%s)
 "$bin/softspin" convert "$out/raw" --images jpeg --jpeg-quality "$q" --out "$out/jpeg" 2>/dev/null
 t2=$(date +%s)
-"$bin/softspin" convert "$out/raw" --images png --out "$out/png" 2>/dev/null
+modes="raw jpeg"
+if [ "${PNG:-0}" = 1 ]; then
+  "$bin/softspin" convert "$out/raw" --images png --out "$out/png" 2>/dev/null
+  modes="raw jpeg png"
+fi
 t3=$(date +%s)
-for mode in raw jpeg png; do
+for mode in $modes; do
   [ -f "$out/$mode.parquet" ] || "$bin/softspin" score "$out/$mode" --out "$out/$mode.parquet" \
       --cache "$out/cache" --jobs 2 2>/dev/null
 done
 t4=$(date +%s)
-echo "bench-images: $n trials; record raw $((t1 - t0)) s, convert jpeg $((t2 - t1)) s, png $((t3 - t2)) s, score $((t4 - t3)) s (other work on the machine makes these noisy)"
+echo "bench-images: $n trials; record raw $((t1 - t0)) s, convert jpeg $((t2 - t1)) s, png $((t3 - t2)) s, score $((t4 - t3)) s (other work on the machine makes these noisy)" | tee "$out/timing.txt"
 
 "$py" - "$out" "$q" <<'EOF'
 import os, sys
@@ -56,7 +60,7 @@ def sizes(mode):
     d = os.path.join(out, mode)
     return [os.path.getsize(os.path.join(d, f)) for f in sorted(os.listdir(d)) if f.endswith(".mcap")]
 raw = pl.read_parquet(f"{out}/raw.parquet").sort("candidate")
-for mode in ["jpeg", "png"]:
+for mode in [m for m in ["jpeg", "png"] if os.path.exists(f"{out}/{m}.parquet")]:
     s = sizes(mode)
     other = pl.read_parquet(f"{out}/{mode}.parquet").sort("candidate")
     j = raw.join(other, on="candidate", suffix="_x")

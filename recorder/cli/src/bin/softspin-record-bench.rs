@@ -165,6 +165,7 @@ fn images(dir: &std::path::Path) -> anyhow::Result<()> {
     println!(
         "images: mode            file MB  vs raw  MB/s camera data (camera: {camera_mbps:.1})  frames/s  x camera 30 fps  pixels"
     );
+    let n_frames = frames.len() as u32;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     let modes = [
         ImageFormat::Raw,
@@ -188,10 +189,18 @@ fn images(dir: &std::path::Path) -> anyhow::Result<()> {
             let t = Instant::now();
             pool.install(|| -> anyhow::Result<()> {
                 let mut w = TrialWriter::create_single_threaded_with_images(&path, mode)?;
+                w.write_calibration(0, &INTRINSICS)?;
                 for f in frames {
                     w.write_frame(f, &INTRINSICS)?;
                 }
-                w.finish(4_000_000_000, &Default::default())?;
+                w.finish(
+                    4_000_000_000,
+                    &softspin_schemas::softspin::TrialMetadata {
+                        complete: true,
+                        frame_count: n_frames,
+                        ..Default::default()
+                    },
+                )?;
                 Ok(())
             })?;
             best = best.min(t.elapsed().as_secs_f64());

@@ -16,6 +16,11 @@ n="${2:-50}"
 q="${3:-85}"
 bin="${SOFTSPIN_BIN_DIR:-$root/target/release}"
 py="$root/.venv/bin/python"
+# ONNX Runtime from the venv's wheel, wherever the binaries and the output are.
+if [ -z "${ORT_DYLIB_PATH:-}" ]; then
+  ORT_DYLIB_PATH="$(ls "$root"/.venv/lib/python*/site-packages/onnxruntime/capi/libonnxruntime.so* 2>/dev/null | head -1)"
+  export ORT_DYLIB_PATH
+fi
 mkdir -p "$out"
 
 "$py" - "$out/plan.json" "$n" <<'EOF'

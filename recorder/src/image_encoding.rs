@@ -8,10 +8,11 @@
 use std::fmt;
 use std::str::FromStr;
 
-/// JPEG quality of `--images jpeg` unless `--jpeg-quality` says otherwise: 4:4:4 chroma
-/// (the encoder subsamples below 90), which keeps the coloured markers' edges the scoring
-/// finds; see the benchmark figures in the recorder's README section.
-pub const DEFAULT_JPEG_QUALITY: u8 = 90;
+/// JPEG quality of `--images jpeg` unless `--jpeg-quality` says otherwise, chosen by
+/// measurement (`scripts/bench-images.sh`, 50 simulated trials): at 85 (4:2:0 chroma) a trial
+/// is 25.6 MB against 86.4 MB raw, with the same success labels and rewards within 0.001 turn
+/// of the raw trials'; 90 (4:4:4) is 28.5 MB, just over a third of raw.
+pub const DEFAULT_JPEG_QUALITY: u8 = 85;
 
 /// How a trial's colour and depth frames are stored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -254,3 +254,23 @@ fn a_truncated_bag_is_a_damaged_row() {
     let e = bad_row(&bag);
     assert!(e.contains("is damaged"), "{e}");
 }
+
+#[test]
+fn colour_frames_without_depth_are_counted_and_reported_and_the_rest_scored() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = write_bag(
+        source_trial(),
+        &dir.path().join("gaps"),
+        &["--drop-depth", "5,6,40"],
+    );
+    let out = dir.path().join("scores.parquet");
+    let o = score(&[&bag], &out, &["--segmenter", "region", "--no-cache"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("3 colour and 0 depth frame(s) had no partner"),
+        "{}",
+        stderr(&o)
+    );
+    let rows = rows(&out);
+    assert_eq!(rows["gaps"].2, Some(117), "{:?}", rows["gaps"]);
+}

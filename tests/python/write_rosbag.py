@@ -55,6 +55,7 @@ def main():
     ap.add_argument("--no-camera-info", action="store_true")
     ap.add_argument("--depth-offset-ms", type=float, default=3.0)
     ap.add_argument("--jpeg-quality", type=int, default=90)
+    ap.add_argument("--drop-depth", default="", help="frame indices whose depth is left out")
     a = ap.parse_args()
 
     times, color, depth, calib = read_trial(a.trial)
@@ -91,7 +92,8 @@ def main():
             bag.write(conn, t, ts.serialize_cdr(msg, msg.__msgtype__))
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
 
-        for t in times:
+        drop = {int(i) for i in a.drop_depth.split(",") if i}
+        for index, t in enumerate(times):
             tc = EPOCH_NS + t
             td = tc + int(a.depth_offset_ms * 1e6)
             rgb = np.frombuffer(color[t].data, dtype=np.uint8).reshape(h, w, 3)
@@ -121,6 +123,8 @@ def main():
                                         encoding=a.colour, is_bigendian=0, step=w * 3,
                                         data=np.ascontiguousarray(px).reshape(-1)))
             dframe = "camera_color_optical_frame"
+            if index in drop:
+                continue
             if compressed_depth:
                 buf = io.BytesIO()
                 PilImage.fromarray(np.ascontiguousarray(mm.astype(np.uint16))).save(buf, format="PNG")

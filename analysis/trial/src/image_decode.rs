@@ -252,7 +252,7 @@ pub(crate) fn raw_depth(
 /// Metres to whole millimetres; no reading (0) for what is not a depth.
 fn metres_to_mm(m: f32) -> u16 {
     let mm = f64::from(m) * 1000.0;
-    if mm.is_finite() && mm >= 0.5 && mm < 65535.5 {
+    if (0.5..65535.5).contains(&mm) {
         mm.round() as u16
     } else {
         0

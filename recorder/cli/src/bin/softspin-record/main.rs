@@ -61,12 +61,12 @@ enum Command {
         seed: u64,
         /// How frames are stored: `raw` (RawImage rgb8 and 16UC1; about 85 MB a simulated
         /// trial), `png` (CompressedImage, colour and depth lossless) or `jpeg` (colour JPEG at
-        /// --jpeg-quality, depth lossless PNG; about a tenth of raw). Every softspin reader
-        /// takes all three.
+        /// --jpeg-quality, depth lossless PNG; about 26 MB, a third of raw). Every softspin
+        /// reader takes all three.
         #[arg(long, default_value = "raw", value_parser = ["raw", "png", "jpeg"])]
         images: String,
-        /// JPEG quality of `--images jpeg`, 1 to 100 (90 and above keep full-resolution
-        /// chroma).
+        /// JPEG quality of `--images jpeg`, 1 to 100 (below 90 chroma is subsampled 2x2; 85
+        /// keeps the scores of raw trials, see docs/images-benchmark.md).
         #[arg(long, default_value_t = softspin_recorder::image_encoding::DEFAULT_JPEG_QUALITY,
               value_parser = clap::value_parser!(u8).range(1..=100))]
         jpeg_quality: u8,

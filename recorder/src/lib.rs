@@ -6,6 +6,7 @@
 //! and never depends on polars, OpenCV, Rerun or an ONNX runtime: heavy work is offline.
 
 pub mod contact_sheet;
+pub mod operator;
 pub mod procedure;
 pub mod record_plan;
 pub mod rig;

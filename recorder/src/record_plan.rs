@@ -89,7 +89,7 @@ pub fn record_plan<R: Rig>(
         out_dir,
         seed,
         keep_partial,
-        &mut |info, timeline, path| {
+        &mut |_, info, timeline, path| {
             let mut rig = make_rig(info).map_err(|source| RecordError::RigSetup {
                 trial: info.trial_id(),
                 source,
@@ -106,11 +106,16 @@ pub fn record_plan<R: Rig>(
 /// `complete = false` and the fault, see [`record_trial`]). A `.partial` file already there
 /// from an earlier attempt is never overwritten: it is first moved aside to
 /// `NAME.mcap.attempt-N.partial` (the first free N), and the trial is recorded again.
+///
+/// `before_trial` runs before each trial that is recorded (not before skipped ones), before
+/// anything moves: the reset, where the operator places the object in the slot. Its error
+/// stops the run before that trial starts.
 pub fn record_plan_on<R: Rig>(
     plan: &Plan,
     out_dir: &Path,
     seed: u64,
     rig: &mut R,
+    before_trial: &mut dyn FnMut(usize, &TrialInfo) -> Result<(), RigError>,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
     record_each(
@@ -118,7 +123,13 @@ pub fn record_plan_on<R: Rig>(
         out_dir,
         seed,
         true,
-        &mut |info, timeline, path| Ok(record_trial(rig, info, timeline, path)?),
+        &mut |i, info, timeline, path| {
+            before_trial(i, info).map_err(|source| RecordError::RigSetup {
+                trial: info.trial_id(),
+                source,
+            })?;
+            Ok(record_trial(rig, info, timeline, path)?)
+        },
         on_trial,
     )
 }
@@ -129,7 +140,7 @@ fn record_each(
     out_dir: &Path,
     seed: u64,
     keep_partial: bool,
-    record_one: &mut dyn FnMut(&TrialInfo, &Timeline, &Path) -> Result<PathBuf, RecordError>,
+    record_one: &mut dyn FnMut(usize, &TrialInfo, &Timeline, &Path) -> Result<PathBuf, RecordError>,
     mut on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
     std::fs::create_dir_all(out_dir).map_err(|source| RecordError::OutputDir {
@@ -155,7 +166,7 @@ fn record_each(
             if keep_partial {
                 move_aside_earlier_attempt(&path)?;
             }
-            match record_one(&info, &timeline, &path) {
+            match record_one(i, &info, &timeline, &path) {
                 Ok(p) => TrialStatus::Recorded(p),
                 Err(e) => {
                     if !keep_partial {

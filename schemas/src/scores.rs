@@ -56,3 +56,8 @@ pub const THETA_Y_RAD: &str = "theta_y_rad";
 pub const THETA_Z_RAD: &str = "theta_z_rad";
 /// Per-frame table: theta_z unwrapped over the trial, radians.
 pub const THETA_Z_UNWRAPPED_RAD: &str = "theta_z_unwrapped_rad";
+
+/// The operator's answer to "success? [y/n]" after an evaluation trial on a real rig
+/// (`softspin eval --confirm-by-operator`), the paper's human label beside the analysis's;
+/// only in an evaluation's `scores.parquet`, after the other columns, null where unanswered.
+pub const OPERATOR_SUCCESS: &str = "operator_success";

@@ -66,6 +66,17 @@ impl TestCommand {
         self
     }
 
+    /// Sets an environment variable of the command.
+    #[allow(dead_code)] // the `realtime` binary's tests use it; this file is in both
+    pub fn env(
+        &mut self,
+        key: impl AsRef<std::ffi::OsStr>,
+        value: impl AsRef<std::ffi::OsStr>,
+    ) -> &mut TestCommand {
+        self.cmd.env(key, value);
+        self
+    }
+
     /// Runs it to completion.
     pub fn output(&mut self) -> Output {
         self.cmd.output().unwrap()

@@ -109,6 +109,9 @@ fn report_of_small_campaigns_writes_decodable_plots_and_the_tables_numbers() {
         trials: 10,
         label_successes: k,
         truth_successes: t,
+        truth_trials: 10,
+        operator_successes: 0,
+        operator_trials: 0,
         failed: 0,
     };
     let t1_rows = vec![

@@ -29,7 +29,9 @@ def fail(msg):
     sys.exit(1)
 
 
-def main(path):
+def main(path, real):
+    """`real`: a trial of a real rig: every topic above but `/sim/*`, and none of those."""
+    expected = {t: v for t, v in EXPECTED.items() if not (real and t.startswith("/sim/"))}
     counts = {}
     summary = {}
     with open(path, "rb") as f:
@@ -38,7 +40,9 @@ def main(path):
         if s is None:
             fail(f"{path}: no summary section")
         channels = {c.topic: s.schemas[c.schema_id].name for c in s.channels.values()}
-        for topic, schema in EXPECTED.items():
+        if real and any(t.startswith("/sim/") for t in channels):
+            fail(f"{path}: a real rig's trial with ground-truth topics {sorted(channels)}")
+        for topic, schema in expected.items():
             if channels.get(topic) != schema:
                 fail(f"{path}: topic {topic} has schema {channels.get(topic)}, want {schema}")
         for c in s.channels.values():
@@ -64,7 +68,7 @@ def main(path):
                     fail(f"calibration K {list(proto.K)}")
             elif channel.topic == "/trial/metadata":
                 last_meta = proto
-        for topic in EXPECTED:
+        for topic in expected:
             if counts.get(topic, 0) == 0:
                 fail(f"{path}: no messages on {topic}")
         if last_meta is None or not last_meta.complete:
@@ -77,6 +81,8 @@ def main(path):
             "candidate_id": last_meta.candidate_id,
             "seed": last_meta.seed,
             "frame_count": last_meta.frame_count,
+            "dropped_frames": last_meta.dropped_frames,
+            "rig": last_meta.rig,
             "action": {
                 "servo_deltas_deg": list(a.servo_deltas_deg),
                 "catch_delay_secs": a.catch_delay_secs,
@@ -88,6 +94,9 @@ def main(path):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        fail("usage: read_trial.py TRIAL.mcap")
-    main(sys.argv[1])
+    args = sys.argv[1:]
+    real = "--real" in args
+    args = [a for a in args if a != "--real"]
+    if len(args) != 1:
+        fail("usage: read_trial.py [--real] TRIAL.mcap")
+    main(args[0], real)

@@ -142,6 +142,30 @@ fn real_rig_records_a_trial_with_the_arm_and_the_replay_camera() {
     assert!(!rf.is_empty());
     assert_eq!(rf[0].rgb, of[0].rgb);
     assert_eq!(rf[rf.len() - 1].depth_mm, of[of.len() - 1].depth_mm);
+    // The Python `mcap` reader (with mcap-protobuf-support, no project code) decodes every
+    // message of it: the simulated trial's topics but /sim/*.
+    let py = std::process::Command::new(venv_python())
+        .arg(workspace_root().join("tests/python/read_trial.py"))
+        .arg("--real")
+        .arg(&trial)
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "Python: {}", stderr(&py));
+    let summary: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(summary["rig"], "test-lab");
+    assert_eq!(summary["frame_count"], rf.len());
+    assert_eq!(summary["dropped_frames"], 0);
+    assert_eq!(summary["counts"]["/camera/color/image_raw"], rf.len());
+    // The operator's line for the trial, and its outcome line.
+    let e = stderr(&o);
+    assert!(
+        e.contains("place pen1 in the slot with the red marker to the left"),
+        "{e}"
+    );
+    assert!(
+        e.contains(&format!("{} frames, 0 dropped", rf.len())),
+        "{e}"
+    );
 
     // The arm: enabled, mode 0, state 0, then above the slot, the grasp offset by g along
     // the axis, the pre-spin pose and home, in that order.
@@ -309,4 +333,580 @@ fn real_rig_an_arm_error_mid_trial_stops_the_arm_and_the_hand_and_names_the_faul
     assert!(off_after < Duration::from_millis(200), "{off_after:?}");
     assert!(bench.partial("a").exists());
     assert!(!bench.trial("a").exists());
+}
+
+/// Waits for `child` to end within `limit`; kills it and fails otherwise. Returns its status
+/// and standard error.
+fn finish(child: &mut std::process::Child, limit: Duration) -> (std::process::ExitStatus, String) {
+    let until = Instant::now() + limit;
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            panic!("the run did not end within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    (status, err)
+}
+
+/// Waits until the hand's wire log holds `n` goal writes after `from` (the spin is the
+/// second of a trial's three).
+fn wait_for_goals(bench: &Bench, child: &mut std::process::Child, n: usize) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while goal_writes(&bench.emulator.wire_log()).len() < n {
+        assert!(Instant::now() < deadline, "fewer than {n} goal writes");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+#[test]
+fn real_rig_the_operator_is_told_at_each_reset_and_nothing_moves_before_enter() {
+    use std::io::Write;
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B), ("b", SPIN_B)]);
+    let mut child = bench.spawn_with(&["--operator", "prompt"]);
+    let mut stdin = child.stdin.take().unwrap();
+    // Before Enter: the arm is up (enabled, mode 0, state 0) but nothing has moved.
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(child.try_wait().unwrap().is_none(), "the run did not wait");
+    assert!(moves(&arm.log()).is_empty(), "{:?}", arm.log());
+    assert!(goal_writes(&bench.emulator.wire_log()).is_empty());
+    stdin.write_all(b"\n").unwrap();
+    // Trial a runs; then the recorder waits again before b.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !bench.trial("a").exists() {
+        assert!(Instant::now() < deadline, "trial a was not recorded");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    assert_eq!(moves(&arm.log()).len(), 4, "trial b started before Enter");
+    assert_eq!(goal_writes(&bench.emulator.wire_log()).len(), 3);
+    stdin.write_all(b"\n").unwrap();
+    let (status, err) = finish(&mut child, Duration::from_secs(30));
+    assert!(status.success(), "{err}");
+    assert_eq!(moves(&arm.log()).len(), 8);
+    assert!(bench.trial("b").exists());
+    assert_eq!(
+        err.matches("with the red marker to the left, then press Enter")
+            .count(),
+        2,
+        "{err}"
+    );
+    assert!(
+        err.contains("trial a (1/2)") && err.contains("trial b (2/2)"),
+        "{err}"
+    );
+}
+
+#[test]
+fn real_rig_an_operator_who_does_not_answer_stops_the_run_before_anything_moves() {
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
+    let started = Instant::now();
+    let mut child = bench.spawn_with(&["--operator", "prompt", "--operator-timeout-s", "0.5"]);
+    // Standard input stays open with nothing typed: the wait times out.
+    let _stdin = child.stdin.take().unwrap();
+    let (status, err) = finish(&mut child, Duration::from_secs(15));
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(err.contains("no answer within 0.5 s"), "{err}");
+    assert!(err.contains("nothing moved for this trial"), "{err}");
+    assert!(moves(&arm.log()).is_empty(), "{:?}", arm.log());
+    assert!(goal_writes(&bench.emulator.wire_log()).is_empty());
+    // The arm was told to stop and the hand's torque went off on the way out.
+    assert!(
+        arm.log()
+            .iter()
+            .any(|r| r.at > started && r.command == ArmCommand::SetState(4))
+    );
+    assert!(torque_off_write(&bench.emulator.wire_log(), 0).is_some());
+    assert!(!bench.trial("a").exists() && !bench.partial("a").exists());
+}
+
+#[test]
+fn real_rig_a_lost_arm_connection_mid_trial_stops_the_arm_and_the_hand_and_a_rerun_resumes() {
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
+    let mut child = bench.spawn();
+    wait_for_goals(&bench, &mut child, 2);
+    let spin_index = goal_writes(&bench.emulator.wire_log())[1].0;
+    // The controller drops its clients (and takes new ones): the recorder must notice on its
+    // own, stop the arm on a fresh connection and turn torque off.
+    let cut = Instant::now();
+    arm.cut_connections();
+    let (status, err) = finish(&mut child, Duration::from_secs(10));
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(err.contains("connection was lost"), "{err}");
+    assert!(
+        err.contains(&format!("xArm 127.0.0.1:{}", arm.port())),
+        "{err}"
+    );
+    assert!(
+        err.contains("arm stopped (state 4) on a new connection"),
+        "{err}"
+    );
+    let stop = arm
+        .log()
+        .into_iter()
+        .find(|r| r.at > cut && r.command == ArmCommand::SetState(4))
+        .expect("a stop after the connection was lost");
+    assert!(
+        stop.at - cut < Duration::from_millis(200),
+        "{:?}",
+        stop.at - cut
+    );
+    let wire_log = bench.emulator.wire_log();
+    let off = torque_off_write(&wire_log, spin_index).expect("torque off");
+    let off_after = off.at.saturating_duration_since(cut);
+    assert!(off_after < Duration::from_millis(200), "{off_after:?}");
+    assert!(bench.partial("a").exists());
+    assert!(!bench.trial("a").exists());
+    // Run again: the trial is recorded anew, the unfinished attempt kept aside.
+    let o = bench.run();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(bench.trial("a").exists());
+    assert!(bench.out.join("a.mcap.attempt-1.partial").exists());
+}
+
+#[test]
+fn real_rig_a_camera_that_stops_mid_trial_ends_it_within_200_ms() {
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    // The replay camera plays 30 frames (0 to 29, the last due at 0.967 s) and falls silent.
+    let camera = format!(
+        "kind = \"replay\"\nfile = \"{}\"\nstop_after_frames = 30",
+        source.display()
+    );
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
+    let started = Instant::now();
+    let o = bench.run();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("camera: replay camera"), "{e}");
+    assert!(e.contains("the camera stopped"), "{e}");
+    assert!(e.contains("the last was frame 29"), "{e}");
+    // The trial ended (its partial file closed) within 200 ms of frame 30's due time (1 s).
+    let partial = bench.partial("a");
+    let mut file = TrialFile::open(&partial).unwrap();
+    let (end_ns, meta) = file
+        .read_last::<softspin_schemas::softspin::TrialMetadata>(softspin_schemas::topics::METADATA)
+        .unwrap()
+        .unwrap();
+    assert!(!meta.complete);
+    assert_eq!(meta.frame_count, 30);
+    assert!(meta.fault.contains("the camera stopped"), "{}", meta.fault);
+    let late_ms = (end_ns as f64 - 1e9) / 1e6;
+    assert!(
+        (0.0..200.0).contains(&late_ms),
+        "ended {late_ms} ms after the camera stopped"
+    );
+    // The arm was stopped and the hand's torque went off, close together.
+    let stop = arm
+        .log()
+        .into_iter()
+        .find(|r| r.at > started && r.command == ArmCommand::SetState(4))
+        .expect("the arm stopped");
+    let log = bench.emulator.wire_log();
+    let off = torque_off_write(&log, 0).expect("torque off");
+    let gap = if off.at > stop.at {
+        off.at - stop.at
+    } else {
+        stop.at - off.at
+    };
+    assert!(gap < Duration::from_millis(200), "{gap:?}");
+    assert!(!bench.trial("a").exists());
+}
+
+#[test]
+fn real_rig_sigterm_mid_trial_stops_the_arm_and_the_hand_and_keeps_finished_trials() {
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B), ("b", SPIN_B)]);
+    let mut child = bench.spawn();
+    // Trial a finishes; during b's spin, SIGTERM.
+    wait_for_goals(&bench, &mut child, 5);
+    let a_bytes = std::fs::read(bench.trial("a")).unwrap();
+    let spin_index = goal_writes(&bench.emulator.wire_log())[4].0;
+    let sent = Instant::now();
+    terminate(child.id());
+    let (status, _err) = finish(&mut child, Duration::from_secs(10));
+    assert!(!status.success());
+    let stop = arm
+        .log()
+        .into_iter()
+        .find(|r| r.at > sent && r.command == ArmCommand::SetState(4))
+        .expect("the arm stopped on SIGTERM");
+    assert!(
+        stop.at - sent < Duration::from_millis(200),
+        "{:?}",
+        stop.at - sent
+    );
+    let wire_log = bench.emulator.wire_log();
+    let off = torque_off_write(&wire_log, spin_index).expect("torque off");
+    assert!(off.at.saturating_duration_since(sent) < Duration::from_millis(200));
+    // Trial a is untouched; b is left unfinished.
+    assert_eq!(std::fs::read(bench.trial("a")).unwrap(), a_bytes);
+    assert!(bench.partial("b").exists());
+    assert!(!bench.trial("b").exists());
+}
+
+/// `softspin` with `args`, standard output and error piped.
+fn spawn_softspin(args: &[&std::ffi::OsStr], stdin: std::process::Stdio) -> std::process::Child {
+    std::process::Command::new(bin("softspin"))
+        .args(args)
+        .stdin(stdin)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The child processes of `pid` (from /proc).
+fn children(pid: u32) -> Vec<u32> {
+    std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|p| p.parse().ok())
+        .collect()
+}
+
+/// SIGTERM to one process (a positive pid only: never a process group).
+fn terminate(pid: u32) {
+    let status = std::process::Command::new("kill")
+        .args(["-s", "TERM", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success(), "kill {pid}");
+}
+
+#[test]
+fn real_rig_campaign_records_scores_and_steps_two_generations_and_resumes_after_a_kill() {
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("unused", SPIN_B)]);
+    let campaign = bench.out.with_file_name("lab-pen1");
+    let args: Vec<std::ffi::OsString> = vec![
+        "campaign".into(),
+        "--rig".into(),
+        bench.rig.clone().into(),
+        "--object".into(),
+        "pen1".into(),
+        "--generations".into(),
+        "2".into(),
+        "--popsize".into(),
+        "2".into(),
+        "--jobs".into(),
+        "1".into(),
+        "--operator".into(),
+        "auto".into(),
+        "--out".into(),
+        campaign.clone().into(),
+    ];
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let gen0 = campaign.join("gen000");
+    let gen1 = campaign.join("gen001");
+
+    // First run: killed (SIGTERM to its process group) while it records generation 1.
+    let mut child = spawn_softspin(&args, std::process::Stdio::null());
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let recording_gen1 = || {
+        std::fs::read_dir(gen1.join("trials")).is_ok_and(|d| {
+            d.flatten()
+                .any(|e| e.file_name().to_string_lossy().ends_with(".mcap.partial"))
+        })
+    };
+    while !recording_gen1() {
+        assert!(
+            Instant::now() < deadline,
+            "generation 1 never started recording"
+        );
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut err = String::new();
+            child
+                .stderr
+                .take()
+                .unwrap()
+                .read_to_string(&mut err)
+                .unwrap();
+            panic!("the campaign ended early ({status}): {err}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    // Ctrl-C at a terminal signals the campaign and the recorder it runs: here SIGTERM to
+    // each, the recorder first.
+    let recorders = children(child.id());
+    assert_eq!(recorders.len(), 1, "one softspin-record running");
+    terminate(recorders[0]);
+    terminate(child.id());
+    let (status, _) = finish(&mut child, Duration::from_secs(10));
+    assert!(!status.success());
+    // Generation 0 was recorded, scored and told; generation 1's plan is written.
+    let gen0_trials: Vec<(std::path::PathBuf, Vec<u8>)> = ["g000-c00", "g000-c01"]
+        .iter()
+        .map(|c| {
+            let p = gen0.join("trials").join(format!("{c}.mcap"));
+            let bytes = std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            (p, bytes)
+        })
+        .collect();
+    assert!(gen0.join("scores.parquet").is_file());
+    let plan1 = std::fs::read(gen1.join("plan.json")).unwrap();
+    assert!(!campaign.join("gen002").exists());
+    // The arm was stopped and torque turned off when the recorder was signalled.
+    assert_eq!(arm.state(), 4);
+
+    // Run again: it goes on from generation 1 and ends after generation 2's step.
+    let mut child = spawn_softspin(&args, std::process::Stdio::null());
+    let (status, err) = finish(&mut child, Duration::from_secs(120));
+    assert!(status.success(), "{err}");
+    for (p, bytes) in &gen0_trials {
+        assert_eq!(
+            &std::fs::read(p).unwrap(),
+            bytes,
+            "{} was recorded again",
+            p.display()
+        );
+    }
+    assert_eq!(std::fs::read(gen1.join("plan.json")).unwrap(), plan1);
+    let kept_aside = std::fs::read_dir(gen1.join("trials"))
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .contains(".attempt-1.partial")
+        })
+        .count();
+    assert_eq!(kept_aside, 1, "the killed attempt is kept aside");
+    for (g, generation) in [(&gen0, 0), (&gen1, 1)] {
+        let rows =
+            softspin_analysis::score::tables::read_trial_rows(&g.join("scores.parquet")).unwrap();
+        assert_eq!(rows.len(), 2, "{}", g.display());
+        for r in &rows {
+            assert!(r.reward.is_some() && r.error.is_none(), "{r:?}");
+            assert_eq!(r.generation, Some(generation));
+            assert_eq!(r.frame_count, 120);
+        }
+    }
+    // Two generations told: the plan of the third is written, nothing beyond.
+    assert!(campaign.join("gen002").join("plan.json").is_file());
+    assert!(!campaign.join("gen002").join("trials").exists());
+    assert!(campaign.join("best.json").is_file());
+    // Every trial is a real rig's: no ground truth in it.
+    let t = gen1.join("trials").join("g001-c00.mcap");
+    assert!(
+        topic_set(&t)
+            .iter()
+            .all(|topic| !topic.starts_with("/sim/"))
+    );
+}
+
+#[test]
+fn real_rig_eval_asks_the_operator_and_keeps_the_human_label_beside_the_analysis_label() {
+    use std::io::Write;
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("unused", SPIN_B)]);
+    let (s, d, g) = SPIN_B;
+    let action = bench.out.with_file_name("action.json");
+    std::fs::write(
+        &action,
+        serde_json::json!({"servo_deltas_deg": s, "catch_delay_secs": d, "grasp_offset_mm": g})
+            .to_string(),
+    )
+    .unwrap();
+    let out = bench.out.with_file_name("eval-pen1");
+    let args: Vec<std::ffi::OsString> = vec![
+        "eval".into(),
+        "--rig".into(),
+        bench.rig.clone().into(),
+        "--object".into(),
+        "pen1".into(),
+        "--action".into(),
+        action.into(),
+        "--trials".into(),
+        "2".into(),
+        "--operator".into(),
+        "prompt".into(),
+        "--confirm-by-operator".into(),
+        "--out".into(),
+        out.clone().into(),
+    ];
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let mut child = spawn_softspin(&args, std::process::Stdio::piped());
+    // Per trial: Enter at the reset, then the answer to "success?" ("maybe" is asked again).
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"\ny\n\nmaybe\nn\n")
+        .unwrap();
+    let (status, err) = finish(&mut child, Duration::from_secs(60));
+    let mut stdout = String::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut stdout)
+        .unwrap();
+    assert!(status.success(), "{err}");
+    assert!(stdout.contains("pen1: 1 / 2 by the operator"), "{stdout}");
+    assert!(stdout.contains("no ground truth (a real rig)"), "{stdout}");
+    assert!(err.contains("please answer y or n"), "{err}");
+    let labels: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(out.join("trials").join("operator_labels.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(labels, serde_json::json!({"e000": true, "e001": false}));
+    use polars::prelude::SerReader;
+    let df = polars::prelude::ParquetReader::new(
+        std::fs::File::open(out.join("scores.parquet")).unwrap(),
+    )
+    .finish()
+    .unwrap();
+    let human: Vec<Option<bool>> = df
+        .column("operator_success")
+        .unwrap()
+        .bool()
+        .unwrap()
+        .iter()
+        .collect();
+    assert_eq!(human, vec![Some(true), Some(false)]);
+    assert_eq!(df.height(), 2);
+}
+
+/// The `rs2_*` C API as Intel's `pyrealsense2` wheel (in the venv) exports it, and the
+/// `libpython` that library's Python half needs loaded first; `None` (with the reason) when
+/// this Python is not a shared-library build.
+fn realsense_library() -> Result<(std::path::PathBuf, std::path::PathBuf), String> {
+    let out = std::process::Command::new(venv_python())
+        .args([
+            "-c",
+            "import glob, os, sysconfig, pyrealsense2; \
+             d = os.path.dirname(pyrealsense2.__file__); \
+             print(glob.glob(os.path.join(d, 'pyrealsense2.cpython-*.so'))[0]); \
+             print(os.path.join(sysconfig.get_config_var('LIBDIR'), sysconfig.get_config_var('LDLIBRARY'))); \
+             print(sysconfig.get_config_var('Py_ENABLE_SHARED'))",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "pyrealsense2 is not in the venv: {}",
+        stderr(&out)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    if lines.get(2) != Some(&"1") {
+        return Err(format!(
+            "this Python is not a shared-library build ({text})"
+        ));
+    }
+    Ok((lines[0].into(), lines[1].into()))
+}
+
+#[test]
+fn real_rig_librealsense_is_loaded_at_run_time_and_a_missing_camera_is_named() {
+    let _serial = serial();
+    let (library, libpython) = match realsense_library() {
+        Ok(l) => l,
+        Err(why) => {
+            eprintln!("skipped: {why}");
+            return;
+        }
+    };
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!(
+        "kind = \"realsense\"\nserial = \"\"\nlibrary = \"{}\"",
+        library.display()
+    );
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
+    // doctor: the library's version, the arm's readings, and no camera attached.
+    let o = TestCommand::new("softspin-record")
+        .args(["doctor", "--rig"])
+        .arg(&bench.rig)
+        .env("LD_PRELOAD", &libpython)
+        .output();
+    let (out, err) = (String::from_utf8_lossy(&o.stdout).into_owned(), stderr(&o));
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert!(
+        out.contains("camera: librealsense2 2.59.1 loaded from"),
+        "{out}"
+    );
+    assert!(
+        out.contains(&format!("xArm 127.0.0.1:{}: version", arm.port())),
+        "{out}"
+    );
+    assert!(out.contains("no error"), "{out}");
+    assert!(err.contains("no RealSense camera is attached"), "{err}");
+    // run: refused at start-up with the same finding; nothing moved.
+    bench.emulator.clear_wire_log();
+    let o = TestCommand::new("softspin-record")
+        .args([
+            std::ffi::OsStr::new("run"),
+            "--rig".as_ref(),
+            bench.rig.as_os_str(),
+            "--object".as_ref(),
+            "pen1".as_ref(),
+            "--plan".as_ref(),
+            bench.plan.as_os_str(),
+            "--out".as_ref(),
+            bench.out.as_os_str(),
+            "--operator".as_ref(),
+            "auto".as_ref(),
+        ])
+        .env("LD_PRELOAD", &libpython)
+        .output();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("librealsense2 2.59.1 loaded from"), "{e}");
+    assert!(e.contains("no RealSense camera is attached"), "{e}");
+    assert!(e.contains("nothing was moved"), "{e}");
+    assert!(moves(&arm.log()).is_empty() && !arm.motors_on());
+    assert!(goal_writes(&bench.emulator.wire_log()).is_empty());
+    assert!(!bench.out.exists());
+    // A library that is not librealsense2 is named as such.
+    let not_rs = bench.rig.with_file_name("NOTRS.toml");
+    let text = std::fs::read_to_string(&bench.rig).unwrap().replace(
+        &library.display().to_string(),
+        "/lib/x86_64-linux-gnu/libm.so.6",
+    );
+    std::fs::write(&not_rs, text).unwrap();
+    let o = TestCommand::new("softspin-record")
+        .args(["doctor", "--rig"])
+        .arg(&not_rs)
+        .output();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("not librealsense2: it has no rs2_get_api_version"),
+        "{e}"
+    );
 }

@@ -100,17 +100,26 @@ impl Bench {
         ]
     }
 
-    /// `softspin-record run` to completion.
+    /// `softspin-record run --operator auto` to completion.
     pub(crate) fn run(&self) -> Output {
         TestCommand::new("softspin-record")
             .args(self.run_args())
+            .args(["--operator", "auto"])
             .output()
     }
 
-    /// `softspin-record run` started in the background.
+    /// `softspin-record run --operator auto` started in the background.
     pub(crate) fn spawn(&self) -> Child {
+        self.spawn_with(&["--operator", "auto"])
+    }
+
+    /// `softspin-record run` with `extra` arguments, started in the background with its
+    /// standard input and error piped.
+    pub(crate) fn spawn_with(&self, extra: &[&str]) -> Child {
         Command::new(bin("softspin-record"))
             .args(self.run_args())
+            .args(extra)
+            .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()

@@ -25,8 +25,8 @@ pub enum ScoreStepError {
 }
 
 /// Records a plan's trials into a folder (reusing finished ones): the simulated rig with a
-/// seed, or a real rig. The loop does not know which.
-pub type RecordPlan<'a> = dyn FnMut(&Plan, &Path) -> Result<(), RecordError> + 'a;
+/// seed, or a real rig ([`crate::rig_recorder`]). The loop does not know which.
+pub type RecordPlan<'a> = dyn FnMut(&Plan, &Path) -> Result<(), LoopError> + 'a;
 
 /// One generation's summary, for progress output.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +54,9 @@ pub enum LoopError {
     /// Recording failed.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// Recording on a real rig failed.
+    #[error(transparent)]
+    RigRecord(#[from] crate::rig_recorder::RigRecordError),
     /// Scoring or its tables failed.
     #[error("scoring generation {generation}: {source}")]
     Score {
@@ -62,6 +65,14 @@ pub enum LoopError {
         /// What failed.
         #[source]
         source: ScoreStepError,
+    },
+    /// The operator's answers could not be read.
+    #[error("operator labels {}: {problem}", path.display())]
+    OperatorLabels {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
     },
     /// A confirming campaign ended without a chosen action.
     #[error("{}: the campaign confirmed no action (no chosen.json)", campaign.display())]
@@ -182,7 +193,9 @@ pub fn run_sim(
     on_generation: &mut dyn FnMut(&GenerationSummary),
 ) -> Result<Option<Chosen>, LoopError> {
     let mut record = |plan: &Plan, out: &Path| {
-        softspin_sim::record_plan_sim(plan, out, record_seed, |_, _| {}).map(|_| ())
+        softspin_sim::record_plan_sim(plan, out, record_seed, |_, _| {})
+            .map(|_| ())
+            .map_err(LoopError::from)
     };
     run(
         dir,

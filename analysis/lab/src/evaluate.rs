@@ -24,8 +24,37 @@ pub struct Evaluation {
     pub label_successes: usize,
     /// Successes by the simulator's ground truth.
     pub truth_successes: usize,
+    /// Trials with ground truth (0 on a real rig).
+    pub truth_trials: usize,
+    /// Successes by the operator's answer, and trials the operator answered for (both 0
+    /// without `--confirm-by-operator`).
+    pub operator_successes: usize,
+    /// Trials the operator answered for.
+    pub operator_trials: usize,
     /// Trials that failed to score.
     pub failed: usize,
+}
+
+/// The file in a trials folder where `softspin-record run --ask-success` keeps the operator's
+/// answers: `{"CANDIDATE": true|false, ...}`.
+pub const OPERATOR_LABELS: &str = "operator_labels.json";
+
+/// The operator's answers in `trials_dir`, by candidate id (empty when none were asked).
+pub fn read_operator_labels(
+    trials_dir: &Path,
+) -> Result<std::collections::BTreeMap<String, bool>, LoopError> {
+    let path = trials_dir.join(OPERATOR_LABELS);
+    match std::fs::read_to_string(&path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Default::default()),
+        Err(source) => Err(LoopError::OperatorLabels {
+            path,
+            problem: source.to_string(),
+        }),
+        Ok(text) => serde_json::from_str(&text).map_err(|e| LoopError::OperatorLabels {
+            path,
+            problem: format!("not a map of candidate ids to true/false: {e}"),
+        }),
+    }
 }
 
 /// The simulator's verdict on a trial, read through the index (`/sim/outcome` only); a trial
@@ -34,8 +63,8 @@ fn truth_success(path: &Path) -> Option<bool> {
     read_outcome(path).ok().flatten().map(|o| o.success)
 }
 
-/// Records `trials` trials of `action` on `object` into `dir` (reusing those already there)
-/// and counts successes.
+/// Records `trials` trials of `action` on `object` into `dir` on the simulated rig (reusing
+/// those already there) and counts successes.
 #[allow(clippy::too_many_arguments)] // each is one of the evaluation's plain settings
 pub fn evaluate_sim(
     dir: &Path,
@@ -44,6 +73,29 @@ pub fn evaluate_sim(
     action: &Action,
     trials: usize,
     seed: u64,
+    jobs: usize,
+    keep: crate::campaign_loop::KeepTrials,
+) -> Result<Evaluation, LoopError> {
+    let mut record = |plan: &Plan, out: &Path| {
+        record_plan_sim(plan, out, seed, |_, _| {})
+            .map(|_| ())
+            .map_err(LoopError::from)
+    };
+    evaluate(dir, name, object, action, trials, &mut record, jobs, keep)
+}
+
+/// Records `trials` trials of `action` on `object` into `dir/trials` with `record` (any rig;
+/// trials already there are reused), scores them into `dir/scores.parquet` (with the
+/// operator's answers as `operator_success` when `softspin-record --ask-success` kept any),
+/// and counts successes by the label, the ground truth (simulated trials) and the operator.
+#[allow(clippy::too_many_arguments)] // each is one of the evaluation's plain settings
+pub fn evaluate(
+    dir: &Path,
+    name: &str,
+    object: &str,
+    action: &Action,
+    trials: usize,
+    record: &mut crate::campaign_loop::RecordPlan<'_>,
     jobs: usize,
     keep: crate::campaign_loop::KeepTrials,
 ) -> Result<Evaluation, LoopError> {
@@ -60,7 +112,7 @@ pub fn evaluate_sim(
             .collect(),
     };
     let trials_dir = dir.join("trials");
-    record_plan_sim(&plan, &trials_dir, seed, |_, _| {})?;
+    record(&plan, &trials_dir)?;
     let paths: Vec<PathBuf> = plan
         .candidates
         .iter()
@@ -78,10 +130,29 @@ pub fn evaluate_sim(
         generation: 0,
         source: e.into(),
     })?;
-    let truth_successes = paths
+    let truths: Vec<Option<bool>> = paths.iter().map(|p| truth_success(p)).collect();
+    let labels = read_operator_labels(&trials_dir)?;
+    let operator: Vec<Option<bool>> = plan
+        .candidates
         .iter()
-        .filter(|p| truth_success(p) == Some(true))
-        .count();
+        .map(|c| labels.get(&c.id).copied())
+        .collect();
+    let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
+    let score_err = |e: crate::campaign_loop::ScoreStepError| LoopError::Score {
+        generation: 0,
+        source: e,
+    };
+    let mut df =
+        softspin_analysis::score::tables::trials_frame(&rows).map_err(|e| score_err(e.into()))?;
+    if operator.iter().any(Option::is_some) {
+        df.with_column(polars::prelude::Column::new(
+            softspin_schemas::scores::OPERATOR_SUCCESS.into(),
+            operator.clone(),
+        ))
+        .map_err(|e| score_err(e.into()))?;
+    }
+    softspin_analysis::score::tables::write_table(&mut df, &dir.join("scores.parquet"))
+        .map_err(|e| score_err(e.into()))?;
     let rewards: Vec<Option<f64>> = results.iter().map(|r| r.row.reward).collect();
     crate::campaign_loop::prune_trials(&paths, &rewards, keep);
     Ok(Evaluation {
@@ -90,7 +161,10 @@ pub fn evaluate_sim(
             .iter()
             .filter(|r| r.row.success == Some(true))
             .count(),
-        truth_successes,
+        truth_successes: truths.iter().filter(|t| **t == Some(true)).count(),
+        truth_trials: truths.iter().filter(|t| t.is_some()).count(),
+        operator_successes: operator.iter().filter(|o| **o == Some(true)).count(),
+        operator_trials: operator.iter().filter(|o| o.is_some()).count(),
         failed: results.iter().filter(|r| r.row.error.is_some()).count(),
     })
 }

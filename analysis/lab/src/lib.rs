@@ -6,4 +6,5 @@
 pub mod campaign_loop;
 pub mod evaluate;
 pub mod report_inputs;
+pub mod rig_recorder;
 pub mod table1;

@@ -150,6 +150,17 @@ pub fn prepare(
     let mut traces = Vec::new();
     if options.traces {
         for (dir, s) in &settings {
+            if let Some(rig) = crate::rig_recorder::recorded_on(dir) {
+                // Fresh trials on a real rig need its operator and move the arm: the report
+                // works from what the campaign recorded.
+                progress(&format!(
+                    "{}: recorded on the real rig {}; no fresh traces are recorded for it (the \
+                     traces plot leaves it out)",
+                    s.name,
+                    rig.display()
+                ));
+                continue;
+            }
             progress(&format!(
                 "{}: recording one trial of the initial and one of the best action",
                 s.name
@@ -622,6 +633,9 @@ mod tests {
                 trials: 10,
                 label_successes: 2,
                 truth_successes: 3,
+                truth_trials: 10,
+                operator_successes: 0,
+                operator_trials: 0,
                 failed: 0,
             },
             paper: Some(0),

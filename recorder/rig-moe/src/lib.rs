@@ -9,6 +9,8 @@
 //!   hand alone (no arm, no camera), and the whole-plan limit check.
 //! - [`real_rig`]: [`RealRig`], the full rig: the hand, the xArm ([`XArm`], the recorder's
 //!   [`softspin_recorder::rig::Arm`]), the replay camera and a real-time clock.
+//! - [`realsense`]: librealsense2 loaded at run time (version, cameras attached);
+//!   [`rig_doctor`]: the doctor's checks of the arm and the camera.
 //! - [`emulator`]: a Protocol 2.0 bus of X-series servos on a pseudo-terminal, with fault
 //!   injection and a wire log, for tests and bring-up.
 //! - [`xarm`]: a client of the UFactory xArm controller's TCP protocol (command port and
@@ -23,6 +25,8 @@ pub mod emulator;
 pub mod hand_error;
 pub mod hand_rig;
 pub mod real_rig;
+pub mod realsense;
+pub mod rig_doctor;
 pub mod rig_file;
 pub mod state_read;
 pub mod torque_off;
@@ -39,5 +43,6 @@ pub use hand_rig::{HandOnlyRig, HandRigError, check_plan, refuse_missing_drivers
 pub use real_rig::{RealRig, RealRigError, ReplayCamera, RigKind, XArm, rig_kind};
 pub use rig_file::{HandConfig, RigFile, RigFileError, ServoConfig, WatchdogConfig};
 pub use torque_off::{
-    SignalStop, StopSignals, TorqueOff, install_stop_on_panic, install_stop_on_signals,
+    EmergencyStop, SignalStop, StopSignals, TorqueOff, install_stop_on_panic,
+    install_stop_on_signals,
 };

@@ -8,8 +8,9 @@
 //!   is stopped (state 4) and the error names the arm and the controller's message.
 //! - [`ReplayCamera`] (`[camera] kind = "replay"`): the colour and depth frames of an existing
 //!   trial, played at its frame rate against the rig's clock, with its intrinsics.
-//! - `[camera] kind = "realsense"` is refused at start-up ([`RealRigError::RealSenseMissing`]):
-//!   this build does not load librealsense2 yet.
+//! - `[camera] kind = "realsense"` is refused at start-up ([`RealRigError::RealSense`]) after
+//!   [`crate::realsense`] has loaded librealsense2 and looked for the camera: streaming from
+//!   one is not in this build.
 //! - [`RealRig`]: the four together; [`rig_kind`] says which rig a rig file describes.
 
 use std::path::{Path, PathBuf};
@@ -27,10 +28,10 @@ use crate::driver::DynamixelHand;
 use crate::hand_error::HandError;
 use crate::hand_rig::FIXED_POSE;
 use crate::rig_file::{RigFile, RigFileError};
-use crate::torque_off::TorqueOff;
+use crate::torque_off::{EmergencyStop, TorqueOff};
 use crate::trial_clock::TrialClock;
 use crate::xarm::config::ProcedurePoses;
-use crate::xarm::{ArmConfig, Pose, Tolerance, XArmClient, XArmError};
+use crate::xarm::{ArmConfig, ArmStop, Pose, Tolerance, XArmClient, XArmError};
 
 /// How close the arm must report the TCP to a target for the move to count as finished.
 pub const ARRIVAL: Tolerance = Tolerance {
@@ -40,6 +41,10 @@ pub const ARRIVAL: Tolerance = Tolerance {
 
 /// Time allowed for a move beyond its length at the speed limit.
 pub const MOVE_MARGIN: Duration = Duration::from_secs(5);
+
+/// A camera that delivers no frame for this long (4.5 frame periods at 30 fps) has stopped:
+/// the trial ends with the fault.
+pub const CAMERA_SILENCE: Duration = Duration::from_millis(150);
 
 /// How long start-up waits for the first report of the report stream.
 pub const FIRST_REPORT_TIMEOUT: Duration = Duration::from_secs(2);
@@ -78,23 +83,18 @@ pub enum RealRigError {
         #[source]
         source: RigFileError,
     },
-    /// `[camera] kind = "realsense"`: this build has no RealSense driver.
+    /// `[camera] kind = "realsense"`: the camera cannot be used (the library is missing, no
+    /// camera is attached, or, with one attached, streaming is not in this build).
     #[error(
-        "rig file {}: [camera] kind = \"realsense\" needs librealsense2 (librealsense2.so), which \
-         this build does not load yet; nothing was moved. librealsense2 is not packaged in \
-         Debian: install Intel's librealsense2 packages (their apt repository, see \
-         https://github.com/IntelRealSense/librealsense/blob/master/doc/distribution_linux.md) or \
-         build it from source, and name the library with [camera] library = \
-         \"/path/to/librealsense2.so\" if it is not on the loader's path{}. For a dry run use \
-         kind = \"replay\" with file = \"TRIAL.mcap\"",
-        path.display(),
-        library.as_ref().map(|l| format!(" (this rig file names {})", l.display())).unwrap_or_default()
+        "rig file {}: [camera] kind = \"realsense\": {reason}; nothing was moved. For a dry run \
+         use kind = \"replay\" with file = \"TRIAL.mcap\"",
+        path.display()
     )]
-    RealSenseMissing {
+    RealSense {
         /// The rig file.
         path: PathBuf,
-        /// `[camera] library`, when given.
-        library: Option<PathBuf>,
+        /// What [`crate::realsense::refuse`] found.
+        reason: String,
     },
     /// The replayed trial could not be read.
     #[error("rig file {}: [camera] file {}: {source}; nothing was moved", path.display(), file.display())]
@@ -177,6 +177,9 @@ pub enum CameraConfig {
     Replay {
         /// The trial file.
         file: PathBuf,
+        /// `stop_after_frames`: play only this many frames of each trial, then go silent, as
+        /// a camera that stops does (a rehearsal of the fault path).
+        stop_after_frames: Option<usize>,
     },
     /// `kind = "realsense"`.
     RealSense {
@@ -195,7 +198,7 @@ impl CameraConfig {
             key: format!("camera.{key}"),
             problem,
         };
-        const KEYS: [&str; 4] = ["kind", "serial", "file", "library"];
+        const KEYS: [&str; 5] = ["kind", "serial", "file", "library", "stop_after_frames"];
         if let Some(key) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
             return Err(invalid(
                 key,
@@ -212,7 +215,19 @@ impl CameraConfig {
         let base = path.parent().unwrap_or(Path::new("."));
         match string("kind")?.as_deref() {
             Some("replay") => match string("file")? {
-                Some(f) if !f.is_empty() => Ok(CameraConfig::Replay { file: base.join(f) }),
+                Some(f) if !f.is_empty() => Ok(CameraConfig::Replay {
+                    file: base.join(f),
+                    stop_after_frames: match table.get("stop_after_frames") {
+                        None => None,
+                        Some(toml::Value::Integer(n)) if *n >= 0 => usize::try_from(*n).ok(),
+                        Some(v) => {
+                            return Err(invalid(
+                                "stop_after_frames",
+                                format!("must be a whole number of frames, not {v}"),
+                            ));
+                        }
+                    },
+                }),
                 _ => Err(invalid(
                     "file",
                     "is missing: kind = \"replay\" plays the frames of this trial file".into(),
@@ -326,11 +341,34 @@ impl XArm {
         self.client.stop()
     }
 
-    /// Stops the arm and turns `error` into the rig's error, naming the move.
+    /// A handle that stops the arm from any thread (signals, panics).
+    pub fn stop_handle(&self) -> ArmStop {
+        self.client.stop_handle()
+    }
+
+    /// Stops the arm and turns `error` into the rig's error, naming the move. A lost
+    /// connection is not tried again: the stop goes on a fresh one.
     fn fault(&mut self, what: &str, error: XArmError) -> RigError {
-        let stopped = match self.client.stop() {
-            Ok(()) => "arm stopped (state 4)".to_owned(),
-            Err(e) => format!("stopping the arm failed too: {e}"),
+        let on_client = if matches!(error, XArmError::ConnectionLost { .. }) {
+            None
+        } else {
+            Some(self.client.stop())
+        };
+        let stopped = match on_client {
+            Some(Ok(())) => "arm stopped (state 4)".to_owned(),
+            other => {
+                let first = match other {
+                    Some(Err(e)) => format!("stopping the arm failed ({e}); "),
+                    _ => String::new(),
+                };
+                match self.client.stop_handle().engage_fresh() {
+                    Ok(_) => format!("{first}arm stopped (state 4) on a new connection"),
+                    Err(e) => format!(
+                        "{first}the arm could not be reached to stop it ({e}): check it; it may \
+                         finish its current move"
+                    ),
+                }
+            }
         };
         RigError::Device {
             device: "arm",
@@ -402,13 +440,15 @@ impl Arm for XArm {
     }
 
     /// The latest report's TCP pose; a report in a stopped or error state stops the arm and
-    /// ends the trial with the controller's message.
+    /// ends the trial with the controller's message, and so does a report stream that closed
+    /// or fell silent for `[arm] report_silence_ms` (the connection was lost; the procedure
+    /// reads the pose every 30 ms, so with the default 100 ms a loss ends the trial within
+    /// 200 ms).
     fn world_from_hand(&mut self) -> Result<Transform, RigError> {
-        let Some(report) = self.client.latest_report().0 else {
-            return Err(RigError::Device {
-                device: "arm",
-                message: format!("xArm {}: no report received", self.client.arm()),
-            });
+        let silence = Duration::from_secs_f64(self.config.report_silence_ms / 1000.0);
+        let report = match self.client.fresh_report(silence) {
+            Ok(r) => r,
+            Err(e) => return Err(self.fault("during the trial", e)),
         };
         if report.state >= 4 {
             let error = match self.client.error_warning() {
@@ -436,14 +476,21 @@ impl Arm for XArm {
 pub struct ReplayCamera {
     file: PathBuf,
     frames: Vec<Frame>,
+    /// Frames played per trial (all, or `stop_after_frames`).
+    plays: usize,
     intrinsics: Intrinsics,
     fps: f64,
     next: usize,
 }
 
 impl ReplayCamera {
-    /// Reads every frame of `file` (checked as it is read).
-    pub fn open(file: &Path, rig_path: &Path) -> Result<ReplayCamera, RealRigError> {
+    /// Reads every frame of `file` (checked as it is read); plays at most `stop_after_frames`
+    /// of them per trial.
+    pub fn open(
+        file: &Path,
+        stop_after_frames: Option<usize>,
+        rig_path: &Path,
+    ) -> Result<ReplayCamera, RealRigError> {
         let replay = |source| RealRigError::Replay {
             path: rig_path.to_path_buf(),
             file: file.to_path_buf(),
@@ -478,6 +525,7 @@ impl ReplayCamera {
         }
         Ok(ReplayCamera {
             file: file.to_path_buf(),
+            plays: stop_after_frames.map_or(frames.len(), |n| n.min(frames.len())),
             frames,
             intrinsics: k,
             fps,
@@ -492,12 +540,29 @@ impl ReplayCamera {
 
     /// How many frames it plays per trial.
     pub fn frame_count(&self) -> usize {
-        self.frames.len()
+        self.plays
+    }
+
+    /// The replayed trial's intrinsics.
+    pub fn intrinsics(&self) -> Intrinsics {
+        self.intrinsics
+    }
+
+    /// The replayed trial's frame rate, frames per second.
+    pub fn fps(&self) -> f64 {
+        self.fps
     }
 
     /// Plays from the first frame again (a new trial).
     pub fn restart(&mut self) {
         self.next = 0;
+    }
+
+    /// Whether a frame is still to come at `now_ns`: the replayed trial lasts as long as its
+    /// frames (a frame period past the last), and a camera that plays fewer
+    /// (`stop_after_frames`) has stopped before that.
+    pub fn streaming_at(&self, now_ns: u64) -> bool {
+        now_ns < self.due_ns(self.frames.len())
     }
 
     /// When frame `i` is due, nanoseconds from the trial's start.
@@ -508,7 +573,7 @@ impl ReplayCamera {
     /// The frames due by `now_ns` not yet played, oldest first.
     pub fn frames_until(&mut self, now_ns: u64) -> Vec<RgbdFrame> {
         let mut out = Vec::new();
-        while self.next < self.frames.len() && self.due_ns(self.next) <= now_ns {
+        while self.next < self.plays && self.due_ns(self.next) <= now_ns {
             let f = &self.frames[self.next];
             out.push(RgbdFrame {
                 time_ns: self.due_ns(self.next),
@@ -531,6 +596,9 @@ pub struct RealRig {
     camera: ReplayCamera,
     /// Time 0 of the current trial (of the rig's start before the first trial).
     clock: TrialClock,
+    /// The last frame's time and number in this trial (`None`: none yet; the trial's start
+    /// counts as the time of the last frame).
+    last_frame: Option<(u64, u32)>,
 }
 
 impl RealRig {
@@ -553,13 +621,16 @@ impl RealRig {
         let config = |source| RealRigError::Config { source };
         let arm_config = ArmConfig::from_table(arm_table, &rig.path).map_err(config)?;
         let camera = match CameraConfig::from_table(camera_table, &rig.path).map_err(config)? {
-            CameraConfig::RealSense { library, .. } => {
-                return Err(RealRigError::RealSenseMissing {
+            CameraConfig::RealSense { serial, library } => {
+                return Err(RealRigError::RealSense {
                     path: rig.path.clone(),
-                    library,
+                    reason: crate::realsense::refuse(&serial, library.as_deref()),
                 });
             }
-            CameraConfig::Replay { file } => ReplayCamera::open(&file, &rig.path)?,
+            CameraConfig::Replay {
+                file,
+                stop_after_frames,
+            } => ReplayCamera::open(&file, stop_after_frames, &rig.path)?,
         };
         if arm_config.poses.is_none() {
             return Err(RealRigError::Config {
@@ -586,6 +657,7 @@ impl RealRig {
             arm,
             camera,
             clock: TrialClock::new(),
+            last_frame: None,
         })
     }
 
@@ -620,6 +692,11 @@ impl RealRig {
     pub fn torque_off_handle(&self) -> TorqueOff {
         self.hand.torque_off_handle()
     }
+
+    /// A handle that stops the arm and turns torque off from any thread (signals, panics).
+    pub fn emergency_stop(&self) -> EmergencyStop {
+        EmergencyStop::new(self.hand.torque_off_handle(), Some(self.arm.stop_handle()))
+    }
 }
 
 impl Clock for RealRig {
@@ -643,9 +720,32 @@ impl Camera for RealRig {
         FIXED_POSE
     }
 
+    /// The frames due; none for [`CAMERA_SILENCE`] while the camera should be streaming ends
+    /// the trial (the camera stopped).
     fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError> {
         let now_ns = self.now_ns();
-        Ok(self.camera.frames_until(now_ns))
+        let frames = self.camera.frames_until(now_ns);
+        if let Some(f) = frames.last() {
+            self.last_frame = Some((f.time_ns, f.sequence));
+            return Ok(frames);
+        }
+        let since_ns = self.last_frame.map_or(0, |(t, _)| t);
+        let silent_ns = now_ns.saturating_sub(since_ns);
+        if self.camera.streaming_at(now_ns) && silent_ns > CAMERA_SILENCE.as_nanos() as u64 {
+            let last = match self.last_frame {
+                Some((t, n)) => format!("the last was frame {n} at {:.3} s", t as f64 * 1e-9),
+                None => "none yet in this trial".to_owned(),
+            };
+            return Err(RigError::Device {
+                device: "camera",
+                message: format!(
+                    "replay camera ({}): no frame for {} ms ({last}): the camera stopped",
+                    self.camera.file().display(),
+                    silent_ns / 1_000_000
+                ),
+            });
+        }
+        Ok(frames)
     }
 
     fn fps(&self) -> f64 {
@@ -696,6 +796,7 @@ impl Rig for RealRig {
     fn prepare_trial(&mut self, steps: &[Step]) -> Result<(), RigError> {
         self.clock.start_trial(&mut self.hand, steps)?;
         self.camera.restart();
+        self.last_frame = None;
         Ok(())
     }
 }
@@ -735,7 +836,8 @@ mod tests {
         assert_eq!(
             parse("kind = \"replay\"\nfile = \"t.mcap\"").unwrap(),
             CameraConfig::Replay {
-                file: PathBuf::from("/lab/t.mcap")
+                file: PathBuf::from("/lab/t.mcap"),
+                stop_after_frames: None,
             }
         );
         assert_eq!(

@@ -120,12 +120,48 @@ pub fn torque_off_packet(ids: &[u8]) -> Vec<u8> {
     packet
 }
 
-/// Installs a panic hook that turns torque off before the previous hook runs (the panic is
-/// otherwise reported as before).
-pub fn install_stop_on_panic(handle: TorqueOff) {
+/// Everything that must stop on any way out: the hand's torque and, on the full rig, the arm.
+#[derive(Debug, Clone)]
+pub struct EmergencyStop {
+    torque: TorqueOff,
+    arm: Option<crate::xarm::ArmStop>,
+}
+
+impl From<TorqueOff> for EmergencyStop {
+    fn from(torque: TorqueOff) -> Self {
+        EmergencyStop { torque, arm: None }
+    }
+}
+
+impl EmergencyStop {
+    /// The hand's torque and the arm.
+    pub fn new(torque: TorqueOff, arm: Option<crate::xarm::ArmStop>) -> Self {
+        EmergencyStop { torque, arm }
+    }
+
+    /// Stops the arm (state 4) first, the heavier hazard, then turns torque off; both are
+    /// tried whatever the first gives. Returns what failed, if anything.
+    pub fn engage(&self) -> Vec<String> {
+        let mut failed = Vec::new();
+        if let Some(arm) = &self.arm
+            && let Err(e) = arm.engage()
+        {
+            failed.push(format!("stopping the arm: {e}"));
+        }
+        if let Err(e) = self.torque.engage() {
+            failed.push(format!("turning torque off: {e}"));
+        }
+        failed
+    }
+}
+
+/// Installs a panic hook that stops the arm and turns torque off before the previous hook
+/// runs (the panic is otherwise reported as before).
+pub fn install_stop_on_panic(stop: impl Into<EmergencyStop>) {
+    let stop = stop.into();
     let previous = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
-        let _ = handle.engage();
+        let _ = stop.engage();
         previous(info);
     }));
 }
@@ -157,16 +193,19 @@ impl Drop for SignalStop {
     }
 }
 
-/// On SIGINT or SIGTERM: torque off on every servo, then the signal's default action (the
-/// process ends as it would have, so a trial file stays `.partial`). Uses `signal-hook`'s
-/// self-pipe thread, so the torque-off write runs on an ordinary thread, not in a signal
-/// handler.
-pub fn install_stop_on_signals(handle: TorqueOff) -> Result<SignalStop, std::io::Error> {
+/// On SIGINT or SIGTERM: the arm stopped (when there is one) and torque off on every servo,
+/// then the signal's default action (the process ends as it would have, so a trial file stays
+/// `.partial` and finished trials are untouched). Uses `signal-hook`'s self-pipe thread, so
+/// the writes run on an ordinary thread, not in a signal handler.
+pub fn install_stop_on_signals(
+    stop: impl Into<EmergencyStop>,
+) -> Result<SignalStop, std::io::Error> {
+    let handle = stop.into();
     use signal_hook::consts::{SIGINT, SIGTERM};
     let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])?;
     let signal_handle = signals.handle();
     let thread = std::thread::Builder::new()
-        .name("hand-torque-off".into())
+        .name("emergency-stop".into())
         .spawn(move || {
             if let Some(signal) = signals.forever().next() {
                 let _ = handle.engage();

@@ -15,7 +15,8 @@
 //!
 //! Faults: [`XArmEmulator::inject_error`] sets an error code (state 4, the move abandoned, the
 //! error bit on every reply, the code in `GET_ERROR`) until `CLEAN_ERR`;
-//! [`XArmEmulator::drop_connections`] closes every connection and refuses new ones.
+//! [`XArmEmulator::drop_connections`] closes every connection and refuses new ones;
+//! [`XArmEmulator::cut_connections`] closes them and accepts new ones.
 
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -308,6 +309,12 @@ impl XArmEmulator {
     /// Closes every connection and refuses new ones.
     pub fn drop_connections(&self) {
         self.shared.dead.store(true, Ordering::SeqCst);
+        self.cut_connections();
+    }
+
+    /// Closes every connection open now (a network blip, or a controller that drops its
+    /// clients) but accepts new ones; nothing else changes (a move in progress goes on).
+    pub fn cut_connections(&self) {
         for s in self
             .shared
             .sockets

@@ -274,6 +274,9 @@ impl Reports {
 /// A client of one xArm controller.
 pub struct XArmClient {
     arm: String,
+    /// Host and command port, for [`ArmStop`]'s fresh connection.
+    host: String,
+    port: u16,
     writer: Arc<Mutex<TcpStream>>,
     reader: TcpStream,
     trans_id: u16,
@@ -355,6 +358,8 @@ impl XArmClient {
         }
         Ok(Self {
             arm,
+            host: config.host.clone(),
+            port: config.port,
             writer,
             reader,
             trans_id: 1,
@@ -593,6 +598,38 @@ impl XArmClient {
         (s.latest, s.count)
     }
 
+    /// The newest report, or why the stream is unusable: closed (the connection was lost) or
+    /// silent for longer than `max_age` (a cable pulled leaves the socket open).
+    pub fn fresh_report(&self, max_age: Duration) -> Result<ArmReport, XArmError> {
+        let s = self.reports.lock();
+        if let Some(reason) = &s.closed {
+            return Err(self.lost("report", reason.clone()));
+        }
+        match s.latest {
+            Some(r) if r.received.elapsed() <= max_age => Ok(r),
+            Some(r) => Err(self.lost(
+                "report",
+                format!(
+                    "no report for {} ms (the stream sends one every few ms)",
+                    r.received.elapsed().as_millis()
+                ),
+            )),
+            None => Err(self.lost("report", "no report received")),
+        }
+    }
+
+    /// A handle that stops the arm from any thread (signals, panics, a lost connection).
+    pub fn stop_handle(&self) -> ArmStop {
+        ArmStop {
+            arm: self.arm.clone(),
+            host: self.host.clone(),
+            port: self.port,
+            protocol: self.protocol,
+            writer: Arc::clone(&self.writer),
+            reports: Arc::clone(&self.reports),
+        }
+    }
+
     /// Waits, on the report stream, for a report newer than the call.
     pub fn next_report(&self, timeout: Duration) -> Result<ArmReport, XArmError> {
         self.wait_for_report(timeout, |r| Some(Ok(r)))?
@@ -679,6 +716,99 @@ impl XArmClient {
             arm: self.arm.clone(),
             state: fault,
         })
+    }
+}
+
+/// The transaction id [`ArmStop`] sends with (the client's own commands skip replies with
+/// another id, so a stop sent from another thread does not confuse a command in flight).
+pub const STOP_TRANS_ID: u16 = 0;
+
+/// How long [`ArmStop::engage`] waits for the command connection, and for a fresh one.
+pub const STOP_WAIT: Duration = Duration::from_millis(100);
+
+/// Stops one xArm (`SET_STATE` 4) from any thread: on the client's command connection, or,
+/// when that is lost or busy, on a fresh one.
+#[derive(Clone)]
+pub struct ArmStop {
+    arm: String,
+    host: String,
+    port: u16,
+    protocol: u16,
+    writer: Arc<Mutex<TcpStream>>,
+    reports: Arc<Reports>,
+}
+
+impl std::fmt::Debug for ArmStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ArmStop")
+            .field("arm", &self.arm)
+            .finish_non_exhaustive()
+    }
+}
+
+/// How [`ArmStop::engage`] reached the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopRoute {
+    /// On the client's command connection.
+    Connection,
+    /// On a fresh connection (the client's was lost or busy).
+    FreshConnection,
+}
+
+impl ArmStop {
+    /// `host:port` of the arm.
+    pub fn arm(&self) -> &str {
+        &self.arm
+    }
+
+    /// Sends `SET_STATE` 4 (no reply awaited: the request is what stops the arm). Tries the
+    /// client's connection (waiting at most [`STOP_WAIT`] for it) unless its report stream
+    /// has closed (the controller dropped the client), then a fresh one.
+    pub fn engage(&self) -> Result<StopRoute, XArmError> {
+        if self.reports.lock().closed.is_some() {
+            return self.engage_fresh();
+        }
+        let request = frame::encode_request(STOP_TRANS_ID, self.protocol, reg::SET_STATE, &[4]);
+        let until = Instant::now() + STOP_WAIT;
+        loop {
+            match self.writer.try_lock() {
+                Ok(mut w) => {
+                    if w.write_all(&request).and_then(|()| w.flush()).is_ok() {
+                        return Ok(StopRoute::Connection);
+                    }
+                    break;
+                }
+                Err(std::sync::TryLockError::Poisoned(p)) => {
+                    let mut w = p.into_inner();
+                    if w.write_all(&request).is_ok() {
+                        return Ok(StopRoute::Connection);
+                    }
+                    break;
+                }
+                Err(std::sync::TryLockError::WouldBlock) if Instant::now() < until => {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                Err(std::sync::TryLockError::WouldBlock) => break,
+            }
+        }
+        self.engage_fresh()
+    }
+
+    /// Sends `SET_STATE` 4 on a fresh connection to the command port (the client's is lost).
+    pub fn engage_fresh(&self) -> Result<StopRoute, XArmError> {
+        let request = frame::encode_request(STOP_TRANS_ID, self.protocol, reg::SET_STATE, &[4]);
+        let mut fresh = connect(&self.host, self.port, STOP_WAIT, &self.arm, "command")?;
+        fresh.write_all(&request).map_err(|source| XArmError::Io {
+            arm: self.arm.clone(),
+            register: reg::SET_STATE,
+            source,
+        })?;
+        // Wait briefly for the reply, so the request is not lost to a reset as the socket
+        // closes; a missing reply is not an error (the request went out).
+        let _ = fresh.set_read_timeout(Some(STOP_WAIT));
+        let mut reply = [0u8; 16];
+        let _ = fresh.read(&mut reply);
+        Ok(StopRoute::FreshConnection)
     }
 }
 

@@ -46,6 +46,10 @@ pub struct ArmConfig {
     pub speed_mm_s: f64,
     /// Linear acceleration limit, mm/s^2.
     pub acc_mm_s2: f64,
+    /// How long the report stream may stay silent before the connection counts as lost, ms
+    /// (`report_silence_ms`; default 100, for a stream of one report every 10 ms or so:
+    /// `doctor` prints the rate a controller sends at).
+    pub report_silence_ms: f64,
     /// The procedure's poses; `None` when the table gives none.
     pub poses: Option<ProcedurePoses>,
 }
@@ -90,8 +94,9 @@ impl ArmConfig {
             key: format!("arm.{key}"),
             problem,
         };
-        const KEYS: [&str; 10] = [
+        const KEYS: [&str; 11] = [
             "host",
+            "report_silence_ms",
             "port",
             "report_port",
             "speed_mm_s",
@@ -216,6 +221,7 @@ impl ArmConfig {
             report_port: port_key("report_port", 30003)?,
             speed_mm_s: limit("speed_mm_s", DEFAULT_SPEED_MM_S, MAX_SPEED_MM_S)?,
             acc_mm_s2: limit("acc_mm_s2", DEFAULT_ACC_MM_S2, MAX_ACC_MM_S2)?,
+            report_silence_ms: limit("report_silence_ms", 100.0, 5000.0)?,
         })
     }
 

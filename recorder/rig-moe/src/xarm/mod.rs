@@ -17,7 +17,7 @@ pub mod config;
 pub mod frame;
 
 pub use client::{
-    ArmReport, ClientConfig, ControllerCode, ErrorWarning, Pose, Tolerance, XArmClient, XArmError,
-    error_message, warning_message,
+    ArmReport, ArmStop, ClientConfig, ControllerCode, ErrorWarning, Pose, StopRoute, Tolerance,
+    XArmClient, XArmError, error_message, warning_message,
 };
 pub use config::ArmConfig;

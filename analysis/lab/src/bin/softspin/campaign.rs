@@ -1,14 +1,14 @@
-//! `softspin campaign`: The learning loop on the simulated rig: record, score and step each generation. Killed
+//! `softspin campaign`: the learning loop on a rig: record, score and step each generation.
 
 use super::*;
 
-/// The learning loop on the simulated rig: record, score and step each generation. Killed
-/// and run again, it continues and ends as an uninterrupted run would.
+/// The learning loop on a rig (the simulated one, or a real one: --rig RIG.toml): record,
+/// score and step each generation. Killed and run again, it continues and ends as an
+/// uninterrupted run would.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Rig to record on.
-    #[arg(long, value_parser = ["sim"], default_value = "sim")]
-    pub rig: String,
+    #[command(flatten)]
+    pub rig: RigArgs,
     /// Object to learn.
     #[arg(long)]
     pub object: String,
@@ -47,7 +47,7 @@ pub struct Args {
 /// Runs the subcommand; `Ok(false)` is a run that finished with failures to report.
 pub fn run(args: Args) -> anyhow::Result<bool> {
     let Args {
-        rig: _,
+        rig,
         object,
         generations,
         space,
@@ -61,30 +61,62 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
     } = args;
 
     let settings = campaign_settings(object, space, popsize, sigma, seed, &out)?;
+    let real = rig.real(seed)?;
+    // One campaign, one rig: its trials' scores are not comparable across rigs.
+    let marked = softspin_lab::rig_recorder::recorded_on(&out);
+    match (&real, &marked) {
+        (None, Some(file)) => anyhow::bail!(
+            "campaign {} was recorded on the real rig {}; run it on that rig (--rig {}) or use \
+             another folder",
+            out.display(),
+            file.display(),
+            file.display()
+        ),
+        (Some(_), None) if out.join("state.json").exists() => anyhow::bail!(
+            "campaign {} was recorded on the simulated rig; use another folder for the real rig",
+            out.display()
+        ),
+        (Some(recorder), _) => softspin_lab::rig_recorder::mark_campaign(&out, recorder.rig_file())
+            .with_context(|| format!("cannot write {}", out.join("recorded_on.json").display()))?,
+        (None, None) => {}
+    }
     eprintln!(
         "{:>4} {:>8} {:>8} {:>9} {:>8}",
         "gen", "best", "mean", "successes", "sigma"
     );
-    let chosen = softspin_lab::campaign_loop::run_sim(
-        &out,
-        &settings,
-        generations,
-        seed,
-        jobs,
-        keep_trials.into(),
-        confirm,
-        &mut |s| {
-            let label = if s.generation >= generations {
-                "conf".to_string()
-            } else {
-                s.generation.to_string()
-            };
-            eprintln!(
-                "{:>4} {:>8.3} {:>8.3} {:>5}/{:<3} {:>8.4}",
-                label, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
-            );
-        },
-    )?;
+    let mut on_generation = |s: &softspin_lab::campaign_loop::GenerationSummary| {
+        let label = if s.generation >= generations {
+            "conf".to_string()
+        } else {
+            s.generation.to_string()
+        };
+        eprintln!(
+            "{:>4} {:>8.3} {:>8.3} {:>5}/{:<3} {:>8.4}",
+            label, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
+        );
+    };
+    let chosen = match real {
+        None => softspin_lab::campaign_loop::run_sim(
+            &out,
+            &settings,
+            generations,
+            seed,
+            jobs,
+            keep_trials.into(),
+            confirm,
+            &mut on_generation,
+        )?,
+        Some(recorder) => softspin_lab::campaign_loop::run(
+            &out,
+            &settings,
+            generations,
+            &mut |plan, trials| Ok(recorder.record(plan, trials, &[])?),
+            jobs,
+            keep_trials.into(),
+            confirm,
+            &mut on_generation,
+        )?,
+    };
     match chosen {
         Some(c) => eprintln!(
             "campaign {} done; chosen action ({}, {}/{} confirmation trials successful) in {}",

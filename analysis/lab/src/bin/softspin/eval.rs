@@ -2,13 +2,18 @@
 
 use super::*;
 
-/// Evaluate an action: record TRIALS trials on the simulated rig, score them, and report
-/// successes (by the analysis label and by ground truth) with 95% Wilson intervals.
+/// Evaluate an action: record TRIALS trials on a rig (the simulated one, or a real one: --rig
+/// RIG.toml), score them, and report successes (by the analysis label, by ground truth on the
+/// simulated rig, by the operator with --confirm-by-operator) with 95% Wilson intervals.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Rig to record on.
-    #[arg(long, value_parser = ["sim"], default_value = "sim")]
-    pub rig: String,
+    #[command(flatten)]
+    pub rig: RigArgs,
+    /// On a real rig, ask the operator "success? [y/n]" after each trial (the paper's human
+    /// label); the answers go into the trials folder (operator_labels.json) and the
+    /// `operator_success` column of OUT/scores.parquet, and are counted beside the label.
+    #[arg(long)]
+    pub confirm_by_operator: bool,
     /// Object in the slot.
     #[arg(long)]
     pub object: String,
@@ -37,7 +42,8 @@ pub struct Args {
 /// Runs the subcommand; `Ok(false)` is a run that finished with failures to report.
 pub fn run(args: Args) -> anyhow::Result<bool> {
     let Args {
-        rig: _,
+        rig,
+        confirm_by_operator,
         object,
         action,
         campaign: campaign_dir,
@@ -75,26 +81,66 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         Some(d) => d.join(&name),
         None => PathBuf::from(&name),
     });
-    let e = softspin_lab::evaluate::evaluate_sim(
-        &out,
-        &name,
-        &object,
-        &act,
-        trials,
-        seed,
-        2,
-        keep_trials.into(),
-    )?;
+    let e = match rig.real(seed)? {
+        None => {
+            if confirm_by_operator {
+                anyhow::bail!(
+                    "--confirm-by-operator asks a person at a real rig; the simulated rig's \
+                     trials have ground truth instead"
+                );
+            }
+            softspin_lab::evaluate::evaluate_sim(
+                &out,
+                &name,
+                &object,
+                &act,
+                trials,
+                seed,
+                2,
+                keep_trials.into(),
+            )?
+        }
+        Some(recorder) => {
+            let extra: &[&str] = if confirm_by_operator {
+                &["--ask-success"]
+            } else {
+                &[]
+            };
+            softspin_lab::evaluate::evaluate(
+                &out,
+                &name,
+                &object,
+                &act,
+                trials,
+                &mut |plan, dir| Ok(recorder.record(plan, dir, extra)?),
+                2,
+                keep_trials.into(),
+            )?
+        }
+    };
     let (l0, l1) = softspin_lab::evaluate::wilson_interval(e.label_successes, e.trials);
     let (t0, t1) = softspin_lab::evaluate::wilson_interval(e.truth_successes, e.trials);
     println!(
         "{object}: {} / {} by the analysis label (95% Wilson {:.2}..{:.2})",
         e.label_successes, e.trials, l0, l1
     );
-    println!(
-        "{object}: {} / {} by ground truth (95% Wilson {:.2}..{:.2})",
-        e.truth_successes, e.trials, t0, t1
-    );
+    if e.truth_trials > 0 {
+        println!(
+            "{object}: {} / {} by ground truth (95% Wilson {:.2}..{:.2})",
+            e.truth_successes, e.trials, t0, t1
+        );
+    } else {
+        println!("{object}: no ground truth (a real rig)");
+    }
+    if e.operator_trials > 0 {
+        let (o0, o1) =
+            softspin_lab::evaluate::wilson_interval(e.operator_successes, e.operator_trials);
+        println!(
+            "{object}: {} / {} by the operator (95% Wilson {o0:.2}..{o1:.2})",
+            e.operator_successes, e.operator_trials
+        );
+    }
+    println!("scores in {}", out.join("scores.parquet").display());
     if e.failed > 0 {
         println!("{object}: {} trial(s) failed to score", e.failed);
     }

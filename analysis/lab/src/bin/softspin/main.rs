@@ -140,6 +140,73 @@ impl From<DeviceArg> for softspin_analysis::segment::runtime::Device {
     }
 }
 
+/// Where `campaign` and `eval` record: the simulated rig or a real one, and who resets the
+/// object on a real rig.
+#[derive(Debug, Clone, clap::Args)]
+struct RigArgs {
+    /// Rig to record on: `sim` (the built-in simulated rig) or a rig file (`RIG.toml`,
+    /// see README "Running on the real rig"). On a real rig each plan is recorded by
+    /// `softspin-record run --rig RIG.toml` (found beside this program, or SOFTSPIN_RECORD),
+    /// which tells the operator what to do at each reset and stops the arm and the hand on
+    /// every way out; the success label is the analysis's (a real rig has no ground truth).
+    #[arg(long, default_value = "sim", value_parser = rig_parser)]
+    rig: RigArg,
+    /// On a real rig, who resets the object: `prompt` (a person, asked at each reset) or
+    /// `auto` (an automatic fixture, tests, dry runs).
+    #[arg(long, value_parser = ["prompt", "auto"], default_value = "prompt")]
+    operator: String,
+    /// On a real rig, how long to wait for the operator at a reset, seconds.
+    #[arg(long, default_value_t = 600.0)]
+    operator_timeout_s: f64,
+}
+
+/// `--rig`: the simulated rig or a rig file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum RigArg {
+    /// The simulated rig.
+    Sim,
+    /// A real rig's file.
+    File(PathBuf),
+}
+
+fn rig_parser(s: &str) -> Result<RigArg, String> {
+    if s == "sim" {
+        Ok(RigArg::Sim)
+    } else if s.ends_with(".toml") {
+        Ok(RigArg::File(PathBuf::from(s)))
+    } else {
+        Err(format!(
+            "{s:?} is neither `sim` nor a rig file (RIG.toml); see README, \"Running on the real rig\""
+        ))
+    }
+}
+
+impl RigArgs {
+    /// The recorder of a real rig; `None` for the simulated rig.
+    fn real(&self, seed: u64) -> anyhow::Result<Option<softspin_lab::rig_recorder::RigRecorder>> {
+        match &self.rig {
+            RigArg::Sim => Ok(None),
+            RigArg::File(path) => {
+                if !path.is_file() {
+                    anyhow::bail!(
+                        "rig file {} not found; see README, \"Running on the real rig\"",
+                        path.display()
+                    );
+                }
+                if !(self.operator_timeout_s.is_finite() && self.operator_timeout_s > 0.0) {
+                    anyhow::bail!("--operator-timeout-s must be a positive number of seconds");
+                }
+                Ok(Some(softspin_lab::rig_recorder::RigRecorder::new(
+                    path,
+                    &self.operator,
+                    self.operator_timeout_s,
+                    seed,
+                )?))
+            }
+        }
+    }
+}
+
 /// `--space` values: which action parameters CMA-ES searches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum SpaceArg {

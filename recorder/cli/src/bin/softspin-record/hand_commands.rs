@@ -27,30 +27,32 @@ pub fn doctor(rig: &Path) -> anyhow::Result<()> {
     for line in report.lines() {
         println!("{line}");
     }
-    for (table, what) in [
-        (
-            rig_file.arm.is_some(),
-            "[arm]: not checked (the doctor does not check the xArm yet)",
-        ),
-        (
-            rig_file.camera.is_some(),
-            "[camera]: not checked (the doctor does not check the camera yet)",
-        ),
+    let mut problems = report.problems();
+    for device in [
+        softspin_rig_moe::rig_doctor::check_arm(&rig_file),
+        softspin_rig_moe::rig_doctor::check_camera(&rig_file),
     ] {
-        if table {
-            println!("{what}");
+        for line in &device.lines {
+            println!("{line}");
         }
+        problems.extend(device.problems);
     }
-    let problems = report.problems();
     if problems.is_empty() {
-        eprintln!("the hand is healthy ({} servos)", report.servos.len());
+        let mut healthy = vec![format!("the hand ({} servos)", report.servos.len())];
+        if rig_file.arm.is_some() {
+            healthy.push("the arm".into());
+        }
+        if rig_file.camera.is_some() {
+            healthy.push("the camera".into());
+        }
+        eprintln!("healthy: {}", healthy.join(", "));
         return Ok(());
     }
     for p in &problems {
         eprintln!("problem: {p}");
     }
     bail!(
-        "{} problem(s) on the hand of rig {:?}: {}",
+        "{} problem(s) on rig {:?}: {}",
         problems.len(),
         rig_file.name,
         problems.join("; ")

@@ -11,6 +11,7 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use rig_choice::RigChoice;
 use softspin_recorder::contact_sheet::{SheetFrame, write_contact_sheet};
+use softspin_recorder::operator::{Operator, OperatorMode};
 use softspin_recorder::record_plan::TrialStatus;
 use softspin_schemas::action::{Action, SearchSpace};
 use softspin_schemas::plan::{Candidate, OBJECTS, Plan};
@@ -58,6 +59,21 @@ enum Command {
         /// real rig only writes it into each trial's metadata).
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// On a real rig, who resets the object before each trial: `prompt` (a person: the
+        /// recorder says what to do, "place pen2 in the slot with the red marker to the
+        /// left, then press Enter", and waits) or `auto` (an automatic fixture, tests, dry
+        /// runs: it goes on at once). Ignored on the simulated rig.
+        #[arg(long, value_enum, default_value = "prompt")]
+        operator: OperatorArg,
+        /// How long to wait for the operator at a reset, seconds; then the run stops (the
+        /// arm stopped, torque off, finished trials kept; run the same command to go on).
+        #[arg(long, default_value_t = 600.0, value_parser = positive_seconds)]
+        operator_timeout_s: f64,
+        /// On a real rig, ask the operator "success? [y/n]" after each trial and keep the
+        /// answers in OUT/operator_labels.json (what `softspin eval --confirm-by-operator`
+        /// counts beside the analysis label).
+        #[arg(long)]
+        ask_success: bool,
     },
     /// Write a plan that repeats one action (the hand-crafted initial action by default).
     InitPlan {
@@ -136,6 +152,43 @@ enum Command {
     },
 }
 
+/// Who answers the recorder's prompts (`--operator`).
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum OperatorArg {
+    /// A person at the terminal.
+    Prompt,
+    /// Nobody: every prompt is answered at once.
+    Auto,
+}
+
+impl From<OperatorArg> for OperatorMode {
+    fn from(a: OperatorArg) -> Self {
+        match a {
+            OperatorArg::Prompt => OperatorMode::Prompt,
+            OperatorArg::Auto => OperatorMode::Auto,
+        }
+    }
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v < 1e9 => Ok(v),
+        _ => Err(format!("{s:?} is not a positive number of seconds")),
+    }
+}
+
+/// `frames F, dropped D` of a finished trial, from its last metadata.
+fn frame_counts(path: &std::path::Path) -> String {
+    let read = softspin_trial::TrialFile::open(path).and_then(|mut f| {
+        f.read_last::<softspin_schemas::softspin::TrialMetadata>(softspin_schemas::topics::METADATA)
+    });
+    match read {
+        Ok(Some((_, m))) => format!("{} frames, {} dropped", m.frame_count, m.dropped_frames),
+        Ok(None) => "no metadata".to_owned(),
+        Err(e) => format!("unreadable: {}", error_text(&anyhow::anyhow!(e))),
+    }
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Run {
@@ -144,6 +197,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             plan,
             out,
             seed,
+            operator,
+            operator_timeout_s,
+            ask_success,
         } => {
             let p = Plan::load(&plan)?;
             if p.object != object {
@@ -156,18 +212,31 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             let total = p.candidates.len();
             let started = std::time::Instant::now();
-            let statuses = rig_choice::record(&rig, &p, &out, seed, |i, status| {
-                let (what, path) = match status {
-                    TrialStatus::Recorded(path) => ("recorded", path),
-                    TrialStatus::Skipped(path) => ("skipped (already recorded)", path),
-                };
-                eprintln!(
-                    "[{:>3}/{total}] {what}: {}  ({:.1} s)",
-                    i + 1,
-                    path.display(),
-                    started.elapsed().as_secs_f64()
-                );
-            })?;
+            let mut operator = Operator::new(
+                operator.into(),
+                std::time::Duration::from_secs_f64(operator_timeout_s),
+            );
+            let statuses = rig_choice::record(
+                &rig,
+                &p,
+                &out,
+                seed,
+                &mut operator,
+                ask_success,
+                |i, status| {
+                    let (what, path) = match status {
+                        TrialStatus::Recorded(path) => ("recorded", path),
+                        TrialStatus::Skipped(path) => ("skipped (already recorded)", path),
+                    };
+                    eprintln!(
+                        "[{:>3}/{total}] {what}: {}  ({}; {:.1} s)",
+                        i + 1,
+                        path.display(),
+                        frame_counts(path),
+                        started.elapsed().as_secs_f64()
+                    );
+                },
+            )?;
             let recorded = statuses
                 .iter()
                 .filter(|s| matches!(s, TrialStatus::Recorded(_)))

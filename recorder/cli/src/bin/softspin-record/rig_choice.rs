@@ -9,11 +9,13 @@ use std::path::{Path, PathBuf};
 #[cfg(not(feature = "sim"))]
 use anyhow::bail;
 use anyhow::{Context, anyhow};
+use softspin_recorder::operator::{Operator, slot_instruction};
 use softspin_recorder::procedure::TrialError;
 use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on};
 use softspin_recorder::rig::Rig;
+use softspin_recorder::rig::RigError;
 use softspin_rig_moe::{
-    HandError, HandOnlyRig, RealRig, RigFile, RigKind, TorqueOff, check_plan,
+    EmergencyStop, HandError, HandOnlyRig, RealRig, RigFile, RigKind, check_plan,
     install_stop_on_panic, install_stop_on_signals, refuse_missing_drivers, rig_kind,
 };
 use softspin_schemas::plan::Plan;
@@ -37,23 +39,63 @@ impl std::str::FromStr for RigChoice {
             Ok(RigChoice::File(PathBuf::from(s)))
         } else {
             Err(format!(
-                "{s:?} is neither `sim` nor a rig file (RIG.toml); see README, \"Running on the real hand\""
+                "{s:?} is neither `sim` nor a rig file (RIG.toml); see README, \"Running on the real rig\""
             ))
         }
     }
 }
 
-/// Records `plan` into `out` on the chosen rig; `on_trial` reports each candidate.
+/// Records `plan` into `out` on the chosen rig; `on_trial` reports each candidate. On a real
+/// rig `operator` is told what to do at each reset and waited for.
 pub fn record(
     rig: &RigChoice,
     plan: &Plan,
     out: &Path,
     seed: u64,
+    operator: &mut Operator,
+    ask_success: bool,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     match rig {
         RigChoice::Sim => record_sim(plan, out, seed, on_trial),
-        RigChoice::File(path) => record_real(path, plan, out, seed, on_trial),
+        RigChoice::File(path) => {
+            record_real(path, plan, out, seed, operator, ask_success, on_trial)
+        }
+    }
+}
+
+/// Where `--ask-success` keeps the operator's answers in the trials folder (the file
+/// `softspin eval` reads: `{"CANDIDATE": true|false}`).
+pub const OPERATOR_LABELS: &str = "operator_labels.json";
+
+/// Asks whether trial `candidate` succeeded and keeps the answer in `out`'s labels file
+/// (rewritten atomically); a failure to ask or to write is reported, not fatal: the trial
+/// itself is recorded.
+fn ask_success_of(operator: &mut Operator, out: &Path, candidate: &str) {
+    let answer = match operator.ask_yes_no(&format!(
+        "trial {candidate}: success (the object spun and stayed in the hand)?"
+    )) {
+        Ok(Some(a)) => a,
+        Ok(None) => return,
+        Err(e) => {
+            eprintln!("warning: no operator label for trial {candidate}: {e}");
+            return;
+        }
+    };
+    let path = out.join(OPERATOR_LABELS);
+    let mut labels: std::collections::BTreeMap<String, bool> = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    labels.insert(candidate.to_owned(), answer);
+    let written = serde_json::to_vec_pretty(&labels)
+        .map_err(std::io::Error::other)
+        .and_then(|bytes| softspin_schemas::atomic_file::write_atomically(&path, &bytes));
+    if let Err(e) = written {
+        eprintln!(
+            "warning: cannot keep the operator's label of trial {candidate} in {}: {e}",
+            path.display()
+        );
     }
 }
 
@@ -65,6 +107,8 @@ fn record_real(
     plan: &Plan,
     out: &Path,
     seed: u64,
+    operator: &mut Operator,
+    ask_success: bool,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     let rig_file = RigFile::load(path)?;
@@ -73,20 +117,22 @@ fn record_real(
             refuse_missing_drivers(&rig_file)?;
             check_plan(&rig_file.hand, plan)?;
             let rig = HandOnlyRig::open(&rig_file)?;
-            run_on(rig, plan, out, seed, on_trial)
+            run_on(rig, plan, out, seed, operator, ask_success, on_trial)
         }
         RigKind::Full => {
             check_plan(&rig_file.hand, plan)?;
             let rig = RealRig::open(&rig_file)?;
-            run_on(rig, plan, out, seed, on_trial)
+            run_on(rig, plan, out, seed, operator, ask_success, on_trial)
         }
     }
 }
 
 /// What [`run_on`] needs of a real rig beyond [`Rig`]: its safety handles.
 trait RealRun: Rig {
-    /// Turns torque off from any thread.
-    fn torque_off_handle(&self) -> TorqueOff;
+    /// Stops the arm and turns torque off from any thread.
+    fn emergency_stop(&self) -> EmergencyStop;
+    /// What the operator does before trial `trial` with `object`.
+    fn reset_instruction(&self, object: &str, trial: &str) -> String;
     /// Turns torque off now.
     fn torque_off(&mut self) -> Result<(), HandError>;
     /// Stops the arm, if the rig has one; a failure is described.
@@ -96,8 +142,14 @@ trait RealRun: Rig {
 }
 
 impl RealRun for HandOnlyRig {
-    fn torque_off_handle(&self) -> TorqueOff {
-        HandOnlyRig::torque_off_handle(self)
+    fn emergency_stop(&self) -> EmergencyStop {
+        HandOnlyRig::torque_off_handle(self).into()
+    }
+    fn reset_instruction(&self, object: &str, trial: &str) -> String {
+        format!(
+            "trial {trial}: hold {object} between the fingers with the red marker to the left \
+             (no arm on this rig)"
+        )
     }
     fn torque_off(&mut self) -> Result<(), HandError> {
         self.hand_mut().torque_off()
@@ -111,8 +163,11 @@ impl RealRun for HandOnlyRig {
 }
 
 impl RealRun for RealRig {
-    fn torque_off_handle(&self) -> TorqueOff {
-        RealRig::torque_off_handle(self)
+    fn emergency_stop(&self) -> EmergencyStop {
+        RealRig::emergency_stop(self)
+    }
+    fn reset_instruction(&self, object: &str, trial: &str) -> String {
+        slot_instruction(object, trial)
     }
     fn torque_off(&mut self) -> Result<(), HandError> {
         self.hand_mut().torque_off()
@@ -125,17 +180,20 @@ impl RealRun for RealRig {
     }
 }
 
-/// Records the plan on an opened real rig. Torque goes off at the end, on an error, on
-/// SIGINT/SIGTERM and on a panic; the arm is stopped on an error.
+/// Records the plan on an opened real rig, the operator told and waited for at each reset.
+/// Torque goes off and the arm stops at the end, on an error, on SIGINT/SIGTERM and on a
+/// panic.
 fn run_on<R: RealRun>(
     mut rig: R,
     plan: &Plan,
     out: &Path,
     seed: u64,
-    on_trial: impl FnMut(usize, &TrialStatus),
+    operator: &mut Operator,
+    ask_success: bool,
+    mut on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     // From here torque is on: every way out turns it off.
-    let signals = match install_stop_on_signals(rig.torque_off_handle()) {
+    let signals = match install_stop_on_signals(rig.emergency_stop()) {
         Ok(s) => s,
         Err(e) => {
             let _ = rig.torque_off();
@@ -143,9 +201,36 @@ fn run_on<R: RealRun>(
             return Err(anyhow!(e).context("cannot catch SIGINT/SIGTERM; torque turned off"));
         }
     };
-    install_stop_on_panic(rig.torque_off_handle());
+    install_stop_on_panic(rig.emergency_stop());
     eprintln!("{}", rig.describe());
-    let result = record_plan_on(plan, out, seed, &mut rig, on_trial);
+    let total = plan.candidates.len();
+    let instructions: Vec<String> = plan
+        .candidates
+        .iter()
+        .enumerate()
+        .map(|(i, c)| rig.reset_instruction(&plan.object, &format!("{} ({}/{total})", c.id, i + 1)))
+        .collect();
+    let operator = std::cell::RefCell::new(operator);
+    let mut before_trial = |i: usize, _: &softspin_recorder::procedure::TrialInfo| {
+        let instruction = instructions.get(i).map_or("", String::as_str);
+        operator
+            .borrow_mut()
+            .wait_for(instruction)
+            .map_err(|e| RigError::Device {
+                device: "operator",
+                message: format!("{e}; nothing moved for this trial"),
+            })
+    };
+    let after_trial = |i: usize, status: &TrialStatus| {
+        on_trial(i, status);
+        if ask_success
+            && let TrialStatus::Recorded(_) = status
+            && let Some(c) = plan.candidates.get(i)
+        {
+            ask_success_of(&mut operator.borrow_mut(), out, &c.id);
+        }
+    };
+    let result = record_plan_on(plan, out, seed, &mut rig, &mut before_trial, after_trial);
     let off = rig.torque_off();
     signals.uninstall();
     match result {

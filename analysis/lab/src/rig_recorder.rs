@@ -1,0 +1,178 @@
+//! Recording a plan on a real rig from the offline side: `softspin-record run --rig RIG.toml`
+//! as a child process. The real-time path (drivers, the trial clock, the emergency stop) stays
+//! in its own small process, so the learning loop never links a driver and a crash of the
+//! analysis cannot leave the arm moving; the child's stop rules hold on every exit.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use softspin_schemas::plan::Plan;
+
+/// Why recording on the real rig failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RigRecordError {
+    /// `softspin-record` was not found.
+    #[error(
+        "cannot find the recorder {}: build it (cargo build --release -p softspin-record) or \
+         name it with SOFTSPIN_RECORD=/path/to/softspin-record",
+        program.display()
+    )]
+    NoRecorder {
+        /// Where it was looked for.
+        program: PathBuf,
+    },
+    /// The trials folder could not be made.
+    #[error("cannot create the trials folder {}: {source}", path.display())]
+    Folder {
+        /// The folder.
+        path: PathBuf,
+        /// What failed.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The plan could not be handed over.
+    #[error("cannot write the plan for the recorder: {source}")]
+    Plan {
+        /// What failed.
+        #[source]
+        source: softspin_schemas::plan::PlanError,
+    },
+    /// The recorder could not be started.
+    #[error("cannot start the recorder {}: {source}", program.display())]
+    Spawn {
+        /// The program.
+        program: PathBuf,
+        /// What failed.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The recorder stopped with an error (it has said why on standard error, and kept the
+    /// unfinished trial).
+    #[error(
+        "recording {} on rig {} stopped ({status}); the recorder's message is above. Finished \
+         trials are kept: run the same command again to go on",
+        out.display(),
+        rig.display()
+    )]
+    Failed {
+        /// The rig file.
+        rig: PathBuf,
+        /// The trials folder.
+        out: PathBuf,
+        /// How it ended.
+        status: std::process::ExitStatus,
+    },
+}
+
+/// Records plans on the rig a rig file describes, through `softspin-record`.
+#[derive(Debug, Clone)]
+pub struct RigRecorder {
+    program: PathBuf,
+    rig_file: PathBuf,
+    operator: String,
+    operator_timeout_s: f64,
+    seed: u64,
+}
+
+impl RigRecorder {
+    /// The recorder beside this executable (or `SOFTSPIN_RECORD`), for `rig_file`;
+    /// `operator` is `prompt` or `auto` (see `softspin-record run --help`).
+    pub fn new(
+        rig_file: &Path,
+        operator: &str,
+        operator_timeout_s: f64,
+        seed: u64,
+    ) -> Result<RigRecorder, RigRecordError> {
+        let program = match std::env::var_os("SOFTSPIN_RECORD") {
+            Some(p) => PathBuf::from(p),
+            None => std::env::current_exe()
+                .ok()
+                .and_then(|exe| exe.parent().map(|d| d.join("softspin-record")))
+                .unwrap_or_else(|| PathBuf::from("softspin-record")),
+        };
+        if !program.is_file() {
+            return Err(RigRecordError::NoRecorder { program });
+        }
+        Ok(RigRecorder {
+            program,
+            rig_file: rig_file.to_path_buf(),
+            operator: operator.to_owned(),
+            operator_timeout_s,
+            seed,
+        })
+    }
+
+    /// The rig file.
+    pub fn rig_file(&self) -> &Path {
+        &self.rig_file
+    }
+
+    /// Records `plan` into `out` (finished trials there are skipped by the recorder). The
+    /// plan is handed over as `out/.plan.json`; the child shares this terminal, so the
+    /// operator's prompts and answers go straight to it. `extra` are further arguments of
+    /// `softspin-record run` (e.g. `--ask-success`).
+    pub fn record(&self, plan: &Plan, out: &Path, extra: &[&str]) -> Result<(), RigRecordError> {
+        std::fs::create_dir_all(out).map_err(|source| RigRecordError::Folder {
+            path: out.to_path_buf(),
+            source,
+        })?;
+        let plan_path = out.join(".plan.json");
+        plan.save(&plan_path)
+            .map_err(|source| RigRecordError::Plan { source })?;
+        let status = Command::new(&self.program)
+            .arg("run")
+            .arg("--rig")
+            .arg(&self.rig_file)
+            .arg("--object")
+            .arg(&plan.object)
+            .arg("--plan")
+            .arg(&plan_path)
+            .arg("--out")
+            .arg(out)
+            .arg("--seed")
+            .arg(self.seed.to_string())
+            .arg("--operator")
+            .arg(&self.operator)
+            .arg("--operator-timeout-s")
+            .arg(self.operator_timeout_s.to_string())
+            .args(extra)
+            .status()
+            .map_err(|source| RigRecordError::Spawn {
+                program: self.program.clone(),
+                source,
+            })?;
+        if status.success() {
+            Ok(())
+        } else {
+            Err(RigRecordError::Failed {
+                rig: self.rig_file.clone(),
+                out: out.to_path_buf(),
+                status,
+            })
+        }
+    }
+}
+
+/// The file in a campaign folder that says which real rig recorded it
+/// (`{"rig_file": "RIG.toml"}`); absent for a campaign on the simulated rig.
+pub const RECORDED_ON: &str = "recorded_on.json";
+
+/// The rig file named in `campaign`'s [`RECORDED_ON`], if there is one.
+pub fn recorded_on(campaign: &Path) -> Option<PathBuf> {
+    let text = std::fs::read_to_string(campaign.join(RECORDED_ON)).ok()?;
+    let value: serde_json::Value = serde_json::from_str(&text).ok()?;
+    value
+        .get("rig_file")
+        .and_then(|v| v.as_str())
+        .map(PathBuf::from)
+}
+
+/// Notes in `campaign` that `rig_file` records it (atomically; kept when already there).
+pub fn mark_campaign(campaign: &Path, rig_file: &Path) -> std::io::Result<()> {
+    if recorded_on(campaign).is_some() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(campaign)?;
+    let text = serde_json::json!({ "rig_file": rig_file.display().to_string() }).to_string();
+    softspin_schemas::atomic_file::write_atomically(&campaign.join(RECORDED_ON), text.as_bytes())
+}

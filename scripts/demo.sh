@@ -9,7 +9,10 @@ cd "$(dirname "$0")/.."
 OUT=${1:-out/demo}
 GENERATIONS=${2:-2}
 scripts/setup.sh
-cargo build --release --workspace --bins
+# `--tests` too: the same build as scripts/test.sh's. Building the binaries alone resolves a
+# different feature set (tempfile, a dev-dependency, adds rustix features), and cargo would
+# then build polars and rerun a second time for the tests.
+cargo build --release --workspace --bins --tests
 BIN=${CARGO_TARGET_DIR:-target}/release
 CAMPAIGN="$OUT/pen2-full"
 mkdir -p "$OUT"

@@ -5,7 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
-cargo build --release --workspace --bins
+# The binaries and the test targets in one build: with `--bins` alone cargo resolves another
+# feature set (tempfile, a dev-dependency, adds rustix features) and builds polars and rerun
+# twice.
+cargo build --release --workspace --bins --tests
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 status=0

@@ -7,8 +7,19 @@ use std::collections::{BTreeMap, BTreeSet};
 /// Package name -> names of its normal (not dev, not build) dependencies, from the resolve.
 fn normal_dependency_graph() -> BTreeMap<String, BTreeSet<String>> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    // This machine's platform only: a fresh machine's registry cache holds the crates built
+    // here, not those of other platforms' dependencies (android_system_properties, ...).
+    let rustc = std::process::Command::new("rustc")
+        .arg("-vV")
+        .output()
+        .unwrap();
+    let host = String::from_utf8_lossy(&rustc.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: ").map(str::to_owned))
+        .expect("rustc -vV names the host");
     let o = std::process::Command::new(cargo)
         .args(["metadata", "--format-version", "1", "--locked", "--offline"])
+        .args(["--filter-platform", &host])
         .current_dir(crate::common::workspace_root())
         .output()
         .unwrap();

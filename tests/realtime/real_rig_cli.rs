@@ -910,3 +910,100 @@ fn real_rig_librealsense_is_loaded_at_run_time_and_a_missing_camera_is_named() {
         "{e}"
     );
 }
+
+#[test]
+fn real_rig_records_a_realsense_recording_through_librealsense_pipeline_and_align() {
+    let _serial = serial();
+    let (library, libpython) = match realsense_library() {
+        Ok(l) => l,
+        Err(why) => {
+            eprintln!("skipped: {why}");
+            return;
+        }
+    };
+    let (source_dir, source) = source_trial();
+    // The recording, made by Intel's SDK (a software device and its recorder).
+    let recording = source_dir.path().join("camera.db3");
+    let py = std::process::Command::new(venv_python())
+        .arg(workspace_root().join("tests/python/realsense_recording.py"))
+        .arg(&source)
+        .arg(&recording)
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", stderr(&py));
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!(
+        "kind = \"realsense\"\nlibrary = \"{}\"\nfile = \"{}\"",
+        library.display(),
+        recording.display()
+    );
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
+    let o = TestCommand::new("softspin-record")
+        .args([
+            std::ffi::OsStr::new("run"),
+            "--rig".as_ref(),
+            bench.rig.as_os_str(),
+            "--object".as_ref(),
+            "pen1".as_ref(),
+            "--plan".as_ref(),
+            bench.plan.as_os_str(),
+            "--out".as_ref(),
+            bench.out.as_os_str(),
+            "--operator".as_ref(),
+            "auto".as_ref(),
+        ])
+        .env("LD_PRELOAD", &libpython)
+        .output();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("the RealSense recording"),
+        "{}",
+        stderr(&o)
+    );
+    let recorded = Trial::open(&bench.trial("a")).unwrap();
+    let original = Trial::open(&source).unwrap();
+    assert!(recorded.complete);
+    // The colour stream's intrinsics as the device (the recording) gives them.
+    let (k, k0) = (recorded.calibration, original.calibration);
+    assert_eq!((k.width, k.height), (k0.width, k0.height));
+    for (a, b) in [(k.fx, k0.fx), (k.fy, k0.fy), (k.cx, k0.cx), (k.cy, k0.cy)] {
+        assert!((a - b).abs() < 1e-3, "{k:?} against {k0:?}");
+    }
+    // 4 s of frames at 30 fps, each one of the recorded frames: colour exactly, depth
+    // aligned to colour by librealsense (identity extrinsics, equal intrinsics: the same
+    // depth but where the align's reprojection of pixel footprints moves depth edges, about
+    // 8% of the pixels of these frames). Real-time playback drops frames
+    // the pipeline is not asked for in time (a loaded two-core machine): the device's frame
+    // numbers count them, so frames kept plus frames dropped are the 4 s.
+    let frames = recorded.frames().unwrap();
+    let source_frames = original.frames().unwrap();
+    let meta = recorded.metadata.clone().unwrap();
+    assert!(frames.len() >= 60, "{} frames in a 4 s trial", frames.len());
+    assert!(
+        (110..=125).contains(&(meta.frame_count + meta.dropped_frames)),
+        "{} frames and {} dropped in a 4 s trial",
+        meta.frame_count,
+        meta.dropped_frames
+    );
+    for f in &frames {
+        let Some(s) = source_frames.iter().find(|s| s.rgb == f.rgb) else {
+            panic!(
+                "frame {}: colour is none of the recording's frames",
+                f.index
+            );
+        };
+        let same = f
+            .depth_mm
+            .iter()
+            .zip(&s.depth_mm)
+            .filter(|(a, b)| a == b)
+            .count();
+        assert!(
+            same as f64 >= 0.9 * f.depth_mm.len() as f64,
+            "frame {}: only {same} depth pixels equal the recording's",
+            f.index
+        );
+    }
+    assert_eq!(meta.frame_count as usize, frames.len());
+    assert_eq!(meta.fps, 30.0);
+}

@@ -10,6 +10,7 @@
 //! - [`real_rig`]: [`RealRig`], the full rig: the hand, the xArm ([`XArm`], the recorder's
 //!   [`softspin_recorder::rig::Arm`]), the replay camera and a real-time clock.
 //! - [`realsense`]: librealsense2 loaded at run time (version, cameras attached);
+//!   [`realsense_camera`]: colour and aligned depth streamed through its pipeline;
 //!   [`rig_doctor`]: the doctor's checks of the arm and the camera.
 //! - [`emulator`]: a Protocol 2.0 bus of X-series servos on a pseudo-terminal, with fault
 //!   injection and a wire log, for tests and bring-up.
@@ -26,6 +27,7 @@ pub mod hand_error;
 pub mod hand_rig;
 pub mod real_rig;
 pub mod realsense;
+pub mod realsense_camera;
 pub mod rig_doctor;
 pub mod rig_file;
 pub mod state_read;

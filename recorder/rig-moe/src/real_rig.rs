@@ -8,9 +8,9 @@
 //!   is stopped (state 4) and the error names the arm and the controller's message.
 //! - [`ReplayCamera`] (`[camera] kind = "replay"`): the colour and depth frames of an existing
 //!   trial, played at its frame rate against the rig's clock, with its intrinsics.
-//! - `[camera] kind = "realsense"` is refused at start-up ([`RealRigError::RealSense`]) after
-//!   [`crate::realsense`] has loaded librealsense2 and looked for the camera: streaming from
-//!   one is not in this build.
+//! - `[camera] kind = "realsense"`: [`RealSenseCamera`] through librealsense2 loaded at run
+//!   time (a camera, or a RealSense recording with `file`); a missing library or camera is
+//!   refused at start-up ([`RealRigError::RealSense`]) before anything moves.
 //! - [`RealRig`]: the four together; [`rig_kind`] says which rig a rig file describes.
 
 use std::path::{Path, PathBuf};
@@ -27,6 +27,8 @@ use softspin_trial::{Frame, ReadError, Trial};
 use crate::driver::DynamixelHand;
 use crate::hand_error::HandError;
 use crate::hand_rig::FIXED_POSE;
+use crate::realsense::{RealSense, find_device};
+use crate::realsense_camera::{RealSenseCamera, Source};
 use crate::rig_file::{RigFile, RigFileError};
 use crate::torque_off::{EmergencyStop, TorqueOff};
 use crate::trial_clock::TrialClock;
@@ -84,7 +86,7 @@ pub enum RealRigError {
         source: RigFileError,
     },
     /// `[camera] kind = "realsense"`: the camera cannot be used (the library is missing, no
-    /// camera is attached, or, with one attached, streaming is not in this build).
+    /// camera is attached, another serial, or its streams would not start).
     #[error(
         "rig file {}: [camera] kind = \"realsense\": {reason}; nothing was moved. For a dry run \
          use kind = \"replay\" with file = \"TRIAL.mcap\"",
@@ -93,7 +95,7 @@ pub enum RealRigError {
     RealSense {
         /// The rig file.
         path: PathBuf,
-        /// What [`crate::realsense::refuse`] found.
+        /// What [`crate::realsense::find_device`] or the stream's start found.
         reason: String,
     },
     /// The replayed trial could not be read.
@@ -187,6 +189,9 @@ pub enum CameraConfig {
         serial: String,
         /// `library`: the path of `librealsense2.so`, when given.
         library: Option<PathBuf>,
+        /// `file`: a RealSense recording (`.bag`, `.db3`) played back as the camera, on
+        /// repeat, instead of an attached one.
+        recording: Option<PathBuf>,
     },
 }
 
@@ -238,6 +243,9 @@ impl CameraConfig {
                 library: string("library")?
                     .filter(|l| !l.is_empty())
                     .map(|l| base.join(l)),
+                recording: string("file")?
+                    .filter(|f| !f.is_empty())
+                    .map(|f| base.join(f)),
             }),
             Some(other) => Err(invalid(
                 "kind",
@@ -587,15 +595,106 @@ impl ReplayCamera {
     }
 }
 
+/// The full rig's camera.
+#[derive(Debug)]
+pub enum CameraSource {
+    /// `kind = "replay"`.
+    Replay(ReplayCamera),
+    /// `kind = "realsense"`: a camera or a RealSense recording through librealsense2.
+    RealSense(Box<RealSenseCamera>),
+}
+
+impl CameraSource {
+    /// Opens the camera `config` names; nothing on the rig moves.
+    pub fn open(config: CameraConfig, rig_path: &Path) -> Result<CameraSource, RealRigError> {
+        let fail = |reason: String| RealRigError::RealSense {
+            path: rig_path.to_path_buf(),
+            reason,
+        };
+        match config {
+            CameraConfig::Replay {
+                file,
+                stop_after_frames,
+            } => Ok(CameraSource::Replay(ReplayCamera::open(
+                &file,
+                stop_after_frames,
+                rig_path,
+            )?)),
+            CameraConfig::RealSense {
+                serial,
+                library,
+                recording,
+            } => {
+                let camera = match &recording {
+                    Some(file) => {
+                        let rs =
+                            RealSense::load(library.as_deref()).map_err(|e| fail(e.to_string()))?;
+                        RealSenseCamera::open(rs, Source::Recording { file })
+                    }
+                    None => {
+                        let (rs, _) = find_device(&serial, library.as_deref()).map_err(fail)?;
+                        RealSenseCamera::open(rs, Source::Device { serial: &serial })
+                    }
+                }
+                .map_err(|e| fail(e.to_string()))?;
+                Ok(CameraSource::RealSense(Box::new(camera)))
+            }
+        }
+    }
+
+    /// What it is, for the operator.
+    pub fn describe(&self) -> String {
+        match self {
+            CameraSource::Replay(c) => format!(
+                "replay camera playing {} ({} frames at {} fps)",
+                c.file().display(),
+                c.frame_count(),
+                c.fps()
+            ),
+            CameraSource::RealSense(c) => {
+                let k = c.intrinsics();
+                format!(
+                    "{}: colour and aligned depth at {}x{}, {} fps (fx {:.1}, fy {:.1})",
+                    c.describe(),
+                    k.width,
+                    k.height,
+                    c.fps(),
+                    k.fx,
+                    k.fy
+                )
+            }
+        }
+    }
+
+    /// The aligned images' intrinsics.
+    pub fn intrinsics(&self) -> Intrinsics {
+        match self {
+            CameraSource::Replay(c) => c.intrinsics(),
+            CameraSource::RealSense(c) => c.intrinsics(),
+        }
+    }
+
+    /// Frames per second.
+    pub fn fps(&self) -> f64 {
+        match self {
+            CameraSource::Replay(c) => c.fps(),
+            CameraSource::RealSense(c) => c.fps(),
+        }
+    }
+}
+
 /// The full rig (see the module doc).
 #[derive(Debug)]
 pub struct RealRig {
     name: String,
     hand: DynamixelHand,
     arm: XArm,
-    camera: ReplayCamera,
+    camera: CameraSource,
     /// Time 0 of the current trial (of the rig's start before the first trial).
     clock: TrialClock,
+    /// A RealSense frame's hardware time plus this is its time on the trial clock, ns (set
+    /// by the trial's first frame: the hardware clock's spacing, anchored at its arrival).
+    hardware_offset_ns: Option<i128>,
     /// The last frame's time and number in this trial (`None`: none yet; the trial's start
     /// counts as the time of the last frame).
     last_frame: Option<(u64, u32)>,
@@ -620,18 +719,19 @@ impl RealRig {
         };
         let config = |source| RealRigError::Config { source };
         let arm_config = ArmConfig::from_table(arm_table, &rig.path).map_err(config)?;
-        let camera = match CameraConfig::from_table(camera_table, &rig.path).map_err(config)? {
-            CameraConfig::RealSense { serial, library } => {
-                return Err(RealRigError::RealSense {
+        let camera_config = CameraConfig::from_table(camera_table, &rig.path).map_err(config)?;
+        if arm_config.poses.is_none() {
+            return Err(RealRigError::Config {
+                source: RigFileError::Invalid {
                     path: rig.path.clone(),
-                    reason: crate::realsense::refuse(&serial, library.as_deref()),
-                });
-            }
-            CameraConfig::Replay {
-                file,
-                stop_after_frames,
-            } => ReplayCamera::open(&file, stop_after_frames, &rig.path)?,
-        };
+                    key: "arm.above_slot".into(),
+                    problem: "is missing: the full rig needs the procedure's poses \
+                              (above_slot, grasp, pre_spin, home, object_axis_deg)"
+                        .into(),
+                },
+            });
+        }
+        let camera = CameraSource::open(camera_config, &rig.path)?;
         if arm_config.poses.is_none() {
             return Err(RealRigError::Config {
                 source: RigFileError::Invalid {
@@ -657,6 +757,7 @@ impl RealRig {
             arm,
             camera,
             clock: TrialClock::new(),
+            hardware_offset_ns: None,
             last_frame: None,
         })
     }
@@ -665,16 +766,13 @@ impl RealRig {
     pub fn describe(&self) -> String {
         let config = self.hand.config();
         format!(
-            "rig {:?}: the Dynamixel hand on {} at {} baud (ids {:?}); {}; replay camera playing \
-             {} ({} frames at {} fps)",
+            "rig {:?}: the Dynamixel hand on {} at {} baud (ids {:?}); {}; {}",
             self.name,
             config.port.display(),
             config.baud,
             config.ids(),
             self.arm.start_up(),
-            self.camera.file().display(),
-            self.camera.frame_count(),
-            self.camera.fps,
+            self.camera.describe(),
         )
     }
 
@@ -712,10 +810,10 @@ impl Clock for RealRig {
 
 impl Camera for RealRig {
     fn intrinsics(&self) -> Intrinsics {
-        self.camera.intrinsics
+        self.camera.intrinsics()
     }
 
-    /// Not measured by the replay camera: the world origin.
+    /// Not measured yet (no camera-to-world calibration in the rig file): the world origin.
     fn world_from_camera(&self) -> Transform {
         FIXED_POSE
     }
@@ -724,14 +822,41 @@ impl Camera for RealRig {
     /// the trial (the camera stopped).
     fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError> {
         let now_ns = self.now_ns();
-        let frames = self.camera.frames_until(now_ns);
+        let (frames, streaming, what) = match &mut self.camera {
+            CameraSource::Replay(c) => (
+                c.frames_until(now_ns),
+                c.streaming_at(now_ns),
+                format!("replay camera ({})", c.file().display()),
+            ),
+            CameraSource::RealSense(c) => {
+                let captured = c.poll().map_err(|e| RigError::Device {
+                    device: "camera",
+                    message: format!("{}: {e}", c.describe()),
+                })?;
+                let mut frames = Vec::with_capacity(captured.len());
+                for f in captured {
+                    let hardware_ns = (f.timestamp_ms * 1e6).round() as i128;
+                    let offset = *self
+                        .hardware_offset_ns
+                        .get_or_insert(i128::from(now_ns) - hardware_ns);
+                    let time_ns = (hardware_ns + offset).clamp(0, i128::from(now_ns));
+                    frames.push(RgbdFrame {
+                        time_ns: u64::try_from(time_ns).unwrap_or(now_ns),
+                        sequence: f.frame_number as u32,
+                        rgb: f.rgb,
+                        depth_mm: f.depth_mm,
+                    });
+                }
+                (frames, c.streaming_at(now_ns), c.describe().to_owned())
+            }
+        };
         if let Some(f) = frames.last() {
             self.last_frame = Some((f.time_ns, f.sequence));
             return Ok(frames);
         }
         let since_ns = self.last_frame.map_or(0, |(t, _)| t);
         let silent_ns = now_ns.saturating_sub(since_ns);
-        if self.camera.streaming_at(now_ns) && silent_ns > CAMERA_SILENCE.as_nanos() as u64 {
+        if streaming && silent_ns > CAMERA_SILENCE.as_nanos() as u64 {
             let last = match self.last_frame {
                 Some((t, n)) => format!("the last was frame {n} at {:.3} s", t as f64 * 1e-9),
                 None => "none yet in this trial".to_owned(),
@@ -739,8 +864,7 @@ impl Camera for RealRig {
             return Err(RigError::Device {
                 device: "camera",
                 message: format!(
-                    "replay camera ({}): no frame for {} ms ({last}): the camera stopped",
-                    self.camera.file().display(),
+                    "{what}: no frame for {} ms ({last}): the camera stopped",
                     silent_ns / 1_000_000
                 ),
             });
@@ -749,7 +873,7 @@ impl Camera for RealRig {
     }
 
     fn fps(&self) -> f64 {
-        self.camera.fps
+        self.camera.fps()
     }
 }
 
@@ -794,8 +918,17 @@ impl Rig for RealRig {
     /// Checks the trial's goals, starts the trial clock at 0 now, keeps the bus free for the
     /// goals' times and plays the replayed frames from the first.
     fn prepare_trial(&mut self, steps: &[Step]) -> Result<(), RigError> {
+        // The camera first: restarting a recording's playback takes a moment, which must not
+        // come out of the trial's time.
+        match &mut self.camera {
+            CameraSource::Replay(c) => c.restart(),
+            CameraSource::RealSense(c) => c.restart().map_err(|e| RigError::Device {
+                device: "camera",
+                message: format!("{}: {e}", c.describe()),
+            })?,
+        }
         self.clock.start_trial(&mut self.hand, steps)?;
-        self.camera.restart();
+        self.hardware_offset_ns = None;
         self.last_frame = None;
         Ok(())
     }
@@ -844,7 +977,8 @@ mod tests {
             parse("kind = \"realsense\"\nserial = \"\"").unwrap(),
             CameraConfig::RealSense {
                 serial: String::new(),
-                library: None
+                library: None,
+                recording: None,
             }
         );
         for (text, key) in [

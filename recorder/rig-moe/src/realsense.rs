@@ -3,9 +3,8 @@
 //! and the cameras attached (name, serial, firmware), through its C API (`rs2_*`).
 //!
 //! What is shown: loading Intel's library (the `rs2_*` C API as the `pyrealsense2` wheel
-//! exports it), reading its version and finding no camera on a machine without one. Streaming
-//! frames from a camera is not in this build: no test here has met a camera, so `run` refuses
-//! a `kind = "realsense"` rig after these checks rather than claim it works.
+//! exports it), reading its version and finding no camera on a machine without one. The
+//! streaming itself is [`crate::realsense_camera`].
 #![allow(unsafe_code)] // FFI to librealsense2's C API; every call is wrapped below.
 
 use std::ffi::{CStr, c_char, c_int, c_void};
@@ -62,7 +61,8 @@ pub enum RealSenseError {
     },
 }
 
-type Err = *mut c_void;
+/// An `rs2_error*` out-parameter.
+pub(crate) type Err = *mut c_void;
 type GetApiVersion = unsafe extern "C" fn(*mut Err) -> c_int;
 type CreateContext = unsafe extern "C" fn(c_int, *mut Err) -> *mut c_void;
 type DeleteHandle = unsafe extern "C" fn(*mut c_void);
@@ -142,7 +142,8 @@ impl RealSense {
         &self.path
     }
 
-    fn symbol<T: Copy>(&self, name: &'static str) -> Result<T, RealSenseError> {
+    /// The C function `name` (NUL-terminated) as `T`.
+    pub(crate) fn symbol<T: Copy>(&self, name: &'static str) -> Result<T, RealSenseError> {
         // SAFETY: each `T` above is the C prototype of that function in librealsense2's
         // headers (rs.h, rs_context.h, rs_device.h).
         unsafe { self.library.get::<T>(name.as_bytes()) }
@@ -155,7 +156,7 @@ impl RealSense {
     }
 
     /// Turns an `rs2_error` into [`RealSenseError::Call`] (and frees it).
-    fn check(&self, call: &'static str, error: Err) -> Result<(), RealSenseError> {
+    pub(crate) fn check(&self, call: &'static str, error: Err) -> Result<(), RealSenseError> {
         if error.is_null() {
             return Ok(());
         }
@@ -254,53 +255,50 @@ impl RealSense {
     }
 }
 
-/// Why a `kind = "realsense"` camera does not start.
-pub fn refuse(serial: &str, library: Option<&Path>) -> String {
-    let rs = match RealSense::load(library) {
-        Ok(rs) => rs,
-        Err(e) => return e.to_string(),
-    };
+/// The camera a `kind = "realsense"` rig asks for (`serial`, empty = the only one), or why
+/// there is none: the library missing, no camera, another serial, several cameras.
+pub fn find_device(
+    serial: &str,
+    library: Option<&Path>,
+) -> Result<(RealSense, RealSenseDevice), String> {
+    let rs = RealSense::load(library).map_err(|e| e.to_string())?;
     let version = rs.version().unwrap_or_else(|e| e.to_string());
     let loaded = format!(
         "librealsense2 {version} loaded from {}",
         rs.path().display()
     );
-    match rs.devices() {
-        Err(e) => format!("{loaded}; listing cameras failed: {e}"),
-        Ok(devices) => {
-            let wanted: Vec<&RealSenseDevice> = devices
-                .iter()
-                .filter(|d| serial.is_empty() || d.serial == serial)
-                .collect();
-            match (wanted.as_slice(), serial.is_empty()) {
-                ([], true) => format!(
-                    "{loaded}, but no RealSense camera is attached (check the USB 3 cable and \
-                     `rs-enumerate-devices`)"
-                ),
-                ([], false) => format!(
-                    "{loaded}, but no attached camera has serial {serial:?} (attached: {})",
-                    if devices.is_empty() {
-                        "none".to_owned()
-                    } else {
-                        devices
-                            .iter()
-                            .map(|d| format!("{} {}", d.name, d.serial))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    }
-                ),
-                ([_, _, ..], true) => format!(
-                    "{loaded}; {} cameras are attached: name one with [camera] serial",
-                    wanted.len()
-                ),
-                ([d, ..], _) => format!(
-                    "{loaded} and found {} (serial {}, firmware {}), but streaming from a \
-                     RealSense camera is not in this build (no test here has met a camera); \
-                     record with kind = \"replay\" or another tool meanwhile",
-                    d.name, d.serial, d.firmware
-                ),
-            }
+    let devices = rs
+        .devices()
+        .map_err(|e| format!("{loaded}; listing cameras failed: {e}"))?;
+    let wanted: Vec<&RealSenseDevice> = devices
+        .iter()
+        .filter(|d| serial.is_empty() || d.serial == serial)
+        .collect();
+    match (wanted.as_slice(), serial.is_empty()) {
+        ([d], _) => {
+            let d = (*d).clone();
+            Ok((rs, d))
         }
+        ([], true) => Err(format!(
+            "{loaded}, but no RealSense camera is attached (check the USB 3 cable and \
+             `rs-enumerate-devices`)"
+        )),
+        ([], false) => Err(format!(
+            "{loaded}, but no attached camera has serial {serial:?} (attached: {})",
+            if devices.is_empty() {
+                "none".to_owned()
+            } else {
+                devices
+                    .iter()
+                    .map(|d| format!("{} {}", d.name, d.serial))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        )),
+        (_, _) => Err(format!(
+            "{loaded}; {} cameras are attached: name one with [camera] serial",
+            wanted.len()
+        )),
     }
 }
 
@@ -327,7 +325,9 @@ pub fn doctor(serial: &str, library: Option<&Path>, rig: &Path, report: &mut Dev
                             d.name, d.serial, d.firmware
                         ));
                     }
-                    report.problems.push(refuse(serial, library));
+                    if let Err(why) = find_device(serial, library) {
+                        report.problems.push(format!("camera: {why}"));
+                    }
                 }
             }
         }

@@ -1,12 +1,13 @@
 //! `softspin-record doctor` for the arm and the camera of a full rig: reads only, nothing
 //! moves and nothing is enabled. The arm: reachable on both ports, firmware version, state
 //! and mode, error and warning codes with the controller's messages, TCP pose and joints.
-//! The camera: a replay camera's trial (frames, rate, intrinsics); a RealSense camera's
-//! library (see [`crate::realsense`]).
+//! The camera: librealsense2's version and the cameras attached (see [`crate::realsense`]),
+//! then the camera opened and its streams described (a replay camera: its trial's frames,
+//! rate and intrinsics).
 
 use std::time::Duration;
 
-use crate::real_rig::{CameraConfig, FIRST_REPORT_TIMEOUT, ReplayCamera};
+use crate::real_rig::{CameraConfig, CameraSource, FIRST_REPORT_TIMEOUT};
 use crate::rig_file::RigFile;
 use crate::xarm::{ArmConfig, XArmClient, XArmError};
 
@@ -118,30 +119,28 @@ pub fn check_camera(rig: &RigFile) -> DeviceReport {
     let Some(table) = &rig.camera else {
         return report;
     };
-    match CameraConfig::from_table(table, &rig.path) {
-        Err(e) => report.problems.push(format!("camera: {e}")),
-        Ok(CameraConfig::Replay {
-            file,
-            stop_after_frames,
-        }) => match ReplayCamera::open(&file, stop_after_frames, &rig.path) {
-            Ok(camera) => {
-                let k = camera.intrinsics();
-                report.lines.push(format!(
-                    "camera: replay of {}: {} frames at {} fps, {}x{} (fx {:.1}, fy {:.1})",
-                    file.display(),
-                    camera.frame_count(),
-                    camera.fps(),
-                    k.width,
-                    k.height,
-                    k.fx,
-                    k.fy
-                ));
-            }
-            Err(e) => report.problems.push(format!("camera: {e}")),
-        },
-        Ok(CameraConfig::RealSense { serial, library }) => {
-            crate::realsense::doctor(&serial, library.as_deref(), &rig.path, &mut report);
+    let config = match CameraConfig::from_table(table, &rig.path) {
+        Ok(c) => c,
+        Err(e) => {
+            report.problems.push(format!("camera: {e}"));
+            return report;
         }
+    };
+    if let CameraConfig::RealSense {
+        serial,
+        library,
+        recording: None,
+    } = &config
+    {
+        // The library and the cameras attached, before trying to stream.
+        crate::realsense::doctor(serial, library.as_deref(), &rig.path, &mut report);
+        if !report.problems.is_empty() {
+            return report;
+        }
+    }
+    match CameraSource::open(config, &rig.path) {
+        Ok(camera) => report.lines.push(format!("camera: {}", camera.describe())),
+        Err(e) => report.problems.push(format!("camera: {e}")),
     }
     report
 }

@@ -134,13 +134,17 @@ pub fn record_plan_on<R: Rig>(
     )
 }
 
+/// Records one candidate: its index in the plan, its trial, the timeline, the final path.
+type RecordOne<'a> =
+    dyn FnMut(usize, &TrialInfo, &Timeline, &Path) -> Result<PathBuf, RecordError> + 'a;
+
 /// The loop both entry points share: one candidate after the other, skipping finished ones.
 fn record_each(
     plan: &Plan,
     out_dir: &Path,
     seed: u64,
     keep_partial: bool,
-    record_one: &mut dyn FnMut(usize, &TrialInfo, &Timeline, &Path) -> Result<PathBuf, RecordError>,
+    record_one: &mut RecordOne<'_>,
     mut on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
     std::fs::create_dir_all(out_dir).map_err(|source| RecordError::OutputDir {

@@ -7,6 +7,7 @@
 
 pub mod contact_sheet;
 pub mod image_encoding;
+pub mod operator;
 pub mod procedure;
 pub mod record_plan;
 pub mod rig;

@@ -111,7 +111,7 @@ pub fn record_plan_with<R: Rig>(
         out_dir,
         seed,
         keep_partial,
-        &mut |info, timeline, path| {
+        &mut |_, info, timeline, path| {
             let mut rig = make_rig(info).map_err(|source| RecordError::RigSetup {
                 trial: info.trial_id(),
                 source,
@@ -125,17 +125,30 @@ pub fn record_plan_with<R: Rig>(
 /// Records the plan's candidates into `out_dir` on one rig that stays up for the whole run
 /// (a real rig: its bus and drivers are opened once). Finished trials are skipped; a trial
 /// the rig failed in stops the run and its `.partial` file is kept (closed with
-/// `complete = false` and the fault, see [`record_trial`]). A `.partial` file already there
+/// `complete = false` and the fault, see [`crate::procedure::record_trial`]). A `.partial` file already there
 /// from an earlier attempt is never overwritten: it is first moved aside to
 /// `NAME.mcap.attempt-N.partial` (the first free N), and the trial is recorded again.
+///
+/// `before_trial` runs before each trial that is recorded (not before skipped ones), before
+/// anything moves: the reset, where the operator places the object in the slot. Its error
+/// stops the run before that trial starts.
 pub fn record_plan_on<R: Rig>(
     plan: &Plan,
     out_dir: &Path,
     seed: u64,
     rig: &mut R,
+    before_trial: &mut dyn FnMut(usize, &TrialInfo) -> Result<(), RigError>,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
-    record_plan_on_with(plan, out_dir, seed, ImageFormat::Raw, rig, on_trial)
+    record_plan_on_with(
+        plan,
+        out_dir,
+        seed,
+        ImageFormat::Raw,
+        rig,
+        before_trial,
+        on_trial,
+    )
 }
 
 /// [`record_plan_on`] storing the frames as `images` says.
@@ -145,6 +158,7 @@ pub fn record_plan_on_with<R: Rig>(
     seed: u64,
     images: ImageFormat,
     rig: &mut R,
+    before_trial: &mut dyn FnMut(usize, &TrialInfo) -> Result<(), RigError>,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
     record_each(
@@ -152,10 +166,20 @@ pub fn record_plan_on_with<R: Rig>(
         out_dir,
         seed,
         true,
-        &mut |info, timeline, path| Ok(record_trial_with(rig, info, timeline, path, images)?),
+        &mut |i, info, timeline, path| {
+            before_trial(i, info).map_err(|source| RecordError::RigSetup {
+                trial: info.trial_id(),
+                source,
+            })?;
+            Ok(record_trial_with(rig, info, timeline, path, images)?)
+        },
         on_trial,
     )
 }
+
+/// Records one candidate: its index in the plan, its trial, the timeline, the final path.
+type RecordOne<'a> =
+    dyn FnMut(usize, &TrialInfo, &Timeline, &Path) -> Result<PathBuf, RecordError> + 'a;
 
 /// The loop both entry points share: one candidate after the other, skipping finished ones.
 fn record_each(
@@ -163,7 +187,7 @@ fn record_each(
     out_dir: &Path,
     seed: u64,
     keep_partial: bool,
-    record_one: &mut dyn FnMut(&TrialInfo, &Timeline, &Path) -> Result<PathBuf, RecordError>,
+    record_one: &mut RecordOne<'_>,
     mut on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
     std::fs::create_dir_all(out_dir).map_err(|source| RecordError::OutputDir {
@@ -189,7 +213,7 @@ fn record_each(
             if keep_partial {
                 move_aside_earlier_attempt(&path)?;
             }
-            match record_one(&info, &timeline, &path) {
+            match record_one(i, &info, &timeline, &path) {
                 Ok(p) => TrialStatus::Recorded(p),
                 Err(e) => {
                     if !keep_partial {

@@ -7,4 +7,5 @@ pub mod campaign_loop;
 pub mod convert;
 pub mod evaluate;
 pub mod report_inputs;
+pub mod rig_recorder;
 pub mod table1;

@@ -8,8 +8,9 @@
 //!   is stopped (state 4) and the error names the arm and the controller's message.
 //! - [`ReplayCamera`] (`[camera] kind = "replay"`): the colour and depth frames of an existing
 //!   trial, played at its frame rate against the rig's clock, with its intrinsics.
-//! - `[camera] kind = "realsense"` is refused at start-up ([`RealRigError::RealSenseMissing`]):
-//!   this build does not load librealsense2 yet.
+//! - `[camera] kind = "realsense"`: [`RealSenseCamera`] through librealsense2 loaded at run
+//!   time (a camera, or a RealSense recording with `file`); a missing library or camera is
+//!   refused at start-up ([`RealRigError::RealSense`]) before anything moves.
 //! - [`RealRig`]: the four together; [`rig_kind`] says which rig a rig file describes.
 
 use std::path::{Path, PathBuf};
@@ -26,11 +27,13 @@ use softspin_trial::{Frame, ReadError, Trial};
 use crate::driver::DynamixelHand;
 use crate::hand_error::HandError;
 use crate::hand_rig::FIXED_POSE;
+use crate::realsense::{RealSense, find_device};
+use crate::realsense_camera::{RealSenseCamera, Source};
 use crate::rig_file::{RigFile, RigFileError};
-use crate::torque_off::TorqueOff;
+use crate::torque_off::{EmergencyStop, TorqueOff};
 use crate::trial_clock::TrialClock;
 use crate::xarm::config::ProcedurePoses;
-use crate::xarm::{ArmConfig, Pose, Tolerance, XArmClient, XArmError};
+use crate::xarm::{ArmConfig, ArmStop, Pose, Tolerance, XArmClient, XArmError};
 
 /// How close the arm must report the TCP to a target for the move to count as finished.
 pub const ARRIVAL: Tolerance = Tolerance {
@@ -40,6 +43,10 @@ pub const ARRIVAL: Tolerance = Tolerance {
 
 /// Time allowed for a move beyond its length at the speed limit.
 pub const MOVE_MARGIN: Duration = Duration::from_secs(5);
+
+/// A camera that delivers no frame for this long (4.5 frame periods at 30 fps) has stopped:
+/// the trial ends with the fault.
+pub const CAMERA_SILENCE: Duration = Duration::from_millis(150);
 
 /// How long start-up waits for the first report of the report stream.
 pub const FIRST_REPORT_TIMEOUT: Duration = Duration::from_secs(2);
@@ -78,23 +85,18 @@ pub enum RealRigError {
         #[source]
         source: RigFileError,
     },
-    /// `[camera] kind = "realsense"`: this build has no RealSense driver.
+    /// `[camera] kind = "realsense"`: the camera cannot be used (the library is missing, no
+    /// camera is attached, another serial, or its streams would not start).
     #[error(
-        "rig file {}: [camera] kind = \"realsense\" needs librealsense2 (librealsense2.so), which \
-         this build does not load yet; nothing was moved. librealsense2 is not packaged in \
-         Debian: install Intel's librealsense2 packages (their apt repository, see \
-         https://github.com/IntelRealSense/librealsense/blob/master/doc/distribution_linux.md) or \
-         build it from source, and name the library with [camera] library = \
-         \"/path/to/librealsense2.so\" if it is not on the loader's path{}. For a dry run use \
-         kind = \"replay\" with file = \"TRIAL.mcap\"",
-        path.display(),
-        library.as_ref().map(|l| format!(" (this rig file names {})", l.display())).unwrap_or_default()
+        "rig file {}: [camera] kind = \"realsense\": {reason}; nothing was moved. For a dry run \
+         use kind = \"replay\" with file = \"TRIAL.mcap\"",
+        path.display()
     )]
-    RealSenseMissing {
+    RealSense {
         /// The rig file.
         path: PathBuf,
-        /// `[camera] library`, when given.
-        library: Option<PathBuf>,
+        /// What [`crate::realsense::find_device`] or the stream's start found.
+        reason: String,
     },
     /// The replayed trial could not be read.
     #[error("rig file {}: [camera] file {}: {source}; nothing was moved", path.display(), file.display())]
@@ -177,6 +179,9 @@ pub enum CameraConfig {
     Replay {
         /// The trial file.
         file: PathBuf,
+        /// `stop_after_frames`: play only this many frames of each trial, then go silent, as
+        /// a camera that stops does (a rehearsal of the fault path).
+        stop_after_frames: Option<usize>,
     },
     /// `kind = "realsense"`.
     RealSense {
@@ -184,6 +189,9 @@ pub enum CameraConfig {
         serial: String,
         /// `library`: the path of `librealsense2.so`, when given.
         library: Option<PathBuf>,
+        /// `file`: a RealSense recording (`.bag`, `.db3`) played back as the camera, on
+        /// repeat, instead of an attached one.
+        recording: Option<PathBuf>,
     },
 }
 
@@ -195,7 +203,7 @@ impl CameraConfig {
             key: format!("camera.{key}"),
             problem,
         };
-        const KEYS: [&str; 4] = ["kind", "serial", "file", "library"];
+        const KEYS: [&str; 5] = ["kind", "serial", "file", "library", "stop_after_frames"];
         if let Some(key) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
             return Err(invalid(
                 key,
@@ -212,7 +220,19 @@ impl CameraConfig {
         let base = path.parent().unwrap_or(Path::new("."));
         match string("kind")?.as_deref() {
             Some("replay") => match string("file")? {
-                Some(f) if !f.is_empty() => Ok(CameraConfig::Replay { file: base.join(f) }),
+                Some(f) if !f.is_empty() => Ok(CameraConfig::Replay {
+                    file: base.join(f),
+                    stop_after_frames: match table.get("stop_after_frames") {
+                        None => None,
+                        Some(toml::Value::Integer(n)) if *n >= 0 => usize::try_from(*n).ok(),
+                        Some(v) => {
+                            return Err(invalid(
+                                "stop_after_frames",
+                                format!("must be a whole number of frames, not {v}"),
+                            ));
+                        }
+                    },
+                }),
                 _ => Err(invalid(
                     "file",
                     "is missing: kind = \"replay\" plays the frames of this trial file".into(),
@@ -223,6 +243,9 @@ impl CameraConfig {
                 library: string("library")?
                     .filter(|l| !l.is_empty())
                     .map(|l| base.join(l)),
+                recording: string("file")?
+                    .filter(|f| !f.is_empty())
+                    .map(|f| base.join(f)),
             }),
             Some(other) => Err(invalid(
                 "kind",
@@ -326,11 +349,34 @@ impl XArm {
         self.client.stop()
     }
 
-    /// Stops the arm and turns `error` into the rig's error, naming the move.
+    /// A handle that stops the arm from any thread (signals, panics).
+    pub fn stop_handle(&self) -> ArmStop {
+        self.client.stop_handle()
+    }
+
+    /// Stops the arm and turns `error` into the rig's error, naming the move. A lost
+    /// connection is not tried again: the stop goes on a fresh one.
     fn fault(&mut self, what: &str, error: XArmError) -> RigError {
-        let stopped = match self.client.stop() {
-            Ok(()) => "arm stopped (state 4)".to_owned(),
-            Err(e) => format!("stopping the arm failed too: {e}"),
+        let on_client = if matches!(error, XArmError::ConnectionLost { .. }) {
+            None
+        } else {
+            Some(self.client.stop())
+        };
+        let stopped = match on_client {
+            Some(Ok(())) => "arm stopped (state 4)".to_owned(),
+            other => {
+                let first = match other {
+                    Some(Err(e)) => format!("stopping the arm failed ({e}); "),
+                    _ => String::new(),
+                };
+                match self.client.stop_handle().engage_fresh() {
+                    Ok(_) => format!("{first}arm stopped (state 4) on a new connection"),
+                    Err(e) => format!(
+                        "{first}the arm could not be reached to stop it ({e}): check it; it may \
+                         finish its current move"
+                    ),
+                }
+            }
         };
         RigError::Device {
             device: "arm",
@@ -402,13 +448,15 @@ impl Arm for XArm {
     }
 
     /// The latest report's TCP pose; a report in a stopped or error state stops the arm and
-    /// ends the trial with the controller's message.
+    /// ends the trial with the controller's message, and so does a report stream that closed
+    /// or fell silent for `[arm] report_silence_ms` (the connection was lost; the procedure
+    /// reads the pose every 30 ms, so with the default 100 ms a loss ends the trial within
+    /// 200 ms).
     fn world_from_hand(&mut self) -> Result<Transform, RigError> {
-        let Some(report) = self.client.latest_report().0 else {
-            return Err(RigError::Device {
-                device: "arm",
-                message: format!("xArm {}: no report received", self.client.arm()),
-            });
+        let silence = Duration::from_secs_f64(self.config.report_silence_ms / 1000.0);
+        let report = match self.client.fresh_report(silence) {
+            Ok(r) => r,
+            Err(e) => return Err(self.fault("during the trial", e)),
         };
         if report.state >= 4 {
             let error = match self.client.error_warning() {
@@ -436,14 +484,21 @@ impl Arm for XArm {
 pub struct ReplayCamera {
     file: PathBuf,
     frames: Vec<Frame>,
+    /// Frames played per trial (all, or `stop_after_frames`).
+    plays: usize,
     intrinsics: Intrinsics,
     fps: f64,
     next: usize,
 }
 
 impl ReplayCamera {
-    /// Reads every frame of `file` (checked as it is read).
-    pub fn open(file: &Path, rig_path: &Path) -> Result<ReplayCamera, RealRigError> {
+    /// Reads every frame of `file` (checked as it is read); plays at most `stop_after_frames`
+    /// of them per trial.
+    pub fn open(
+        file: &Path,
+        stop_after_frames: Option<usize>,
+        rig_path: &Path,
+    ) -> Result<ReplayCamera, RealRigError> {
         let replay = |source| RealRigError::Replay {
             path: rig_path.to_path_buf(),
             file: file.to_path_buf(),
@@ -478,6 +533,7 @@ impl ReplayCamera {
         }
         Ok(ReplayCamera {
             file: file.to_path_buf(),
+            plays: stop_after_frames.map_or(frames.len(), |n| n.min(frames.len())),
             frames,
             intrinsics: k,
             fps,
@@ -492,12 +548,29 @@ impl ReplayCamera {
 
     /// How many frames it plays per trial.
     pub fn frame_count(&self) -> usize {
-        self.frames.len()
+        self.plays
+    }
+
+    /// The replayed trial's intrinsics.
+    pub fn intrinsics(&self) -> Intrinsics {
+        self.intrinsics
+    }
+
+    /// The replayed trial's frame rate, frames per second.
+    pub fn fps(&self) -> f64 {
+        self.fps
     }
 
     /// Plays from the first frame again (a new trial).
     pub fn restart(&mut self) {
         self.next = 0;
+    }
+
+    /// Whether a frame is still to come at `now_ns`: the replayed trial lasts as long as its
+    /// frames (a frame period past the last), and a camera that plays fewer
+    /// (`stop_after_frames`) has stopped before that.
+    pub fn streaming_at(&self, now_ns: u64) -> bool {
+        now_ns < self.due_ns(self.frames.len())
     }
 
     /// When frame `i` is due, nanoseconds from the trial's start.
@@ -508,7 +581,7 @@ impl ReplayCamera {
     /// The frames due by `now_ns` not yet played, oldest first.
     pub fn frames_until(&mut self, now_ns: u64) -> Vec<RgbdFrame> {
         let mut out = Vec::new();
-        while self.next < self.frames.len() && self.due_ns(self.next) <= now_ns {
+        while self.next < self.plays && self.due_ns(self.next) <= now_ns {
             let f = &self.frames[self.next];
             out.push(RgbdFrame {
                 time_ns: self.due_ns(self.next),
@@ -522,15 +595,109 @@ impl ReplayCamera {
     }
 }
 
+/// The full rig's camera.
+#[derive(Debug)]
+pub enum CameraSource {
+    /// `kind = "replay"`.
+    Replay(ReplayCamera),
+    /// `kind = "realsense"`: a camera or a RealSense recording through librealsense2.
+    RealSense(Box<RealSenseCamera>),
+}
+
+impl CameraSource {
+    /// Opens the camera `config` names; nothing on the rig moves.
+    pub fn open(config: CameraConfig, rig_path: &Path) -> Result<CameraSource, RealRigError> {
+        let fail = |reason: String| RealRigError::RealSense {
+            path: rig_path.to_path_buf(),
+            reason,
+        };
+        match config {
+            CameraConfig::Replay {
+                file,
+                stop_after_frames,
+            } => Ok(CameraSource::Replay(ReplayCamera::open(
+                &file,
+                stop_after_frames,
+                rig_path,
+            )?)),
+            CameraConfig::RealSense {
+                serial,
+                library,
+                recording,
+            } => {
+                let camera = match &recording {
+                    Some(file) => {
+                        let rs =
+                            RealSense::load(library.as_deref()).map_err(|e| fail(e.to_string()))?;
+                        RealSenseCamera::open(rs, Source::Recording { file })
+                    }
+                    None => {
+                        let (rs, _) = find_device(&serial, library.as_deref()).map_err(fail)?;
+                        RealSenseCamera::open(rs, Source::Device { serial: &serial })
+                    }
+                }
+                .map_err(|e| fail(e.to_string()))?;
+                Ok(CameraSource::RealSense(Box::new(camera)))
+            }
+        }
+    }
+
+    /// What it is, for the operator.
+    pub fn describe(&self) -> String {
+        match self {
+            CameraSource::Replay(c) => format!(
+                "replay camera playing {} ({} frames at {} fps)",
+                c.file().display(),
+                c.frame_count(),
+                c.fps()
+            ),
+            CameraSource::RealSense(c) => {
+                let k = c.intrinsics();
+                format!(
+                    "{}: colour and aligned depth at {}x{}, {} fps (fx {:.1}, fy {:.1})",
+                    c.describe(),
+                    k.width,
+                    k.height,
+                    c.fps(),
+                    k.fx,
+                    k.fy
+                )
+            }
+        }
+    }
+
+    /// The aligned images' intrinsics.
+    pub fn intrinsics(&self) -> Intrinsics {
+        match self {
+            CameraSource::Replay(c) => c.intrinsics(),
+            CameraSource::RealSense(c) => c.intrinsics(),
+        }
+    }
+
+    /// Frames per second.
+    pub fn fps(&self) -> f64 {
+        match self {
+            CameraSource::Replay(c) => c.fps(),
+            CameraSource::RealSense(c) => c.fps(),
+        }
+    }
+}
+
 /// The full rig (see the module doc).
 #[derive(Debug)]
 pub struct RealRig {
     name: String,
     hand: DynamixelHand,
     arm: XArm,
-    camera: ReplayCamera,
+    camera: CameraSource,
     /// Time 0 of the current trial (of the rig's start before the first trial).
     clock: TrialClock,
+    /// A RealSense frame's hardware time plus this is its time on the trial clock, ns (set
+    /// by the trial's first frame: the hardware clock's spacing, anchored at its arrival).
+    hardware_offset_ns: Option<i128>,
+    /// The last frame's time and number in this trial (`None`: none yet; the trial's start
+    /// counts as the time of the last frame).
+    last_frame: Option<(u64, u32)>,
 }
 
 impl RealRig {
@@ -552,15 +719,19 @@ impl RealRig {
         };
         let config = |source| RealRigError::Config { source };
         let arm_config = ArmConfig::from_table(arm_table, &rig.path).map_err(config)?;
-        let camera = match CameraConfig::from_table(camera_table, &rig.path).map_err(config)? {
-            CameraConfig::RealSense { library, .. } => {
-                return Err(RealRigError::RealSenseMissing {
+        let camera_config = CameraConfig::from_table(camera_table, &rig.path).map_err(config)?;
+        if arm_config.poses.is_none() {
+            return Err(RealRigError::Config {
+                source: RigFileError::Invalid {
                     path: rig.path.clone(),
-                    library,
-                });
-            }
-            CameraConfig::Replay { file } => ReplayCamera::open(&file, &rig.path)?,
-        };
+                    key: "arm.above_slot".into(),
+                    problem: "is missing: the full rig needs the procedure's poses \
+                              (above_slot, grasp, pre_spin, home, object_axis_deg)"
+                        .into(),
+                },
+            });
+        }
+        let camera = CameraSource::open(camera_config, &rig.path)?;
         if arm_config.poses.is_none() {
             return Err(RealRigError::Config {
                 source: RigFileError::Invalid {
@@ -586,6 +757,8 @@ impl RealRig {
             arm,
             camera,
             clock: TrialClock::new(),
+            hardware_offset_ns: None,
+            last_frame: None,
         })
     }
 
@@ -593,16 +766,13 @@ impl RealRig {
     pub fn describe(&self) -> String {
         let config = self.hand.config();
         format!(
-            "rig {:?}: the Dynamixel hand on {} at {} baud (ids {:?}); {}; replay camera playing \
-             {} ({} frames at {} fps)",
+            "rig {:?}: the Dynamixel hand on {} at {} baud (ids {:?}); {}; {}",
             self.name,
             config.port.display(),
             config.baud,
             config.ids(),
             self.arm.start_up(),
-            self.camera.file().display(),
-            self.camera.frame_count(),
-            self.camera.fps,
+            self.camera.describe(),
         )
     }
 
@@ -620,6 +790,11 @@ impl RealRig {
     pub fn torque_off_handle(&self) -> TorqueOff {
         self.hand.torque_off_handle()
     }
+
+    /// A handle that stops the arm and turns torque off from any thread (signals, panics).
+    pub fn emergency_stop(&self) -> EmergencyStop {
+        EmergencyStop::new(self.hand.torque_off_handle(), Some(self.arm.stop_handle()))
+    }
 }
 
 impl Clock for RealRig {
@@ -635,21 +810,70 @@ impl Clock for RealRig {
 
 impl Camera for RealRig {
     fn intrinsics(&self) -> Intrinsics {
-        self.camera.intrinsics
+        self.camera.intrinsics()
     }
 
-    /// Not measured by the replay camera: the world origin.
+    /// Not measured yet (no camera-to-world calibration in the rig file): the world origin.
     fn world_from_camera(&self) -> Transform {
         FIXED_POSE
     }
 
+    /// The frames due; none for [`CAMERA_SILENCE`] while the camera should be streaming ends
+    /// the trial (the camera stopped).
     fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError> {
         let now_ns = self.now_ns();
-        Ok(self.camera.frames_until(now_ns))
+        let (frames, streaming, what) = match &mut self.camera {
+            CameraSource::Replay(c) => (
+                c.frames_until(now_ns),
+                c.streaming_at(now_ns),
+                format!("replay camera ({})", c.file().display()),
+            ),
+            CameraSource::RealSense(c) => {
+                let captured = c.poll().map_err(|e| RigError::Device {
+                    device: "camera",
+                    message: format!("{}: {e}", c.describe()),
+                })?;
+                let mut frames = Vec::with_capacity(captured.len());
+                for f in captured {
+                    let hardware_ns = (f.timestamp_ms * 1e6).round() as i128;
+                    let offset = *self
+                        .hardware_offset_ns
+                        .get_or_insert(i128::from(now_ns) - hardware_ns);
+                    let time_ns = (hardware_ns + offset).clamp(0, i128::from(now_ns));
+                    frames.push(RgbdFrame {
+                        time_ns: u64::try_from(time_ns).unwrap_or(now_ns),
+                        sequence: f.frame_number as u32,
+                        rgb: f.rgb,
+                        depth_mm: f.depth_mm,
+                    });
+                }
+                (frames, c.streaming_at(now_ns), c.describe().to_owned())
+            }
+        };
+        if let Some(f) = frames.last() {
+            self.last_frame = Some((f.time_ns, f.sequence));
+            return Ok(frames);
+        }
+        let since_ns = self.last_frame.map_or(0, |(t, _)| t);
+        let silent_ns = now_ns.saturating_sub(since_ns);
+        if streaming && silent_ns > CAMERA_SILENCE.as_nanos() as u64 {
+            let last = match self.last_frame {
+                Some((t, n)) => format!("the last was frame {n} at {:.3} s", t as f64 * 1e-9),
+                None => "none yet in this trial".to_owned(),
+            };
+            return Err(RigError::Device {
+                device: "camera",
+                message: format!(
+                    "{what}: no frame for {} ms ({last}): the camera stopped",
+                    silent_ns / 1_000_000
+                ),
+            });
+        }
+        Ok(frames)
     }
 
     fn fps(&self) -> f64 {
-        self.camera.fps
+        self.camera.fps()
     }
 }
 
@@ -694,8 +918,18 @@ impl Rig for RealRig {
     /// Checks the trial's goals, starts the trial clock at 0 now, keeps the bus free for the
     /// goals' times and plays the replayed frames from the first.
     fn prepare_trial(&mut self, steps: &[Step]) -> Result<(), RigError> {
+        // The camera first: restarting a recording's playback takes a moment, which must not
+        // come out of the trial's time.
+        match &mut self.camera {
+            CameraSource::Replay(c) => c.restart(),
+            CameraSource::RealSense(c) => c.restart().map_err(|e| RigError::Device {
+                device: "camera",
+                message: format!("{}: {e}", c.describe()),
+            })?,
+        }
         self.clock.start_trial(&mut self.hand, steps)?;
-        self.camera.restart();
+        self.hardware_offset_ns = None;
+        self.last_frame = None;
         Ok(())
     }
 }
@@ -735,14 +969,16 @@ mod tests {
         assert_eq!(
             parse("kind = \"replay\"\nfile = \"t.mcap\"").unwrap(),
             CameraConfig::Replay {
-                file: PathBuf::from("/lab/t.mcap")
+                file: PathBuf::from("/lab/t.mcap"),
+                stop_after_frames: None,
             }
         );
         assert_eq!(
             parse("kind = \"realsense\"\nserial = \"\"").unwrap(),
             CameraConfig::RealSense {
                 serial: String::new(),
-                library: None
+                library: None,
+                recording: None,
             }
         );
         for (text, key) in [

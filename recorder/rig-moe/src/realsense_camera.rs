@@ -247,7 +247,7 @@ impl RealSenseCamera {
         let playback_duration: Duration = rs.symbol("rs2_playback_get_duration\0")?;
 
         let describe = match source {
-            Source::Device { serial } if serial.is_empty() => "the RealSense camera".to_owned(),
+            Source::Device { serial: "" } => "the RealSense camera".to_owned(),
             Source::Device { serial } => format!("the RealSense camera {serial}"),
             Source::Recording { file } => format!("the RealSense recording {}", file.display()),
         };

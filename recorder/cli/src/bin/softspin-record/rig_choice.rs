@@ -49,6 +49,7 @@ impl std::str::FromStr for RigChoice {
 /// Records `plan` into `out` on the chosen rig, frames stored as `images` says; `on_trial`
 /// reports each candidate. On a real rig `operator` is told what to do at each reset and
 /// waited for.
+#[allow(clippy::too_many_arguments)] // the run's settings, as for `record_real`
 pub fn record(
     rig: &RigChoice,
     plan: &Plan,

@@ -19,6 +19,18 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   apt-get install -y -qq "${need_apt[@]}"
 fi
 
+# A one-node Slurm for the cluster tests (tests/integration/slurm_cli.rs start it with
+# scripts/slurm/local-cluster.sh, configured in /tmp, never /etc): Debian's slurm-wlm and munge,
+# about 10 MB. Only as root (slurmd must be root); SOFTSPIN_SKIP_SLURM=1 leaves them out, and
+# without them those tests skip, saying why.
+if [ "$(id -u)" = 0 ] && [ -z "${SOFTSPIN_SKIP_SLURM:-}" ] && command -v apt-get >/dev/null 2>&1 &&
+  ! { command -v sbatch && command -v slurmd && command -v munged; } >/dev/null 2>&1; then
+  echo "setup: installing slurm-wlm and munge with apt-get (SOFTSPIN_SKIP_SLURM=1 to skip)"
+  export DEBIAN_FRONTEND=noninteractive
+  { apt-get update -qq && apt-get install -y -qq --no-install-recommends slurm-wlm munge; } ||
+    echo "setup: could not install slurm-wlm and munge; the Slurm tests will skip" >&2
+fi
+
 if ! command -v cargo >/dev/null 2>&1; then
   echo "setup: cargo not found; install the Rust toolchain (rustup) first" >&2
   exit 1

@@ -1,7 +1,19 @@
 //! Atomic file writes: a temporary file in the same folder, fsync, then rename.
+//!
+//! The temporary file's name is unique to the writer (process id, a per-process counter and
+//! the clock), so writers of the same path at once, threads of one process or processes on
+//! several machines sharing a filesystem, never write into each other's temporary file: each
+//! renames a whole file into place and the last rename wins.
 
 use std::io::Write;
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Temporary files of this process so far.
+static TEMPORARIES: AtomicU64 = AtomicU64::new(0);
+
+/// The marker in a temporary file's name: `.NAME.tmp-...` is never a finished file.
+pub const TEMPORARY_MARKER: &str = ".tmp-";
 
 /// Writes `bytes` to `path` so that a crash leaves either the old file or the new one.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
@@ -13,7 +25,14 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    let tmp = dir.join(format!(
+        ".{name}{TEMPORARY_MARKER}{}-{}-{nanos:09}",
+        std::process::id(),
+        TEMPORARIES.fetch_add(1, Ordering::Relaxed)
+    ));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;

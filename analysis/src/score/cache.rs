@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
-use softspin_schemas::atomic_file::write_atomically;
+use softspin_schemas::atomic_file::{TEMPORARY_MARKER, write_atomically};
 
 use crate::score::segmented::SegmentedFrame;
 use crate::score::tables::TrialRow;
@@ -288,7 +288,41 @@ fn parse(bytes: &[u8]) -> Option<(CachedHeader, Vec<SegmentedFrame>)> {
     r.0.is_empty().then_some((header, frames))
 }
 
-/// Stores an entry atomically (temporary file, then rename).
+/// Removes temporary files that writers killed mid-write left in the cache (`.NAME.tmp-...`,
+/// never read as entries) once they are older than `age`; returns how many went. A live
+/// writer's temporary file is younger than a minute (an entry is written from memory in one
+/// go), so an hour is safe on a filesystem shared by many nodes.
+pub fn sweep_stale_temporaries(dir: &Path, age: std::time::Duration) -> usize {
+    let now = std::time::SystemTime::now();
+    let mut removed = 0;
+    for folder in [dir.to_path_buf(), dir.join("stat")] {
+        let Ok(entries) = std::fs::read_dir(&folder) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            if !(name.starts_with('.') && name.contains(TEMPORARY_MARKER)) {
+                continue;
+            }
+            let old = e
+                .metadata()
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| now.duration_since(t).ok())
+                .is_some_and(|d| d >= age);
+            // Another node may have removed it first: that is fine.
+            if old && std::fs::remove_file(e.path()).is_ok() {
+                removed += 1;
+            }
+        }
+    }
+    removed
+}
+
+/// Stores an entry atomically (a temporary file of this writer's own, then a rename), so
+/// writers of the same key at once, on one machine or many sharing the folder, leave one
+/// whole entry, and a reader sees the old entry, the new one, or none, never part of one.
 pub fn store(
     dir: &Path,
     key: &str,
@@ -412,6 +446,82 @@ mod tests {
             load(dir.path(), "k").unwrap().is_none(),
             "absent is a plain miss"
         );
+    }
+
+    #[test]
+    fn concurrent_writers_of_one_key_leave_a_whole_entry_and_readers_never_see_part_of_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let writers: Vec<Vec<SegmentedFrame>> = (0..4u32)
+            .map(|w| {
+                let mut f = frames();
+                f[1].pixels = (0..2000 * (w + 1)).collect();
+                f[1].depth_mm = vec![400; f[1].pixels.len()];
+                f[1].marker = vec![0; f[1].pixels.len()];
+                f
+            })
+            .collect();
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        std::thread::scope(|s| {
+            let reader = s.spawn(|| {
+                let mut hits = 0;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    match load(dir.path(), "k") {
+                        Ok(Some((_, f))) => {
+                            assert!(writers.contains(&f), "a hit is one writer's whole entry");
+                            hits += 1;
+                        }
+                        Ok(None) => {}
+                        Err(e) => panic!("a reader saw part of an entry: {e}"),
+                    }
+                }
+                hits
+            });
+            let handles: Vec<_> = writers
+                .iter()
+                .map(|f| {
+                    s.spawn(|| {
+                        for _ in 0..25 {
+                            store(dir.path(), "k", &header(), f).unwrap();
+                        }
+                    })
+                })
+                .collect();
+            for h in handles {
+                h.join().unwrap();
+            }
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            assert!(reader.join().unwrap() > 0);
+        });
+        let (_, f) = load(dir.path(), "k").unwrap().unwrap();
+        assert!(writers.contains(&f));
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(left, vec!["k.seg".to_string()], "no temporary file left");
+    }
+
+    #[test]
+    fn a_killed_writers_temporary_file_is_never_an_entry_and_is_swept_when_old() {
+        let dir = tempfile::tempdir().unwrap();
+        // What a writer killed mid-write leaves: part of an entry under a temporary name.
+        store(dir.path(), "k", &header(), &frames()).unwrap();
+        let whole = std::fs::read(entry_path(dir.path(), "k")).unwrap();
+        std::fs::remove_file(entry_path(dir.path(), "k")).unwrap();
+        let tmp = dir.path().join(".k.seg.tmp-4242-0-000000001");
+        std::fs::write(&tmp, &whole[..whole.len() / 2]).unwrap();
+        assert!(load(dir.path(), "k").unwrap().is_none(), "a miss, not a hit");
+        assert_eq!(
+            sweep_stale_temporaries(dir.path(), std::time::Duration::from_secs(3600)),
+            0,
+            "a young temporary file may be a live writer's"
+        );
+        assert!(tmp.exists());
+        assert_eq!(
+            sweep_stale_temporaries(dir.path(), std::time::Duration::ZERO),
+            1
+        );
+        assert!(!tmp.exists());
     }
 
     #[test]

@@ -1,13 +1,17 @@
 //! Scoring: markers, point cloud, orientation, reward, the settings, the per-frame pipeline,
-//! the tables, the segment cache and the batch over many trials.
+//! the tables, the segment cache, the batch over many trials, and the shards of a batch split
+//! over a cluster's tasks (their provenance, their merge).
 
 pub mod batch;
 pub mod cache;
 pub mod cloud;
 pub mod config;
 pub mod markers;
+pub mod merge;
 pub mod orientation;
 pub mod pipeline;
+pub mod provenance;
 pub mod reward;
 pub mod segmented;
+pub mod shard;
 pub mod tables;

@@ -286,19 +286,61 @@ pub fn frames_frame(trials: &[(String, Vec<FrameRow>)]) -> PolarsResult<DataFram
 /// Writes a table to `path` (Parquet, or CSV when the name ends in `.csv`) through a
 /// temporary file and a rename, so a killed run leaves the old file or the new one.
 pub fn write_table(df: &mut DataFrame, path: &Path) -> Result<(), TableError> {
+    write_table_with_metadata(df, path, &[])
+}
+
+/// [`write_table`] with key-value pairs in the Parquet file's metadata (how it was made; a
+/// CSV table has nowhere to keep them and gets none).
+pub fn write_table_with_metadata(
+    df: &mut DataFrame,
+    path: &Path,
+    metadata: &[(String, String)],
+) -> Result<(), TableError> {
     let err = |message: String| TableError::Write {
         path: path.into(),
         message,
     };
     let mut bytes = Vec::new();
-    if path.extension().is_some_and(|e| e == "csv") {
+    if is_csv(path) {
         CsvWriter::new(&mut bytes)
             .finish(df)
             .map_err(|e| err(e.to_string()))?;
     } else {
+        let kv = (!metadata.is_empty()).then(|| KeyValueMetadata::from_static(metadata.to_vec()));
         ParquetWriter::new(&mut bytes)
+            .with_key_value_metadata(kv)
             .finish(df)
             .map_err(|e| err(e.to_string()))?;
     }
     softspin_schemas::atomic_file::write_atomically(path, &bytes).map_err(|e| err(e.to_string()))
+}
+
+/// True when `path` names a CSV table (else it is Parquet).
+pub fn is_csv(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e == "csv")
+}
+
+/// A Parquet table's key-value metadata and its rows.
+pub fn read_table_with_metadata(
+    path: &Path,
+) -> Result<(DataFrame, std::collections::BTreeMap<String, String>), TableError> {
+    let file = std::fs::File::open(path).map_err(|source| TableError::Open {
+        path: path.into(),
+        source,
+    })?;
+    let read = |source| TableError::Read {
+        path: path.into(),
+        source,
+    };
+    let mut reader = ParquetReader::new(file);
+    let metadata = reader
+        .get_metadata()
+        .map_err(read)?
+        .key_value_metadata()
+        .iter()
+        .flatten()
+        .filter_map(|kv| kv.value.clone().map(|v| (kv.key.clone(), v)))
+        .collect();
+    let df = reader.finish().map_err(read)?;
+    Ok((df, metadata))
 }

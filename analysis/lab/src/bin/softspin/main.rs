@@ -4,6 +4,7 @@
 mod campaign;
 mod eval;
 mod inspect;
+mod merge;
 mod optimize;
 mod report;
 mod score;
@@ -20,7 +21,8 @@ use softspin_analysis::optimize::campaign::CampaignSettings;
 use softspin_analysis::score::config::ScoreConfig;
 
 /// Offline analysis of softspin trials: `inspect` a trial, `segment` it with the ONNX model,
-/// `score` trials into tables, `optimize` the action with CMA-ES one generation at a time or
+/// `score` trials into tables (or one shard of them per cluster task, and `merge` the shards),
+/// `optimize` the action with CMA-ES one generation at a time or
 /// run the whole `campaign` on the simulated rig, `eval` an action, regenerate the paper's
 /// `table1`, `viz` a trial or campaign in Rerun, and `report` campaigns as plots.
 #[derive(Parser, Debug)]
@@ -62,6 +64,11 @@ enum Command {
     /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when
     /// any trial failed. A damaged trial file fails unless --allow-damaged.
     Score(score::Args),
+    /// Merge the shard tables of a `softspin score` split over a cluster's tasks (--shard, a
+    /// Slurm array, a Kubernetes Indexed Job) into one table in single-machine order; refused,
+    /// naming the files, for a missing shard, a duplicated trial, or shards made with other
+    /// settings, another model or another trial list.
+    Merge(merge::Args),
     /// Visualise a trial or a campaign in Rerun: write an .rrd file (or --spawn a viewer).
     ///
     /// A trial (TRIAL.mcap): colour and depth frames under the camera's pinhole, the markers,
@@ -204,6 +211,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Optimize { command } => optimize::run(command),
         Command::Segment(args) => segment::run(args),
         Command::Score(args) => score::run(args),
+        Command::Merge(args) => merge::run(args),
         Command::Viz(args) => viz::run(args),
         Command::Inspect(args) => inspect::run(args),
     }

@@ -92,11 +92,23 @@ fn shards_merge_into_the_single_machine_tables_and_a_finished_shard_is_skipped()
     std::fs::write(&config, "lambda = 3.0\n").unwrap();
     let other = dir.path().join("other/scores.parquet");
     std::fs::create_dir_all(other.parent().unwrap()).unwrap();
+    let other_frames = dir.path().join("other/frames.parquet");
     let o = score_shard(
         "1/3",
         &other,
-        &["--config", config.to_str().unwrap(), "--frames", fr],
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--frames",
+            other_frames.to_str().unwrap(),
+        ],
     );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("finished earlier"), "{}", stderr(&o));
+    // Nor is a shard whose trials table is there but not its frames table.
+    std::fs::remove_file(dir.path().join("frames.shard-0002-of-0003.parquet")).unwrap();
+    let o = score_shard("2/3", &out, &["--frames", fr]);
+    assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("finished earlier"), "{}", stderr(&o));
 
     let merged = dir.path().join("merged.parquet");

@@ -214,6 +214,13 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         Some(o) => (o.trials.clone(), o.frames.clone()),
         None => (out, frames),
     };
+    // The tables' folders exist before any work is done (a shard's may be new).
+    for p in std::iter::once(&out).chain(&frames) {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create the folder of {}", p.display()))?;
+        }
+    }
     let label = output
         .as_ref()
         .map(|o| format!("shard {}: ", o.shard))

@@ -480,17 +480,19 @@ mod tests {
                 .iter()
                 .map(|f| {
                     s.spawn(|| {
-                        for _ in 0..25 {
-                            store(dir.path(), "k", &header(), f).unwrap();
-                        }
+                        (0..25)
+                            .map(|_| store(dir.path(), "k", &header(), f))
+                            .collect::<Result<Vec<()>, _>>()
                     })
                 })
                 .collect();
-            for h in handles {
-                h.join().unwrap();
-            }
+            let written: Vec<_> = handles.into_iter().map(|h| h.join()).collect();
             stop.store(true, std::sync::atomic::Ordering::Relaxed);
-            assert!(reader.join().unwrap() > 0);
+            let hits = reader.join();
+            for w in written {
+                assert!(matches!(w, Ok(Ok(_))), "a writer failed: {w:?}");
+            }
+            assert!(hits.unwrap() > 0);
         });
         let (_, f) = load(dir.path(), "k").unwrap().unwrap();
         assert!(writers.contains(&f));

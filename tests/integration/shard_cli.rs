@@ -164,13 +164,14 @@ fn the_shard_comes_from_slurm_or_kubernetes_variables_and_is_printed_at_start() 
     let e = stderr(&o);
     assert!(o.status.success(), "{e}");
     assert!(
-        e.lines().next().unwrap_or("").contains(
-            "shard 2/4 from SLURM_ARRAY_TASK_ID=2 and SLURM_ARRAY_TASK_COUNT=4"
-        ),
+        e.lines()
+            .next()
+            .unwrap_or("")
+            .contains("shard 2/4 from SLURM_ARRAY_TASK_ID=2 and SLURM_ARRAY_TASK_COUNT=4"),
         "printed first: {e}"
     );
-    let rows = softspin_analysis::score::tables::read_trial_rows(&shard_file(dir.path(), 2, 4))
-        .unwrap();
+    let rows =
+        softspin_analysis::score::tables::read_trial_rows(&shard_file(dir.path(), 2, 4)).unwrap();
     let files = trial_files();
     let want: Vec<String> = [2, 6, 10]
         .iter()
@@ -187,7 +188,11 @@ fn the_shard_comes_from_slurm_or_kubernetes_variables_and_is_printed_at_start() 
         ("SLURM_ARRAY_TASK_MAX", "3"),
     ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("SOFTSPIN_SHARD_COUNT"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("SOFTSPIN_SHARD_COUNT"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!shard_file(dir.path(), 3, 4).exists());
     let o = run(&[
         ("SLURM_ARRAY_TASK_ID", "3"),
@@ -209,7 +214,11 @@ fn the_shard_comes_from_slurm_or_kubernetes_variables_and_is_printed_at_start() 
     );
     let o = run(&[("JOB_COMPLETION_INDEX", "1")]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("SOFTSPIN_SHARD_COUNT"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("SOFTSPIN_SHARD_COUNT"),
+        "{}",
+        stderr(&o)
+    );
     // No variable: the whole list into --out itself.
     let o = run(&[]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -56,8 +56,7 @@ fn keyed(dir: &Path, prefix: &str, key: &str, make: impl FnOnce(&Path)) -> PathB
         std::fs::create_dir_all(dir).unwrap();
         for e in std::fs::read_dir(dir).unwrap().flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
-            if name.starts_with(&format!("{prefix}-")) || name.starts_with(&format!(".{prefix}-"))
-            {
+            if name.starts_with(&format!("{prefix}-")) || name.starts_with(&format!(".{prefix}-")) {
                 let _ = std::fs::remove_dir_all(e.path());
             }
         }

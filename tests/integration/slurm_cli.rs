@@ -125,7 +125,13 @@ fn an_array_of_four_tasks_over_twelve_trials_merges_into_the_single_machine_tabl
     let Some(conf) = local_slurm() else { return };
     let s = shared();
     let dir = tempfile::tempdir().unwrap();
-    let job = submit(&conf, dir.path(), &["--array=0-3", "--wait"], &[], "log-%a.out");
+    let job = submit(
+        &conf,
+        dir.path(),
+        &["--array=0-3", "--wait"],
+        &[],
+        "log-%a.out",
+    );
     for i in 0..4 {
         let log = read(&dir.path().join(format!("log-{i}.out")));
         assert!(
@@ -226,4 +232,3 @@ fn a_task_cancelled_mid_shard_and_resubmitted_alone_completes_the_same_table() {
     assert_same_table(&merged, &s.scores);
     assert_same_table(&frames, &s.frames);
 }
-

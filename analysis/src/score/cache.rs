@@ -512,7 +512,10 @@ mod tests {
         std::fs::remove_file(entry_path(dir.path(), "k")).unwrap();
         let tmp = dir.path().join(".k.seg.tmp-4242-0-000000001");
         std::fs::write(&tmp, &whole[..whole.len() / 2]).unwrap();
-        assert!(load(dir.path(), "k").unwrap().is_none(), "a miss, not a hit");
+        assert!(
+            load(dir.path(), "k").unwrap().is_none(),
+            "a miss, not a hit"
+        );
         assert_eq!(
             sweep_stale_temporaries(dir.path(), std::time::Duration::from_secs(3600)),
             0,

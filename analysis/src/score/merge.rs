@@ -170,9 +170,7 @@ pub struct ShardTable {
 
 /// The shard tables among `inputs` (files, and folders: their `*.shard-*-of-*.parquet`
 /// files), read, split by table: trials first, frames second.
-pub fn read_shards(
-    inputs: &[PathBuf],
-) -> Result<(Vec<ShardTable>, Vec<ShardTable>), MergeError> {
+pub fn read_shards(inputs: &[PathBuf]) -> Result<(Vec<ShardTable>, Vec<ShardTable>), MergeError> {
     let mut files: Vec<PathBuf> = Vec::new();
     for input in inputs {
         if input.is_dir() {
@@ -185,9 +183,9 @@ pub fn read_shards(
                 .map(|e| e.path())
                 .filter(|p| {
                     p.extension().is_some_and(|e| e == "parquet")
-                        && p.file_name()
-                            .and_then(|n| n.to_str())
-                            .is_some_and(|n| !n.starts_with('.') && Shard::from_table_name(n).is_some())
+                        && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
+                            !n.starts_with('.') && Shard::from_table_name(n).is_some()
+                        })
                 })
                 .collect();
             found.sort();
@@ -346,19 +344,12 @@ fn expected_path(have: &Path, of: Shard, want: Shard) -> PathBuf {
 
 /// The first few trials of a trials shard, by their path column.
 fn first_trials(t: &ShardTable) -> String {
-    let names: Vec<String> = t
-        .df
-        .column(softspin_schemas::scores::PATH)
-        .ok()
-        .and_then(|c| c.str().ok())
-        .map(|c| {
-            c.iter()
-                .flatten()
-                .take(3)
-                .map(str::to_string)
-                .collect()
-        })
-        .unwrap_or_default();
+    let names: Vec<String> =
+        t.df.column(softspin_schemas::scores::PATH)
+            .ok()
+            .and_then(|c| c.str().ok())
+            .map(|c| c.iter().flatten().take(3).map(str::to_string).collect())
+            .unwrap_or_default();
     if names.is_empty() {
         format!("the trials of {}", t.path.display())
     } else {

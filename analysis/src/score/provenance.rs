@@ -216,7 +216,10 @@ mod tests {
             },
             false,
         );
-        assert_eq!(settings_differences(&p.settings, &other), "lambda 1.0 vs 2.0");
+        assert_eq!(
+            settings_differences(&p.settings, &other),
+            "lambda 1.0 vs 2.0"
+        );
         assert!(
             Provenance::from_metadata(Path::new("t"), &BTreeMap::new())
                 .unwrap()

@@ -185,7 +185,9 @@ impl Shard {
 
     /// This shard's items of a list, in list order.
     pub fn select<T: Clone>(&self, list: &[T]) -> Vec<T> {
-        self.positions(list.len()).map(|k| list[k].clone()).collect()
+        self.positions(list.len())
+            .map(|k| list[k].clone())
+            .collect()
     }
 
     /// The shard's table beside `path`: `scores.parquet` becomes
@@ -310,11 +312,20 @@ mod tests {
 
     #[test]
     fn shard_text_and_table_names() {
-        assert_eq!(Shard::parse("3/16"), Ok(Shard { index: 3, count: 16 }));
+        assert_eq!(
+            Shard::parse("3/16"),
+            Ok(Shard {
+                index: 3,
+                count: 16
+            })
+        );
         for bad in ["16/16", "3", "-1/4", "a/b", "0/0", "1/2/3"] {
             assert!(Shard::parse(bad).is_err(), "{bad}");
         }
-        let s = Shard { index: 3, count: 16 };
+        let s = Shard {
+            index: 3,
+            count: 16,
+        };
         assert_eq!(
             s.table_path(Path::new("out/scores.parquet")),
             Path::new("out/scores.shard-0003-of-0016.parquet")

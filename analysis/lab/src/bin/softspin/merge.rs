@@ -39,8 +39,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         .collect();
     for target in std::iter::once(&out).chain(&frames) {
         let same = |p: &PathBuf| {
-            std::fs::canonicalize(p).ok() == std::fs::canonicalize(target).ok()
-                && target.exists()
+            std::fs::canonicalize(p).ok() == std::fs::canonicalize(target).ok() && target.exists()
         };
         if inputs.iter().any(|p| same(p)) {
             anyhow::bail!(

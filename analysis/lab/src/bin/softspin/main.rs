@@ -62,7 +62,9 @@ enum Command {
     Segment(segment::Args),
     /// Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
     /// state per frame. A failed trial becomes a row with its error; the exit code is 1 when
-    /// any trial failed. A damaged trial file fails unless --allow-damaged.
+    /// any trial failed. A damaged trial file fails unless --allow-damaged. With --shard I/N
+    /// (or inside a Slurm array or Kubernetes Indexed Job) it scores one shard of the trial
+    /// list into tables of its own, for `softspin merge`.
     Score(score::Args),
     /// Merge the shard tables of a `softspin score` split over a cluster's tasks (--shard, a
     /// Slurm array, a Kubernetes Indexed Job) into one table in single-machine order; refused,

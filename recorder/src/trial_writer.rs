@@ -343,18 +343,23 @@ impl TrialWriter {
         format: &str,
         data: Vec<u8>,
     ) -> Result<(), WriteError> {
-        let msg = CompressedImage {
-            timestamp: Some(timestamp_from_ns(time_ns)),
-            frame_id: CAMERA_FRAME.into(),
-            data,
-            format: format.into(),
-        };
-        self.write(topics::COLOR, time_ns, &msg)
+        self.write_compressed(topics::COLOR, time_ns, format, data)
     }
 
     /// Writes an already encoded depth frame (`png`, 16-bit millimetres) stamped `time_ns`.
     pub fn write_encoded_depth(
         &mut self,
+        time_ns: u64,
+        format: &str,
+        data: Vec<u8>,
+    ) -> Result<(), WriteError> {
+        self.write_compressed(topics::DEPTH, time_ns, format, data)
+    }
+
+    /// One `foxglove.CompressedImage` in the camera frame on `topic`.
+    fn write_compressed(
+        &mut self,
+        topic: Topic,
         time_ns: u64,
         format: &str,
         data: Vec<u8>,
@@ -365,7 +370,7 @@ impl TrialWriter {
             data,
             format: format.into(),
         };
-        self.write(topics::DEPTH, time_ns, &msg)
+        self.write(topic, time_ns, &msg)
     }
 
     /// Writes the camera calibration (pinhole, no distortion).

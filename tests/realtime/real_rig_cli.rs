@@ -868,22 +868,7 @@ fn real_rig_librealsense_is_loaded_at_run_time_and_a_missing_camera_is_named() {
     assert!(err.contains("no RealSense camera is attached"), "{err}");
     // run: refused at start-up with the same finding; nothing moved.
     bench.emulator.clear_wire_log();
-    let o = TestCommand::new("softspin-record")
-        .args([
-            std::ffi::OsStr::new("run"),
-            "--rig".as_ref(),
-            bench.rig.as_os_str(),
-            "--object".as_ref(),
-            "pen1".as_ref(),
-            "--plan".as_ref(),
-            bench.plan.as_os_str(),
-            "--out".as_ref(),
-            bench.out.as_os_str(),
-            "--operator".as_ref(),
-            "auto".as_ref(),
-        ])
-        .env("LD_PRELOAD", &libpython)
-        .output();
+    let o = bench.run_preloading(&libpython);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(e.contains("librealsense2 2.59.1 loaded from"), "{e}");
@@ -938,22 +923,7 @@ fn real_rig_records_a_realsense_recording_through_librealsense_pipeline_and_alig
         recording.display()
     );
     let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
-    let o = TestCommand::new("softspin-record")
-        .args([
-            std::ffi::OsStr::new("run"),
-            "--rig".as_ref(),
-            bench.rig.as_os_str(),
-            "--object".as_ref(),
-            "pen1".as_ref(),
-            "--plan".as_ref(),
-            bench.plan.as_os_str(),
-            "--out".as_ref(),
-            bench.out.as_os_str(),
-            "--operator".as_ref(),
-            "auto".as_ref(),
-        ])
-        .env("LD_PRELOAD", &libpython)
-        .output();
+    let o = bench.run_preloading(&libpython);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("the RealSense recording"),

@@ -108,6 +108,16 @@ impl Bench {
             .output()
     }
 
+    /// `softspin-record run --operator auto` to completion with `LD_PRELOAD` set to `preload`
+    /// (the RealSense tests: the library they load needs libpython loaded first).
+    pub(crate) fn run_preloading(&self, preload: &Path) -> Output {
+        TestCommand::new("softspin-record")
+            .args(self.run_args())
+            .args(["--operator", "auto"])
+            .env("LD_PRELOAD", preload)
+            .output()
+    }
+
     /// `softspin-record run --operator auto` started in the background.
     pub(crate) fn spawn(&self) -> Child {
         self.spawn_with(&["--operator", "auto"])

@@ -14,7 +14,9 @@ use softspin_rig_moe::emulator::xarm::{ArmCommand, ArmRecord, XArmEmulator, XArm
 use softspin_trial::{Trial, TrialFile};
 
 use crate::common::*;
-use crate::rig_moe_cli::{Bench, SPIN_B, TOLERANT, goal_writes, serial, torque_off_write};
+use crate::rig_moe_cli::{
+    Bench, SPIN_B, TOLERANT, clear_wire_log_when_quiet, goal_writes, serial, torque_off_write,
+};
 
 /// Records the replay camera's source trial on the simulated rig; returns its folder and path.
 fn source_trial() -> (tempfile::TempDir, std::path::PathBuf) {
@@ -867,7 +869,7 @@ fn real_rig_librealsense_is_loaded_at_run_time_and_a_missing_camera_is_named() {
     assert!(out.contains("no error"), "{out}");
     assert!(err.contains("no RealSense camera is attached"), "{err}");
     // run: refused at start-up with the same finding; nothing moved.
-    bench.emulator.clear_wire_log();
+    clear_wire_log_when_quiet(&bench.emulator);
     let o = bench.run_preloading(&libpython);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");

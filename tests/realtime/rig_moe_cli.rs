@@ -169,6 +169,25 @@ fn torque_off_on(emulator: &Emulator, ids: &[u8]) -> bool {
         .all(|&id| emulator.register(id, ct::TORQUE_ENABLE) == Some(0))
 }
 
+/// Clears the emulator's wire log once no packet has arrived for 100 ms (2 s at most): a
+/// process that has just ended may still have its last writes in the pseudo-terminal, and
+/// those must not be counted against the next command (regression: CI saw a late torque-off
+/// from the previous run in a log that had to stay empty).
+pub(crate) fn clear_wire_log_when_quiet(emulator: &Emulator) {
+    let until = Instant::now() + Duration::from_secs(2);
+    let mut seen = emulator.wire_log().len();
+    let mut quiet_since = Instant::now();
+    while Instant::now() < until && quiet_since.elapsed() < Duration::from_millis(100) {
+        std::thread::sleep(Duration::from_millis(5));
+        let now = emulator.wire_log().len();
+        if now != seen {
+            seen = now;
+            quiet_since = Instant::now();
+        }
+    }
+    emulator.clear_wire_log();
+}
+
 fn eventually(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
     let until = Instant::now() + timeout;
     while Instant::now() < until {
@@ -813,7 +832,7 @@ fn rig_moe_hand_moves_by_the_deltas_and_back_then_torque_off() {
     )));
 
     // Beyond a limit: refused before the bus is opened.
-    bench.emulator.clear_wire_log();
+    clear_wire_log_when_quiet(&bench.emulator);
     let o = TestCommand::new("softspin-record")
         .arg("hand")
         .arg("--rig")

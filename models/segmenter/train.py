@@ -378,18 +378,30 @@ def train(data, steps, batch, seed, log):
 # ---------------------------------------------------------------- ONNX export
 
 
+D4_IN_PADDED = F1_C + 8 + 8  # d4's input with m_max2 repeated 8 times (7 of them weighted 0)
+
+
 def export(params, out_dir):
-    """Writes encoder.onnx and decoder.onnx with SAM 2's layout A tensor names."""
-    def conv_node(nodes, inits, name, x, y, stride=1, dilation=1):
-        w = np.asarray(params[name]["w"])
+    """Writes encoder.onnx and decoder.onnx with SAM 2's layout A tensor names, for any input
+    size that is a multiple of 8 (the segmenter encodes a crop around the object; the whole
+    frame halved is 320x240). Two changes from the JAX model's form, equal in value, let ONNX
+    Runtime's blocked (NCHWc) convolutions take every layer: d4's input channels padded from 33
+    to 40 (m_max2 repeated; the extra weights are zeros), and d5's 1x1 convolution of
+    concat(f0, up(d4)) split into conv(f0) + up(conv(d4)) (a 1x1 convolution commutes with
+    nearest upsampling), so it needs no concatenation at the mask's size."""
+    def conv_node(nodes, inits, name, x, y, stride=1, dilation=1, w=None, b=None):
+        w = np.asarray(params[name]["w"]) if w is None else w
+        b = np.asarray(params[name]["b"]) if b is None else b
         k = w.shape[-1]
         pad = dilation * (k // 2)
-        inits += [numpy_helper.from_array(w, f"{name}.weight"),
-                  numpy_helper.from_array(np.asarray(params[name]["b"]), f"{name}.bias")]
+        inits += [numpy_helper.from_array(w.astype(np.float32), f"{name}.weight"),
+                  numpy_helper.from_array(b.astype(np.float32), f"{name}.bias")]
         nodes.append(helper.make_node(
             "Conv", [x, f"{name}.weight", f"{name}.bias"], [y], name=name,
             kernel_shape=[k, k], strides=[stride, stride], dilations=[dilation, dilation],
             pads=[pad, pad, pad, pad]))
+
+    dims = lambda c, k: [1, c, f"height_{k}", f"width_{k}"]  # noqa: E731  (input at 1/k)
 
     # Encoder.
     nodes, inits = [], []
@@ -400,33 +412,51 @@ def export(params, out_dir):
         y = outs.get(name, f"{name}.relu")
         nodes.append(helper.make_node("Relu", [f"{name}.conv"], [y]))
         x = y
-    eh, ew = IN_H // EMBED_STRIDE, IN_W // EMBED_STRIDE
     enc = helper.make_graph(
         nodes, "softspin_seg_encoder",
-        [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, IN_H, IN_W])],
-        [helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, F0_C, IN_H // 2, IN_W // 2]),
-         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, F1_C, IN_H // 4, IN_W // 4]),
-         helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, [1, 32, eh, ew])],
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, dims(3, 1))],
+        [helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, dims(F0_C, 2)),
+         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, dims(F1_C, 4)),
+         helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, dims(32, 8))],
         inits)
 
     # Decoder.
     nodes, inits = [], []
     c = lambda name, arr: inits.append(numpy_helper.from_array(np.asarray(arr), name))  # noqa: E731
-    gx = ((np.arange(ew, dtype=np.float32) + 0.5) * EMBED_STRIDE).reshape(1, 1, 1, ew)
-    gy = ((np.arange(eh, dtype=np.float32) + 0.5) * EMBED_STRIDE).reshape(1, 1, eh, 1)
-    c("grid_x", gx)
-    c("grid_y", gy)
     c("idx0", np.array([0], np.int64))
     c("idx1", np.array([1], np.int64))
+    c("idx2s", np.array(2, np.int64))
+    c("idx3s", np.array(3, np.int64))
     c("axes_23", np.array([2, 3], np.int64))
     c("neg_half_inv_sigma2", np.array(-0.5 / HEAT_SIGMA_PX ** 2, np.float32))
     c("one", np.array(1.0, np.float32))
     c("zero", np.array(0.0, np.float32))
+    c("half", np.array(0.5, np.float32))
+    c("embed_stride", np.array(float(EMBED_STRIDE), np.float32))
     c("axis1", np.array([1], np.int64))
     c("up2", np.array([1, 1, 2, 2], np.float32))
     c("hm_shape", np.array([-1, 1, 1, 1], np.int64))
     c("iou_shape", np.array([-1, 1], np.int64))
+    c("row_shape", np.array([1, 1, 1, -1], np.int64))
+    c("col_shape", np.array([1, 1, -1, 1], np.int64))
+    c("x8_shape", np.array([1, 8, 1, 1], np.int64))
     n = helper.make_node
+    # The embedding grid's cell centres, input pixels, from its size: (i + 0.5) * 8.
+    nodes += [
+        n("Shape", ["image_embed"], ["embed_shape"]),
+        n("Gather", ["embed_shape", "idx3s"], ["embed_w_i"], axis=0),
+        n("Gather", ["embed_shape", "idx2s"], ["embed_h_i"], axis=0),
+        n("Cast", ["embed_w_i"], ["embed_w_f"], to=TensorProto.FLOAT),
+        n("Cast", ["embed_h_i"], ["embed_h_f"], to=TensorProto.FLOAT),
+        n("Range", ["zero", "embed_w_f", "one"], ["cells_x"]),
+        n("Range", ["zero", "embed_h_f", "one"], ["cells_y"]),
+        n("Add", ["cells_x", "half"], ["cells_x_c"]),
+        n("Add", ["cells_y", "half"], ["cells_y_c"]),
+        n("Mul", ["cells_x_c", "embed_stride"], ["grid_x1"]),
+        n("Mul", ["cells_y_c", "embed_stride"], ["grid_y1"]),
+        n("Reshape", ["grid_x1", "row_shape"], ["grid_x"]),
+        n("Reshape", ["grid_y1", "col_shape"], ["grid_y"]),
+    ]
     # Point coordinates [N, P, 2] -> px, py [N, P, 1, 1].
     nodes += [
         n("Gather", ["point_coords", "idx0"], ["px3"], axis=2),
@@ -471,25 +501,34 @@ def export(params, out_dir):
     conv_node(nodes, inits, "d3", "d2.relu", "d3.conv")
     nodes.append(n("Resize", ["d3.conv", "", "up2"], ["d3.up"], mode="nearest",
                    coordinate_transformation_mode="asymmetric", nearest_mode="floor"))
-    nodes.append(n("Concat", ["high_res_feats_1", "d3.up", "m_max2"], ["x1"], axis=1))
-    conv_node(nodes, inits, "d4", "x1", "d4.conv")
+    nodes.append(n("Expand", ["m_max2", "x8_shape"], ["m_max2_x8"]))
+    nodes.append(n("Concat", ["high_res_feats_1", "d3.up", "m_max2_x8"], ["x1"], axis=1))
+    w4 = np.asarray(params["d4"]["w"])
+    w4_padded = np.zeros((w4.shape[0], D4_IN_PADDED) + w4.shape[2:], np.float32)
+    w4_padded[:, :w4.shape[1]] = w4
+    conv_node(nodes, inits, "d4", "x1", "d4.conv", w=w4_padded)
     nodes.append(n("Relu", ["d4.conv"], ["d4.relu"]))
-    nodes.append(n("Resize", ["d4.relu", "", "up2"], ["d4.up"], mode="nearest",
+    # d5 on concat(f0, up(d4.relu)) = d5_f0(f0) + up(d5_d4(d4.relu)).
+    w5, b5 = np.asarray(params["d5"]["w"]), np.asarray(params["d5"]["b"])
+    conv_node(nodes, inits, "d5_f0", "high_res_feats_0", "d5_f0.conv",
+              w=w5[:, :F0_C], b=b5)
+    conv_node(nodes, inits, "d5_d4", "d4.relu", "d5_d4.conv",
+              w=w5[:, F0_C:], b=np.zeros_like(b5))
+    nodes.append(n("Resize", ["d5_d4.conv", "", "up2"], ["d5_d4.up"], mode="nearest",
                    coordinate_transformation_mode="asymmetric", nearest_mode="floor"))
-    nodes.append(n("Concat", ["high_res_feats_0", "d4.up"], ["x2"], axis=1))
-    conv_node(nodes, inits, "d5", "x2", "d5.conv")
+    nodes.append(n("Add", ["d5_f0.conv", "d5_d4.up"], ["d5.conv"]))
     nodes.append(n("Relu", ["d5.conv"], ["d5.relu"]))
     conv_node(nodes, inits, "d6", "d5.relu", "masks")
     dec = helper.make_graph(
         nodes, "softspin_seg_decoder",
-        [helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, [1, 32, eh, ew]),
-         helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, F0_C, IN_H // 2, IN_W // 2]),
-         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, F1_C, IN_H // 4, IN_W // 4]),
+        [helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, dims(32, 8)),
+         helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, dims(F0_C, 2)),
+         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, dims(F1_C, 4)),
          helper.make_tensor_value_info("point_coords", TensorProto.FLOAT, [1, "num_points", 2]),
          helper.make_tensor_value_info("point_labels", TensorProto.FLOAT, [1, "num_points"]),
-         helper.make_tensor_value_info("mask_input", TensorProto.FLOAT, [1, 1, MASK_H, MASK_W]),
+         helper.make_tensor_value_info("mask_input", TensorProto.FLOAT, dims(1, 2)),
          helper.make_tensor_value_info("has_mask_input", TensorProto.FLOAT, [1])],
-        [helper.make_tensor_value_info("masks", TensorProto.FLOAT, [1, 1, MASK_H, MASK_W]),
+        [helper.make_tensor_value_info("masks", TensorProto.FLOAT, dims(1, 2)),
          helper.make_tensor_value_info("iou_predictions", TensorProto.FLOAT, [1, 1])],
         inits)
     paths = {}
@@ -507,10 +546,31 @@ def export(params, out_dir):
     return paths
 
 
+def params_from_onnx(model_dir):
+    """The trained weights read back from a previous export's graphs (their initialisers), so
+    a change of the export alone (`--reexport-from`) keeps the model bit for bit."""
+    params = {}
+    for fname in ("encoder.onnx", "decoder.onnx"):
+        for t in onnx.load(os.path.join(model_dir, fname)).graph.initializer:
+            name, _, kind = t.name.rpartition(".")
+            if kind in ("weight", "bias"):
+                params.setdefault(name, {})["w" if kind == "weight" else "b"] = numpy_helper.to_array(t)
+    if "d5_f0" in params:  # a split export: joined back into the JAX form
+        params["d5"] = {"w": np.concatenate([params["d5_f0"]["w"], params["d5_d4"]["w"]], axis=1),
+                        "b": params["d5_f0"]["b"]}
+        del params["d5_f0"], params["d5_d4"]
+    want = {n for n, *_ in ENC} | {n for n, *_ in DEC}
+    if set(params) != want:
+        sys.exit(f"train.py: {model_dir} holds layers {sorted(params)}, expected {sorted(want)}")
+    d4_in = [i for n, i, *_ in DEC if n == "d4"][0]
+    params["d4"]["w"] = params["d4"]["w"][:, :d4_in]
+    return {k: {"w": jnp.asarray(v["w"]), "b": jnp.asarray(v["b"])} for k, v in params.items()}
+
+
 MANIFEST = """# softspin's shipped segmenter: a small SAM-style model with SAM 2's two-graph layout and
 # tensor names, trained on the simulated rig's frames. Regenerate with
 # models/segmenter/train.sh (this file, both graphs and metrics.json are its output).
-name = "softspin-seg-small-v2"
+name = "softspin-seg-small-v3"
 
 [preprocess]
 mean = [0.485, 0.456, 0.406]
@@ -542,6 +602,14 @@ decoder_input = "high_res_feats_0"
 [[features]]
 encoder_output = "high_res_feats_1"
 decoder_input = "high_res_feats_1"
+
+# The graphs take any input size that is a multiple of 8: the segmenter encodes a crop that
+# follows the object (the last mask's box with a margin) at half the frame's resolution,
+# rather than the whole frame.
+[region_of_interest]
+frame_scale = 0.5
+input_multiple = 8
+mask_stride = 2
 """
 
 
@@ -661,6 +729,26 @@ def evaluate(out_dir, trials):
             for k, v in ious.items()}
 
 
+def check_export_sizes(params, out_dir, sizes=((240, 320), (144, 208), (64, 96))):
+    """Max |ONNX - JAX| over the decoder's logits and IoU on random frames of each input size
+    (the whole frame halved, and crops): the graphs are exact at every size."""
+    seg = OnnxSegmenter(out_dir)
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for h, w in sizes:
+        img = rng.normal(0, 1, (3, h, w)).astype(np.float32)
+        pts = np.array([[w * 0.3, h * 0.4], [w * 0.6, h * 0.5]], np.float32)
+        lab = np.array([1, 0], np.float32)
+        prev = rng.normal(0, 3, (1, 1, h // MASK_STRIDE, w // MASK_STRIDE)).astype(np.float32)
+        got, got_iou = seg.run(img, pts, lab, prev, 1.0)
+        e, f0, f1 = encoder(params, jnp.asarray(img[None]))
+        want, want_iou = decoder(params, e, f0, f1, jnp.asarray(pts[None]), jnp.asarray(lab[None]),
+                                 jnp.asarray(prev), jnp.asarray([1.0]))
+        worst = max(worst, float(np.abs(got - np.asarray(want)).max()),
+                    float(np.abs(got_iou - np.asarray(want_iou)).max()))
+    return worst
+
+
 def check_export(params, out_dir, t):
     """Max |ONNX - JAX| over the decoder's logits on one prompted frame."""
     seg = OnnxSegmenter(out_dir)
@@ -681,7 +769,12 @@ def check_export(params, out_dir, t):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--recorder", required=True, help="path to the softspin-record binary")
+    ap.add_argument("--recorder", help="path to the softspin-record binary")
+    ap.add_argument("--reexport-from", metavar="DIR",
+                    help="no training: read the trained weights from DIR's encoder.onnx and "
+                         "decoder.onnx and write them with this script's export (a change of "
+                         "the graphs' form only; checked against the JAX model at several "
+                         "input sizes, metrics.json kept with the check added)")
     ap.add_argument("--out", required=True, help="folder for encoder.onnx, decoder.onnx, metrics.json")
     ap.add_argument("--work", help="scratch folder for recorded trials (default: a temporary one)")
     ap.add_argument("--train-per-object", type=int, default=8)
@@ -693,6 +786,11 @@ def main():
     args = ap.parse_args()
     log = lambda m: print(f"train.py: {m}", flush=True)  # noqa: E731
     os.makedirs(args.out, exist_ok=True)
+    if args.reexport_from:
+        reexport(args.reexport_from, args.out, log)
+        return
+    if not args.recorder:
+        ap.error("--recorder is needed to record the training trials")
     work_ctx = tempfile.TemporaryDirectory() if args.work is None else None
     work = args.work or work_ctx.name
     # Training trials: seed 1000 + seed; validation: seed 2000 + seed (disjoint rig seeds
@@ -712,7 +810,7 @@ def main():
     log(f"training on {sum(len(t['frame']) for t in data)} frames")
     params = train(data, args.steps, args.batch, args.seed, log)
     export(params, args.out)
-    diff = check_export(params, args.out, val[0])
+    diff = max(check_export(params, args.out, val[0]), check_export_sizes(params, args.out))
     log(f"ONNX vs JAX max |difference|: {diff:.2e}")
     if diff > 1e-4:
         sys.exit(f"train.py: exported graphs differ from the JAX model by {diff}")
@@ -728,6 +826,27 @@ def main():
         json.dump(metrics, f, indent=2)
         f.write("\n")
     os.replace(tmp, os.path.join(args.out, "metrics.json"))
+
+
+def reexport(src, out_dir, log):
+    params = params_from_onnx(src)
+    metrics_path = os.path.join(src, "metrics.json")
+    with open(metrics_path) as f:
+        metrics = json.load(f)
+    export(params, out_dir)
+    diff = check_export_sizes(params, out_dir)
+    log(f"re-exported {src}: ONNX vs JAX max |difference| over input sizes: {diff:.2e}")
+    if diff > 1e-4:
+        sys.exit(f"train.py: re-exported graphs differ from the JAX model by {diff}")
+    write_manifest(out_dir)
+    metrics["onnx_vs_jax_max_abs_diff_any_size"] = diff
+    metrics["reexported"] = ("weights of the previous export, graphs of this script's export: "
+                             "any input size, NCHWc-friendly d4 and d5")
+    tmp = os.path.join(out_dir, "metrics.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(metrics, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, os.path.join(out_dir, "metrics.json"))
 
 
 if __name__ == "__main__":

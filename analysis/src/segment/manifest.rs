@@ -18,6 +18,10 @@
 //! [[features]]                              # encoder outputs fed to the decoder
 //! encoder_output = "image_embed"
 //! decoder_input = "image_embed"
+//! [region_of_interest]     # only for graphs whose input size is dynamic (the shipped model)
+//! frame_scale = 0.5        # encoder input pixels per frame pixel
+//! input_multiple = 8       # input width and height must be multiples of this
+//! mask_stride = 2          # input pixels per low-resolution mask pixel
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -126,6 +130,19 @@ pub struct Feature {
     pub decoder_input: String,
 }
 
+/// `[region_of_interest]`: the graphs take any input size (a multiple of `input_multiple`),
+/// so the segmenter can encode a crop that follows the object instead of the whole frame.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegionOfInterest {
+    /// Encoder input pixels per frame pixel (0.5: the model sees the frame at half size).
+    pub frame_scale: f64,
+    /// Input width and height must be multiples of this (the embedding's stride).
+    pub input_multiple: usize,
+    /// Input pixels per low-resolution mask pixel (`masks` and `mask_input`).
+    pub mask_stride: usize,
+}
+
 /// A whole manifest.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -141,6 +158,9 @@ pub struct Manifest {
     pub decoder: DecoderSpec,
     /// Encoder outputs fed to the decoder (SAM 2: image_embed, high_res_feats_0/1).
     pub features: Vec<Feature>,
+    /// Present when the graphs take any input size.
+    #[serde(default)]
+    pub region_of_interest: Option<RegionOfInterest>,
 }
 
 /// Why a manifest was refused.
@@ -197,6 +217,23 @@ impl Manifest {
         }
         if !m.preprocess.mean.iter().all(|v| v.is_finite()) {
             return Err(invalid("preprocess.mean must be finite".into()));
+        }
+        if let Some(r) = &m.region_of_interest {
+            if !(r.frame_scale.is_finite() && r.frame_scale > 0.0 && r.frame_scale <= 4.0) {
+                return Err(invalid(format!(
+                    "region_of_interest.frame_scale = {}: must be in (0, 4]",
+                    r.frame_scale
+                )));
+            }
+            if r.mask_stride == 0
+                || r.input_multiple == 0
+                || r.input_multiple % r.mask_stride != 0
+            {
+                return Err(invalid(format!(
+                    "region_of_interest: input_multiple = {} must be a positive multiple of mask_stride = {}",
+                    r.input_multiple, r.mask_stride
+                )));
+            }
         }
         Ok(m)
     }

@@ -3,10 +3,12 @@
 //! implements it; tests implement it with the simulator's ground-truth masks to measure the
 //! rest of the pipeline on its own.
 //!
-//! Submodules: [`sam`] (the SAM 2-layout ONNX model), [`region`] (model-free region growing),
+//! Submodules: [`sam`] (the SAM 2-layout ONNX model), [`crop`] (its region of interest),
+//! [`region`] (model-free region growing),
 //! [`manifest`] (model files and tensor names), [`runtime`] (finding and loading ONNX
 //! Runtime), [`export`] (`softspin segment`).
 
+pub mod crop;
 pub mod export;
 pub mod manifest;
 pub mod region;

@@ -309,6 +309,45 @@ struct SegmenterArgs {
     /// Execution provider: `cpu`, or `cuda` with a GPU build of ONNX Runtime.
     #[arg(long, value_enum, default_value = "cpu")]
     device: DeviceArg,
+    #[command(flatten)]
+    roi: RoiArgs,
+}
+
+/// The region of interest of models that take any input size (the shipped one).
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct RoiArgs {
+    /// Region of interest: `follow` encodes each frame after the first only around the
+    /// object (the last mask's box and --roi-margin-px; the whole frame again when the mask
+    /// is lost), `off` encodes whole frames. Only models whose manifest has a
+    /// [region_of_interest] table (graphs of any input size, like the shipped one) can follow;
+    /// others always get whole frames.
+    #[arg(long, value_enum, default_value = "follow")]
+    pub roi: RoiKind,
+    /// Margin of the region of interest around the last mask's box, frame pixels.
+    #[arg(long, default_value_t = softspin_analysis::segment::sam::DEFAULT_ROI_MARGIN_PX)]
+    pub roi_margin_px: u32,
+}
+
+impl RoiArgs {
+    /// The segmenter's setting.
+    pub fn mode(&self) -> softspin_analysis::segment::sam::RoiMode {
+        use softspin_analysis::segment::sam::RoiMode;
+        match self.roi {
+            RoiKind::Follow => RoiMode::Follow {
+                margin_px: self.roi_margin_px,
+            },
+            RoiKind::Off => RoiMode::Off,
+        }
+    }
+}
+
+/// `--roi` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RoiKind {
+    /// Around the object.
+    Follow,
+    /// Whole frames.
+    Off,
 }
 
 /// `--segmenter` values.
@@ -334,6 +373,7 @@ impl SegmenterArgs {
                 library: self.ort_lib.clone(),
                 device: self.device.into(),
                 threads: threads_per_job(jobs),
+                roi: self.roi.mode(),
             },
         )
     }

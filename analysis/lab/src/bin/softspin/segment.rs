@@ -28,6 +28,8 @@ pub struct Args {
     /// Execution provider.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+    #[command(flatten)]
+    pub roi: RoiArgs,
 }
 
 /// Runs the subcommand; `Ok(false)` is a run that finished with failures to report.
@@ -40,6 +42,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         model,
         ort_lib,
         device,
+        roi,
     } = args;
 
     use softspin_analysis::segment::sam::{RuntimeOptions, SamModel};
@@ -47,6 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         library: ort_lib,
         device: device.into(),
         threads: 0,
+        roi: roi.mode(),
     };
     let model = match model {
         Some(m) => SamModel::load(&m, &options)?,

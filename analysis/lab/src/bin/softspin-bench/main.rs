@@ -18,6 +18,8 @@
 //! (reading, masks, logging, encoding and the atomic write; goal <= 2 s) with the masks from
 //! the segment cache and segmenting with the shipped model, scoring alone, and the file size.
 
+mod score;
+
 use std::process::Command;
 
 use softspin_analysis::optimize::cmaes::{Cmaes, CmaesConfig};
@@ -82,7 +84,10 @@ fn median(mut v: Vec<u64>) -> f64 {
 fn main() -> anyhow::Result<()> {
     let what = std::env::args().nth(1).unwrap_or_else(|| "cmaes".into());
     if what == "score" {
-        return score_bench();
+        return score::score_bench();
+    }
+    if what == "score-memory" {
+        return score::memory_bench();
     }
     if what == "segment" {
         return segment_bench();
@@ -140,7 +145,7 @@ fn main() -> anyhow::Result<()> {
 }
 
 /// Peak resident memory of this process, megabytes (Linux `VmHWM`).
-fn peak_rss_mb() -> f64 {
+pub(crate) fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
@@ -151,60 +156,6 @@ fn peak_rss_mb() -> f64 {
             })
         })
         .map_or(f64::NAN, |kb| kb / 1024.0)
-}
-
-/// Scoring throughput with and without the mask cache.
-fn score_bench() -> anyhow::Result<()> {
-    use softspin_analysis::score::batch::score_all;
-    use softspin_analysis::score::config::ScoreConfig;
-    use softspin_schemas::plan::{Candidate, Plan};
-    use softspin_sim::record_plan_sim;
-    let n: usize = std::env::args()
-        .nth(2)
-        .map(|s| s.parse())
-        .transpose()?
-        .unwrap_or(8);
-    let dir = std::env::temp_dir().join(format!("softspin-score-bench-{}", std::process::id()));
-    let mut action = softspin_schemas::action::Action::INITIAL;
-    action.servo_deltas_deg = [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0];
-    action.catch_delay_secs = 0.4;
-    let plan = Plan {
-        campaign: "bench".into(),
-        generation: 0,
-        object: "pen1".into(),
-        space: softspin_schemas::action::SearchSpace::Full,
-        candidates: (0..n)
-            .map(|i| Candidate {
-                id: format!("t{i:03}"),
-                action,
-            })
-            .collect(),
-    };
-    record_plan_sim(&plan, &dir.join("trials"), 1, |_, _| {})?;
-    let trials: Vec<_> = (0..n)
-        .map(|i| dir.join("trials").join(format!("t{i:03}.mcap")))
-        .collect();
-    let config = ScoreConfig::default();
-    let cache = dir.join("cache");
-    let frames = (n * 120) as f64;
-    let t = std::time::Instant::now();
-    let segmenters = softspin_analysis::score::batch::default_segmenters(2);
-    segmenters.check().map_err(anyhow::Error::msg)?;
-    let a = score_all(&trials, &config, Some(&cache), &segmenters, 2, &|_| {})?;
-    let with_model = t.elapsed().as_secs_f64();
-    let t = std::time::Instant::now();
-    let b = score_all(&trials, &config, Some(&cache), &segmenters, 2, &|_| {})?;
-    let cached = t.elapsed().as_secs_f64();
-    let failed = a.iter().chain(&b).filter(|r| r.row.error.is_some()).count();
-    println!("score: {n} trials x 120 frames, 2 jobs, the shipped ONNX segmenter; {failed} failed");
-    println!(
-        "score: with segmentation {:.0} frames/s ({with_model:.2} s); from the mask cache {:.0} frames/s ({cached:.2} s)",
-        frames / with_model,
-        frames / cached
-    );
-    println!("score: peak resident memory {:.0} MB", peak_rss_mb());
-    let _ = std::fs::remove_dir_all(&dir);
-    Ok(())
 }
 
 /// Seconds to write a 120-frame trial's `.rrd` with `softspin viz`'s code: segmenting, and

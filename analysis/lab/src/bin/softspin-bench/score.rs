@@ -1,0 +1,368 @@
+//! `score [TRIALS] [DIR]`: `softspin score --no-cache --jobs 2` (the binary, as users run it)
+//! on TRIALS simulated trials (default 8), side by side with the plain Python pipeline
+//! (`tests/python/score_pipeline.py`: the whole frame resized to the model's input, the same
+//! graphs, ONNX Runtime with the same 2 threads), the ratio, the Python pipeline's scores
+//! against softspin's, then the mask cache, and where the time of one frame goes (one job,
+//! one ONNX Runtime thread, stage by stage).
+//! `score-memory [TRIALS] [DIR]`: peak resident memory of `softspin score --no-cache --jobs
+//! 2` over TRIALS trials (default 200: links to 8 recorded trials, so the disk holds 8).
+//! DIR keeps the recorded trials for the next run (else a temporary folder, removed).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+
+use softspin_analysis::score::config::ScoreConfig;
+
+/// Frames per trial of the benchmark's plan (4 s at 30 fps).
+const FRAMES_PER_TRIAL: usize = 120;
+
+/// The benchmark's folder: DIR when given (kept), else a temporary one (removed).
+struct BenchDir {
+    path: PathBuf,
+    keep: bool,
+}
+
+impl BenchDir {
+    fn from_args(name: &str) -> BenchDir {
+        match std::env::args().nth(3) {
+            Some(d) => BenchDir {
+                path: d.into(),
+                keep: true,
+            },
+            None => BenchDir {
+                path: std::env::temp_dir().join(format!("{name}-{}", std::process::id())),
+                keep: std::env::var_os("SOFTSPIN_BENCH_KEEP").is_some(),
+            },
+        }
+    }
+}
+
+impl Drop for BenchDir {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
+fn count_arg(default: usize) -> anyhow::Result<usize> {
+    Ok(std::env::args()
+        .nth(2)
+        .map(|s| s.parse())
+        .transpose()
+        .context("TRIALS must be a number")?
+        .unwrap_or(default))
+}
+
+/// `n` trials of pen 1 spinning (the simulator's known spin; rig seed 1) under `dir/trials`,
+/// recorded unless already there.
+fn bench_trials(dir: &Path, n: usize) -> anyhow::Result<Vec<PathBuf>> {
+    use softspin_schemas::plan::{Candidate, Plan, trial_path};
+    use softspin_sim::record_plan_sim;
+    let mut action = softspin_schemas::action::Action::INITIAL;
+    action.servo_deltas_deg = [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0];
+    action.catch_delay_secs = 0.4;
+    let plan = Plan {
+        campaign: "bench".into(),
+        generation: 0,
+        object: "pen1".into(),
+        space: softspin_schemas::action::SearchSpace::Full,
+        candidates: (0..n)
+            .map(|i| Candidate {
+                id: format!("t{i:03}"),
+                action,
+            })
+            .collect(),
+    };
+    let out = dir.join("trials");
+    // Finished trials are skipped: a kept folder is reused.
+    record_plan_sim(&plan, &out, 1, |_, _| {})?;
+    Ok(plan
+        .candidates
+        .iter()
+        .map(|c| trial_path(&out, &c.id))
+        .collect())
+}
+
+/// The `softspin` binary beside this one.
+fn softspin_binary() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let bin = exe.with_file_name("softspin");
+    anyhow::ensure!(
+        bin.exists(),
+        "{} not found: build it (cargo build --release --workspace --bins)",
+        bin.display()
+    );
+    Ok(bin)
+}
+
+/// What a run of the `softspin score` binary took.
+struct CliRun {
+    secs: f64,
+    /// Highest `VmHWM` of the child, read every 20 ms, megabytes.
+    peak_mb: f64,
+}
+
+fn run_softspin_score(paths: &[PathBuf], out: &Path) -> anyhow::Result<CliRun> {
+    let started = Instant::now();
+    let mut child = Command::new(softspin_binary()?)
+        .args(["score", "--no-cache", "--jobs", "2", "--out"])
+        .arg(out)
+        .args(paths)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()?;
+    let status_file = format!("/proc/{}/status", child.id());
+    let mut peak_mb: f64 = 0.0;
+    let status = loop {
+        if let Some(s) = child.try_wait()? {
+            break s;
+        }
+        if let Some(kb) = std::fs::read_to_string(&status_file)
+            .ok()
+            .and_then(|s| vm_hwm_kb(&s))
+        {
+            peak_mb = peak_mb.max(kb / 1024.0);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let secs = started.elapsed().as_secs_f64();
+    if !status.success() {
+        let mut err = String::new();
+        if let Some(mut e) = child.stderr.take() {
+            use std::io::Read;
+            let _ = e.read_to_string(&mut err);
+        }
+        anyhow::bail!("softspin score failed ({status}): {err}");
+    }
+    Ok(CliRun { secs, peak_mb })
+}
+
+fn vm_hwm_kb(status: &str) -> Option<f64> {
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+}
+
+/// The Python pipeline's figures and scores.
+struct PythonRun {
+    frames_per_s: f64,
+    r_rot_turns: Vec<(String, f64)>,
+}
+
+fn run_python(paths: &[PathBuf]) -> anyhow::Result<PythonRun> {
+    let o = Command::new(".venv/bin/python")
+        .args([
+            "tests/python/score_pipeline.py",
+            "models/segmenter/softspin-seg.toml",
+            "2",
+        ])
+        .args(paths)
+        .output()
+        .context("cannot run .venv/bin/python (run scripts/setup.sh from the repository root)")?;
+    anyhow::ensure!(
+        o.status.success(),
+        "the Python pipeline failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout)?;
+    let r_rot_turns = v["trials"]
+        .as_object()
+        .map(|t| {
+            t.iter()
+                .map(|(k, s)| (k.clone(), s["r_rot"].as_f64().unwrap_or(f64::NAN)))
+                .collect()
+        })
+        .unwrap_or_default();
+    Ok(PythonRun {
+        frames_per_s: v["frames_per_s"].as_f64().unwrap_or(f64::NAN),
+        r_rot_turns,
+    })
+}
+
+/// Seconds per stage summed over frames, one job and one ONNX Runtime thread.
+#[derive(Debug, Default)]
+struct Stages {
+    frames: usize,
+    read_secs: f64,
+    markers_secs: f64,
+    segment: softspin_analysis::segment::sam::StageTimes,
+    geometry_secs: f64,
+}
+
+fn stage_breakdown(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<Stages> {
+    use softspin_analysis::score::markers::find_prompts;
+    use softspin_analysis::score::pipeline::Accumulator;
+    use softspin_analysis::score::segmented::SegmentedFrame;
+    use softspin_analysis::segment::Segmenter;
+    use softspin_analysis::segment::sam::{RuntimeOptions, SamModel};
+    use softspin_trial::{ReadError, Trial};
+    let model = SamModel::shipped(&RuntimeOptions {
+        threads: 1,
+        ..Default::default()
+    })?;
+    let mut s = Stages::default();
+    for p in paths {
+        // Reading alone: open (the file, the summary), every chunk decompressed and checked,
+        // every image decoded.
+        let t = Instant::now();
+        let trial = Trial::open(p)?;
+        trial.for_each_frame(&mut |_| Ok::<(), ReadError>(()))?;
+        s.read_secs += t.elapsed().as_secs_f64();
+        let k = trial.calibration;
+        let mut seg = model.segmenter(k.width, k.height)?;
+        let mut acc = Accumulator::new(k, config);
+        let mut first = true;
+        trial.for_each_frame(&mut |frame| -> anyhow::Result<()> {
+            let mask = if first {
+                first = false;
+                let t = Instant::now();
+                let prompts = find_prompts(&frame, k.width, k.height)?;
+                s.markers_secs += t.elapsed().as_secs_f64();
+                seg.prompt(&frame, &prompts)?
+            } else {
+                seg.propagate(&frame)?
+            };
+            let t = Instant::now();
+            acc.push(&SegmentedFrame::new(&frame, &mask));
+            s.geometry_secs += t.elapsed().as_secs_f64();
+            s.frames += 1;
+            Ok(())
+        })?;
+        s.segment += seg.take_stage_times();
+    }
+    Ok(s)
+}
+
+/// `softspin-bench score [TRIALS] [DIR]`.
+pub(crate) fn score_bench() -> anyhow::Result<()> {
+    use softspin_analysis::score::batch::{default_segmenters, score_all};
+    let n = count_arg(8)?;
+    let dir = BenchDir::from_args("softspin-score-bench");
+    let paths = bench_trials(&dir.path, n)?;
+    let frames = (n * FRAMES_PER_TRIAL) as f64;
+    let config = ScoreConfig::default();
+    println!(
+        "score: {n} simulated trials x {FRAMES_PER_TRIAL} frames (pen 1 spinning, 640x480 RGB-D raw), on {} cores",
+        std::thread::available_parallelism().map_or(1, usize::from)
+    );
+
+    // softspin and Python side by side: softspin, Python, softspin again.
+    let table = dir.path.join("bench-scores.parquet");
+    let first = run_softspin_score(&paths, &table)?;
+    let python = run_python(&paths);
+    let second = run_softspin_score(&paths, &table)?;
+    let ours = frames / first.secs.min(second.secs);
+    println!(
+        "score: softspin score --no-cache --jobs 2: {ours:.0} frames/s (best of {:.2} s and {:.2} s, process start and model load included; 10x real time is 300)",
+        first.secs, second.secs
+    );
+    match python {
+        Ok(py) => {
+            println!(
+                "score: Python pipeline (mcap + OpenCV + onnxruntime, 2 threads, whole frame resized): {:.0} frames/s; softspin is {:.2}x",
+                py.frames_per_s,
+                ours / py.frames_per_s
+            );
+            let ours_r = read_r_rot(&table)?;
+            let worst = py
+                .r_rot_turns
+                .iter()
+                .filter_map(|(file, r)| {
+                    let stem = file.trim_end_matches(".mcap");
+                    ours_r
+                        .iter()
+                        .find(|(id, _)| id.ends_with(stem))
+                        .map(|(_, o)| (o - r).abs())
+                })
+                .fold(0.0_f64, f64::max);
+            println!(
+                "score: the Python pipeline's r_rot against softspin's: largest difference {worst:.4} turn over {} trials",
+                py.r_rot_turns.len()
+            );
+        }
+        Err(e) => println!("score: Python pipeline not run: {e:#}"),
+    }
+
+    // The library with the mask cache (what re-scoring with other settings costs).
+    let cache = dir.path.join("cache");
+    let _ = std::fs::remove_dir_all(&cache);
+    let segmenters = default_segmenters(2);
+    segmenters.check().map_err(anyhow::Error::msg)?;
+    let t = Instant::now();
+    let a = score_all(&paths, &config, Some(&cache), &segmenters, 2, &|_| {})?;
+    let with_model = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let b = score_all(&paths, &config, Some(&cache), &segmenters, 2, &|_| {})?;
+    let cached = t.elapsed().as_secs_f64();
+    let failed = a.iter().chain(&b).filter(|r| r.row.error.is_some()).count();
+    println!(
+        "score: in-process, 2 jobs: segmenting and filling the cache {:.0} frames/s; from the mask cache {:.0} frames/s; {failed} failed",
+        frames / with_model,
+        frames / cached
+    );
+
+    let s = stage_breakdown(&paths, &config)?;
+    let per = |secs: f64| secs * 1e3 / s.frames.max(1) as f64;
+    let seg = &s.segment;
+    let total = s.read_secs
+        + s.markers_secs
+        + seg.preprocess_secs
+        + seg.encoder_secs
+        + seg.decoder_secs
+        + seg.upsample_secs
+        + s.geometry_secs;
+    println!(
+        "score: one frame on one core (1 job, 1 ONNX Runtime thread), ms: read {:.2} (decompress, check, decode), markers {:.2} (first frames, spread), preprocess {:.2}, encoder {:.2}, decoder {:.2}, upsample {:.2}, mask to cloud + PCA {:.2}; total {:.2} ({:.0} frames/s on 2 cores if nothing else)",
+        per(s.read_secs),
+        per(s.markers_secs),
+        per(seg.preprocess_secs),
+        per(seg.encoder_secs),
+        per(seg.decoder_secs),
+        per(seg.upsample_secs),
+        per(s.geometry_secs),
+        per(total),
+        2.0 * s.frames as f64 / total
+    );
+    Ok(())
+}
+
+/// `(trial_id, r_rot_turns)` of a per-trial table.
+fn read_r_rot(path: &Path) -> anyhow::Result<Vec<(String, f64)>> {
+    use polars::prelude::*;
+    let df = ParquetReader::new(std::fs::File::open(path)?).finish()?;
+    let ids = df.column("trial_id")?.str()?.clone();
+    let r = df.column("r_rot_turns")?.f64()?.clone();
+    Ok(ids
+        .iter()
+        .zip(r.iter())
+        .filter_map(|(i, r)| Some((i?.to_string(), r?)))
+        .collect())
+}
+
+/// `softspin-bench score-memory [TRIALS] [DIR]`.
+pub(crate) fn memory_bench() -> anyhow::Result<()> {
+    let n = count_arg(200)?;
+    let dir = BenchDir::from_args("softspin-score-memory-bench");
+    let recorded = bench_trials(&dir.path, 8.min(n))?;
+    let links = dir.path.join(format!("links-{n}"));
+    let _ = std::fs::remove_dir_all(&links);
+    std::fs::create_dir_all(&links)?;
+    for i in 0..n {
+        let target = std::fs::canonicalize(&recorded[i % recorded.len()])?;
+        std::os::unix::fs::symlink(&target, links.join(format!("l{i:04}.mcap")))?;
+    }
+    let run = run_softspin_score(&[links.clone()], &dir.path.join("memory-scores.parquet"))?;
+    println!(
+        "score-memory: softspin score --no-cache --jobs 2 over {n} trials ({} frames): peak resident memory {:.0} MB (VmHWM, read every 20 ms), {:.1} s",
+        n * FRAMES_PER_TRIAL,
+        run.peak_mb,
+        run.secs
+    );
+    Ok(())
+}

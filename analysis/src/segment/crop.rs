@@ -1,0 +1,221 @@
+//! The region of interest: the rectangle of the whole-frame encoder input that a segmenter
+//! encodes for a frame, chosen from the last mask (its box, a margin, aligned to what the
+//! graphs take), and the low-resolution logits moved between a crop and the whole frame's
+//! grid. The pen covers a few percent of a frame, so encoding its neighbourhood instead of
+//! the whole frame is most of the model's work saved.
+
+/// A rectangle `[x, x + w) x [y, y + h)` of the whole-frame encoder input, pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct Rect {
+    /// Left column.
+    pub x: usize,
+    /// Top row.
+    pub y: usize,
+    /// Columns.
+    pub w: usize,
+    /// Rows.
+    pub h: usize,
+}
+
+impl Rect {
+    /// All of a `w x h` image.
+    pub fn whole((w, h): (usize, usize)) -> Rect {
+        Rect { x: 0, y: 0, w, h }
+    }
+
+    /// Covers all of a `w x h` image.
+    pub fn is_whole(&self, (w, h): (usize, usize)) -> bool {
+        *self == Rect::whole((w, h))
+    }
+
+    /// The same rectangle in units `k` times larger (input pixels to mask cells: `k` = the
+    /// mask stride); the rectangle's edges are multiples of `k`.
+    pub fn shrunk(&self, k: usize) -> Rect {
+        let k = k.max(1);
+        Rect {
+            x: self.x / k,
+            y: self.y / k,
+            w: self.w / k,
+            h: self.h / k,
+        }
+    }
+}
+
+/// How the crop follows the object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CropRule {
+    /// Added around the last mask's box on every side, input pixels.
+    pub margin: usize,
+    /// Crop edges and sizes are multiples of this (the graphs' input multiple).
+    pub multiple: usize,
+    /// Smallest crop side, input pixels.
+    pub min_side: usize,
+}
+
+/// The crop around the positive logits of a whole-frame `grid` (`gw x gh` cells of
+/// `mask_stride` input pixels): their box grown by the margin, aligned outward to the
+/// multiple, at least `min_side` a side, inside the `input` size. `None` when no logit is
+/// positive (nothing to follow).
+pub fn crop_around(
+    grid: &[f32],
+    (gw, gh): (usize, usize),
+    mask_stride: usize,
+    input: (usize, usize),
+    rule: &CropRule,
+) -> Option<Rect> {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for (row, line) in grid.chunks_exact(gw.max(1)).take(gh).enumerate() {
+        let Some(first) = line.iter().position(|v| *v > 0.0) else {
+            continue;
+        };
+        let last = line.iter().rposition(|v| *v > 0.0).unwrap_or(first);
+        x0 = x0.min(first);
+        x1 = x1.max(last + 1);
+        y0 = y0.min(row);
+        y1 = y1.max(row + 1);
+    }
+    if x0 == usize::MAX {
+        return None;
+    }
+    let s = mask_stride.max(1);
+    let x = span(x0 * s, x1 * s, input.0, rule);
+    let y = span(y0 * s, y1 * s, input.1, rule);
+    Some(Rect {
+        x: x.0,
+        y: y.0,
+        w: x.1 - x.0,
+        h: y.1 - y.0,
+    })
+}
+
+/// One axis of [`crop_around`]: `[a, b)` grown, aligned and clamped to `[0, len)`.
+fn span(a: usize, b: usize, len: usize, rule: &CropRule) -> (usize, usize) {
+    let m = rule.multiple.max(1);
+    let mut lo = a.saturating_sub(rule.margin) / m * m;
+    let mut hi = (b + rule.margin).div_ceil(m) * m;
+    let min = rule.min_side.div_ceil(m) * m;
+    if hi - lo < min {
+        let grow = min - (hi - lo);
+        lo = lo.saturating_sub(grow / m / 2 * m);
+        hi = lo + min;
+    }
+    let len_m = len / m * m;
+    if hi > len_m {
+        lo = lo.saturating_sub(hi - len_m);
+        hi = len_m;
+    }
+    (lo, hi)
+}
+
+/// The cells of `grid` (`gw` wide, row-major) under `r` (cells), row-major.
+pub fn slice(grid: &[f32], gw: usize, r: Rect) -> Vec<f32> {
+    let mut out = Vec::with_capacity(r.w * r.h);
+    for row in r.y..r.y + r.h {
+        let start = row * gw + r.x;
+        out.extend_from_slice(&grid[start..start + r.w]);
+    }
+    out
+}
+
+/// A `gw x gh` grid of `fill` with `part` (`r.w x r.h`) at `r` (cells).
+pub fn paste(part: &[f32], r: Rect, (gw, gh): (usize, usize), fill: f32) -> Vec<f32> {
+    let mut out = vec![fill; gw * gh];
+    for (row, line) in part.chunks_exact(r.w.max(1)).take(r.h).enumerate() {
+        let start = (r.y + row) * gw + r.x;
+        out[start..start + r.w].copy_from_slice(line);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const RULE: CropRule = CropRule {
+        margin: 16,
+        multiple: 8,
+        min_side: 32,
+    };
+
+    fn grid_with(cells: &[(usize, usize)], (gw, gh): (usize, usize)) -> Vec<f32> {
+        let mut g = vec![-5.0; gw * gh];
+        for &(x, y) in cells {
+            g[y * gw + x] = 3.0;
+        }
+        g
+    }
+
+    #[test]
+    fn the_crop_is_the_box_with_its_margin_aligned_outward() {
+        // Cells (40..=50, 30..=33) of a 160x120 grid at stride 2: input x 80..102, y 60..68.
+        let cells: Vec<_> = (40..=50)
+            .flat_map(|x| (30..=33).map(move |y| (x, y)))
+            .collect();
+        let r = crop_around(&grid_with(&cells, (160, 120)), (160, 120), 2, (320, 240), &RULE)
+            .unwrap();
+        assert_eq!(
+            r,
+            Rect {
+                x: 64,
+                y: 40,
+                w: 56,
+                h: 48
+            }
+        );
+        assert!(r.x % 8 == 0 && r.w % 8 == 0 && r.y % 8 == 0 && r.h % 8 == 0);
+    }
+
+    #[test]
+    fn a_crop_at_the_frame_edge_stays_inside_and_keeps_its_size() {
+        let r = crop_around(
+            &grid_with(&[(159, 119), (158, 110)], (160, 120)),
+            (160, 120),
+            2,
+            (320, 240),
+            &RULE,
+        )
+        .unwrap();
+        assert_eq!(r.x + r.w, 320);
+        assert_eq!(r.y + r.h, 240);
+        assert!(r.w >= 32 && r.h >= 32);
+    }
+
+    #[test]
+    fn a_single_cell_gets_the_smallest_crop_around_it() {
+        let r = crop_around(&grid_with(&[(80, 60)], (160, 120)), (160, 120), 2, (320, 240), &RULE)
+            .unwrap();
+        assert!(r.w >= 32 && r.h >= 32, "{r:?}");
+        assert!(r.x <= 160 && r.x + r.w >= 162, "{r:?}");
+    }
+
+    #[test]
+    fn no_positive_logit_gives_no_crop() {
+        assert_eq!(
+            crop_around(&vec![-1.0; 16 * 12], (16, 12), 2, (32, 24), &RULE),
+            None
+        );
+    }
+
+    #[test]
+    fn slice_then_paste_puts_the_cells_back_where_they_were() {
+        let (gw, gh) = (10, 6);
+        let grid: Vec<f32> = (0..gw * gh).map(|v| v as f32).collect();
+        let r = Rect {
+            x: 2,
+            y: 1,
+            w: 5,
+            h: 3,
+        };
+        let part = slice(&grid, gw, r);
+        assert_eq!(part[0], 12.0);
+        assert_eq!(part[5], 22.0);
+        let back = paste(&part, r, (gw, gh), -1.0);
+        for y in 0..gh {
+            for x in 0..gw {
+                let inside = (2..7).contains(&x) && (1..4).contains(&y);
+                let want = if inside { grid[y * gw + x] } else { -1.0 };
+                assert_eq!(back[y * gw + x], want, "({x}, {y})");
+            }
+        }
+    }
+}

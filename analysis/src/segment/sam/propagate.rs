@@ -1,0 +1,537 @@
+//! One trial's propagating segmenter: the first frame prompted with the marker centres on the
+//! whole frame, each later frame decoded with the previous frame's logits as `mask_input`;
+//! with graphs of any input size, a later frame is encoded only in the crop that follows the
+//! object (the last mask's box and a margin). A lost mask is re-prompted on the whole frame
+//! from the last good one.
+
+use std::time::Instant;
+
+use ort::session::{Session, SessionInputValue};
+use ort::value::{Tensor, TensorElementType, TensorRef};
+
+use super::graph::GraphShapes;
+use super::image::{halve_to_chw, normalise_to_chw, resize_bilinear, upsample_mask};
+use super::{ModelError, SamModel};
+use crate::segment::crop::{CropRule, Rect, crop_around, paste, slice};
+use crate::segment::{SegmentError, Segmenter};
+use softspin_trial::Frame;
+
+/// A propagated mask with fewer low-resolution pixels than this is lost (re-prompted).
+const MIN_MASK_PX: usize = 40;
+
+/// The logit given to the mask grid outside the crop (no object there: the crop holds the
+/// last mask's box and a margin).
+const OUTSIDE_CROP_LOGIT: f32 = -20.0;
+
+/// The inputs of a decoder call (besides the frame's encoder features), so another runtime
+/// can repeat it: `tests/python/check_logits.py` does.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct DecodeCall {
+    /// Frame index.
+    pub frame: u32,
+    /// The encoded part of the whole-frame encoder input, input pixels (all of it without a
+    /// region of interest).
+    pub crop: Rect,
+    /// Prompt points, pixels of the crop's encoder input, as fed (padding included).
+    pub points: Vec<[f32; 2]>,
+    /// Their labels.
+    pub labels: Vec<f32>,
+    /// The frame whose whole-frame logits, cut to the crop, were fed as `mask_input` (none:
+    /// `has_mask_input = 0`).
+    pub mask_input_from: Option<u32>,
+}
+
+/// Wall time spent in each stage, summed over the frames a segmenter has segmented (a
+/// re-prompted frame counts both decoder calls), for `softspin-bench segment`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Frames segmented.
+    pub frames: usize,
+    /// Resizing and normalising the frame to the encoder's input.
+    pub preprocess_secs: f64,
+    /// Encoder runs, outputs read back.
+    pub encoder_secs: f64,
+    /// Decoder runs, logits read back.
+    pub decoder_secs: f64,
+    /// Upsampling the logits to the frame and thresholding.
+    pub upsample_secs: f64,
+    /// Encoded input pixels, summed over frames (the crop's share of the work).
+    pub encoded_px: usize,
+    /// Frames encoded whole.
+    pub whole_frames: usize,
+}
+
+impl std::ops::AddAssign for StageTimes {
+    fn add_assign(&mut self, o: StageTimes) {
+        self.frames += o.frames;
+        self.preprocess_secs += o.preprocess_secs;
+        self.encoder_secs += o.encoder_secs;
+        self.decoder_secs += o.decoder_secs;
+        self.upsample_secs += o.upsample_secs;
+        self.encoded_px += o.encoded_px;
+        self.whole_frames += o.whole_frames;
+    }
+}
+
+/// One trial's sizes: the whole frame's encoder input and mask grid, and the crop rule.
+#[derive(Debug, Clone, PartialEq)]
+struct Geometry {
+    /// Encoder input of the whole frame (columns, rows).
+    input: (usize, usize),
+    /// Low-resolution mask grid of the whole frame (columns, rows).
+    mask: (usize, usize),
+    /// Fixed point count, when the decoder's P dimension is not dynamic.
+    points: Option<usize>,
+    /// Element type of `orig_im_size`, when there is one.
+    orig_im_size: Option<TensorElementType>,
+    /// Crops (graphs of any input size, region of interest on): the rule and the input
+    /// pixels per mask cell.
+    crop: Option<(CropRule, usize)>,
+}
+
+impl Geometry {
+    fn new(
+        model: &SamModel,
+        shapes: &GraphShapes,
+        (fw, fh): (usize, usize),
+    ) -> Result<Geometry, ModelError> {
+        let shape_err = |problem: String| ModelError::Shape {
+            path: model.encoder_path.clone(),
+            tensor: model.manifest.encoder.image.clone(),
+            problem,
+        };
+        let (input, mask, crop) = match (&model.manifest.region_of_interest, shapes.input) {
+            (Some(roi), _) => {
+                let m = roi.input_multiple;
+                let side = |frame: usize| (frame as f64 * roi.frame_scale) as usize / m * m;
+                let input = (side(fw), side(fh));
+                if input.0 == 0 || input.1 == 0 {
+                    return Err(shape_err(format!(
+                        "a {fw}x{fh} frame at frame_scale {} is smaller than one input cell of {m} pixels",
+                        roi.frame_scale
+                    )));
+                }
+                let s = roi.mask_stride;
+                let crop = model.options.roi.margin_px().map(|margin_px| {
+                    let to_input = |px: u32| (f64::from(px) * roi.frame_scale).round() as usize;
+                    (
+                        CropRule {
+                            margin: to_input(margin_px),
+                            multiple: m,
+                            min_side: to_input(MIN_CROP_SIDE_PX),
+                        },
+                        s,
+                    )
+                });
+                (input, (input.0 / s, input.1 / s), crop)
+            }
+            (None, Some(input)) => (input, shapes.mask.unwrap_or(input), None),
+            (None, None) => {
+                return Err(shape_err(
+                    "has a dynamic size and the manifest has no [region_of_interest]".into(),
+                ));
+            }
+        };
+        Ok(Geometry {
+            input,
+            mask,
+            points: shapes.points,
+            orig_im_size: shapes.orig_im_size,
+            crop,
+        })
+    }
+
+    /// Input pixels per mask cell along x and y.
+    fn mask_scale(&self) -> (f32, f32) {
+        (
+            self.input.0 as f32 / self.mask.0 as f32,
+            self.input.1 as f32 / self.mask.1 as f32,
+        )
+    }
+}
+
+/// The smallest crop side, frame pixels.
+const MIN_CROP_SIDE_PX: u32 = 64;
+
+/// Encoder outputs of one frame, by decoder input name.
+type Features = Vec<(String, Vec<i64>, Vec<f32>)>;
+
+/// The per-trial propagating segmenter.
+pub struct SamSegmenter {
+    model: SamModel,
+    /// Frame size (columns, rows).
+    frame: (usize, usize),
+    geometry: Geometry,
+    encoder: Session,
+    decoder: Session,
+    /// Last whole-frame logits with enough pixels, for re-prompting.
+    last_good: Option<Vec<f32>>,
+    /// The last frame's whole-frame logits (outside its crop: [`OUTSIDE_CROP_LOGIT`]).
+    last_logits: Vec<f32>,
+    /// Frames whose logits `last_logits` and `last_good` are.
+    previous_frame: Option<u32>,
+    last_good_frame: Option<u32>,
+    last_call: DecodeCall,
+    times: StageTimes,
+}
+
+impl SamSegmenter {
+    pub(super) fn new(
+        model: &SamModel,
+        (width, height): (u32, u32),
+        shapes: &GraphShapes,
+        (encoder, decoder): (Session, Session),
+    ) -> Result<SamSegmenter, ModelError> {
+        let frame = (width.max(1) as usize, height.max(1) as usize);
+        Ok(SamSegmenter {
+            model: model.clone(),
+            frame,
+            geometry: Geometry::new(model, shapes, frame)?,
+            encoder,
+            decoder,
+            last_good: None,
+            last_logits: Vec::new(),
+            previous_frame: None,
+            last_good_frame: None,
+            last_call: DecodeCall::default(),
+            times: StageTimes::default(),
+        })
+    }
+
+    /// The whole-frame encoder input size (columns, rows).
+    pub fn input_size(&self) -> (usize, usize) {
+        self.geometry.input
+    }
+
+    /// The chosen low-resolution logits of the last segmented frame, on the whole frame's
+    /// grid (`mask_size()`, row-major; outside the frame's crop a large negative logit).
+    pub fn last_logits(&self) -> &[f32] {
+        &self.last_logits
+    }
+
+    /// The inputs of the decoder call that gave [`SamSegmenter::last_logits`].
+    pub fn last_call(&self) -> &DecodeCall {
+        &self.last_call
+    }
+
+    /// Time spent per stage since the last call (or since the segmenter was made).
+    pub fn take_stage_times(&mut self) -> StageTimes {
+        std::mem::take(&mut self.times)
+    }
+
+    /// The whole frame's low-resolution mask size (columns, rows).
+    pub fn mask_size(&self) -> (usize, usize) {
+        self.geometry.mask
+    }
+
+    fn err(frame: u32, message: String) -> SegmentError {
+        SegmentError { frame, message }
+    }
+
+    /// The encoder's input for `rect` of the whole-frame input: resized, normalised, CHW.
+    pub fn preprocess(&self, frame: &Frame, rect: Rect) -> Vec<f32> {
+        let (iw, ih) = self.geometry.input;
+        let p = &self.model.manifest.preprocess;
+        let (w, h) = self.frame;
+        if (w, h) == (2 * iw, 2 * ih) && frame.rgb.len() == w * h * 3 {
+            return halve_to_chw(&frame.rgb, (w, h), rect, p);
+        }
+        let rgb: Vec<f32> = frame.rgb.iter().map(|&v| f32::from(v)).collect();
+        let resized = if (w, h) == (iw, ih) {
+            rgb
+        } else {
+            resize_bilinear(&rgb, (w, h), 3, (iw, ih))
+        };
+        normalise_to_chw(&resized, iw, rect, p)
+    }
+
+    fn encode(&mut self, frame: &Frame, rect: Rect) -> Result<Features, SegmentError> {
+        let started = Instant::now();
+        let image = self.preprocess(frame, rect);
+        self.times.preprocess_secs += started.elapsed().as_secs_f64();
+        self.times.encoded_px += rect.w * rect.h;
+        self.times.whole_frames += usize::from(rect.is_whole(self.geometry.input));
+        let started = Instant::now();
+        let shape = vec![1_i64, 3, rect.h as i64, rect.w as i64];
+        let tensor = Tensor::from_array((shape, image))
+            .map_err(|e| Self::err(frame.index, format!("encoder input: {e}")))?;
+        let name = self.model.manifest.encoder.image.clone();
+        let outputs = self
+            .encoder
+            .run(vec![(name, SessionInputValue::from(tensor))])
+            .map_err(|e| {
+                Self::err(
+                    frame.index,
+                    format!("encoder {}: {e}", self.model.encoder_path.display()),
+                )
+            })?;
+        let mut features = Vec::new();
+        for f in &self.model.manifest.features {
+            let value = outputs.get(&f.encoder_output).ok_or_else(|| {
+                Self::err(
+                    frame.index,
+                    format!("encoder gave no `{}`", f.encoder_output),
+                )
+            })?;
+            let (shape, data) = value.try_extract_tensor::<f32>().map_err(|e| {
+                Self::err(
+                    frame.index,
+                    format!("encoder output `{}`: {e}", f.encoder_output),
+                )
+            })?;
+            features.push((f.decoder_input.clone(), shape.to_vec(), data.to_vec()));
+        }
+        self.times.encoder_secs += started.elapsed().as_secs_f64();
+        Ok(features)
+    }
+
+    /// Runs the decoder on `rect`'s features; returns the best candidate's logits on the
+    /// crop's mask grid (`rect` shrunk by the mask stride).
+    fn decode(
+        &mut self,
+        frame: &Frame,
+        (features, rect): (&Features, Rect),
+        points: &[([f32; 2], f32)],
+        mask_input: Option<(&[f32], u32)>,
+    ) -> Result<Vec<f32>, SegmentError> {
+        let g = self.geometry.clone();
+        let d = self.model.manifest.decoder.clone();
+        let fail = |what: &str, e: ort::Error| {
+            Self::err(
+                frame.index,
+                format!(
+                    "decoder {} ({what}): {e}",
+                    self.model.decoder_path.display()
+                ),
+            )
+        };
+        let (mw, mh) = if rect.is_whole(g.input) {
+            g.mask
+        } else {
+            let s = g.crop.map_or(1, |(_, s)| s);
+            (rect.w / s, rect.h / s)
+        };
+        // Pad or trim to a fixed point count; a dynamic one gets at least one (padding) point.
+        let mut pts: Vec<([f32; 2], f32)> = points.to_vec();
+        let count = g.points.unwrap_or(pts.len().max(1));
+        pts.resize(count, ([0.0, 0.0], -1.0));
+        let coords: Vec<f32> = pts.iter().flat_map(|(p, _)| *p).collect();
+        let labels: Vec<f32> = pts.iter().map(|(_, l)| *l).collect();
+        self.last_call = DecodeCall {
+            frame: frame.index,
+            crop: rect,
+            points: pts.iter().map(|(p, _)| *p).collect(),
+            labels: labels.clone(),
+            mask_input_from: mask_input.map(|(_, f)| f),
+        };
+        let n_mask = mw * mh;
+        // Views, not copies: the features and the previous logits are fed as they are.
+        let zeros;
+        let (mask, has): (&[f32], f32) = match mask_input {
+            Some((m, _)) => (m, 1.0),
+            None => {
+                zeros = vec![0.0_f32; n_mask];
+                (&zeros, 0.0)
+            }
+        };
+        let mut inputs: Vec<(String, SessionInputValue<'_>)> = Vec::new();
+        for (name, shape, data) in features {
+            let t = TensorRef::from_array_view((shape.clone(), &data[..]))
+                .map_err(|e| fail(name, e))?;
+            inputs.push((name.clone(), t.into()));
+        }
+        let t = Tensor::from_array((vec![1_i64, count as i64, 2], coords))
+            .map_err(|e| fail(&d.point_coords, e))?;
+        inputs.push((d.point_coords.clone(), t.into()));
+        let t = Tensor::from_array((vec![1_i64, count as i64], labels))
+            .map_err(|e| fail(&d.point_labels, e))?;
+        inputs.push((d.point_labels.clone(), t.into()));
+        let t = TensorRef::from_array_view((vec![1_i64, 1, mh as i64, mw as i64], mask))
+            .map_err(|e| fail(&d.mask_input, e))?;
+        inputs.push((d.mask_input.clone(), t.into()));
+        let t =
+            Tensor::from_array((vec![1_i64], vec![has])).map_err(|e| fail(&d.has_mask_input, e))?;
+        inputs.push((d.has_mask_input.clone(), t.into()));
+        if let (Some(name), Some(ty)) = (&d.orig_im_size, g.orig_im_size) {
+            let (w, h) = self.frame;
+            let value: SessionInputValue<'_> = match ty {
+                TensorElementType::Int64 => {
+                    Tensor::from_array((vec![2_i64], vec![h as i64, w as i64]))
+                        .map_err(|e| fail(name, e))?
+                        .into()
+                }
+                TensorElementType::Int32 => {
+                    Tensor::from_array((vec![2_i64], vec![h as i32, w as i32]))
+                        .map_err(|e| fail(name, e))?
+                        .into()
+                }
+                _ => Tensor::from_array((vec![2_i64], vec![h as f32, w as f32]))
+                    .map_err(|e| fail(name, e))?
+                    .into(),
+            };
+            inputs.push((name.clone(), value));
+        }
+        let started = Instant::now();
+        let outputs = self.decoder.run(inputs).map_err(|e| fail("run", e))?;
+        let masks = outputs
+            .get(&d.masks)
+            .ok_or_else(|| Self::err(frame.index, format!("decoder gave no `{}`", d.masks)))?;
+        let (shape, logits) = masks
+            .try_extract_tensor::<f32>()
+            .map_err(|e| fail(&d.masks, e))?;
+        if shape.len() != 4 || shape[2] as usize != mh || shape[3] as usize != mw {
+            return Err(Self::err(
+                frame.index,
+                format!(
+                    "decoder output `{}` has shape {:?}, expected [1, K, {mh}, {mw}]",
+                    d.masks,
+                    shape.to_vec(),
+                ),
+            ));
+        }
+        let k = shape[1].max(1) as usize;
+        let best = if k > 1 {
+            let iou = outputs.get(&d.iou_predictions).ok_or_else(|| {
+                Self::err(
+                    frame.index,
+                    format!("decoder gave no `{}`", d.iou_predictions),
+                )
+            })?;
+            let (_, scores) = iou
+                .try_extract_tensor::<f32>()
+                .map_err(|e| fail(&d.iou_predictions, e))?;
+            (0..k.min(scores.len()))
+                .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
+                .unwrap_or(0)
+        } else {
+            0
+        };
+        let chosen = logits[best * n_mask..(best + 1) * n_mask].to_vec();
+        self.times.decoder_secs += started.elapsed().as_secs_f64();
+        Ok(chosen)
+    }
+
+    /// Two foreground points inside a whole-frame mask (its pixels ordered by column then
+    /// row, at a quarter and three quarters), in whole-frame encoder input pixels.
+    fn points_inside(&self, logits: &[f32]) -> Vec<([f32; 2], f32)> {
+        let (mw, _) = self.geometry.mask;
+        let mut sorted: Vec<(usize, usize)> = logits
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| **v > 0.0)
+            .map(|(i, _)| (i % mw, i / mw))
+            .collect();
+        sorted.sort_unstable();
+        if sorted.is_empty() {
+            return Vec::new();
+        }
+        let (sx, sy) = self.geometry.mask_scale();
+        [sorted.len() / 4, 3 * sorted.len() / 4]
+            .iter()
+            .map(|&i| {
+                let (x, y) = sorted[i];
+                ([(x as f32 + 0.5) * sx, (y as f32 + 0.5) * sy], 1.0)
+            })
+            .collect()
+    }
+
+    /// The crop for the next frame: around the last mask when there is one to follow.
+    fn next_crop(&self) -> Rect {
+        let g = &self.geometry;
+        let whole = Rect::whole(g.input);
+        match g.crop {
+            Some((rule, stride)) if !self.last_logits.is_empty() => {
+                crop_around(&self.last_logits, g.mask, stride, g.input, &rule).unwrap_or(whole)
+            }
+            _ => whole,
+        }
+    }
+
+    /// The crop's logits on the whole frame's grid.
+    fn to_whole_grid(&self, logits: Vec<f32>, rect: Rect) -> Vec<f32> {
+        match self.geometry.crop {
+            Some((_, stride)) if !rect.is_whole(self.geometry.input) => paste(
+                &logits,
+                rect.shrunk(stride),
+                self.geometry.mask,
+                OUTSIDE_CROP_LOGIT,
+            ),
+            _ => logits,
+        }
+    }
+
+    fn finish(&mut self, frame: &Frame, logits: Vec<f32>, rect: Rect) -> Vec<bool> {
+        if logits.iter().filter(|v| **v > 0.0).count() >= MIN_MASK_PX {
+            self.last_good = Some(logits.clone());
+            self.last_good_frame = Some(frame.index);
+        }
+        let started = Instant::now();
+        let (iw, ih) = self.geometry.input;
+        let (fw, fh) = self.frame;
+        // The crop in frame pixels (input pixels scaled back, rounded outward).
+        let region = [
+            rect.x * fw / iw,
+            ((rect.x + rect.w) * fw).div_ceil(iw),
+            rect.y * fh / ih,
+            ((rect.y + rect.h) * fh).div_ceil(ih),
+        ];
+        let mask = upsample_mask(&logits, self.geometry.mask, self.frame, region);
+        self.times.upsample_secs += started.elapsed().as_secs_f64();
+        self.times.frames += 1;
+        self.previous_frame = Some(frame.index);
+        self.last_logits = logits;
+        mask
+    }
+}
+
+impl Segmenter for SamSegmenter {
+    fn prompt(&mut self, frame: &Frame, points_px: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
+        let (iw, ih) = self.geometry.input;
+        let sx = iw as f64 / self.frame.0 as f64;
+        let sy = ih as f64 / self.frame.1 as f64;
+        let points: Vec<([f32; 2], f32)> = points_px
+            .iter()
+            .map(|p| ([(p[0] * sx) as f32, (p[1] * sy) as f32], 1.0))
+            .collect();
+        let whole = Rect::whole(self.geometry.input);
+        let features = self.encode(frame, whole)?;
+        let logits = self.decode(frame, (&features, whole), &points, None)?;
+        self.last_good = None;
+        Ok(self.finish(frame, logits, whole))
+    }
+
+    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
+        let mut rect = self.next_crop();
+        let mut features = self.encode(frame, rect)?;
+        // The previous frame's logits are `last_logits` (empty before the first frame).
+        let previous = std::mem::take(&mut self.last_logits);
+        let from = self.previous_frame.unwrap_or(0);
+        let mask_input = match self.geometry.crop {
+            _ if previous.is_empty() => None,
+            Some((_, stride)) if !rect.is_whole(self.geometry.input) => {
+                Some(slice(&previous, self.geometry.mask.0, rect.shrunk(stride)))
+            }
+            _ => Some(previous),
+        };
+        let logits = self.decode(
+            frame,
+            (&features, rect),
+            &[],
+            mask_input.as_deref().map(|m| (m, from)),
+        )?;
+        let mut logits = self.to_whole_grid(logits, rect);
+        let lost = logits.iter().filter(|v| **v > 0.0).count() < MIN_MASK_PX;
+        if lost && let Some(good) = self.last_good.clone() {
+            // Re-prompted on the whole frame: the object may have left the crop.
+            let whole = Rect::whole(self.geometry.input);
+            if rect != whole {
+                rect = whole;
+                features = self.encode(frame, whole)?;
+            }
+            let points = self.points_inside(&good);
+            let from = self.last_good_frame.unwrap_or(0);
+            logits = self.decode(frame, (&features, whole), &points, Some((&good, from)))?;
+        }
+        Ok(self.finish(frame, logits, rect))
+    }
+}

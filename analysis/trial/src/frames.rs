@@ -61,11 +61,48 @@ pub struct FrameScan {
     pub unpaired_depth: u32,
 }
 
+/// A trial file's bytes: a finished trial (`.mcap`) mapped read-only, anything else (a
+/// `.partial` file, still growing while it is recorded) read into memory.
+enum FileBytes {
+    Read(Vec<u8>),
+    Mapped(memmap2::Mmap),
+}
+
+impl std::ops::Deref for FileBytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            FileBytes::Read(v) => v,
+            FileBytes::Mapped(m) => m,
+        }
+    }
+}
+
+impl FileBytes {
+    #[allow(unsafe_code)]
+    fn open(path: &Path) -> std::io::Result<FileBytes> {
+        if path.extension().is_some_and(|e| e == "mcap") {
+            let file = std::fs::File::open(path)?;
+            if file.metadata()?.len() > 0 {
+                // SAFETY: the map is only read, and softspin's writers never change a finished
+                // `.mcap` in place (a trial is written as `.partial` and renamed; `convert`
+                // writes a new file and renames it). Another program truncating the file while
+                // it is scored would end this process with SIGBUS, as it would any reader that
+                // maps files (ripgrep, polars).
+                let map = unsafe { memmap2::Mmap::map(&file)? };
+                let _ = map.advise(memmap2::Advice::Sequential);
+                return Ok(FileBytes::Mapped(map));
+            }
+        }
+        std::fs::read(path).map(FileBytes::Read)
+    }
+}
+
 /// A trial opened for scoring: the whole file is held (its content hash keys the segment
 /// cache), frames are decoded one at a time.
 pub struct Trial {
     path: PathBuf,
-    bytes: Vec<u8>,
+    bytes: FileBytes,
     policy: DamagePolicy,
     summary: Option<Summary>,
     /// Damage found while opening (only when reading what survived).
@@ -283,7 +320,7 @@ impl Trial {
         policy: DamagePolicy,
         input: &InputTopics,
     ) -> Result<Trial, ReadError> {
-        let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+        let bytes = FileBytes::open(path).map_err(|source| ReadError::Io {
             path: path.into(),
             source,
         })?;
@@ -291,7 +328,7 @@ impl Trial {
             return Err(ReadError::NotMcap { path: path.into() });
         }
         let len = bytes.len() as u64;
-        let summary = summary::read_summary(&mut Cursor::new(bytes.as_slice()), len)
+        let summary = summary::read_summary(&mut Cursor::new(&bytes[..]), len)
             .map_err(|source| ReadError::Io {
                 path: path.into(),
                 source,

@@ -56,18 +56,26 @@ pub(super) fn halve_to_chw(
 ) -> Vec<f32> {
     let (iw, ih) = (rect.w, rect.h);
     let n = iw * ih;
+    // The 2x2 mean is exactly (sum of the four) / 4 in f32 (multiples of 1/4 below 256), so
+    // each channel's normalised value is a table lookup on the sum (0..=1020).
+    let table: Vec<[f32; 3]> = (0..=1020_u16)
+        .map(|sum| {
+            let v = f32::from(sum) * 0.25;
+            [0, 1, 2].map(|c| (v / 255.0 - p.mean[c]) / p.std[c])
+        })
+        .collect();
     let mut chw = vec![0.0_f32; 3 * n];
     let row = |y: usize| &rgb[y * w * 3..(y + 1) * w * 3];
     for y in 0..ih {
         let (top, bottom) = (row(2 * (rect.y + y)), row(2 * (rect.y + y) + 1));
-        for x in 0..iw {
-            let fx = 2 * (rect.x + x);
+        let span = 6 * rect.x..6 * (rect.x + iw);
+        let pairs = top[span.clone()]
+            .chunks_exact(6)
+            .zip(bottom[span].chunks_exact(6));
+        for (x, (t, b)) in pairs.enumerate() {
             for c in 0..3 {
-                let q = |row: &[u8], xx: usize| f32::from(row[xx * 3 + c]);
-                let a = q(top, fx) * 0.5 + q(top, fx + 1) * 0.5;
-                let b = q(bottom, fx) * 0.5 + q(bottom, fx + 1) * 0.5;
-                let v = a * 0.5 + b * 0.5;
-                chw[c * n + y * iw + x] = (v / 255.0 - p.mean[c]) / p.std[c];
+                let sum = u16::from(t[c]) + u16::from(t[3 + c]) + u16::from(b[c]) + u16::from(b[3 + c]);
+                chw[c * n + y * iw + x] = table[usize::from(sum)][c];
             }
         }
     }

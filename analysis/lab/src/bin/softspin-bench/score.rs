@@ -190,6 +190,8 @@ fn run_python(paths: &[PathBuf]) -> anyhow::Result<PythonRun> {
 struct Stages {
     frames: usize,
     read_secs: f64,
+    /// Of which opening (reading the file into memory, the summary).
+    open_secs: f64,
     markers_secs: f64,
     segment: softspin_analysis::segment::sam::StageTimes,
     geometry_secs: f64,
@@ -212,6 +214,7 @@ fn stage_breakdown(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<St
         // every image decoded.
         let t = Instant::now();
         let trial = Trial::open(p)?;
+        s.open_secs += t.elapsed().as_secs_f64();
         trial.for_each_frame(&mut |_| Ok::<(), ReadError>(()))?;
         s.read_secs += t.elapsed().as_secs_f64();
         let k = trial.calibration;
@@ -318,8 +321,9 @@ pub(crate) fn score_bench() -> anyhow::Result<()> {
         + seg.upsample_secs
         + s.geometry_secs;
     println!(
-        "score: one frame on one core (1 job, 1 ONNX Runtime thread), ms: read {:.2} (decompress, check, decode), markers {:.2} (first frames, spread), preprocess {:.2}, encoder {:.2}, decoder {:.2}, upsample {:.2}, mask to cloud + PCA {:.2}; total {:.2} ({:.0} frames/s on 2 cores if nothing else)",
+        "score: one frame on one core (1 job, 1 ONNX Runtime thread), ms: read {:.2} (opening {:.2}; decompress, check, decode), markers {:.2} (first frames, spread), preprocess {:.2}, encoder {:.2}, decoder {:.2}, upsample {:.2}, mask to cloud + PCA {:.2}; total {:.2} ({:.0} frames/s on 2 cores if nothing else)",
         per(s.read_secs),
+        per(s.open_secs),
         per(s.markers_secs),
         per(seg.preprocess_secs),
         per(seg.encoder_secs),

@@ -67,33 +67,40 @@ fn rust_logits_match_python_onnxruntime_on_prompted_and_propagated_frames() {
     let (s, d, g) = GOOD_PEN1;
     let trials = record_trials(dir.path(), "pen1", &[("spin", s, d, g)]);
     let trial = trials.join("spin.mcap");
-    let dump = dir.path().join("dump");
-    let o = run(
-        "softspin",
-        &[
-            "segment",
-            trial.to_str().unwrap(),
-            "--out",
-            dump.to_str().unwrap(),
-            "--frames",
-            "8",
-            "--logits",
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(dump.join("mask_007.png").exists());
-    let o = Command::new(venv_python())
-        .arg(workspace_root().join("tests/python/check_logits.py"))
-        .arg(&trial)
-        .arg(&dump)
-        .arg(model_dir().join("softspin-seg.toml"))
-        .output()
-        .unwrap();
-    let out = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(o.status.success(), "{out}{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-    assert_eq!(v["calls"], 8);
-    assert!(v["max_abs_diff"].as_f64().unwrap() <= 1e-4, "{v}");
+    // Following the pen (the default: frames after the first encoded in a crop) and whole
+    // frames: Python onnxruntime repeats every decoder call on the same inputs.
+    for (roi, want_cropped) in [("follow", 7), ("off", 0)] {
+        let dump = dir.path().join(format!("dump-{roi}"));
+        let o = run(
+            "softspin",
+            &[
+                "segment",
+                trial.to_str().unwrap(),
+                "--out",
+                dump.to_str().unwrap(),
+                "--frames",
+                "8",
+                "--logits",
+                "--roi",
+                roi,
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(dump.join("mask_007.png").exists());
+        let o = Command::new(venv_python())
+            .arg(workspace_root().join("tests/python/check_logits.py"))
+            .arg(&trial)
+            .arg(&dump)
+            .arg(model_dir().join("softspin-seg.toml"))
+            .output()
+            .unwrap();
+        let out = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(o.status.success(), "{out}{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+        assert_eq!(v["calls"], 8, "{roi}: {v}");
+        assert_eq!(v["cropped_calls"], want_cropped, "{roi}: {v}");
+        assert!(v["max_abs_diff"].as_f64().unwrap() <= 1e-4, "{roi}: {v}");
+    }
 }
 
 /// A copy of the shipped model in `dir` with the manifest edited by `edit`.
@@ -215,4 +222,85 @@ fn missing_onnx_runtime_is_a_clear_error() {
         err.contains("/nonexistent/libonnxruntime.so") && err.contains("ONNX Runtime"),
         "{err}"
     );
+}
+
+#[test]
+fn following_the_pen_encodes_a_fraction_of_each_frame_and_keeps_the_whole_frames_masks() {
+    use softspin_analysis::score::markers::find_prompts;
+    use softspin_analysis::segment::Segmenter;
+    use softspin_analysis::segment::sam::{RoiMode, RuntimeOptions, SamModel, StageTimes};
+    use softspin_trial::Trial;
+    let dir = tempfile::tempdir().unwrap();
+    let (s, d, g) = GOOD_PEN1;
+    let pen1 = record_trials(
+        dir.path(),
+        "pen1",
+        &[
+            ("spin", s, d, g),
+            ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0),
+        ],
+    );
+    let masks = |trial: &Trial, roi: RoiMode| -> (Vec<Vec<bool>>, StageTimes) {
+        let model = SamModel::shipped(&RuntimeOptions {
+            threads: 1,
+            roi,
+            ..Default::default()
+        })
+        .unwrap();
+        let k = trial.calibration;
+        let mut seg = model.segmenter(k.width, k.height).unwrap();
+        let mut out = Vec::new();
+        for (i, f) in trial.frames().unwrap().iter().enumerate() {
+            out.push(if i == 0 {
+                seg.prompt(f, &find_prompts(f, k.width, k.height).unwrap())
+                    .unwrap()
+            } else {
+                seg.propagate(f).unwrap()
+            });
+        }
+        (out, seg.take_stage_times())
+    };
+    for name in ["spin", "drop"] {
+        let trial = Trial::open(&pen1.join(format!("{name}.mcap"))).unwrap();
+        let (whole, whole_times) = masks(&trial, RoiMode::Off);
+        let (followed, times) = masks(&trial, RoiMode::default());
+        let frame_px = (trial.calibration.width * trial.calibration.height / 4) as usize;
+        assert_eq!(whole_times.encoded_px, whole_times.frames * frame_px);
+        // Most frames encoded in a crop, and a crop is a small part of the frame.
+        assert!(times.whole_frames <= 12, "{name}: {times:?}");
+        let share = times.encoded_px as f64 / whole_times.encoded_px as f64;
+        assert!(
+            share < 0.6,
+            "{name}: encoded {share:.2} of the whole frames' pixels"
+        );
+        let ious: Vec<f64> = whole
+            .iter()
+            .zip(&followed)
+            .filter(|(a, _)| a.iter().filter(|v| **v).count() >= 200)
+            .map(|(a, b)| {
+                let inter = a.iter().zip(b).filter(|(x, y)| **x && **y).count();
+                let union = a.iter().zip(b).filter(|(x, y)| **x || **y).count();
+                inter as f64 / union as f64
+            })
+            .collect();
+        let mean = ious.iter().sum::<f64>() / ious.len() as f64;
+        let worst = ious.iter().copied().fold(1.0, f64::min);
+        eprintln!(
+            "{name}: crop share {share:.3}, IoU with whole frames mean {mean:.4} worst {worst:.3} over {} frames",
+            ious.len()
+        );
+        assert!(
+            ious.len() >= 60,
+            "{name}: {} frames with a mask",
+            ious.len()
+        );
+        assert!(
+            mean >= 0.97,
+            "{name}: mean IoU with whole-frame masks {mean:.4}"
+        );
+        assert!(
+            worst >= 0.8,
+            "{name}: worst IoU with whole-frame masks {worst:.3}"
+        );
+    }
 }

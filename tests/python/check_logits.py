@@ -3,8 +3,9 @@
 Usage: check_logits.py TRIAL.mcap DUMP_DIR MANIFEST.toml
 DUMP_DIR is what `softspin segment TRIAL --out DUMP_DIR --logits` wrote: calls.json and
 logits_NNN.npy. This script preprocesses the trial's colour frames itself (bilinear resize with
-half-pixel centres, then the manifest's normalisation), runs the encoder and decoder named in
-the manifest, and prints one JSON line with the largest absolute difference; it exits 1 when
+half-pixel centres, then the manifest's normalisation; for graphs of any input size, cut to each
+call's region of interest, with the previous whole-frame logits cut the same way), runs the
+encoder and decoder named in the manifest, and prints one JSON line with the largest absolute difference; it exits 1 when
 that exceeds 1e-4.
 """
 
@@ -49,9 +50,8 @@ def main(trial, dump, manifest_path):
     enc = ort.InferenceSession(os.path.join(base, manifest["encoder"]["file"]))
     dec = ort.InferenceSession(os.path.join(base, manifest["decoder"]["file"]))
     image_name = manifest["encoder"].get("image", "image")
-    _, _, in_h, in_w = enc.get_inputs()[0].shape
     d = manifest["decoder"]
-    mask_shape = [i.shape for i in dec.get_inputs() if i.name == d["mask_input"]][0]
+    roi = manifest.get("region_of_interest")
     with open(os.path.join(dump, "calls.json")) as f:
         calls = json.load(f)
     wanted = {c["frame"] for c in calls}
@@ -63,18 +63,36 @@ def main(trial, dump, manifest_path):
             if i in wanted:
                 frames[i] = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)
             i += 1
-    worst = 0.0
+    worst, crops = 0.0, 0
     for c in calls:
-        rgb = bilinear(frames[c["frame"]].astype(np.float32), in_h, in_w)
+        frame = frames[c["frame"]]
+        if roi is None:
+            _, _, in_h, in_w = enc.get_inputs()[0].shape
+            stride = 1
+        else:
+            # Graphs of any input size: the frame at frame_scale, cut to the call's crop.
+            k = roi["input_multiple"]
+            in_w = int(frame.shape[1] * roi["frame_scale"]) // k * k
+            in_h = int(frame.shape[0] * roi["frame_scale"]) // k * k
+            stride = roi["mask_stride"]
+        rgb = bilinear(frame.astype(np.float32), in_h, in_w)
         x = ((rgb / 255.0 - mean) / std).transpose(2, 0, 1)[None].astype(np.float32)
+        cx, cy, cw, ch = (c["crop"][k] for k in ("x", "y", "w", "h"))
+        x = np.ascontiguousarray(x[:, :, cy:cy + ch, cx:cx + cw])
         outs = enc.run([f["encoder_output"] for f in manifest["features"]], {image_name: x})
         feeds = {f["decoder_input"]: o for f, o in zip(manifest["features"], outs)}
+        # The crop on the mask grid: Rust keeps whole-frame logits and feeds their crop.
+        cells = (slice(cy // stride, (cy + ch) // stride), slice(cx // stride, (cx + cw) // stride))
+        if roi is None:
+            cells = (slice(None), slice(None))
         if c["mask_input_from"] is None:
-            mask_input = np.zeros([1, 1, mask_shape[2], mask_shape[3]], np.float32)
+            mask_shape = [i.shape for i in dec.get_inputs() if i.name == d["mask_input"]][0]
+            shape = mask_shape[2:] if roi is None else [ch // stride, cw // stride]
+            mask_input = np.zeros([1, 1, *shape], np.float32)
             has = 0.0
         else:
             prev = np.load(os.path.join(dump, f"logits_{c['mask_input_from']:03d}.npy"))
-            mask_input = prev[None, None].astype(np.float32)
+            mask_input = np.ascontiguousarray(prev[cells][None, None]).astype(np.float32)
             has = 1.0
         feeds[d["point_coords"]] = np.array(c["points"], np.float32)[None]
         feeds[d["point_labels"]] = np.array(c["labels"], np.float32)[None]
@@ -82,9 +100,10 @@ def main(trial, dump, manifest_path):
         feeds[d["has_mask_input"]] = np.array([has], np.float32)
         masks, iou = dec.run([d["masks"], d["iou_predictions"]], feeds)
         best = int(np.argmax(iou[0])) if masks.shape[1] > 1 else 0
-        rust = np.load(os.path.join(dump, f"logits_{c['frame']:03d}.npy"))
+        rust = np.load(os.path.join(dump, f"logits_{c['frame']:03d}.npy"))[cells]
         worst = max(worst, float(np.abs(masks[0, best] - rust).max()))
-    print(json.dumps({"calls": len(calls), "max_abs_diff": worst}))
+        crops += not (cx == 0 and cy == 0 and cw == in_w and ch == in_h)
+    print(json.dumps({"calls": len(calls), "cropped_calls": crops, "max_abs_diff": worst}))
     if worst > TOLERANCE:
         print(f"check_logits.py: Rust and Python logits differ by {worst} > {TOLERANCE}", file=sys.stderr)
         sys.exit(1)

@@ -52,17 +52,9 @@ pub struct CropRule {
     pub min_side: usize,
 }
 
-/// The crop around the positive logits of a whole-frame `grid` (`gw x gh` cells of
-/// `mask_stride` input pixels): their box grown by the margin, aligned outward to the
-/// multiple, at least `min_side` a side, inside the `input` size. `None` when no logit is
-/// positive (nothing to follow).
-pub fn crop_around(
-    grid: &[f32],
-    (gw, gh): (usize, usize),
-    mask_stride: usize,
-    input: (usize, usize),
-    rule: &CropRule,
-) -> Option<Rect> {
+/// The box `[x0, y0, x1, y1)` of the positive logits of a whole-frame `grid` (`gw x gh`
+/// cells of `mask_stride` input pixels), input pixels; `None` when no logit is positive.
+pub fn mask_box(grid: &[f32], (gw, gh): (usize, usize), mask_stride: usize) -> Option<[usize; 4]> {
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
     for (row, line) in grid.chunks_exact(gw.max(1)).take(gh).enumerate() {
         let Some(first) = line.iter().position(|v| *v > 0.0) else {
@@ -74,18 +66,51 @@ pub fn crop_around(
         y0 = y0.min(row);
         y1 = y1.max(row + 1);
     }
-    if x0 == usize::MAX {
-        return None;
-    }
     let s = mask_stride.max(1);
-    let x = span(x0 * s, x1 * s, input.0, rule);
-    let y = span(y0 * s, y1 * s, input.1, rule);
-    Some(Rect {
+    (x0 != usize::MAX).then_some([x0 * s, y0 * s, x1 * s, y1 * s])
+}
+
+/// The crop around a box (input pixels): grown by the rule's margin plus `extra`, aligned
+/// outward to the multiple, at least `min_side` a side, inside the `input` size.
+pub fn crop_for(b: [usize; 4], input: (usize, usize), rule: &CropRule, extra: usize) -> Rect {
+    let rule = CropRule {
+        margin: rule.margin + extra,
+        ..*rule
+    };
+    let x = span(b[0], b[2], input.0, &rule);
+    let y = span(b[1], b[3], input.1, &rule);
+    Rect {
         x: x.0,
         y: y.0,
         w: x.1 - x.0,
         h: y.1 - y.0,
-    })
+    }
+}
+
+/// The crop around the positive logits of a whole-frame `grid`: [`mask_box`] then
+/// [`crop_for`]. `None` when no logit is positive (nothing to follow).
+pub fn crop_around(
+    grid: &[f32],
+    size: (usize, usize),
+    mask_stride: usize,
+    input: (usize, usize),
+    rule: &CropRule,
+) -> Option<Rect> {
+    mask_box(grid, size, mask_stride).map(|b| crop_for(b, input, rule, 0))
+}
+
+/// The crop's logits (`r` in cells, of a `gw x gh` grid) reach one of its edges that is not
+/// the frame's: the object may go on beyond the crop.
+pub fn reaches_inner_edge(part: &[f32], r: Rect, (gw, gh): (usize, usize)) -> bool {
+    let (w, h) = (r.w, r.h);
+    if w == 0 || h == 0 || part.len() < w * h {
+        return false;
+    }
+    let positive = |x: usize, y: usize| part[y * w + x] > 0.0;
+    (r.x > 0 && (0..h).any(|y| positive(0, y)))
+        || (r.x + w < gw && (0..h).any(|y| positive(w - 1, y)))
+        || (r.y > 0 && (0..w).any(|x| positive(x, 0)))
+        || (r.y + h < gh && (0..w).any(|x| positive(x, h - 1)))
 }
 
 /// One axis of [`crop_around`]: `[a, b)` grown, aligned and clamped to `[0, len)`.
@@ -151,8 +176,14 @@ mod tests {
         let cells: Vec<_> = (40..=50)
             .flat_map(|x| (30..=33).map(move |y| (x, y)))
             .collect();
-        let r = crop_around(&grid_with(&cells, (160, 120)), (160, 120), 2, (320, 240), &RULE)
-            .unwrap();
+        let r = crop_around(
+            &grid_with(&cells, (160, 120)),
+            (160, 120),
+            2,
+            (320, 240),
+            &RULE,
+        )
+        .unwrap();
         assert_eq!(
             r,
             Rect {
@@ -162,7 +193,7 @@ mod tests {
                 h: 48
             }
         );
-        assert!(r.x % 8 == 0 && r.w % 8 == 0 && r.y % 8 == 0 && r.h % 8 == 0);
+        assert!([r.x, r.y, r.w, r.h].iter().all(|v| v.is_multiple_of(8)));
     }
 
     #[test]
@@ -182,8 +213,14 @@ mod tests {
 
     #[test]
     fn a_single_cell_gets_the_smallest_crop_around_it() {
-        let r = crop_around(&grid_with(&[(80, 60)], (160, 120)), (160, 120), 2, (320, 240), &RULE)
-            .unwrap();
+        let r = crop_around(
+            &grid_with(&[(80, 60)], (160, 120)),
+            (160, 120),
+            2,
+            (320, 240),
+            &RULE,
+        )
+        .unwrap();
         assert!(r.w >= 32 && r.h >= 32, "{r:?}");
         assert!(r.x <= 160 && r.x + r.w >= 162, "{r:?}");
     }
@@ -217,5 +254,24 @@ mod tests {
                 assert_eq!(back[y * gw + x], want, "({x}, {y})");
             }
         }
+    }
+
+    #[test]
+    fn logits_on_an_inner_edge_are_seen_and_on_the_frames_edge_are_not() {
+        let r = Rect {
+            x: 0,
+            y: 4,
+            w: 4,
+            h: 3,
+        };
+        let mut part = vec![-1.0; 12];
+        part[4] = 2.0; // column 0, row 1: the frame's left edge (r.x == 0)
+        assert!(!reaches_inner_edge(&part, r, (10, 10)));
+        part[7] = 2.0; // column 3, row 1: the crop's right edge, inside the frame
+        assert!(reaches_inner_edge(&part, r, (10, 10)));
+        assert!(
+            !reaches_inner_edge(&part, r, (4, 10)),
+            "the frame ends there"
+        );
     }
 }

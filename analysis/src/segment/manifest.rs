@@ -225,9 +225,7 @@ impl Manifest {
                     r.frame_scale
                 )));
             }
-            if r.mask_stride == 0
-                || r.input_multiple == 0
-                || r.input_multiple % r.mask_stride != 0
+            if r.mask_stride == 0 || r.input_multiple == 0 || r.input_multiple % r.mask_stride != 0
             {
                 return Err(invalid(format!(
                     "region_of_interest: input_multiple = {} must be a positive multiple of mask_stride = {}",

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use prost::Message;
 use softspin_schemas::camera::Intrinsics;
-use softspin_schemas::foxglove::{CameraCalibration, CompressedImage, RawImage};
+use softspin_schemas::foxglove::{CameraCalibration, CompressedImage};
 use softspin_schemas::softspin::TrialMetadata;
 use softspin_schemas::topics;
 
@@ -17,6 +17,7 @@ use crate::error::{Damage, ReadError};
 use crate::file::read_indexed;
 use crate::image_decode;
 use crate::input::{BagTopics, InputTopics};
+use crate::raw_image;
 use crate::records::MAGIC;
 use crate::scan;
 use crate::summary::{self, Summary};
@@ -161,18 +162,22 @@ pub fn decode_calibration(path: &Path, data: &[u8]) -> Result<Intrinsics, ReadEr
     })
 }
 
-/// Decodes a `RawImage` and checks its encoding and size against the calibration.
-fn decode_image(
+/// Reads a `RawImage` in place and checks its encoding and size against the calibration.
+fn decode_image<'a>(
     path: &Path,
     topic: &'static str,
-    data: &[u8],
+    data: &'a [u8],
     encoding: &str,
     bytes_per_pixel: u32,
     (w, h): (u32, u32),
-) -> Result<RawImage, ReadError> {
-    let img: RawImage = decode(path, topic, data)?;
+) -> Result<raw_image::RawImageView<'a>, ReadError> {
+    let img = raw_image::parse(data).map_err(|source| ReadError::Decode {
+        path: path.into(),
+        topic,
+        source,
+    })?;
     let expected = u64::from(w) * u64::from(h) * u64::from(bytes_per_pixel);
-    if img.encoding != encoding
+    if img.encoding != encoding.as_bytes()
         || img.width != w
         || img.height != h
         || img.data.len() as u64 != expected
@@ -184,7 +189,7 @@ fn decode_image(
                 "{}x{} {} with {} bytes, calibration says {w}x{h} {encoding}",
                 img.width,
                 img.height,
-                img.encoding,
+                String::from_utf8_lossy(img.encoding),
                 img.data.len()
             ),
         });
@@ -211,7 +216,9 @@ pub fn color_pixels(
             }
         });
     }
-    Ok(decode_image(path, topic, m.data, "rgb8", 3, size)?.data)
+    Ok(decode_image(path, topic, m.data, "rgb8", 3, size)?
+        .data
+        .to_vec())
 }
 
 /// A softspin depth message in millimetres (`/camera/depth/image_raw`): `foxglove.RawImage`

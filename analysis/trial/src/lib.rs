@@ -33,6 +33,7 @@ mod file;
 mod frames;
 mod image_decode;
 mod input;
+mod raw_image;
 mod records;
 mod ros2_msgs;
 mod scan;

@@ -322,7 +322,6 @@ const BULK_ZSTD_MAX_BYTES: u64 = 64 << 20;
 /// zstd's largest block (`ZSTD_BLOCKSIZE_MAX`).
 const ZSTD_BLOCK_MAX_BYTES: usize = 128 << 10;
 
-
 /// Decompresses zstd frames into at most `declared` bytes (`declared + 1` when streaming):
 /// the output is capped, so a declared size smaller than the data ends the read instead of
 /// running on, and the buffer never exceeds the cap unless the data really decompresses to it.

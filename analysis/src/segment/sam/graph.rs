@@ -188,4 +188,3 @@ pub(super) fn check_tensors(
         orig_im_size,
     })
 }
-

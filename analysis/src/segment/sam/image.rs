@@ -15,9 +15,8 @@ pub fn resize_bilinear(
     (dw, dh): (usize, usize),
 ) -> Vec<f32> {
     let mut out = vec![0.0_f32; dw * dh * channels];
-    let taps = |d: usize, s: usize| -> Vec<(usize, usize, f32)> {
-        (0..d).map(|i| tap(i, d, s)).collect()
-    };
+    let taps =
+        |d: usize, s: usize| -> Vec<(usize, usize, f32)> { (0..d).map(|i| tap(i, d, s)).collect() };
     let xs = taps(dw, sw);
     let ys = taps(dh, sh);
     // Separable: every source row interpolated along x once, then rows blended along y (the
@@ -74,7 +73,8 @@ pub(super) fn halve_to_chw(
             .zip(bottom[span].chunks_exact(6));
         for (x, (t, b)) in pairs.enumerate() {
             for c in 0..3 {
-                let sum = u16::from(t[c]) + u16::from(t[3 + c]) + u16::from(b[c]) + u16::from(b[3 + c]);
+                let sum =
+                    u16::from(t[c]) + u16::from(t[3 + c]) + u16::from(b[c]) + u16::from(b[3 + c]);
                 chw[c * n + y * iw + x] = table[usize::from(sum)][c];
             }
         }
@@ -83,16 +83,12 @@ pub(super) fn halve_to_chw(
 }
 
 /// An interleaved RGB float image's `rect`, normalised into CHW.
-pub(super) fn normalise_to_chw(
-    rgb: &[f32],
-    width: usize,
-    rect: Rect,
-    p: &Preprocess,
-) -> Vec<f32> {
+pub(super) fn normalise_to_chw(rgb: &[f32], width: usize, rect: Rect, p: &Preprocess) -> Vec<f32> {
     let n = rect.w * rect.h;
     let mut chw = vec![0.0_f32; 3 * n];
     for y in 0..rect.h {
-        let line = &rgb[((rect.y + y) * width + rect.x) * 3..((rect.y + y) * width + rect.x + rect.w) * 3];
+        let line =
+            &rgb[((rect.y + y) * width + rect.x) * 3..((rect.y + y) * width + rect.x + rect.w) * 3];
         for (x, px) in line.chunks_exact(3).enumerate() {
             for c in 0..3 {
                 chw[c * n + y * rect.w + x] = (px[c] / 255.0 - p.mean[c]) / p.std[c];
@@ -304,6 +300,9 @@ mod tests {
                 assert_eq!(part[y * 160 + x], want, "({x}, {y})");
             }
         }
-        assert_eq!(upsample_mask(&logits, (sw, sh), (160, 120), [0, 160, 0, 120]), whole);
+        assert_eq!(
+            upsample_mask(&logits, (sw, sh), (160, 120), [0, 160, 0, 120]),
+            whole
+        );
     }
 }

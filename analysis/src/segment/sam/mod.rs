@@ -45,10 +45,11 @@ pub struct RuntimeOptions {
     pub roi: RoiMode,
 }
 
-/// The default margin of the region of interest around the last mask's box, frame pixels:
-/// more than the pen's tip moves between two frames of a fast spin (about 30 pixels at 8
-/// degrees per frame), chosen by `softspin-bench segment` (the IoU held on fast-spin frames).
-pub const DEFAULT_ROI_MARGIN_PX: u32 = 48;
+/// The default margin of the region of interest around the last mask's box, frame pixels
+/// (widened by how far the box moved since the frame before; a frame whose mask reaches the
+/// crop's edge is encoded again whole). Chosen with `softspin-bench segment`: from 16 to 64
+/// pixels the held-out IoU is the same to 0.001, and 32 encodes 38% of the pixels, 48 43%.
+pub const DEFAULT_ROI_MARGIN_PX: u32 = 32;
 
 /// Which pixels of a frame after the first are encoded. Only graphs of any input size (a
 /// `[region_of_interest]` table in the manifest) can take a crop; others get the whole frame.

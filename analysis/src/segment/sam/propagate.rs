@@ -12,7 +12,7 @@ use ort::value::{Tensor, TensorElementType, TensorRef};
 use super::graph::GraphShapes;
 use super::image::{halve_to_chw, normalise_to_chw, resize_bilinear, upsample_mask};
 use super::{ModelError, SamModel};
-use crate::segment::crop::{CropRule, Rect, crop_around, paste, slice};
+use crate::segment::crop::{CropRule, Rect, crop_for, mask_box, paste, reaches_inner_edge, slice};
 use crate::segment::{SegmentError, Segmenter};
 use softspin_trial::Frame;
 
@@ -173,6 +173,9 @@ pub struct SamSegmenter {
     last_good_frame: Option<u32>,
     last_call: DecodeCall,
     times: StageTimes,
+    /// The mask's box (input pixels) in the last two frames, newest last: how fast the
+    /// object moves widens the next crop.
+    boxes: [Option<[usize; 4]>; 2],
 }
 
 impl SamSegmenter {
@@ -195,6 +198,7 @@ impl SamSegmenter {
             last_good_frame: None,
             last_call: DecodeCall::default(),
             times: StageTimes::default(),
+            boxes: [None, None],
         })
     }
 
@@ -435,16 +439,19 @@ impl SamSegmenter {
             .collect()
     }
 
-    /// The crop for the next frame: around the last mask when there is one to follow.
+    /// The crop for the next frame: around the last mask when there is one to follow, its
+    /// margin widened by the largest move of the box's edges between the last two frames (a
+    /// spinning pen's tip moves tens of pixels a frame).
     fn next_crop(&self) -> Rect {
         let g = &self.geometry;
         let whole = Rect::whole(g.input);
-        match g.crop {
-            Some((rule, stride)) if !self.last_logits.is_empty() => {
-                crop_around(&self.last_logits, g.mask, stride, g.input, &rule).unwrap_or(whole)
-            }
-            _ => whole,
-        }
+        let (Some((rule, _)), [previous, Some(last)]) = (g.crop, self.boxes) else {
+            return whole;
+        };
+        let moved = previous.map_or(0, |p| {
+            (0..4).map(|i| p[i].abs_diff(last[i])).max().unwrap_or(0)
+        });
+        crop_for(last, g.input, &rule, moved)
     }
 
     /// The crop's logits on the whole frame's grid.
@@ -479,6 +486,9 @@ impl SamSegmenter {
         self.times.upsample_secs += started.elapsed().as_secs_f64();
         self.times.frames += 1;
         self.previous_frame = Some(frame.index);
+        if let Some((_, stride)) = self.geometry.crop {
+            self.boxes = [self.boxes[1], mask_box(&logits, self.geometry.mask, stride)];
+        }
         self.last_logits = logits;
         mask
     }
@@ -506,31 +516,61 @@ impl Segmenter for SamSegmenter {
         // The previous frame's logits are `last_logits` (empty before the first frame).
         let previous = std::mem::take(&mut self.last_logits);
         let from = self.previous_frame.unwrap_or(0);
-        let mask_input = match self.geometry.crop {
+        let cut;
+        let mask_input: Option<&[f32]> = match self.geometry.crop {
             _ if previous.is_empty() => None,
             Some((_, stride)) if !rect.is_whole(self.geometry.input) => {
-                Some(slice(&previous, self.geometry.mask.0, rect.shrunk(stride)))
+                cut = slice(&previous, self.geometry.mask.0, rect.shrunk(stride));
+                Some(&cut)
             }
-            _ => Some(previous),
+            _ => Some(&previous),
         };
-        let logits = self.decode(
-            frame,
-            (&features, rect),
-            &[],
-            mask_input.as_deref().map(|m| (m, from)),
-        )?;
-        let mut logits = self.to_whole_grid(logits, rect);
+        let logits = self.decode(frame, (&features, rect), &[], mask_input.map(|m| (m, from)))?;
+        let cells = rect.shrunk(self.geometry.crop.map_or(1, |(_, s)| s));
+        if !rect.is_whole(self.geometry.input)
+            && reaches_inner_edge(&logits, cells, self.geometry.mask)
+        {
+            // The object goes on past the crop: this frame again, whole.
+            rect = Rect::whole(self.geometry.input);
+            features = self.encode(frame, rect)?;
+            let logits = self.decode(
+                frame,
+                (&features, rect),
+                &[],
+                (!previous.is_empty()).then_some((&previous[..], from)),
+            )?;
+            return self.settle(frame, logits, rect, (&features, rect));
+        }
+        let logits = self.to_whole_grid(logits, rect);
+        self.settle(frame, logits, rect, (&features, rect))
+    }
+}
+
+impl SamSegmenter {
+    /// A propagated frame's whole-frame logits, re-prompted on the whole frame from the last
+    /// good mask when lost.
+    fn settle(
+        &mut self,
+        frame: &Frame,
+        mut logits: Vec<f32>,
+        mut rect: Rect,
+        (features, encoded): (&Features, Rect),
+    ) -> Result<Vec<bool>, SegmentError> {
         let lost = logits.iter().filter(|v| **v > 0.0).count() < MIN_MASK_PX;
         if lost && let Some(good) = self.last_good.clone() {
             // Re-prompted on the whole frame: the object may have left the crop.
             let whole = Rect::whole(self.geometry.input);
-            if rect != whole {
+            let whole_features;
+            let features = if encoded == whole {
+                features
+            } else {
                 rect = whole;
-                features = self.encode(frame, whole)?;
-            }
+                whole_features = self.encode(frame, whole)?;
+                &whole_features
+            };
             let points = self.points_inside(&good);
             let from = self.last_good_frame.unwrap_or(0);
-            logits = self.decode(frame, (&features, whole), &points, Some((&good, from)))?;
+            logits = self.decode(frame, (features, whole), &points, Some((&good, from)))?;
         }
         Ok(self.finish(frame, logits, rect))
     }

@@ -378,6 +378,12 @@ fn segment_bench() -> anyhow::Result<()> {
             per(t.upsample_secs),
             per(t.encoder_secs + t.decoder_secs + t.preprocess_secs + t.upsample_secs)
         );
+        println!(
+            "segment: region of interest: {:.1}% of the propagated frames' pixels encoded, {} of {} frames encoded whole (the object reached a crop's edge, or was lost)",
+            100.0 * t.encoded_px as f64 / (t.frames.max(1) * 320 * 240) as f64,
+            t.whole_frames,
+            t.frames
+        );
         Ok(())
     })();
     if std::env::var_os("SOFTSPIN_BENCH_KEEP").is_none() {

@@ -361,7 +361,10 @@ pub(crate) fn memory_bench() -> anyhow::Result<()> {
         let target = std::fs::canonicalize(&recorded[i % recorded.len()])?;
         std::os::unix::fs::symlink(&target, links.join(format!("l{i:04}.mcap")))?;
     }
-    let run = run_softspin_score(&[links.clone()], &dir.path.join("memory-scores.parquet"))?;
+    let run = run_softspin_score(
+        std::slice::from_ref(&links),
+        &dir.path.join("memory-scores.parquet"),
+    )?;
     println!(
         "score-memory: softspin score --no-cache --jobs 2 over {n} trials ({} frames): peak resident memory {:.0} MB (VmHWM, read every 20 ms), {:.1} s",
         n * FRAMES_PER_TRIAL,

@@ -2,7 +2,9 @@
 # Regenerates softspin's shipped segmenter (encoder.onnx, decoder.onnx, softspin-seg.toml,
 # metrics.json in this folder): makes a fresh venv from requirements.txt, builds the recorder,
 # records training and validation trials on the simulated rig and trains. CPU only; about
-# 20 minutes on 2 cores. Usage: models/segmenter/train.sh [OUT_DIR] [extra train.py flags]
+# 20 minutes on 2 cores. Usage: models/segmenter/train.sh [OUT_DIR] [extra train.py flags];
+# `models/segmenter/train.sh DIR --reexport-from models/segmenter` writes the shipped weights
+# in this script's graph form without training (seconds).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
@@ -13,7 +15,12 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
 fi
 "$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$here/requirements.txt"
-(cd "$root" && cargo build --release -q -p softspin-recorder --bin softspin-record)
-target="${CARGO_TARGET_DIR:-$root/target}"
 mkdir -p "$out"
+case " $* " in
+  *" --reexport-from "*)
+    # A change of the graphs' form only: no trials to record.
+    exec "$venv/bin/python" "$here/train.py" --out "$out" "$@" ;;
+esac
+(cd "$root" && cargo build --release -q -p softspin-record --bin softspin-record)
+target="${CARGO_TARGET_DIR:-$root/target}"
 exec "$venv/bin/python" "$here/train.py" --recorder "$target/release/softspin-record" --out "$out" "$@"

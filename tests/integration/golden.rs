@@ -24,7 +24,7 @@ const TRIAL_HASHES: [(&str, &str); 2] = [
 ];
 
 /// SHA-256 of the scores' identity, reward terms (as IEEE bits), labels and frame counts.
-const SCORES_HASH: &str = "196160b8c675d86c727f4ced4c7b8e80e526ff115e2d4be4e1bc56113008b52b";
+const SCORES_HASH: &str = "a94ceb86e88bf370359b3e0dda37ff7638e28c37448fca1771a6b951262cf57e";
 
 fn trial_hash(path: &Path) -> String {
     let mut h = Sha256::new();

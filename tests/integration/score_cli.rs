@@ -334,3 +334,51 @@ fn rescoring_with_a_new_lambda_reads_masks_from_the_cache_and_matches_a_fresh_ru
         "lambda = 3 should change the rewards"
     );
 }
+
+/// The Python pipeline `softspin-bench score` compares against does the same work: on the
+/// same trials, with the same graphs, it gives softspin's rotation, fall penalty and labels.
+#[test]
+fn the_python_baseline_pipeline_scores_like_softspin_score() {
+    use polars::prelude::*;
+    let dir = tempfile::tempdir().unwrap();
+    let out = record_trials(
+        dir.path(),
+        "pen1",
+        &[
+            ("spin", [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0], 0.4, 0.0),
+            ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0),
+        ],
+    );
+    let scores = dir.path().join("scores.parquet");
+    let o = score(&[&out], &scores, &["--no-cache"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let df = ParquetReader::new(std::fs::File::open(&scores).unwrap())
+        .finish()
+        .unwrap();
+    let ids = df.column("trial_id").unwrap().str().unwrap().clone();
+    let r_rot = df.column("r_rot_turns").unwrap().f64().unwrap().clone();
+    let p_fall = df.column("p_fall").unwrap().f64().unwrap().clone();
+    let success = df.column("success").unwrap().bool().unwrap().clone();
+    let py = Command::new(venv_python())
+        .arg(workspace_root().join("tests/python/score_pipeline.py"))
+        .arg(workspace_root().join("models/segmenter/softspin-seg.toml"))
+        .arg("1")
+        .arg(out.join("spin.mcap"))
+        .arg(out.join("drop.mcap"))
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", stderr(&py));
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(v["frames"], 240, "{v}");
+    for i in 0..df.height() {
+        let id = ids.get(i).unwrap();
+        let name = id.rsplit('/').next().unwrap();
+        let theirs = &v["trials"][format!("{name}.mcap")];
+        let (r, p) = (r_rot.get(i).unwrap(), p_fall.get(i).unwrap());
+        let r_py = theirs["r_rot"].as_f64().unwrap();
+        let p_py = theirs["p_fall"].as_f64().unwrap();
+        assert!((r - r_py).abs() < 0.01, "{id}: r_rot {r} vs Python {r_py}");
+        assert!((p - p_py).abs() < 0.02, "{id}: p_fall {p} vs Python {p_py}");
+        assert_eq!(success.get(i), theirs["success"].as_bool(), "{id}");
+    }
+}

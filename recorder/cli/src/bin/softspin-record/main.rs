@@ -40,8 +40,9 @@ enum Command {
         /// only a `[hand]` table runs the hand-only bring-up rig: the real hand in real time,
         /// no arm (the object is placed by hand), no camera (no frames: the trials cannot be
         /// scored). With `[arm]` (an xArm) and `[camera]` too it runs the full rig (`kind =
-        /// "replay"` plays a trial's frames; `kind = "realsense"` is refused: no driver yet);
-        /// one of them without the other is refused.
+        /// "replay"` plays a trial's frames; `kind = "realsense"` streams a RealSense camera
+        /// through librealsense2, loaded at run time); one of them without the other is
+        /// refused.
         /// The whole plan is checked against the servo limits before anything moves; a hand
         /// fault stops the trial, keeps its `.partial` file (metadata `complete = false` and
         /// the fault) and exits 1; running the same command again records it again.

@@ -169,6 +169,12 @@ fn session(bytes: &[u8], path: &Path, options: &RuntimeOptions) -> Result<Sessio
             .with_intra_threads(options.threads)
             .map_err(|e| file_err(e.to_string()))?;
     }
+    // Idle intra-op threads sleep instead of spinning: with spinning, two threads on the
+    // shipped model's crops took 1.2 s for a trial that one thread scores in 0.8 s (`softspin
+    // score --jobs 1` on 2 cores), the spinning thread taking the core the other needed.
+    builder = builder
+        .with_intra_op_spinning(false)
+        .map_err(|e| file_err(e.to_string()))?;
     if options.device == Device::Cuda {
         builder = builder
             .with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()])

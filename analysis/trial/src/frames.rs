@@ -241,11 +241,13 @@ pub fn depth_pixels(
         });
     }
     let img = decode_image(path, topic, m.data, "16UC1", 2, size)?;
-    Ok(img
-        .data
-        .chunks_exact(2)
-        .map(|b| u16::from_le_bytes([b[0], b[1]]))
-        .collect())
+    // Written into a zeroed buffer rather than collected: LLVM turns this loop into vector
+    // shuffles (the collect was 4% of scoring's time).
+    let mut depth_mm = vec![0_u16; img.data.len() / 2];
+    for (d, b) in depth_mm.iter_mut().zip(img.data.chunks_exact(2)) {
+        *d = u16::from_le_bytes([b[0], b[1]]);
+    }
+    Ok(depth_mm)
 }
 
 /// The calibration (the first) and metadata (the last) messages of a trial.

@@ -255,41 +255,73 @@ pub(crate) fn score_bench() -> anyhow::Result<()> {
         std::thread::available_parallelism().map_or(1, usize::from)
     );
 
-    // softspin and Python side by side: softspin, Python, softspin again.
+    // softspin and Python side by side, alternating (softspin, Python, softspin, Python,
+    // softspin) so a slow spell of a shared machine falls on both; medians compared.
     let table = dir.path.join("bench-scores.parquet");
-    let first = run_softspin_score(&paths, &table)?;
-    let python = run_python(&paths);
-    let second = run_softspin_score(&paths, &table)?;
-    let ours = frames / first.secs.min(second.secs);
-    println!(
-        "score: softspin score --no-cache --jobs 2: {ours:.0} frames/s (best of {:.2} s and {:.2} s, process start and model load included; 10x real time is 300)",
-        first.secs, second.secs
-    );
-    match python {
-        Ok(py) => {
-            println!(
-                "score: Python pipeline (mcap + OpenCV + onnxruntime, 2 threads, whole frame resized): {:.0} frames/s; softspin is {:.2}x",
-                py.frames_per_s,
-                ours / py.frames_per_s
-            );
-            let ours_r = read_r_rot(&table)?;
-            let worst = py
-                .r_rot_turns
-                .iter()
-                .filter_map(|(file, r)| {
-                    let stem = file.trim_end_matches(".mcap");
-                    ours_r
-                        .iter()
-                        .find(|(id, _)| id.ends_with(stem))
-                        .map(|(_, o)| (o - r).abs())
-                })
-                .fold(0.0_f64, f64::max);
-            println!(
-                "score: the Python pipeline's r_rot against softspin's: largest difference {worst:.4} turn over {} trials",
-                py.r_rot_turns.len()
-            );
+    let cpu_before = cpu_times();
+    let mut ours_secs = Vec::new();
+    let mut python_fps = Vec::new();
+    let mut python_last = None;
+    for round in 0..3 {
+        ours_secs.push(run_softspin_score(&paths, &table)?.secs);
+        if round < 2 {
+            match run_python(&paths) {
+                Ok(py) => {
+                    python_fps.push(py.frames_per_s);
+                    python_last = Some(py);
+                }
+                Err(e) => {
+                    println!("score: Python pipeline not run: {e:#}");
+                    break;
+                }
+            }
         }
-        Err(e) => println!("score: Python pipeline not run: {e:#}"),
+    }
+    let ours = frames / median(&ours_secs);
+    if let (Some(a), Some(b)) = (cpu_before, cpu_times()) {
+        let total = (b.0 - a.0).max(1) as f64;
+        println!(
+            "score: CPU time stolen by the hypervisor during these runs: {:.1}% (a shared virtual machine: figures vary from run to run)",
+            100.0 * (b.1 - a.1) as f64 / total
+        );
+    }
+    println!(
+        "score: softspin score --no-cache --jobs 2: {ours:.0} frames/s (median of {} runs: {} s; process start and model load included; 10x real time is 300)",
+        ours_secs.len(),
+        ours_secs
+            .iter()
+            .map(|s| format!("{s:.2}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    if let Some(py) = python_last {
+        let theirs = median(&python_fps);
+        println!(
+            "score: Python pipeline (mcap + OpenCV + onnxruntime, 2 threads, whole frame resized): {theirs:.0} frames/s (median of {} runs: {}); softspin is {:.2}x",
+            python_fps.len(),
+            python_fps
+                .iter()
+                .map(|f| format!("{f:.0}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            ours / theirs
+        );
+        let ours_r = read_r_rot(&table)?;
+        let worst = py
+            .r_rot_turns
+            .iter()
+            .filter_map(|(file, r)| {
+                let stem = file.trim_end_matches(".mcap");
+                ours_r
+                    .iter()
+                    .find(|(id, _)| id.ends_with(stem))
+                    .map(|(_, o)| (o - r).abs())
+            })
+            .fold(0.0_f64, f64::max);
+        println!(
+            "score: the Python pipeline's r_rot against softspin's: largest difference {worst:.4} turn over {} trials",
+            py.r_rot_turns.len()
+        );
     }
 
     // The library with the mask cache (what re-scoring with other settings costs).
@@ -334,6 +366,30 @@ pub(crate) fn score_bench() -> anyhow::Result<()> {
         2.0 * s.frames as f64 / total
     );
     Ok(())
+}
+
+/// All CPU time and the time stolen by the hypervisor, in clock ticks (`/proc/stat`).
+fn cpu_times() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let fields: Vec<u64> = stat
+        .lines()
+        .next()?
+        .split_whitespace()
+        .skip(1)
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    Some((fields.iter().take(8).sum(), *fields.get(7)?))
+}
+
+/// The median (the mean of the middle two for an even count).
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+    }
 }
 
 /// `(trial_id, r_rot_turns)` of a per-trial table.

@@ -55,8 +55,7 @@ impl SegmentedFrame {
             }
             for (j, _) in block.iter().enumerate().filter(|(_, m)| **m) {
                 let i = b * BLOCK + j;
-                let (Some(&d), Some(px)) =
-                    (frame.depth_mm.get(i), frame.rgb.get(3 * i..3 * i + 3))
+                let (Some(&d), Some(px)) = (frame.depth_mm.get(i), frame.rgb.get(3 * i..3 * i + 3))
                 else {
                     return s;
                 };

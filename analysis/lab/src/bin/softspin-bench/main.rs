@@ -6,11 +6,12 @@
 //! `score [TRIALS]`: frames per second of `softspin score`'s pipeline with segmentation and
 //! from the mask cache, over TRIALS simulated trials (default 8) with 2 jobs, and the peak
 //! resident memory.
-//! `segment [TRIALS]`: milliseconds per frame (encoder, decoder, preprocessing and upsampling
+//! `segment [TRIALS] [off]`: milliseconds per frame (encoder, decoder, preprocessing and upsampling
 //! measured apart over propagated frames; one segmenter on 2 cores) of
 //! the shipped ONNX model and its mean IoU against the ground truth on TRIALS held-out
 //! simulated trials (default 10, rig seed 7_100_000: never used in training), over all frames,
-//! fast-spin frames and occluded frames.
+//! fast-spin frames and occluded frames; with the region of interest (the default) or, with
+//! `off`, whole frames.
 //! `accuracy [TRIALS]`: the whole pipeline with the shipped model against the ground truth on
 //! TRIALS simulated trials (default 100) of all five objects with varied actions: theta_z
 //! error median and 95th percentile over held frames, r_rot error per trial, success labels.
@@ -323,6 +324,11 @@ fn segment_bench() -> anyhow::Result<()> {
         .map(|s| s.parse())
         .transpose()?
         .unwrap_or(10);
+    // `segment TRIALS off`: whole frames (no region of interest), for comparison.
+    let roi = match std::env::args().nth(3).as_deref() {
+        Some("off") => softspin_analysis::segment::sam::RoiMode::Off,
+        _ => Default::default(),
+    };
     let dir = std::env::temp_dir().join(format!("softspin-segment-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<()> {
         let paths = record_varied(&dir, n, 7_100_000)?;
@@ -330,6 +336,7 @@ fn segment_bench() -> anyhow::Result<()> {
             SegmenterSpec::Shipped,
             softspin_analysis::segment::sam::RuntimeOptions {
                 threads: 2,
+                roi,
                 ..Default::default()
             },
         );
@@ -366,7 +373,7 @@ fn segment_bench() -> anyhow::Result<()> {
                 s.mean_iou, s.frames
             );
         }
-        let t = steady_state_times(&paths)?;
+        let t = steady_state_times(&paths, roi)?;
         let per = |secs: f64| secs * 1e3 / t.frames.max(1) as f64;
         println!(
             "segment: steady state over {} propagated frames, ms per frame: encoder {:.2}, decoder {:.2}, encoder + decoder {:.2}; preprocess {:.2}, upsample {:.2}; all four {:.2}",
@@ -396,6 +403,7 @@ fn segment_bench() -> anyhow::Result<()> {
 /// first also finds the markers and starts the sessions), one segmenter on 2 ORT threads.
 fn steady_state_times(
     paths: &[std::path::PathBuf],
+    roi: softspin_analysis::segment::sam::RoiMode,
 ) -> anyhow::Result<softspin_analysis::segment::sam::StageTimes> {
     use softspin_analysis::score::markers::find_prompts;
     use softspin_analysis::segment::Segmenter;
@@ -403,6 +411,7 @@ fn steady_state_times(
     use softspin_trial::Trial;
     let model = SamModel::shipped(&RuntimeOptions {
         threads: 2,
+        roi,
         ..Default::default()
     })?;
     let mut total = StageTimes::default();

@@ -107,10 +107,19 @@ struct CliRun {
 }
 
 fn run_softspin_score(paths: &[PathBuf], out: &Path) -> anyhow::Result<CliRun> {
+    run_softspin_score_with(paths, out, &[])
+}
+
+fn run_softspin_score_with(
+    paths: &[PathBuf],
+    out: &Path,
+    extra: &[&str],
+) -> anyhow::Result<CliRun> {
     let started = Instant::now();
     let mut child = Command::new(softspin_binary()?)
         .args(["score", "--no-cache", "--jobs", "2", "--out"])
         .arg(out)
+        .args(extra)
         .args(paths)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
@@ -323,6 +332,19 @@ pub(crate) fn score_bench() -> anyhow::Result<()> {
             py.r_rot_turns.len()
         );
     }
+
+    // Whole frames (no region of interest), the same binary and trials.
+    let whole = run_softspin_score_with(
+        &paths,
+        &dir.path.join("bench-whole.parquet"),
+        &["--roi", "off"],
+    )?;
+    println!(
+        "score: softspin score --no-cache --jobs 2 --roi off (whole frames): {:.0} frames/s ({:.2} s); the region of interest is {:.2}x",
+        frames / whole.secs,
+        whole.secs,
+        whole.secs / median(&ours_secs)
+    );
 
     // The library with the mask cache (what re-scoring with other settings costs).
     let cache = dir.path.join("cache");

@@ -201,6 +201,9 @@ struct Stages {
     read_secs: f64,
     /// Of which opening (reading the file into memory, the summary).
     open_secs: f64,
+    /// Making each trial's encoder and decoder sessions.
+    sessions_secs: f64,
+    trials: usize,
     markers_secs: f64,
     segment: softspin_analysis::segment::sam::StageTimes,
     geometry_secs: f64,
@@ -227,7 +230,10 @@ fn stage_breakdown(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<St
         trial.for_each_frame(&mut |_| Ok::<(), ReadError>(()))?;
         s.read_secs += t.elapsed().as_secs_f64();
         let k = trial.calibration;
+        let t = Instant::now();
         let mut seg = model.segmenter(k.width, k.height)?;
+        s.sessions_secs += t.elapsed().as_secs_f64();
+        s.trials += 1;
         let mut acc = Accumulator::new(k, config);
         let mut first = true;
         trial.for_each_frame(&mut |frame| -> anyhow::Result<()> {
@@ -386,6 +392,10 @@ pub(crate) fn score_bench() -> anyhow::Result<()> {
         per(s.geometry_secs),
         per(total),
         2.0 * s.frames as f64 / total
+    );
+    println!(
+        "score: fixed cost per trial: {:.1} ms making its two ONNX Runtime sessions",
+        s.sessions_secs * 1e3 / s.trials.max(1) as f64
     );
     Ok(())
 }

@@ -155,3 +155,59 @@ fn chunk_declaring_fewer_uncompressed_bytes_than_it_holds_hung_zstd_decompressio
     assert!(took < Duration::from_secs(5), "inspect took {took:?}");
     assert_eq!(o.status.code(), Some(1));
 }
+
+/// Fixed in this change: `XArmClient::wait_until_reached` took any new report in state 4 for
+/// a stop, so a report still in flight from before `SET_STATE 0` ended a move the arm was
+/// making with "stopped (state 4)" (a full test run on a loaded machine, in
+/// `a_target_not_reached_in_time_is_a_timeout_with_the_last_pose`).
+/// The state asked on the command connection now decides, as the official SDK's `wait_move`.
+#[test]
+fn stale_stopped_report_in_flight_ended_a_move_as_stopped() {
+    use softspin_rig_moe::emulator::xarm::{XArmEmulator, XArmEmulatorConfig};
+    use softspin_rig_moe::xarm::{ClientConfig, Pose, Tolerance, XArmClient};
+    use std::time::Duration;
+    let emulator = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let mut config = ClientConfig::new("127.0.0.1");
+    config.port = emulator.port();
+    config.report_port = emulator.report_port();
+    let mut client = XArmClient::connect(&config).unwrap();
+    // Captured while the controller is stopped (state 4, motors off), sent after the move.
+    emulator.queue_stale_report();
+    client.clean_error().unwrap();
+    client.motion_enable(true).unwrap();
+    client.set_mode(0).unwrap();
+    client.set_state(0).unwrap();
+    let target = Pose {
+        x_mm: 320.0,
+        y_mm: 0.0,
+        z_mm: 300.0,
+        roll_deg: 180.0,
+        pitch_deg: 0.0,
+        yaw_deg: 0.0,
+    };
+    client.move_line(&target, 100.0, 1000.0).unwrap();
+    let tol = Tolerance {
+        position_mm: 0.5,
+        angle_deg: 0.1,
+    };
+    let report = client
+        .wait_until_reached(&target, tol, Duration::from_secs(3))
+        .unwrap();
+    assert!(report.pose.distance_mm(&target) <= 0.5);
+    // A real stop is still a stop.
+    client
+        .move_line(
+            &Pose {
+                x_mm: 500.0,
+                ..target
+            },
+            100.0,
+            1000.0,
+        )
+        .unwrap();
+    client.set_state(4).unwrap();
+    let err = client
+        .wait_until_reached(&target, tol, Duration::from_secs(1))
+        .unwrap_err();
+    assert!(err.to_string().contains("state 4"), "{err}");
+}

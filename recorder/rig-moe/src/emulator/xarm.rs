@@ -118,6 +118,9 @@ struct ArmState {
     queue: VecDeque<([f32; 6], f32)>,
     log: Vec<ArmRecord>,
     heartbeats: u64,
+    /// A report captured earlier, sent on the report stream once the next move has been
+    /// answered (`true`: answered; [`XArmEmulator::queue_stale_report`]).
+    stale_report: Option<(Vec<u8>, bool)>,
 }
 
 impl ArmState {
@@ -261,6 +264,7 @@ impl XArmEmulator {
                 queue: VecDeque::new(),
                 log: Vec::new(),
                 heartbeats: 0,
+                stale_report: None,
             }),
             config,
             dead: AtomicBool::new(false),
@@ -299,6 +303,15 @@ impl XArmEmulator {
         let mut s = self.shared.lock();
         s.error_code = code;
         s.halt();
+    }
+
+    /// Captures a report now and sends it on the report stream once the next `MOVE_LINE` is
+    /// answered, before the fresh ones: a report still in flight when a move is answered (a
+    /// loaded machine or network), showing the controller as it was before.
+    pub fn queue_stale_report(&self) {
+        let mut s = self.shared.lock();
+        let bytes = s.report().encode();
+        s.stale_report = Some((bytes, false));
     }
 
     /// Sets a warning code (the warning bit on every reply; nothing stops).
@@ -411,7 +424,18 @@ fn serve_reports(mut stream: TcpStream, shared: &Shared) {
     let period = shared.config.report_period;
     let mut next = Instant::now();
     while !shared.stop.load(Ordering::SeqCst) && !shared.dead.load(Ordering::SeqCst) {
-        let bytes = shared.lock().report().encode();
+        // A queued stale report takes this period's place, alone: the client reads it as
+        // the newest report until the next one.
+        let bytes = {
+            let mut s = shared.lock();
+            match s.stale_report.take() {
+                Some((b, true)) => b,
+                other => {
+                    s.stale_report = other;
+                    s.report().encode()
+                }
+            }
+        };
         if stream.write_all(&bytes).is_err() {
             return;
         }
@@ -459,6 +483,11 @@ fn serve_commands(mut stream: TcpStream, shared: &Shared) {
             let reply = handle(shared, header, body[0], &body[1..]);
             if stream.write_all(&reply).is_err() {
                 return;
+            }
+            if body[0] == reg::MOVE_LINE
+                && let Some((_, answered)) = shared.lock().stale_report.as_mut()
+            {
+                *answered = true;
             }
         }
     }

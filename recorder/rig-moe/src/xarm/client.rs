@@ -679,8 +679,9 @@ impl XArmClient {
     }
 
     /// Waits until a report shows the TCP within `tolerance` of `target` and the arm no
-    /// longer moving (state other than 1). A report in state 4 or 5 (stopped), or the report
-    /// connection closing, ends the wait with the fault: the controller's error code and its
+    /// longer moving (state other than 1). A report in state 4 or 5 (stopped), confirmed by
+    /// the state asked on the command connection, or the report connection closing, ends the
+    /// wait with the fault: the controller's error code and its
     /// message when it has one ([`XArmError::Controller`]), else [`XArmError::Stopped`] or
     /// [`XArmError::ConnectionLost`].
     pub fn wait_until_reached(
@@ -689,20 +690,33 @@ impl XArmClient {
         tolerance: Tolerance,
         timeout: Duration,
     ) -> Result<ArmReport, XArmError> {
-        let fault = match self.wait_for_report(timeout, |r| {
-            if r.state >= 4 {
-                Some(Err(r.state))
-            } else if r.state != 1
-                && r.pose.distance_mm(target) <= tolerance.position_mm
-                && r.pose.max_angle_error_deg(target) <= tolerance.angle_deg
-            {
-                Some(Ok(r))
-            } else {
-                None
+        let deadline = Instant::now() + timeout;
+        let fault = loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let verdict = self.wait_for_report(left, |r| {
+                if r.state >= 4 {
+                    Some(Err(r.state))
+                } else if r.state != 1
+                    && r.pose.distance_mm(target) <= tolerance.position_mm
+                    && r.pose.max_angle_error_deg(target) <= tolerance.angle_deg
+                {
+                    Some(Ok(r))
+                } else {
+                    None
+                }
+            })?;
+            match verdict {
+                Ok(r) => return Ok(r),
+                // A report sent before the controller took the move can still be on its way
+                // and show the state before it (regression: a loaded machine read "stopped"
+                // from one sent before `SET_STATE 0`). The state asked on the command
+                // connection, answered after the move, decides, as the official SDK's
+                // `wait_move` asks it.
+                Err(_) => match self.state()? {
+                    state if state >= 4 => break state,
+                    _ => continue,
+                },
             }
-        })? {
-            Ok(r) => return Ok(r),
-            Err(state) => state,
         };
         let ew = self.error_warning()?;
         if ew.error.code != 0 {

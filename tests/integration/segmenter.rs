@@ -21,6 +21,19 @@ fn record_trials(dir: &Path, object: &str, cands: &[(&str, [f64; 6], f64, f64)])
     out
 }
 
+/// Pen 1 spinning (`spin.mcap`) and dropped (`drop.mcap`), held-out seed; returns the folder.
+fn record_spin_and_drop(dir: &Path) -> PathBuf {
+    let (s, d, g) = GOOD_PEN1;
+    record_trials(
+        dir,
+        "pen1",
+        &[
+            ("spin", s, d, g),
+            ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0),
+        ],
+    )
+}
+
 fn model_dir() -> PathBuf {
     workspace_root().join("models/segmenter")
 }
@@ -28,15 +41,7 @@ fn model_dir() -> PathBuf {
 #[test]
 fn shipped_model_masks_match_ground_truth_on_held_out_trials() {
     let dir = tempfile::tempdir().unwrap();
-    let (s, d, g) = GOOD_PEN1;
-    let pen1 = record_trials(
-        dir.path(),
-        "pen1",
-        &[
-            ("spin", s, d, g),
-            ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0),
-        ],
-    );
+    let pen1 = record_spin_and_drop(dir.path());
     let brush = record_trials(
         dir.path(),
         "brush",
@@ -231,15 +236,7 @@ fn following_the_pen_encodes_a_fraction_of_each_frame_and_keeps_the_whole_frames
     use softspin_analysis::segment::sam::{RoiMode, RuntimeOptions, SamModel, StageTimes};
     use softspin_trial::Trial;
     let dir = tempfile::tempdir().unwrap();
-    let (s, d, g) = GOOD_PEN1;
-    let pen1 = record_trials(
-        dir.path(),
-        "pen1",
-        &[
-            ("spin", s, d, g),
-            ("drop", [-20.0, 0.0, 20.0, 0.0, 0.0, 0.0], 0.0, 0.0),
-        ],
-    );
+    let pen1 = record_spin_and_drop(dir.path());
     let masks = |trial: &Trial, roi: RoiMode| -> (Vec<Vec<bool>>, StageTimes) {
         let model = SamModel::shipped(&RuntimeOptions {
             threads: 1,

@@ -87,18 +87,6 @@ pub fn crop_for(b: [usize; 4], input: (usize, usize), rule: &CropRule, extra: us
     }
 }
 
-/// The crop around the positive logits of a whole-frame `grid`: [`mask_box`] then
-/// [`crop_for`]. `None` when no logit is positive (nothing to follow).
-pub fn crop_around(
-    grid: &[f32],
-    size: (usize, usize),
-    mask_stride: usize,
-    input: (usize, usize),
-    rule: &CropRule,
-) -> Option<Rect> {
-    mask_box(grid, size, mask_stride).map(|b| crop_for(b, input, rule, 0))
-}
-
 /// The crop's logits (`r` in cells, of a `gw x gh` grid) reach one of its edges that is not
 /// the frame's: the object may go on beyond the crop.
 pub fn reaches_inner_edge(part: &[f32], r: Rect, (gw, gh): (usize, usize)) -> bool {
@@ -113,7 +101,7 @@ pub fn reaches_inner_edge(part: &[f32], r: Rect, (gw, gh): (usize, usize)) -> bo
         || (r.y + h < gh && (0..w).any(|x| positive(x, h - 1)))
 }
 
-/// One axis of [`crop_around`]: `[a, b)` grown, aligned and clamped to `[0, len)`.
+/// One axis of [`crop_for`]: `[a, b)` grown, aligned and clamped to `[0, len)`.
 fn span(a: usize, b: usize, len: usize, rule: &CropRule) -> (usize, usize) {
     let m = rule.multiple.max(1);
     let mut lo = a.saturating_sub(rule.margin) / m * m;
@@ -162,6 +150,11 @@ mod tests {
         min_side: 32,
     };
 
+    /// The crop a segmenter takes around a 160x120 grid's mask (stride 2, input 320x240).
+    fn crop_around(grid: &[f32]) -> Option<Rect> {
+        mask_box(grid, (160, 120), 2).map(|b| crop_for(b, (320, 240), &RULE, 0))
+    }
+
     fn grid_with(cells: &[(usize, usize)], (gw, gh): (usize, usize)) -> Vec<f32> {
         let mut g = vec![-5.0; gw * gh];
         for &(x, y) in cells {
@@ -176,14 +169,7 @@ mod tests {
         let cells: Vec<_> = (40..=50)
             .flat_map(|x| (30..=33).map(move |y| (x, y)))
             .collect();
-        let r = crop_around(
-            &grid_with(&cells, (160, 120)),
-            (160, 120),
-            2,
-            (320, 240),
-            &RULE,
-        )
-        .unwrap();
+        let r = crop_around(&grid_with(&cells, (160, 120))).unwrap();
         assert_eq!(
             r,
             Rect {
@@ -198,14 +184,7 @@ mod tests {
 
     #[test]
     fn a_crop_at_the_frame_edge_stays_inside_and_keeps_its_size() {
-        let r = crop_around(
-            &grid_with(&[(159, 119), (158, 110)], (160, 120)),
-            (160, 120),
-            2,
-            (320, 240),
-            &RULE,
-        )
-        .unwrap();
+        let r = crop_around(&grid_with(&[(159, 119), (158, 110)], (160, 120))).unwrap();
         assert_eq!(r.x + r.w, 320);
         assert_eq!(r.y + r.h, 240);
         assert!(r.w >= 32 && r.h >= 32);
@@ -213,24 +192,14 @@ mod tests {
 
     #[test]
     fn a_single_cell_gets_the_smallest_crop_around_it() {
-        let r = crop_around(
-            &grid_with(&[(80, 60)], (160, 120)),
-            (160, 120),
-            2,
-            (320, 240),
-            &RULE,
-        )
-        .unwrap();
+        let r = crop_around(&grid_with(&[(80, 60)], (160, 120))).unwrap();
         assert!(r.w >= 32 && r.h >= 32, "{r:?}");
         assert!(r.x <= 160 && r.x + r.w >= 162, "{r:?}");
     }
 
     #[test]
     fn no_positive_logit_gives_no_crop() {
-        assert_eq!(
-            crop_around(&vec![-1.0; 16 * 12], (16, 12), 2, (32, 24), &RULE),
-            None
-        );
+        assert_eq!(crop_around(&vec![-1.0; 160 * 120]), None);
     }
 
     #[test]

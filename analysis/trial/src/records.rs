@@ -322,28 +322,20 @@ const BULK_ZSTD_MAX_BYTES: u64 = 64 << 20;
 /// zstd's largest block (`ZSTD_BLOCKSIZE_MAX`).
 const ZSTD_BLOCK_MAX_BYTES: usize = 128 << 10;
 
-/// Decompresses zstd frames into at most `declared` bytes (`declared + 1` when streaming):
-/// the output is capped, so a declared size smaller than the data ends the read instead of
-/// running on, and the buffer never exceeds the cap unless the data really decompresses to it.
+/// Decompresses zstd frames into at most `declared + 1` bytes: the output is capped, so a
+/// declared size smaller than the data ends the read instead of running on, and the buffer
+/// grows with what really decompresses, not with what a damaged header declares (the
+/// one-call path allocates the declared size only up to 64 MB).
 fn zstd_bounded(src: &[u8], declared: u64) -> Result<Vec<u8>, String> {
     if declared <= BULK_ZSTD_MAX_BYTES {
         // zstd wants room for one more block than a frame holds when the frame does not
-        // record its size (the mcap writer's streamed chunks do not).
-        return match zstd::bulk::decompress(src, declared as usize + ZSTD_BLOCK_MAX_BYTES) {
-            Ok(out) if out.len() as u64 == declared => Ok(out),
-            Ok(out) if out.len() as u64 > declared => Err(format!(
-                "its data decompresses to more than the {declared} bytes its header declares (uncompressed_size)"
-            )),
-            Ok(out) => Err(format!(
-                "its data decompresses to {} bytes, its header declares {declared} (uncompressed_size)",
-                out.len()
-            )),
-            // zstd's "Destination buffer is too small": more data than declared.
-            Err(e) if e.to_string().contains("too small") => Err(format!(
-                "its data decompresses to more than the {declared} bytes its header declares (uncompressed_size)"
-            )),
-            Err(e) => Err(format!("its data does not decompress (zstd: {e})")),
-        };
+        // record its size (the mcap writer's streamed chunks do not). Anything but exactly
+        // the declared size falls through to the stream, which says what is wrong.
+        if let Ok(out) = zstd::bulk::decompress(src, declared as usize + ZSTD_BLOCK_MAX_BYTES)
+            && out.len() as u64 == declared
+        {
+            return Ok(out);
+        }
     }
     let fail = |e: std::io::Error| format!("its data does not decompress (zstd: {e})");
     let decoder = zstd::stream::read::Decoder::with_buffer(src).map_err(fail)?;

@@ -44,6 +44,20 @@ pub fn resize_bilinear(
     out
 }
 
+/// Each channel's normalised value of a 2x2 block, by the block's sum (0..=1020): the 2x2
+/// mean is exactly the sum / 4 in f32 (multiples of 1/4 below 256), so halving is a lookup.
+pub(super) type HalvingTable = [[f32; 3]; 1021];
+
+/// The [`HalvingTable`] of a normalisation (made once per segmenter).
+pub(super) fn halving_table(p: &Preprocess) -> Box<HalvingTable> {
+    let mut table = Box::new([[0.0_f32; 3]; 1021]);
+    for (sum, entry) in table.iter_mut().enumerate() {
+        let v = sum as f32 * 0.25;
+        *entry = [0, 1, 2].map(|c| (v / 255.0 - p.mean[c]) / p.std[c]);
+    }
+    table
+}
+
 /// The `rect` (input pixels) of a frame of exactly twice the input size, halved and
 /// normalised straight into CHW: bilinear at exactly 1/2 weighs each 2x2 block by 1/4,
 /// computed as [`resize_bilinear`] does (the same bits), without the float copy of the frame.
@@ -51,18 +65,10 @@ pub(super) fn halve_to_chw(
     rgb: &[u8],
     (w, _h): (usize, usize),
     rect: Rect,
-    p: &Preprocess,
+    table: &HalvingTable,
 ) -> Vec<f32> {
     let (iw, ih) = (rect.w, rect.h);
     let n = iw * ih;
-    // The 2x2 mean is exactly (sum of the four) / 4 in f32 (multiples of 1/4 below 256), so
-    // each channel's normalised value is a table lookup on the sum (0..=1020).
-    let table: Vec<[f32; 3]> = (0..=1020_u16)
-        .map(|sum| {
-            let v = f32::from(sum) * 0.25;
-            [0, 1, 2].map(|c| (v / 255.0 - p.mean[c]) / p.std[c])
-        })
-        .collect();
     let mut chw = vec![0.0_f32; 3 * n];
     let row = |y: usize| &rgb[y * w * 3..(y + 1) * w * 3];
     for y in 0..ih {
@@ -158,7 +164,12 @@ mod tests {
             mean: [0.485, 0.456, 0.406],
             std: [0.229, 0.224, 0.225],
         };
-        let fast = halve_to_chw(&rgb, (w, h), Rect::whole((w / 2, h / 2)), &p);
+        let fast = halve_to_chw(
+            &rgb,
+            (w, h),
+            Rect::whole((w / 2, h / 2)),
+            &halving_table(&p),
+        );
         let floats: Vec<f32> = rgb.iter().map(|&v| f32::from(v)).collect();
         let resized = resize_bilinear(&floats, (w, h), 3, (w / 2, h / 2));
         let n = w * h / 4;
@@ -259,15 +270,15 @@ mod tests {
     fn a_halved_crop_is_the_crop_of_the_halved_frame() {
         let (w, h) = (32, 24);
         let rgb: Vec<u8> = (0..w * h * 3).map(|v| ((v * 53) % 256) as u8).collect();
-        let p = Preprocess::default();
-        let whole = halve_to_chw(&rgb, (w, h), Rect::whole((w / 2, h / 2)), &p);
+        let table = halving_table(&Preprocess::default());
+        let whole = halve_to_chw(&rgb, (w, h), Rect::whole((w / 2, h / 2)), &table);
         let r = Rect {
             x: 4,
             y: 2,
             w: 8,
             h: 6,
         };
-        let crop = halve_to_chw(&rgb, (w, h), r, &p);
+        let crop = halve_to_chw(&rgb, (w, h), r, &table);
         let (n_whole, n_crop) = (w / 2 * h / 2, r.w * r.h);
         for c in 0..3 {
             for y in 0..r.h {

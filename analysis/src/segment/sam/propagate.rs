@@ -10,7 +10,9 @@ use ort::session::{Session, SessionInputValue};
 use ort::value::{Tensor, TensorElementType, TensorRef};
 
 use super::graph::GraphShapes;
-use super::image::{halve_to_chw, normalise_to_chw, resize_bilinear, upsample_mask};
+use super::image::{
+    HalvingTable, halve_to_chw, halving_table, normalise_to_chw, resize_bilinear, upsample_mask,
+};
 use super::{ModelError, SamModel};
 use crate::segment::crop::{CropRule, Rect, crop_for, mask_box, paste, reaches_inner_edge, slice};
 use crate::segment::{SegmentError, Segmenter};
@@ -162,6 +164,8 @@ pub struct SamSegmenter {
     /// Frame size (columns, rows).
     frame: (usize, usize),
     geometry: Geometry,
+    /// The manifest's normalisation of a 2x2 block, by its sum (the halving fast path).
+    halving: Box<HalvingTable>,
     encoder: Session,
     decoder: Session,
     /// Last whole-frame logits with enough pixels, for re-prompting.
@@ -190,6 +194,7 @@ impl SamSegmenter {
             model: model.clone(),
             frame,
             geometry: Geometry::new(model, shapes, frame)?,
+            halving: halving_table(&model.manifest.preprocess),
             encoder,
             decoder,
             last_good: None,
@@ -238,7 +243,7 @@ impl SamSegmenter {
         let p = &self.model.manifest.preprocess;
         let (w, h) = self.frame;
         if (w, h) == (2 * iw, 2 * ih) && frame.rgb.len() == w * h * 3 {
-            return halve_to_chw(&frame.rgb, (w, h), rect, p);
+            return halve_to_chw(&frame.rgb, (w, h), rect, &self.halving);
         }
         let rgb: Vec<f32> = frame.rgb.iter().map(|&v| f32::from(v)).collect();
         let resized = if (w, h) == (iw, ih) {

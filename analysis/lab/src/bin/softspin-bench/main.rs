@@ -149,13 +149,7 @@ fn main() -> anyhow::Result<()> {
 pub(crate) fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
-                l.split_whitespace()
-                    .nth(1)
-                    .and_then(|v| v.parse::<f64>().ok())
-            })
-        })
+        .and_then(|s| score::vm_hwm_kb(&s))
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
@@ -164,25 +158,9 @@ pub(crate) fn peak_rss_mb() -> f64 {
 fn viz_bench() -> anyhow::Result<()> {
     use softspin_analysis::score::config::ScoreConfig;
     use softspin_analysis::viz;
-    use softspin_schemas::plan::{Candidate, Plan};
-    use softspin_sim::record_plan_sim;
     let dir = std::env::temp_dir().join(format!("softspin-viz-bench-{}", std::process::id()));
-    let mut action = softspin_schemas::action::Action::INITIAL;
-    action.servo_deltas_deg = [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0];
-    action.catch_delay_secs = 0.4;
-    let plan = Plan {
-        campaign: "bench".into(),
-        generation: 0,
-        object: "pen1".into(),
-        space: softspin_schemas::action::SearchSpace::Full,
-        candidates: vec![Candidate {
-            id: "t000".into(),
-            action,
-        }],
-    };
     let result = (|| -> anyhow::Result<()> {
-        record_plan_sim(&plan, &dir.join("trials"), 1, |_, _| {})?;
-        let trial = dir.join("trials").join("t000.mcap");
+        let trial = score::bench_trials(&dir, 1)?.remove(0);
         let config = ScoreConfig::default();
         let cache = dir.join("cache");
         // Load the model and ONNX Runtime first: their start-up is not the visualisation's.

@@ -59,7 +59,7 @@ fn count_arg(default: usize) -> anyhow::Result<usize> {
 
 /// `n` trials of pen 1 spinning (the simulator's known spin; rig seed 1) under `dir/trials`,
 /// recorded unless already there.
-fn bench_trials(dir: &Path, n: usize) -> anyhow::Result<Vec<PathBuf>> {
+pub(crate) fn bench_trials(dir: &Path, n: usize) -> anyhow::Result<Vec<PathBuf>> {
     use softspin_schemas::plan::{Candidate, Plan, trial_path};
     use softspin_sim::record_plan_sim;
     let mut action = softspin_schemas::action::Action::INITIAL;
@@ -150,7 +150,8 @@ fn run_softspin_score_with(
     Ok(CliRun { secs, peak_mb })
 }
 
-fn vm_hwm_kb(status: &str) -> Option<f64> {
+/// `VmHWM` (peak resident memory) of a `/proc/PID/status` text, kilobytes.
+pub(crate) fn vm_hwm_kb(status: &str) -> Option<f64> {
     status
         .lines()
         .find(|l| l.starts_with("VmHWM:"))

@@ -245,7 +245,12 @@ fn following_the_pen_encodes_a_fraction_of_each_frame_and_keeps_the_whole_frames
         })
         .unwrap();
         let k = trial.calibration;
-        let mut seg = model.segmenter(k.width, k.height).unwrap();
+        let mut seg = model
+            .segmenter(
+                &k,
+                &softspin_analysis::score::config::FingertipBox::default(),
+            )
+            .unwrap();
         let mut out = Vec::new();
         for (i, f) in trial.frames().unwrap().iter().enumerate() {
             out.push(if i == 0 {

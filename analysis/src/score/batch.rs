@@ -8,7 +8,7 @@ use std::sync::{Arc, OnceLock};
 use rayon::prelude::*;
 
 use crate::score::cache::{self, CachedHeader, cache_key, sha256_hex};
-use crate::score::config::ScoreConfig;
+use crate::score::config::{FingertipBox, ScoreConfig};
 use crate::score::markers::find_prompts;
 use crate::score::pipeline::{Accumulator, FrameRow, TrialScore, score_segmented};
 use crate::score::segmented::SegmentedFrame;
@@ -16,6 +16,7 @@ use crate::score::tables::TrialRow;
 use crate::segment::Segmenter;
 use crate::segment::region::RegionSegmenter;
 use crate::segment::sam::{ModelError, RuntimeOptions, SamModel};
+use softspin_schemas::camera::Intrinsics;
 use softspin_trial::{DamagePolicy, ReadError, Trial};
 
 /// One scored (or failed) trial.
@@ -137,11 +138,16 @@ impl Segmenters {
         })
     }
 
-    /// A fresh segmenter for one trial of `width x height` frames.
-    pub fn make(&self, width: u32, height: u32) -> Result<Box<dyn Segmenter>, Arc<ModelError>> {
+    /// A fresh segmenter for one trial of frames with intrinsics `k`; `fingertip_box` places
+    /// the big models' fixed crop.
+    pub fn make(
+        &self,
+        k: &Intrinsics,
+        fingertip_box: &FingertipBox,
+    ) -> Result<Box<dyn Segmenter>, Arc<ModelError>> {
         match self.model()? {
-            Some(m) => Ok(Box::new(m.segmenter(width, height).map_err(Arc::new)?)),
-            None => Ok(Box::new(RegionSegmenter::new(width, height))),
+            Some(m) => Ok(Box::new(m.segmenter(k, fingertip_box).map_err(Arc::new)?)),
+            None => Ok(Box::new(RegionSegmenter::new(k.width, k.height))),
         }
     }
 
@@ -381,7 +387,7 @@ impl Scoring<'_> {
                     let prompts = find_prompts(&frame, k.width, k.height)
                         .map_err(|e| format!("{}: {e}", path.display()))?;
                     let mut s = segmenters
-                        .make(k.width, k.height)
+                        .make(&k, &config.fingertip_box)
                         .map_err(|e| format!("{}: {e}", path.display()))?;
                     let m = s
                         .prompt(&frame, &prompts)

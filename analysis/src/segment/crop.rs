@@ -140,6 +140,56 @@ pub fn paste(part: &[f32], r: Rect, (gw, gh): (usize, usize), fill: f32) -> Vec<
     out
 }
 
+/// The square of a `width x height` frame (frame pixels) around the projection of a box in
+/// the camera's optical frame (`min_m`..`max_m`, metres, in front of the camera), with
+/// `margin_px` on every side: its side is the projection's larger extent, at most the
+/// frame's smaller side, centred on the projection and moved inside the frame. The
+/// fingertip box is known before any frame is seen, so this crop is fixed for a trial.
+pub fn box_square(
+    k: &softspin_schemas::camera::Intrinsics,
+    (min_m, max_m): ([f64; 3], [f64; 3]),
+    margin_px: u32,
+) -> Rect {
+    let (fw, fh) = (k.width as f64, k.height as f64);
+    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for corner in 0..8 {
+        let x = if corner & 1 == 0 { min_m[0] } else { max_m[0] };
+        let y = if corner & 2 == 0 { min_m[1] } else { max_m[1] };
+        let z = (if corner & 4 == 0 { min_m[2] } else { max_m[2] }).max(1e-3);
+        let (u, v) = (k.cx + k.fx * x / z, k.cy + k.fy * y / z);
+        (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+    }
+    let margin = f64::from(margin_px);
+    let limit = fw.min(fh);
+    let side = ((u1 - u0).max(v1 - v0) + 2.0 * margin).clamp(1.0, limit);
+    let centre = |lo: f64, hi: f64, extent: f64| {
+        let c = ((lo + hi) / 2.0).clamp(0.0, extent);
+        (c - side / 2.0).clamp(0.0, extent - side)
+    };
+    let side_px = side.floor() as usize;
+    Rect {
+        x: centre(u0, u1, fw).round() as usize,
+        y: centre(v0, v1, fh).round() as usize,
+        w: side_px,
+        h: side_px,
+    }
+    .inside((k.width as usize, k.height as usize))
+}
+
+impl Rect {
+    /// Moved (then cut) so it lies inside a `w x h` image.
+    pub fn inside(self, (w, h): (usize, usize)) -> Rect {
+        let cw = self.w.min(w);
+        let ch = self.h.min(h);
+        Rect {
+            x: self.x.min(w - cw),
+            y: self.y.min(h - ch),
+            w: cw,
+            h: ch,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -242,5 +292,35 @@ mod tests {
             !reaches_inner_edge(&part, r, (4, 10)),
             "the frame ends there"
         );
+    }
+
+    #[test]
+    fn the_fingertip_box_gives_a_square_inside_the_frame_around_its_projection() {
+        let k = softspin_schemas::camera::Intrinsics {
+            width: 640,
+            height: 480,
+            fx: 615.0,
+            fy: 615.0,
+            cx: 320.0,
+            cy: 240.0,
+        };
+        // A small box on the axis: its projection, a margin, square.
+        let r = box_square(&k, ([-0.05, -0.05, 0.4], [0.05, 0.05, 0.44]), 10);
+        assert_eq!((r.w, r.h), (173, 173));
+        assert!((r.x + r.w / 2).abs_diff(320) <= 1 && (r.y + r.h / 2).abs_diff(240) <= 1);
+        // The default box covers more than the frame: the largest square, centred.
+        let r = box_square(&k, ([-0.2, -0.2, 0.38], [0.2, 0.2, 0.46]), 32);
+        assert_eq!(
+            r,
+            Rect {
+                x: 80,
+                y: 0,
+                w: 480,
+                h: 480
+            }
+        );
+        // Off to one side: moved inside the frame.
+        let r = box_square(&k, ([0.1, -0.05, 0.4], [0.3, 0.05, 0.44]), 0);
+        assert_eq!(r.x + r.w, 640);
     }
 }

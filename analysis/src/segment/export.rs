@@ -1,7 +1,10 @@
-//! `softspin segment`: runs the ONNX segmenter over a trial and writes what it saw, for
-//! people checking a model: per-frame masks (PNG), and optionally the low-resolution logits
+//! `softspin segment`: runs the ONNX segmenter over a trial and writes what it saw: per-frame
+//! masks (PNG), the prompts, and `segment.json` last (the trial, the model, the frames: a
+//! folder with it is finished, so a batch resumes), and optionally the low-resolution logits
 //! (`.npy`, which numpy loads) with the decoder calls that made them (`calls.json`), so
-//! another runtime can repeat each call.
+//! another runtime can repeat each call. A folder of a big model's masks is what
+//! `models/segmenter/train.sh --masks` distils into a small model; the simulator's
+//! ground-truth masks ([`MaskSource::Truth`]) stand in for them in rehearsals.
 
 use std::path::{Path, PathBuf};
 
@@ -9,6 +12,7 @@ use softspin_schemas::atomic_file::write_atomically;
 
 use softspin_trial::{ReadError, Trial};
 
+use crate::score::config::FingertipBox;
 use crate::score::markers::{MarkerError, find_prompts};
 use crate::segment::sam::{DecodeCall, ModelError, SamModel};
 use crate::segment::{SegmentError, Segmenter};
@@ -46,6 +50,9 @@ pub enum ExportError {
         #[source]
         source: SegmentError,
     },
+    /// The ground truth could not be read (not a simulated trial).
+    #[error(transparent)]
+    Truth(#[from] crate::truth::sim_truth::TruthError),
     /// An output file could not be written.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -97,6 +104,129 @@ fn png_gray(mask: &[bool], width: u32, height: u32) -> Result<Vec<u8>, png::Enco
     Ok(buf)
 }
 
+/// Where the masks come from.
+#[derive(Debug, Clone, Copy)]
+pub enum MaskSource<'a> {
+    /// A model (the shipped one or a manifest's).
+    Model(&'a SamModel),
+    /// The simulator's ground truth (`/sim/object_mask`): a big model's stand-in.
+    Truth,
+}
+
+impl MaskSource<'_> {
+    /// What `segment.json` names as the model.
+    pub fn id(&self) -> String {
+        match self {
+            MaskSource::Model(m) => m.id().to_string(),
+            MaskSource::Truth => TRUTH_ID.to_string(),
+        }
+    }
+}
+
+/// `segment.json`'s model for ground-truth masks.
+pub const TRUTH_ID: &str = "sim-ground-truth";
+
+/// The file that marks a finished trial folder.
+pub const DONE_FILE: &str = "segment.json";
+
+/// True when `out` holds a finished export of `trial` by `source` (a batch skips it).
+pub fn is_done(out: &Path, trial: &Path, source: &MaskSource<'_>) -> bool {
+    let Ok(text) = std::fs::read_to_string(out.join(DONE_FILE)) else {
+        return false;
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return false;
+    };
+    let same_trial = std::fs::canonicalize(trial)
+        .ok()
+        .is_some_and(|t| v["trial"].as_str() == t.to_str());
+    same_trial && v["model"].as_str() == Some(source.id().as_str())
+}
+
+/// The folder of a trial in a batch's output: its path under the folder it was found in,
+/// separators as `__` (one level, so `OUT/*/segment.json` finds them all).
+pub fn folder_for(trial: &Path, roots: &[std::path::PathBuf], out: &Path) -> PathBuf {
+    let rel = roots
+        .iter()
+        .filter(|r| r.is_dir())
+        .find_map(|r| trial.strip_prefix(r).ok())
+        .unwrap_or_else(|| Path::new(trial.file_name().unwrap_or_default()));
+    let name = rel
+        .with_extension("")
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join("__");
+    out.join(name)
+}
+
+/// Segments up to `max_frames` frames of `trial` into `out` with `source`'s masks.
+pub fn export_masks(
+    trial_path: &Path,
+    source: MaskSource<'_>,
+    out: &Path,
+    max_frames: Option<usize>,
+    logits: bool,
+) -> Result<ExportSummary, ExportError> {
+    let summary = match source {
+        MaskSource::Model(model) => export(trial_path, model, out, max_frames, logits)?,
+        MaskSource::Truth => export_truth(trial_path, out, max_frames)?,
+    };
+    let trial = Trial::open(trial_path)?;
+    let k = trial.calibration;
+    let done = serde_json::json!({
+        "trial": std::fs::canonicalize(trial_path).unwrap_or_else(|_| trial_path.into()),
+        "frames": summary.frames,
+        "model": source.id(),
+        "width": k.width,
+        "height": k.height,
+    });
+    let path = out.join(DONE_FILE);
+    write_atomically(&path, done.to_string().as_bytes())
+        .map_err(|source| ExportError::Write { path, source })?;
+    Ok(summary)
+}
+
+/// The ground-truth masks of a simulated trial, written as a model's would be.
+fn export_truth(
+    trial_path: &Path,
+    out: &Path,
+    max_frames: Option<usize>,
+) -> Result<ExportSummary, ExportError> {
+    let truth = crate::truth::sim_truth::read_truth(trial_path)?;
+    let trial = Trial::open(trial_path)?;
+    let k = trial.calibration;
+    std::fs::create_dir_all(out).map_err(|source| ExportError::Write {
+        path: out.into(),
+        source,
+    })?;
+    let write = |name: String, bytes: &[u8]| -> Result<(), ExportError> {
+        let path = out.join(name);
+        write_atomically(&path, bytes).map_err(|source| ExportError::Write { path, source })
+    };
+    let frames: Vec<_> = truth
+        .frames
+        .iter()
+        .take(max_frames.unwrap_or(usize::MAX))
+        .collect();
+    if let Some(first) = frames.first() {
+        let json = serde_json::json!({ "points_px": first.markers_px });
+        write("prompts.json".into(), json.to_string().as_bytes())?;
+    }
+    for f in &frames {
+        let name = format!("mask_{:03}.png", f.index);
+        let png = png_gray(&f.mask, k.width, k.height).map_err(|e| ExportError::Write {
+            path: out.join(&name),
+            source: std::io::Error::other(e),
+        })?;
+        write(name, &png)?;
+    }
+    Ok(ExportSummary {
+        frames: frames.len(),
+        out: out.into(),
+    })
+}
+
 /// Segments up to `max_frames` frames of `trial` into `out`.
 pub fn export(
     trial_path: &Path,
@@ -116,7 +246,7 @@ pub fn export(
         write_atomically(&path, bytes).map_err(|source| ExportError::Write { path, source })
     };
     let mut seg = model
-        .segmenter(k.width, k.height)
+        .segmenter(&k, &FingertipBox::default())
         .map_err(|source| ExportError::Model {
             path: trial_path.into(),
             source: Box::new(source),
@@ -158,6 +288,21 @@ pub fn export(
                 &npy_f32(seg.last_logits(), h, w),
             )?;
             calls.push(seg.last_call().clone());
+            // video4: the memory made at this frame, and the memories fed before it.
+            if let Some((made, fed)) = seg.last_memory() {
+                let rows = |v: &[f32], per: usize| v.len() / per.max(1);
+                let per = made.len();
+                write(
+                    format!("memory_{:03}.npy", frame.index),
+                    &npy_f32(made, 1, per),
+                )?;
+                if !fed.is_empty() {
+                    write(
+                        format!("fed_memory_{:03}.npy", frame.index),
+                        &npy_f32(fed, rows(fed, per), per),
+                    )?;
+                }
+            }
         }
         count += 1;
         Ok(())

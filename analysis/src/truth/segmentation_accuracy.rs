@@ -6,6 +6,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use crate::score::batch::Segmenters;
+use crate::score::config::FingertipBox;
 use crate::score::markers::find_prompts;
 use crate::segment::Segmenter;
 use crate::truth::AccuracyError;
@@ -108,13 +109,12 @@ pub fn measure_trial(
                         source,
                     }
                 })?;
-                let mut s =
-                    segmenters
-                        .make(k.width, k.height)
-                        .map_err(|source| AccuracyError::Model {
-                            path: path.into(),
-                            source,
-                        })?;
+                let mut s = segmenters
+                    .make(&k, &FingertipBox::default())
+                    .map_err(|source| AccuracyError::Model {
+                        path: path.into(),
+                        source,
+                    })?;
                 let m = s.prompt(&frame, &prompts).map_err(segment_err)?;
                 seg = Some(s);
                 m

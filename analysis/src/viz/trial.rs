@@ -745,7 +745,7 @@ pub fn log_trial(
             .map_err(|e| e.to_string())
             .and_then(|prompts| {
                 let mut seg = segmenters
-                    .make(k.width, k.height)
+                    .make(&k, &config.fingertip_box)
                     .map_err(|e| e.to_string())?;
                 score_frames_observed(&frames, &k, &prompts, seg.as_mut(), config, &mut on_frame)
                     .map_err(|e| e.to_string())

@@ -1,5 +1,7 @@
-//! The graphs' tensors checked against the manifest: every name present, dtypes and shapes
-//! that fit SAM 2's two-graph layout, the encoder's outputs shaped as the decoder's inputs.
+//! The graphs' tensors checked against the manifest: every name present (a missing one named
+//! with its file, manifest key and layout), element types read from the graph (float or
+//! integer labels, the optional original size), shapes that fit SAM 2's layouts, the
+//! encoder's outputs shaped as the decoder's inputs.
 
 use std::path::Path;
 
@@ -7,7 +9,7 @@ use ort::session::Session;
 use ort::value::{TensorElementType, ValueType};
 
 use super::ModelError;
-use crate::segment::manifest::Manifest;
+use crate::segment::manifest::{Layout, Manifest};
 
 /// A tensor's element type and shape (`-1` for a dynamic dimension).
 pub(super) type TensorInfo = (TensorElementType, Vec<i64>);
@@ -32,20 +34,107 @@ pub(super) fn names(outlets: &[ort::value::Outlet]) -> String {
 }
 
 /// What the graphs fix (`None`: a dynamic size, the manifest's `[region_of_interest]` says
-/// how it is chosen).
+/// how it is chosen), and the element types of the inputs that vary between exports.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct GraphShapes {
     /// Encoder input (columns, rows).
     pub input: Option<(usize, usize)>,
-    /// Low-resolution mask (columns, rows) of `mask_input` and `masks`.
+    /// Low-resolution mask (columns, rows) of `mask_input` and the low-resolution output.
     pub mask: Option<(usize, usize)>,
     /// Fixed point count, when the decoder's P dimension is not dynamic.
     pub points: Option<usize>,
+    /// Element type of `point_labels`.
+    pub labels: TensorElementType,
+    /// Element type of `has_mask_input`, when there is one.
+    pub has_mask: Option<TensorElementType>,
     /// Element type of `orig_im_size`, when there is one.
     pub orig_im_size: Option<TensorElementType>,
+    /// Where the low-resolution logits come from.
+    pub logits: LogitsSource,
 }
 
-/// Checks every tensor the manifest names and reads the graphs' shapes.
+/// Which decoder output gives the logits that are fed back and upsampled.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum LogitsSource {
+    /// `masks` is low-resolution (samexporter, softspin's, video4's `pred_mask`).
+    Masks,
+    /// `low_res_masks` (onnxruntime; its `masks` is at the original size).
+    LowRes(String),
+    /// Only `masks` at the original size (ibai): pooled back to the feedback grid.
+    FullSize,
+}
+
+/// A decoder-side or encoder-side check's context: which file, which layout.
+struct Checker<'a> {
+    layout: Layout,
+    session: &'a Session,
+    path: &'a Path,
+}
+
+impl Checker<'_> {
+    fn missing(&self, kind: &'static str, tensor: &str, role: &str) -> ModelError {
+        let available = match kind {
+            "input" => names(self.session.inputs()),
+            _ => names(self.session.outputs()),
+        };
+        ModelError::MissingTensor {
+            path: self.path.into(),
+            kind,
+            tensor: tensor.into(),
+            role: role.into(),
+            layout: self.layout.as_str(),
+            available,
+        }
+    }
+
+    fn input(&self, tensor: &str, role: &str) -> Result<TensorInfo, ModelError> {
+        shape_of(self.session.inputs(), tensor).ok_or_else(|| self.missing("input", tensor, role))
+    }
+
+    fn output(&self, tensor: &str, role: &str) -> Result<TensorInfo, ModelError> {
+        shape_of(self.session.outputs(), tensor).ok_or_else(|| self.missing("output", tensor, role))
+    }
+
+    fn shape_err(&self, tensor: &str, problem: String) -> ModelError {
+        ModelError::Shape {
+            path: self.path.into(),
+            tensor: tensor.into(),
+            problem,
+        }
+    }
+
+    fn float(&self, tensor: &str, ty: TensorElementType) -> Result<(), ModelError> {
+        if ty == TensorElementType::Float32 {
+            Ok(())
+        } else {
+            Err(self.shape_err(tensor, format!("is {ty:?}, expected float32")))
+        }
+    }
+
+    /// Float or a signed integer: the element types exports give labels and flags.
+    fn numeric(&self, tensor: &str, ty: TensorElementType) -> Result<(), ModelError> {
+        use TensorElementType::{Float32, Int32, Int64};
+        if matches!(ty, Float32 | Int32 | Int64) {
+            Ok(())
+        } else {
+            Err(self.shape_err(
+                tensor,
+                format!("is {ty:?}, expected float32, int32 or int64"),
+            ))
+        }
+    }
+}
+
+fn fixed_hw(shape: &[i64]) -> bool {
+    shape.len() == 4 && shape[2] > 0 && shape[3] > 0
+}
+
+fn fits(a: &[i64], b: &[i64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| *x < 0 || *y < 0 || x == y)
+}
+
+/// Checks every tensor of the encoder and decoder the manifest names and reads the graphs'
+/// shapes (the memory graphs of `video4` are checked by the video segmenter).
 pub(super) fn check_tensors(
     m: &Manifest,
     enc: &Session,
@@ -53,47 +142,21 @@ pub(super) fn check_tensors(
     dec: &Session,
     dec_path: &Path,
 ) -> Result<GraphShapes, ModelError> {
-    let missing = |path: &Path, kind: &'static str, tensor: &str, role: &str, avail: String| {
-        ModelError::MissingTensor {
-            path: path.into(),
-            kind,
-            tensor: tensor.into(),
-            role: role.into(),
-            available: avail,
-        }
+    let e = Checker {
+        layout: m.layout,
+        session: enc,
+        path: enc_path,
     };
-    let shape_err = |path: &Path, tensor: &str, problem: String| ModelError::Shape {
-        path: path.into(),
-        tensor: tensor.into(),
-        problem,
+    let c = Checker {
+        layout: m.layout,
+        session: dec,
+        path: dec_path,
     };
-    let input = |s: &Session, path: &Path, tensor: &str, role: &str| {
-        shape_of(s.inputs(), tensor)
-            .ok_or_else(|| missing(path, "input", tensor, role, names(s.inputs())))
-    };
-    let output = |s: &Session, path: &Path, tensor: &str, role: &str| {
-        shape_of(s.outputs(), tensor)
-            .ok_or_else(|| missing(path, "output", tensor, role, names(s.outputs())))
-    };
-    let float = |path: &Path, tensor: &str, ty: TensorElementType| {
-        if ty == TensorElementType::Float32 {
-            Ok(())
-        } else {
-            Err(shape_err(
-                path,
-                tensor,
-                format!("is {ty:?}, expected float32"),
-            ))
-        }
-    };
-
-    let (ty, image) = input(enc, enc_path, &m.encoder.image, "encoder.image")?;
-    float(enc_path, &m.encoder.image, ty)?;
+    let (ty, image) = e.input(&m.encoder.image, "encoder.image")?;
+    e.float(&m.encoder.image, ty)?;
     let any_size = m.region_of_interest.is_some();
-    let fixed_hw = |shape: &[i64]| shape[2] > 0 && shape[3] > 0;
     if image.len() != 4 || image[1] != 3 || (!any_size && !fixed_hw(&image)) {
-        return Err(shape_err(
-            enc_path,
+        return Err(e.shape_err(
             &m.encoder.image,
             format!(
                 "has shape {image:?}, expected [1, 3, H, W] with a fixed H and W (a graph of any \
@@ -102,8 +165,7 @@ pub(super) fn check_tensors(
         ));
     }
     if any_size && fixed_hw(&image) {
-        return Err(shape_err(
-            enc_path,
+        return Err(e.shape_err(
             &m.encoder.image,
             format!(
                 "has the fixed shape {image:?}, but the manifest's [region_of_interest] is for \
@@ -112,16 +174,10 @@ pub(super) fn check_tensors(
         ));
     }
     for f in &m.features {
-        let (_, out) = output(enc, enc_path, &f.encoder_output, "features.encoder_output")?;
-        let (_, inp) = input(dec, dec_path, &f.decoder_input, "features.decoder_input")?;
-        let fits = out.len() == inp.len()
-            && out
-                .iter()
-                .zip(&inp)
-                .all(|(a, b)| *a < 0 || *b < 0 || a == b);
-        if !fits {
-            return Err(shape_err(
-                dec_path,
+        let (_, out) = e.output(&f.encoder_output, "features.encoder_output")?;
+        let (_, inp) = c.input(&f.decoder_input, "features.decoder_input")?;
+        if !fits(&out, &inp) {
+            return Err(c.shape_err(
                 &f.decoder_input,
                 format!(
                     "has shape {inp:?} but encoder output `{}` has {out:?}: the graphs do not match",
@@ -131,60 +187,170 @@ pub(super) fn check_tensors(
         }
     }
     let d = &m.decoder;
-    let (ty, coords) = input(dec, dec_path, &d.point_coords, "decoder.point_coords")?;
-    float(dec_path, &d.point_coords, ty)?;
+    let (ty, coords) = c.input(&d.point_coords, "decoder.point_coords")?;
+    c.float(&d.point_coords, ty)?;
     if coords.len() != 3 || coords[2] != 2 {
-        return Err(shape_err(
-            dec_path,
+        return Err(c.shape_err(
             &d.point_coords,
             format!("has shape {coords:?}, expected [N, P, 2]"),
         ));
     }
-    let (ty, labels) = input(dec, dec_path, &d.point_labels, "decoder.point_labels")?;
-    float(dec_path, &d.point_labels, ty)?;
+    let (labels_ty, labels) = c.input(&d.point_labels, "decoder.point_labels")?;
+    c.numeric(&d.point_labels, labels_ty)?;
     if labels.len() != 2 {
-        return Err(shape_err(
-            dec_path,
+        return Err(c.shape_err(
             &d.point_labels,
             format!("has shape {labels:?}, expected [N, P]"),
         ));
     }
-    let (ty, mask_in) = input(dec, dec_path, &d.mask_input, "decoder.mask_input")?;
-    float(dec_path, &d.mask_input, ty)?;
-    if mask_in.len() != 4 || mask_in[1] != 1 || (!any_size && !fixed_hw(&mask_in)) {
-        return Err(shape_err(
-            dec_path,
-            &d.mask_input,
-            format!("has shape {mask_in:?}, expected [N, 1, h, w] with a fixed h and w"),
-        ));
+    let mut mask_in: Option<Vec<i64>> = None;
+    if let Some(name) = &d.mask_input {
+        let (ty, shape) = c.input(name, "decoder.mask_input")?;
+        c.float(name, ty)?;
+        if shape.len() != 4 || shape[1] != 1 || (!any_size && !fixed_hw(&shape)) {
+            return Err(c.shape_err(
+                name,
+                format!("has shape {shape:?}, expected [N, 1, h, w] with a fixed h and w"),
+            ));
+        }
+        mask_in = Some(shape);
     }
-    let (ty, _) = input(dec, dec_path, &d.has_mask_input, "decoder.has_mask_input")?;
-    float(dec_path, &d.has_mask_input, ty)?;
-    let orig_im_size = match &d.orig_im_size {
-        Some(name) => Some(input(dec, dec_path, name, "decoder.orig_im_size")?.0),
+    let has_mask = match &d.has_mask_input {
+        Some(name) => {
+            let (ty, _) = c.input(name, "decoder.has_mask_input")?;
+            c.numeric(name, ty)?;
+            Some(ty)
+        }
         None => None,
     };
-    let (ty, masks) = output(dec, dec_path, &d.masks, "decoder.masks")?;
-    float(dec_path, &d.masks, ty)?;
-    if masks.len() != 4
-        || (masks[2] > 0 && masks[2] != mask_in[2])
-        || (masks[3] > 0 && masks[3] != mask_in[3])
-    {
-        return Err(shape_err(
-            dec_path,
+    let orig_im_size = match &d.orig_im_size {
+        Some(name) => {
+            let (ty, _) = c.input(name, "decoder.orig_im_size")?;
+            c.numeric(name, ty)?;
+            Some(ty)
+        }
+        None => None,
+    };
+    let (masks_ty, masks) = c.output(&d.masks, "decoder.masks")?;
+    let low_res = match &d.low_res_masks {
+        Some(name) => {
+            let (ty, shape) = c.output(name, "decoder.low_res_masks")?;
+            c.float(name, ty)?;
+            Some((name.clone(), shape))
+        }
+        None => None,
+    };
+    if let Some(name) = &d.iou_predictions {
+        c.output(name, "decoder.iou_predictions")?;
+    }
+    let grid_of = |shape: &[i64]| (shape[3], shape[2]);
+    let (logits, grid) = match (&low_res, &mask_in) {
+        (Some((name, shape)), _) => (LogitsSource::LowRes(name.clone()), shape.clone()),
+        (None, Some(mi))
+            if masks.len() == 4
+                && (!fixed_hw(&masks) || !fixed_hw(mi) || grid_of(&masks) == grid_of(mi))
+                && !(m.layout == Layout::Ibai) =>
+        {
+            c.float(&d.masks, masks_ty)?;
+            (LogitsSource::Masks, masks.clone())
+        }
+        (None, None) => {
+            c.float(&d.masks, masks_ty)?;
+            (LogitsSource::Masks, masks.clone())
+        }
+        (None, Some(mi)) => {
+            // Masks at the original size: pooled back to `mask_input`'s grid.
+            c.float(&d.masks, masks_ty)?;
+            (LogitsSource::FullSize, mi.clone())
+        }
+    };
+    if grid.len() != 4 {
+        return Err(c.shape_err(
             &d.masks,
+            format!("has shape {grid:?}, expected [N, K, h, w]"),
+        ));
+    }
+    if let (Some(mi), false) = (&mask_in, logits == LogitsSource::FullSize)
+        && fixed_hw(&grid)
+        && fixed_hw(mi)
+        && grid_of(&grid) != grid_of(mi)
+    {
+        let name = match &logits {
+            LogitsSource::LowRes(n) => n.as_str(),
+            _ => d.masks.as_str(),
+        };
+        return Err(c.shape_err(
+            name,
             format!(
-                "has shape {masks:?}, expected [N, K, {}, {}] like `{}` (the logits feed back)",
-                mask_in[2], mask_in[3], d.mask_input
+                "has shape {grid:?}, expected [N, K, {}, {}] like `{}` (the logits feed back)",
+                mi[2],
+                mi[3],
+                d.mask_input.as_deref().unwrap_or("mask_input")
             ),
         ));
     }
-    output(dec, dec_path, &d.iou_predictions, "decoder.iou_predictions")?;
     let fixed = |shape: &[i64]| fixed_hw(shape).then(|| (shape[3] as usize, shape[2] as usize));
     Ok(GraphShapes {
         input: fixed(&image),
-        mask: fixed(&mask_in),
+        mask: mask_in.as_deref().and_then(fixed).or_else(|| fixed(&grid)),
         points: (coords[1] > 0).then_some(coords[1] as usize),
+        labels: labels_ty,
+        has_mask,
         orig_im_size,
+        logits,
     })
+}
+
+/// Checks `video4`'s memory graphs: every tensor the manifest names, present.
+pub(super) fn check_memory_graphs(
+    m: &Manifest,
+    (enc, enc_path): (&Session, &Path),
+    (dec, dec_path): (&Session, &Path),
+    (attention, attention_path): (&Session, &Path),
+    (memory, memory_path): (&Session, &Path),
+) -> Result<(), ModelError> {
+    let Some(v) = &m.video else {
+        return Ok(());
+    };
+    let at = |session, path| Checker {
+        layout: m.layout,
+        session,
+        path,
+    };
+    let e = at(enc, enc_path);
+    e.output(&v.raw_feat, "encoder.raw_feat")?;
+    e.output(&v.vision_feat, "encoder.vision_feat")?;
+    e.output(&v.vision_pos_embed, "encoder.vision_pos_embed")?;
+    let d = at(dec, dec_path);
+    d.input(&v.decoder_image_embed, "decoder.image_embed")?;
+    d.output(&v.obj_ptr, "decoder.obj_ptr")?;
+    d.output(&v.mask_for_mem, "decoder.mask_for_mem")?;
+    let a = at(attention, attention_path);
+    let roles = [
+        "memory_attention.current_vision_feat",
+        "memory_attention.current_vision_pos_embed",
+        "memory_attention.memory_0",
+        "memory_attention.memory_1",
+        "memory_attention.memory_pos_embed",
+    ];
+    for (name, role) in v.attention_inputs.iter().zip(roles) {
+        a.input(name, role)?;
+    }
+    a.output(&v.fused_feat, "memory_attention.fused_feat")?;
+    let me = at(memory, memory_path);
+    for (name, role) in v
+        .memory_inputs
+        .iter()
+        .zip(["memory_encoder.mask_for_mem", "memory_encoder.pix_feat"])
+    {
+        me.input(name, role)?;
+    }
+    for (name, role) in v.memory_outputs.iter().zip([
+        "memory_encoder.maskmem_features",
+        "memory_encoder.maskmem_pos_enc",
+        "memory_encoder.temporal_code",
+    ]) {
+        me.output(name, role)?;
+    }
+    Ok(())
 }

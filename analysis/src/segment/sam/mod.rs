@@ -13,9 +13,12 @@
 mod graph;
 mod image;
 mod propagate;
+mod segmenter;
+mod video;
 
 pub use image::resize_bilinear;
-pub use propagate::{DecodeCall, SamSegmenter, StageTimes};
+use segmenter::Inner;
+pub use segmenter::{DecodeCall, MemoryCall, SamSegmenter, StageTimes};
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -23,8 +26,13 @@ use std::sync::Arc;
 use ort::session::Session;
 use sha2::{Digest, Sha256};
 
-use crate::segment::manifest::{Manifest, ManifestError};
+use crate::score::config::FingertipBox;
+use crate::segment::crop::box_square;
+use crate::segment::manifest::{Layout, Manifest, ManifestError};
 use crate::segment::runtime::{Device, RuntimeError, environment};
+use propagate::ImageSegmenter;
+use softspin_schemas::camera::Intrinsics;
+use video::VideoSegmenter;
 
 /// The shipped model's manifest and graphs (made by `models/segmenter/train.sh`), built into
 /// the binary so `softspin score` needs no model files.
@@ -51,15 +59,26 @@ pub struct RuntimeOptions {
 /// pixels the held-out IoU is the same to 0.001, and 32 encodes 38% of the pixels, 48 43%.
 pub const DEFAULT_ROI_MARGIN_PX: u32 = 32;
 
-/// Which pixels of a frame after the first are encoded. Only graphs of any input size (a
-/// `[region_of_interest]` table in the manifest) can take a crop; others get the whole frame.
+/// Which pixels of a frame are encoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RoiMode {
     /// The whole frame, every frame.
     Off,
     /// The last mask's box with a margin on every side (and the whole frame on the first
-    /// frame and whenever the mask is lost).
+    /// frame and whenever the mask is lost). Only graphs of any input size.
     Follow {
+        /// The margin, frame pixels.
+        margin_px: u32,
+    },
+    /// A square around the fingertip box's projection with a margin, the same for every
+    /// frame of a trial (known before any frame is seen): SAM 2's big exports.
+    Fingertip {
+        /// The margin, frame pixels.
+        margin_px: u32,
+    },
+    /// `Follow` for graphs of any input size made for crops (a `[region_of_interest]` without
+    /// an `input_size`: the shipped model), else `Fingertip` (SAM 2's 1024-pixel exports).
+    Auto {
         /// The margin, frame pixels.
         margin_px: u32,
     },
@@ -67,18 +86,34 @@ pub enum RoiMode {
 
 impl Default for RoiMode {
     fn default() -> Self {
-        RoiMode::Follow {
+        RoiMode::Auto {
             margin_px: DEFAULT_ROI_MARGIN_PX,
         }
     }
 }
 
 impl RoiMode {
-    /// The margin when following the object.
+    /// The margin, unless off.
     pub fn margin_px(&self) -> Option<u32> {
         match self {
             RoiMode::Off => None,
-            RoiMode::Follow { margin_px } => Some(*margin_px),
+            RoiMode::Follow { margin_px }
+            | RoiMode::Fingertip { margin_px }
+            | RoiMode::Auto { margin_px } => Some(*margin_px),
+        }
+    }
+
+    /// The mode used with `manifest`'s graphs: `Auto` decided, `Follow` only where the
+    /// graphs take crops of any size (else off).
+    pub fn resolve(self, manifest: &Manifest) -> RoiMode {
+        let crops = manifest
+            .region_of_interest
+            .is_some_and(|r| r.input_size.is_none());
+        match self {
+            RoiMode::Auto { margin_px } if crops => RoiMode::Follow { margin_px },
+            RoiMode::Auto { margin_px } => RoiMode::Fingertip { margin_px },
+            RoiMode::Follow { .. } if manifest.region_of_interest.is_none() => RoiMode::Off,
+            other => other,
         }
     }
 }
@@ -114,7 +149,8 @@ pub enum ModelError {
     },
     /// A tensor named in the manifest is not in the graph.
     #[error(
-        "model file {path} has no {kind} tensor `{tensor}` (manifest key {role}); it has: {available}"
+        "model file {path} has no {kind} tensor `{tensor}` (layout {layout}, manifest key \
+         {role}); it has: {available}"
     )]
     MissingTensor {
         /// The ONNX file.
@@ -125,6 +161,8 @@ pub enum ModelError {
         tensor: String,
         /// The manifest key that names it.
         role: String,
+        /// The manifest's layout.
+        layout: &'static str,
         /// The graph's tensors of that kind.
         available: String,
     },
@@ -153,6 +191,8 @@ pub struct SamModel {
     decoder_path: PathBuf,
     encoder: Arc<[u8]>,
     decoder: Arc<[u8]>,
+    /// `video4`'s memory attention and memory encoder graphs.
+    memory_graphs: Option<[(PathBuf, Arc<[u8]>); 2]>,
     id: String,
     options: RuntimeOptions,
 }
@@ -202,17 +242,16 @@ impl SamModel {
     pub fn load(manifest_path: &Path, options: &RuntimeOptions) -> Result<SamModel, ModelError> {
         let manifest = Manifest::load(manifest_path)?;
         let dir = manifest_path.parent().unwrap_or(Path::new("."));
-        let read = |file: &Path| -> Result<(PathBuf, Arc<[u8]>), ModelError> {
+        let mut graphs = Vec::new();
+        for (_, file, expected) in manifest.files() {
             let path = dir.join(file);
             let bytes = std::fs::read(&path).map_err(|e| ModelError::File {
                 path: path.clone(),
                 message: e.to_string(),
             })?;
-            Ok((path, bytes.into()))
-        };
-        let encoder = read(&manifest.encoder.file)?;
-        let decoder = read(&manifest.decoder.file)?;
-        SamModel::from_parts(manifest, encoder, decoder, options)
+            graphs.push((path, Arc::<[u8]>::from(bytes), expected.map(str::to_string)));
+        }
+        SamModel::from_graphs(manifest, graphs, options)
     }
 
     fn from_parts(
@@ -221,40 +260,62 @@ impl SamModel {
         (decoder_path, decoder): (PathBuf, Arc<[u8]>),
         options: &RuntimeOptions,
     ) -> Result<SamModel, ModelError> {
-        let enc_hash = sha256_hex(&encoder);
-        let dec_hash = sha256_hex(&decoder);
-        for (path, expected, actual) in [
-            (&encoder_path, &manifest.encoder.sha256, &enc_hash),
-            (&decoder_path, &manifest.decoder.sha256, &dec_hash),
-        ] {
+        let graphs = vec![
+            (encoder_path, encoder, manifest.encoder.sha256.clone()),
+            (decoder_path, decoder, manifest.decoder.sha256.clone()),
+        ];
+        SamModel::from_graphs(manifest, graphs, options)
+    }
+
+    /// The model from its graphs in [`Manifest::files`]' order, each checked against its
+    /// expected hash.
+    fn from_graphs(
+        manifest: Manifest,
+        graphs: Vec<(PathBuf, Arc<[u8]>, Option<String>)>,
+        options: &RuntimeOptions,
+    ) -> Result<SamModel, ModelError> {
+        let mut hashes = Vec::new();
+        for (path, bytes, expected) in &graphs {
+            let actual = sha256_hex(bytes);
             if let Some(expected) = expected
-                && !expected.eq_ignore_ascii_case(actual)
+                && !expected.eq_ignore_ascii_case(&actual)
             {
                 return Err(ModelError::Checksum {
                     path: path.clone(),
                     expected: expected.clone(),
-                    actual: actual.clone(),
+                    actual,
                 });
             }
+            hashes.push(actual[..16].to_string());
         }
-        let mut id = format!(
-            "onnx:{}:{}:{}",
-            manifest.name,
-            &enc_hash[..16],
-            &dec_hash[..16]
-        );
+        let mut id = format!("onnx:{}:{}", manifest.name, hashes.join(":"));
+        if manifest.layout != Layout::Samexporter {
+            id.push_str(&format!(":{}", manifest.layout));
+        }
         // The crop changes the masks (a little, near its edges): part of the cache key.
-        if manifest.region_of_interest.is_some()
-            && let Some(margin) = options.roi.margin_px()
-        {
-            id.push_str(&format!(":roi{margin}"));
+        match options.roi.resolve(&manifest) {
+            RoiMode::Follow { margin_px } => id.push_str(&format!(":roi{margin_px}")),
+            RoiMode::Fingertip { margin_px } => id.push_str(&format!(":tip{margin_px}")),
+            _ => {}
         }
+        let mut graphs = graphs.into_iter().map(|(p, b, _)| (p, b));
+        let missing = || ModelError::File {
+            path: PathBuf::from(&manifest.name),
+            message: "the manifest names fewer graphs than its layout needs".into(),
+        };
+        let (encoder_path, encoder) = graphs.next().ok_or_else(missing)?;
+        let (decoder_path, decoder) = graphs.next().ok_or_else(missing)?;
+        let memory_graphs = match (graphs.next(), graphs.next()) {
+            (Some(a), Some(m)) => Some([a, m]),
+            _ => None,
+        };
         Ok(SamModel {
             manifest,
             encoder_path,
             decoder_path,
             encoder,
             decoder,
+            memory_graphs,
             id,
             options: options.clone(),
         })
@@ -265,15 +326,28 @@ impl SamModel {
         &self.id
     }
 
-    /// Loads ONNX Runtime and both graphs and checks every tensor the manifest names; returns
-    /// the encoder's whole-frame input size (columns, rows) for 640x480 frames.
+    /// Loads ONNX Runtime and the graphs and checks every tensor the manifest names;
+    /// returns the encoder's input size (columns, rows) for 640x480 frames.
     pub fn validate(&self) -> Result<(usize, usize), ModelError> {
-        Ok(self.segmenter(640, 480)?.input_size())
+        let k = softspin_schemas::camera::Intrinsics {
+            width: 640,
+            height: 480,
+            fx: 615.0,
+            fy: 615.0,
+            cx: 320.0,
+            cy: 240.0,
+        };
+        Ok(self.segmenter(&k, &FingertipBox::default())?.input_size())
     }
 
-    /// A segmenter for one trial of `width x height` frames, with its own sessions (loads
-    /// ONNX Runtime on first use).
-    pub fn segmenter(&self, width: u32, height: u32) -> Result<SamSegmenter, ModelError> {
+    /// A segmenter for one trial of frames with intrinsics `k`, with its own sessions (loads
+    /// ONNX Runtime on first use); `fingertip_box` places the fixed crop of
+    /// [`RoiMode::Fingertip`].
+    pub fn segmenter(
+        &self,
+        k: &Intrinsics,
+        fingertip_box: &FingertipBox,
+    ) -> Result<SamSegmenter, ModelError> {
         let encoder = session(&self.encoder, &self.encoder_path, &self.options)?;
         let decoder = session(&self.decoder, &self.decoder_path, &self.options)?;
         let shapes = graph::check_tensors(
@@ -283,6 +357,41 @@ impl SamModel {
             &decoder,
             &self.decoder_path,
         )?;
-        SamSegmenter::new(self, (width, height), &shapes, (encoder, decoder))
+        let window = match self.options.roi.resolve(&self.manifest) {
+            RoiMode::Fingertip { margin_px } => Some(box_square(
+                k,
+                (fingertip_box.min_m, fingertip_box.max_m),
+                margin_px,
+            )),
+            _ => None,
+        };
+        let size = (k.width, k.height);
+        match &self.memory_graphs {
+            None => Ok(SamSegmenter(Inner::Image(Box::new(ImageSegmenter::new(
+                self,
+                size,
+                window,
+                &shapes,
+                (encoder, decoder),
+            )?)))),
+            Some([(attention_path, attention), (memory_path, memory)]) => {
+                let attention = session(attention, attention_path, &self.options)?;
+                let memory = session(memory, memory_path, &self.options)?;
+                graph::check_memory_graphs(
+                    &self.manifest,
+                    (&encoder, &self.encoder_path),
+                    (&decoder, &self.decoder_path),
+                    (&attention, attention_path),
+                    (&memory, memory_path),
+                )?;
+                Ok(SamSegmenter(Inner::Video(Box::new(VideoSegmenter::new(
+                    self,
+                    size,
+                    window,
+                    &shapes,
+                    [encoder, decoder, attention, memory],
+                )?))))
+            }
+        }
     }
 }

@@ -9,10 +9,12 @@ use std::time::Instant;
 use ort::session::{Session, SessionInputValue};
 use ort::value::{Tensor, TensorElementType, TensorRef};
 
-use super::graph::GraphShapes;
+use super::RoiMode;
+use super::graph::{GraphShapes, LogitsSource};
 use super::image::{
     HalvingTable, halve_to_chw, halving_table, normalise_to_chw, resize_bilinear, upsample_mask,
 };
+use super::segmenter::{DecodeCall, StageTimes, cut_window, numeric_tensor, paste_window};
 use super::{ModelError, SamModel};
 use crate::segment::crop::{CropRule, Rect, crop_for, mask_box, paste, reaches_inner_edge, slice};
 use crate::segment::{SegmentError, Segmenter};
@@ -25,56 +27,6 @@ const MIN_MASK_PX: usize = 40;
 /// last mask's box and a margin).
 const OUTSIDE_CROP_LOGIT: f32 = -20.0;
 
-/// The inputs of a decoder call (besides the frame's encoder features), so another runtime
-/// can repeat it: `tests/python/check_logits.py` does.
-#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
-pub struct DecodeCall {
-    /// Frame index.
-    pub frame: u32,
-    /// The encoded part of the whole-frame encoder input, input pixels (all of it without a
-    /// region of interest).
-    pub crop: Rect,
-    /// Prompt points, pixels of the crop's encoder input, as fed (padding included).
-    pub points: Vec<[f32; 2]>,
-    /// Their labels.
-    pub labels: Vec<f32>,
-    /// The frame whose whole-frame logits, cut to the crop, were fed as `mask_input` (none:
-    /// `has_mask_input = 0`).
-    pub mask_input_from: Option<u32>,
-}
-
-/// Wall time spent in each stage, summed over the frames a segmenter has segmented (a
-/// re-prompted frame counts both decoder calls), for `softspin-bench segment`.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct StageTimes {
-    /// Frames segmented.
-    pub frames: usize,
-    /// Resizing and normalising the frame to the encoder's input.
-    pub preprocess_secs: f64,
-    /// Encoder runs, outputs read back.
-    pub encoder_secs: f64,
-    /// Decoder runs, logits read back.
-    pub decoder_secs: f64,
-    /// Upsampling the logits to the frame and thresholding.
-    pub upsample_secs: f64,
-    /// Encoded input pixels, summed over frames (the crop's share of the work).
-    pub encoded_px: usize,
-    /// Frames encoded whole.
-    pub whole_frames: usize,
-}
-
-impl std::ops::AddAssign for StageTimes {
-    fn add_assign(&mut self, o: StageTimes) {
-        self.frames += o.frames;
-        self.preprocess_secs += o.preprocess_secs;
-        self.encoder_secs += o.encoder_secs;
-        self.decoder_secs += o.decoder_secs;
-        self.upsample_secs += o.upsample_secs;
-        self.encoded_px += o.encoded_px;
-        self.whole_frames += o.whole_frames;
-    }
-}
-
 /// One trial's sizes: the whole frame's encoder input and mask grid, and the crop rule.
 #[derive(Debug, Clone, PartialEq)]
 struct Geometry {
@@ -84,10 +36,14 @@ struct Geometry {
     mask: (usize, usize),
     /// Fixed point count, when the decoder's P dimension is not dynamic.
     points: Option<usize>,
-    /// Element type of `orig_im_size`, when there is one.
+    /// Element types of `point_labels`, `has_mask_input` and `orig_im_size`.
+    labels: TensorElementType,
+    has_mask: Option<TensorElementType>,
     orig_im_size: Option<TensorElementType>,
-    /// Crops (graphs of any input size, region of interest on): the rule and the input
-    /// pixels per mask cell.
+    /// Which output gives the low-resolution logits.
+    logits: LogitsSource,
+    /// Crops that follow the object (graphs of any input size, `RoiMode::Follow`): the rule
+    /// and the input pixels per mask cell.
     crop: Option<(CropRule, usize)>,
 }
 
@@ -96,6 +52,7 @@ impl Geometry {
         model: &SamModel,
         shapes: &GraphShapes,
         (fw, fh): (usize, usize),
+        mode: RoiMode,
     ) -> Result<Geometry, ModelError> {
         let shape_err = |problem: String| ModelError::Shape {
             path: model.encoder_path.clone(),
@@ -106,25 +63,38 @@ impl Geometry {
             (Some(roi), _) => {
                 let m = roi.input_multiple;
                 let side = |frame: usize| (frame as f64 * roi.frame_scale) as usize / m * m;
-                let input = (side(fw), side(fh));
+                let input = match (roi.input_size, mode) {
+                    // The whole frame resized to the input the graphs were made for.
+                    (Some([w, h]), RoiMode::Off) => (w, h),
+                    _ => (side(fw), side(fh)),
+                };
                 if input.0 == 0 || input.1 == 0 {
                     return Err(shape_err(format!(
-                        "a {fw}x{fh} frame at frame_scale {} is smaller than one input cell of {m} pixels",
+                        "a {fw}x{fh} image at frame_scale {} is smaller than one input cell of {m} pixels",
                         roi.frame_scale
                     )));
                 }
                 let s = roi.mask_stride;
-                let crop = model.options.roi.margin_px().map(|margin_px| {
-                    let to_input = |px: u32| (f64::from(px) * roi.frame_scale).round() as usize;
-                    (
-                        CropRule {
-                            margin: to_input(margin_px),
-                            multiple: m,
-                            min_side: to_input(MIN_CROP_SIDE_PX),
-                        },
-                        s,
-                    )
-                });
+                let crop = match mode {
+                    RoiMode::Follow { .. } if roi.input_size.is_some() => {
+                        return Err(shape_err(
+                            "--roi follow is for graphs made for crops; these were made for one                              input size ([region_of_interest] input_size): use --roi fingertip                              or off"
+                                .into(),
+                        ));
+                    }
+                    RoiMode::Follow { margin_px } => {
+                        let to_input = |px: u32| (f64::from(px) * roi.frame_scale).round() as usize;
+                        Some((
+                            CropRule {
+                                margin: to_input(margin_px),
+                                multiple: m,
+                                min_side: to_input(MIN_CROP_SIDE_PX),
+                            },
+                            s,
+                        ))
+                    }
+                    _ => None,
+                };
                 (input, (input.0 / s, input.1 / s), crop)
             }
             (None, Some(input)) => (input, shapes.mask.unwrap_or(input), None),
@@ -138,7 +108,10 @@ impl Geometry {
             input,
             mask,
             points: shapes.points,
+            labels: shapes.labels,
+            has_mask: shapes.has_mask,
             orig_im_size: shapes.orig_im_size,
+            logits: shapes.logits.clone(),
             crop,
         })
     }
@@ -159,10 +132,15 @@ const MIN_CROP_SIDE_PX: u32 = 64;
 type Features = Vec<(String, Vec<i64>, Vec<f32>)>;
 
 /// The per-trial propagating segmenter.
-pub struct SamSegmenter {
+pub(super) struct ImageSegmenter {
     model: SamModel,
-    /// Frame size (columns, rows).
+    /// The image segmented (columns, rows): the window's size, else the frame's.
     frame: (usize, usize),
+    /// The whole frame's size (columns, rows).
+    full: (usize, usize),
+    /// The fixed part of every frame that is segmented (`RoiMode::Fingertip`), frame pixels;
+    /// the mask is false outside it.
+    window: Option<Rect>,
     geometry: Geometry,
     /// The manifest's normalisation of a 2x2 block, by its sum (the halving fast path).
     halving: Box<HalvingTable>,
@@ -176,24 +154,35 @@ pub struct SamSegmenter {
     previous_frame: Option<u32>,
     last_good_frame: Option<u32>,
     last_call: DecodeCall,
+    /// The last decoder call's logits at the segmented image's size, when the decoder gives
+    /// them there (ibai's layout): the mask is taken from these.
+    full_size: Option<Vec<f32>>,
     times: StageTimes,
     /// The mask's box (input pixels) in the last two frames, newest last: how fast the
     /// object moves widens the next crop.
     boxes: [Option<[usize; 4]>; 2],
 }
 
-impl SamSegmenter {
+impl ImageSegmenter {
     pub(super) fn new(
         model: &SamModel,
         (width, height): (u32, u32),
+        window: Option<Rect>,
         shapes: &GraphShapes,
         (encoder, decoder): (Session, Session),
-    ) -> Result<SamSegmenter, ModelError> {
-        let frame = (width.max(1) as usize, height.max(1) as usize);
-        Ok(SamSegmenter {
+    ) -> Result<ImageSegmenter, ModelError> {
+        let full = (width.max(1) as usize, height.max(1) as usize);
+        let window = window
+            .map(|w| w.inside(full))
+            .filter(|w| w.w > 0 && w.h > 0 && !w.is_whole(full));
+        let frame = window.map_or(full, |w| (w.w, w.h));
+        let mode = model.options.roi.resolve(&model.manifest);
+        Ok(ImageSegmenter {
             model: model.clone(),
             frame,
-            geometry: Geometry::new(model, shapes, frame)?,
+            full,
+            window,
+            geometry: Geometry::new(model, shapes, frame, mode)?,
             halving: halving_table(&model.manifest.preprocess),
             encoder,
             decoder,
@@ -202,14 +191,20 @@ impl SamSegmenter {
             previous_frame: None,
             last_good_frame: None,
             last_call: DecodeCall::default(),
+            full_size: None,
             times: StageTimes::default(),
             boxes: [None, None],
         })
     }
 
-    /// The whole-frame encoder input size (columns, rows).
+    /// The whole-frame (or window's) encoder input size (columns, rows).
     pub fn input_size(&self) -> (usize, usize) {
         self.geometry.input
+    }
+
+    /// The fixed window segmented in every frame (`RoiMode::Fingertip`), frame pixels.
+    pub fn window(&self) -> Option<Rect> {
+        self.window
     }
 
     /// The chosen low-resolution logits of the last segmented frame, on the whole frame's
@@ -218,7 +213,7 @@ impl SamSegmenter {
         &self.last_logits
     }
 
-    /// The inputs of the decoder call that gave [`SamSegmenter::last_logits`].
+    /// The inputs of the decoder call that gave [`ImageSegmenter::last_logits`].
     pub fn last_call(&self) -> &DecodeCall {
         &self.last_call
     }
@@ -328,10 +323,12 @@ impl SamSegmenter {
         let labels: Vec<f32> = pts.iter().map(|(_, l)| *l).collect();
         self.last_call = DecodeCall {
             frame: frame.index,
+            window: self.window,
             crop: rect,
             points: pts.iter().map(|(p, _)| *p).collect(),
             labels: labels.clone(),
             mask_input_from: mask_input.map(|(_, f)| f),
+            memory: None,
         };
         let n_mask = mw * mh;
         // Views, not copies: the features and the previous logits are fed as they are.
@@ -352,69 +349,74 @@ impl SamSegmenter {
         let t = Tensor::from_array((vec![1_i64, count as i64, 2], coords))
             .map_err(|e| fail(&d.point_coords, e))?;
         inputs.push((d.point_coords.clone(), t.into()));
-        let t = Tensor::from_array((vec![1_i64, count as i64], labels))
+        let t = numeric_tensor(g.labels, vec![1_i64, count as i64], &labels)
             .map_err(|e| fail(&d.point_labels, e))?;
-        inputs.push((d.point_labels.clone(), t.into()));
-        let t = TensorRef::from_array_view((vec![1_i64, 1, mh as i64, mw as i64], mask))
-            .map_err(|e| fail(&d.mask_input, e))?;
-        inputs.push((d.mask_input.clone(), t.into()));
-        let t =
-            Tensor::from_array((vec![1_i64], vec![has])).map_err(|e| fail(&d.has_mask_input, e))?;
-        inputs.push((d.has_mask_input.clone(), t.into()));
+        inputs.push((d.point_labels.clone(), t));
+        if let Some(name) = &d.mask_input {
+            let t = TensorRef::from_array_view((vec![1_i64, 1, mh as i64, mw as i64], mask))
+                .map_err(|e| fail(name, e))?;
+            inputs.push((name.clone(), t.into()));
+        }
+        if let (Some(name), Some(ty)) = (&d.has_mask_input, g.has_mask) {
+            let t = numeric_tensor(ty, vec![1_i64], &[has]).map_err(|e| fail(name, e))?;
+            inputs.push((name.clone(), t));
+        }
         if let (Some(name), Some(ty)) = (&d.orig_im_size, g.orig_im_size) {
+            // The original image is what is segmented: the window, else the frame.
             let (w, h) = self.frame;
-            let value: SessionInputValue<'_> = match ty {
-                TensorElementType::Int64 => {
-                    Tensor::from_array((vec![2_i64], vec![h as i64, w as i64]))
-                        .map_err(|e| fail(name, e))?
-                        .into()
-                }
-                TensorElementType::Int32 => {
-                    Tensor::from_array((vec![2_i64], vec![h as i32, w as i32]))
-                        .map_err(|e| fail(name, e))?
-                        .into()
-                }
-                _ => Tensor::from_array((vec![2_i64], vec![h as f32, w as f32]))
-                    .map_err(|e| fail(name, e))?
-                    .into(),
-            };
-            inputs.push((name.clone(), value));
+            let t = numeric_tensor(ty, vec![2_i64], &[h as f32, w as f32])
+                .map_err(|e| fail(name, e))?;
+            inputs.push((name.clone(), t));
         }
         let started = Instant::now();
         let outputs = self.decoder.run(inputs).map_err(|e| fail("run", e))?;
+        let logits_name = match &g.logits {
+            LogitsSource::LowRes(name) => name.clone(),
+            _ => d.masks.clone(),
+        };
         let masks = outputs
-            .get(&d.masks)
-            .ok_or_else(|| Self::err(frame.index, format!("decoder gave no `{}`", d.masks)))?;
+            .get(&logits_name)
+            .ok_or_else(|| Self::err(frame.index, format!("decoder gave no `{logits_name}`")))?;
         let (shape, logits) = masks
             .try_extract_tensor::<f32>()
-            .map_err(|e| fail(&d.masks, e))?;
-        if shape.len() != 4 || shape[2] as usize != mh || shape[3] as usize != mw {
+            .map_err(|e| fail(&logits_name, e))?;
+        // Masks at the original size (the segmented image's) are resampled to the grid.
+        let (sw, sh) = if g.logits == LogitsSource::FullSize {
+            self.frame
+        } else {
+            (mw, mh)
+        };
+        if shape.len() != 4 || shape[2] as usize != sh || shape[3] as usize != sw {
             return Err(Self::err(
                 frame.index,
                 format!(
-                    "decoder output `{}` has shape {:?}, expected [1, K, {mh}, {mw}]",
-                    d.masks,
+                    "decoder output `{logits_name}` has shape {:?}, expected [1, K, {sh}, {sw}]",
                     shape.to_vec(),
                 ),
             ));
         }
         let k = shape[1].max(1) as usize;
-        let best = if k > 1 {
-            let iou = outputs.get(&d.iou_predictions).ok_or_else(|| {
-                Self::err(
-                    frame.index,
-                    format!("decoder gave no `{}`", d.iou_predictions),
-                )
-            })?;
-            let (_, scores) = iou
-                .try_extract_tensor::<f32>()
-                .map_err(|e| fail(&d.iou_predictions, e))?;
-            (0..k.min(scores.len()))
-                .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
-                .unwrap_or(0)
-        } else {
-            0
+        let best = match (&d.iou_predictions, k > 1) {
+            (Some(name), true) => {
+                let iou = outputs
+                    .get(name)
+                    .ok_or_else(|| Self::err(frame.index, format!("decoder gave no `{name}`")))?;
+                let (_, scores) = iou.try_extract_tensor::<f32>().map_err(|e| fail(name, e))?;
+                (0..k.min(scores.len()))
+                    .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
+                    .unwrap_or(0)
+            }
+            _ => 0,
         };
+        if g.logits == LogitsSource::FullSize {
+            let n = sw * sh;
+            let full = &logits[best * n..(best + 1) * n];
+            let chosen = resize_bilinear(full, (sw, sh), 1, (mw, mh));
+            self.full_size = Some(full.to_vec());
+            self.times.decoder_secs += started.elapsed().as_secs_f64();
+            return Ok(chosen);
+        }
+        self.full_size = None;
         let chosen = logits[best * n_mask..(best + 1) * n_mask].to_vec();
         self.times.decoder_secs += started.elapsed().as_secs_f64();
         Ok(chosen)
@@ -487,7 +489,10 @@ impl SamSegmenter {
             rect.y * fh / ih,
             ((rect.y + rect.h) * fh).div_ceil(ih),
         ];
-        let mask = upsample_mask(&logits, self.geometry.mask, self.frame, region);
+        let mask = match self.full_size.take() {
+            Some(full) if full.len() == fw * fh => full.iter().map(|v| *v > 0.0).collect(),
+            _ => upsample_mask(&logits, self.geometry.mask, self.frame, region),
+        };
         self.times.upsample_secs += started.elapsed().as_secs_f64();
         self.times.frames += 1;
         self.previous_frame = Some(frame.index);
@@ -499,8 +504,37 @@ impl SamSegmenter {
     }
 }
 
-impl Segmenter for SamSegmenter {
+impl Segmenter for ImageSegmenter {
     fn prompt(&mut self, frame: &Frame, points_px: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
+        let Some(w) = self.window else {
+            return self.prompt_image(frame, points_px);
+        };
+        let inside = cut_window(frame, self.full, w);
+        let points: Vec<[f64; 2]> = points_px
+            .iter()
+            .map(|p| [p[0] - w.x as f64, p[1] - w.y as f64])
+            .collect();
+        let mask = self.prompt_image(&inside, &points)?;
+        Ok(paste_window(&mask, self.full, w))
+    }
+
+    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
+        let Some(w) = self.window else {
+            return self.propagate_image(frame);
+        };
+        let inside = cut_window(frame, self.full, w);
+        let mask = self.propagate_image(&inside)?;
+        Ok(paste_window(&mask, self.full, w))
+    }
+}
+
+impl ImageSegmenter {
+    /// [`Segmenter::prompt`] on the segmented image (the window, else the frame).
+    fn prompt_image(
+        &mut self,
+        frame: &Frame,
+        points_px: &[[f64; 2]],
+    ) -> Result<Vec<bool>, SegmentError> {
         let (iw, ih) = self.geometry.input;
         let sx = iw as f64 / self.frame.0 as f64;
         let sy = ih as f64 / self.frame.1 as f64;
@@ -515,7 +549,8 @@ impl Segmenter for SamSegmenter {
         Ok(self.finish(frame, logits, whole))
     }
 
-    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
+    /// [`Segmenter::propagate`] on the segmented image.
+    fn propagate_image(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
         let mut rect = self.next_crop();
         let mut features = self.encode(frame, rect)?;
         // The previous frame's logits are `last_logits` (empty before the first frame).
@@ -551,7 +586,7 @@ impl Segmenter for SamSegmenter {
     }
 }
 
-impl SamSegmenter {
+impl ImageSegmenter {
     /// A propagated frame's whole-frame logits, re-prompted on the whole frame from the last
     /// good mask when lost.
     fn settle(

@@ -396,7 +396,10 @@ fn steady_state_times(
     for p in paths {
         let trial = Trial::open(p)?;
         let k = trial.calibration;
-        let mut seg = model.segmenter(k.width, k.height)?;
+        let mut seg = model.segmenter(
+            &k,
+            &softspin_analysis::score::config::FingertipBox::default(),
+        )?;
         let mut prompted = false;
         trial.for_each_frame(&mut |frame| -> anyhow::Result<()> {
             if prompted {

@@ -232,7 +232,10 @@ fn stage_breakdown(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<St
         s.read_secs += t.elapsed().as_secs_f64();
         let k = trial.calibration;
         let t = Instant::now();
-        let mut seg = model.segmenter(k.width, k.height)?;
+        let mut seg = model.segmenter(
+            &k,
+            &softspin_analysis::score::config::FingertipBox::default(),
+        )?;
         s.sessions_secs += t.elapsed().as_secs_f64();
         s.trials += 1;
         let mut acc = Accumulator::new(k, config);

@@ -18,6 +18,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
 use softspin_analysis::optimize::campaign::CampaignSettings;
 use softspin_analysis::score::config::ScoreConfig;
 
@@ -313,17 +314,20 @@ struct SegmenterArgs {
     roi: RoiArgs,
 }
 
-/// The region of interest of models that take any input size (the shipped one).
+/// Which part of each frame the model encodes.
 #[derive(Debug, Clone, Copy, clap::Args)]
 pub struct RoiArgs {
-    /// Region of interest: `follow` encodes each frame after the first only around the
-    /// object (the last mask's box and --roi-margin-px; the whole frame again when the mask
-    /// is lost), `off` encodes whole frames. Only models whose manifest has a
-    /// [region_of_interest] table (graphs of any input size, like the shipped one) can follow;
-    /// others always get whole frames.
-    #[arg(long, value_enum, default_value = "follow")]
+    /// Region of interest. `follow`: each frame after the first only around the object (the
+    /// last mask's box and --roi-margin-px; the whole frame again when the mask is lost), for
+    /// models made for crops (a manifest's [region_of_interest] without input_size, like the
+    /// shipped one). `fingertip`: a square around the fingertip box's projection with
+    /// --roi-margin-px, the same for every frame of a trial, resized to the model's input
+    /// (SAM 2's 1024-pixel exports: more pixels on the pen; and fewer to encode when the
+    /// graphs take any size). `auto`: follow where the model can, else fingertip. `off`:
+    /// whole frames, resized to the model's input.
+    #[arg(long, value_enum, default_value = "auto")]
     pub roi: RoiKind,
-    /// Margin of the region of interest around the last mask's box, frame pixels.
+    /// Margin of the region of interest, frame pixels.
     #[arg(long, default_value_t = softspin_analysis::segment::sam::DEFAULT_ROI_MARGIN_PX)]
     pub roi_margin_px: u32,
 }
@@ -332,10 +336,11 @@ impl RoiArgs {
     /// The segmenter's setting.
     pub fn mode(&self) -> softspin_analysis::segment::sam::RoiMode {
         use softspin_analysis::segment::sam::RoiMode;
+        let margin_px = self.roi_margin_px;
         match self.roi {
-            RoiKind::Follow => RoiMode::Follow {
-                margin_px: self.roi_margin_px,
-            },
+            RoiKind::Auto => RoiMode::Auto { margin_px },
+            RoiKind::Follow => RoiMode::Follow { margin_px },
+            RoiKind::Fingertip => RoiMode::Fingertip { margin_px },
             RoiKind::Off => RoiMode::Off,
         }
     }
@@ -344,8 +349,12 @@ impl RoiArgs {
 /// `--roi` values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum RoiKind {
+    /// Follow where the model can, else the fingertip square.
+    Auto,
     /// Around the object.
     Follow,
+    /// The fingertip box's square.
+    Fingertip,
     /// Whole frames.
     Off,
 }

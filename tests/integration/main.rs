@@ -19,6 +19,7 @@ mod recorder_cli;
 mod regression;
 mod report_cli;
 mod rosbag_input;
+mod sam2_layouts;
 mod score_cli;
 mod scoring;
 mod segmenter;

@@ -50,7 +50,7 @@ fn binary_key(name: &str) -> String {
 
 /// `dir/PREFIX-KEY`, made by `make` in a temporary folder if it is not there yet; other
 /// `PREFIX-*` folders are removed.
-fn keyed(dir: &Path, prefix: &str, key: &str, make: impl FnOnce(&Path)) -> PathBuf {
+pub fn keyed(dir: &Path, prefix: &str, key: &str, make: impl FnOnce(&Path)) -> PathBuf {
     let done = dir.join(format!("{prefix}-{key}"));
     if !done.exists() {
         std::fs::create_dir_all(dir).unwrap();

@@ -1,6 +1,6 @@
 """The scoring pipeline written the way a researcher would in Python: the `mcap` package,
-OpenCV, ONNX Runtime and numpy, the whole frame resized to the model's input, mask feedback,
-PCA. It is the baseline `softspin-bench score` compares `softspin score` against, on the same
+OpenCV, ONNX Runtime and numpy, the whole frame resized to the model's input (SAM 2's
+predictors stretch it to 1024x1024), mask feedback, PCA. It is the baseline `softspin-bench score` compares `softspin score` against, on the same
 graphs and trials, and a test checks it scores like softspin (so the comparison is between two
 pipelines doing the same work).
 
@@ -77,8 +77,15 @@ class Model:
         self.mean = np.array(m["preprocess"]["mean"], np.float32)
         self.std = np.array(m["preprocess"]["std"], np.float32)
         self.image = m["encoder"].get("image", "image")
-        self.d = m["decoder"]
-        self.features = [(f["encoder_output"], f["decoder_input"]) for f in m["features"]]
+        # samexporter's names unless the manifest gives others (the layout softspin ships).
+        self.d = {"point_coords": "point_coords", "point_labels": "point_labels",
+                  "mask_input": "mask_input", "has_mask_input": "has_mask_input",
+                  "masks": "masks", "iou_predictions": "iou_predictions", **m["decoder"]}
+        if m.get("layout", "samexporter") != "samexporter":
+            sys.exit(f"score_pipeline.py: layout {m['layout']} is not supported here")
+        default = [("image_embed",) * 2, ("high_res_feats_0",) * 2, ("high_res_feats_1",) * 2]
+        self.features = [(f["encoder_output"], f["decoder_input"]) for f in m["features"]] \
+            if "features" in m else default
         self.image_shape = self.enc.get_inputs()[0].shape
         self.mask_shape = [i.shape for i in self.dec.get_inputs()
                            if i.name == self.d["mask_input"]][0]
@@ -90,6 +97,11 @@ class Model:
         if isinstance(self.image_shape[2], int):
             self.in_h, self.in_w = self.image_shape[2:]
             self.mask_h, self.mask_w = self.mask_shape[2:]
+        elif self.roi.get("input_size"):
+            # Graphs of any size made for one (SAM 2's 1024): the whole frame resized to it.
+            self.in_w, self.in_h = self.roi["input_size"]
+            st = self.roi["mask_stride"]
+            self.mask_w, self.mask_h = self.in_w // st, self.in_h // st
         else:
             s, k = self.roi["frame_scale"], self.roi["input_multiple"]
             self.in_w, self.in_h = int(w * s) // k * k, int(h * s) // k * k

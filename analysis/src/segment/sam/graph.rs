@@ -82,7 +82,7 @@ impl Checker<'_> {
             kind,
             tensor: tensor.into(),
             role: role.into(),
-            layout: self.layout.as_str(),
+            layout: self.layout,
             available,
         }
     }

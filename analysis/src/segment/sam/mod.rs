@@ -162,7 +162,7 @@ pub enum ModelError {
         /// The manifest key that names it.
         role: String,
         /// The manifest's layout.
-        layout: &'static str,
+        layout: Layout,
         /// The graph's tensors of that kind.
         available: String,
     },

@@ -15,10 +15,13 @@
 //! `accuracy [TRIALS]`: the whole pipeline with the shipped model against the ground truth on
 //! TRIALS simulated trials (default 100) of all five objects with varied actions: theta_z
 //! error median and 95th percentile over held frames, r_rot error per trial, success labels.
+//! `sam2 [TRIALS] [DIR]`: a full-size SAM 2 export (stand-in graphs) in `softspin score` with
+//! and without the region of interest, against the plain Python pipeline (`sam2.rs`).
 //! `viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`
 //! (reading, masks, logging, encoding and the atomic write; goal <= 2 s) with the masks from
 //! the segment cache and segmenting with the shipped model, scoring alone, and the file size.
 
+mod sam2;
 mod score;
 
 use std::process::Command;
@@ -92,6 +95,9 @@ fn main() -> anyhow::Result<()> {
     }
     if what == "segment" {
         return segment_bench();
+    }
+    if what == "sam2" {
+        return sam2::sam2_bench();
     }
     if what == "accuracy" {
         return accuracy_bench();

@@ -20,13 +20,13 @@ use softspin_analysis::score::config::ScoreConfig;
 const FRAMES_PER_TRIAL: usize = 120;
 
 /// The benchmark's folder: DIR when given (kept), else a temporary one (removed).
-struct BenchDir {
-    path: PathBuf,
+pub(crate) struct BenchDir {
+    pub(crate) path: PathBuf,
     keep: bool,
 }
 
 impl BenchDir {
-    fn from_args(name: &str) -> BenchDir {
+    pub(crate) fn from_args(name: &str) -> BenchDir {
         match std::env::args().nth(3) {
             Some(d) => BenchDir {
                 path: d.into(),
@@ -48,7 +48,7 @@ impl Drop for BenchDir {
     }
 }
 
-fn count_arg(default: usize) -> anyhow::Result<usize> {
+pub(crate) fn count_arg(default: usize) -> anyhow::Result<usize> {
     Ok(std::env::args()
         .nth(2)
         .map(|s| s.parse())
@@ -100,8 +100,8 @@ fn softspin_binary() -> anyhow::Result<PathBuf> {
 }
 
 /// What a run of the `softspin score` binary took.
-struct CliRun {
-    secs: f64,
+pub(crate) struct CliRun {
+    pub(crate) secs: f64,
     /// Highest `VmHWM` of the child, read every 20 ms, megabytes.
     peak_mb: f64,
 }
@@ -110,7 +110,7 @@ fn run_softspin_score(paths: &[PathBuf], out: &Path) -> anyhow::Result<CliRun> {
     run_softspin_score_with(paths, out, &[])
 }
 
-fn run_softspin_score_with(
+pub(crate) fn run_softspin_score_with(
     paths: &[PathBuf],
     out: &Path,
     extra: &[&str],
@@ -160,18 +160,21 @@ pub(crate) fn vm_hwm_kb(status: &str) -> Option<f64> {
 }
 
 /// The Python pipeline's figures and scores.
-struct PythonRun {
-    frames_per_s: f64,
+pub(crate) struct PythonRun {
+    pub(crate) frames_per_s: f64,
     r_rot_turns: Vec<(String, f64)>,
 }
 
 fn run_python(paths: &[PathBuf]) -> anyhow::Result<PythonRun> {
+    run_python_with(Path::new("models/segmenter/softspin-seg.toml"), paths)
+}
+
+/// The Python pipeline with the model of `manifest`, 2 ONNX Runtime threads.
+pub(crate) fn run_python_with(manifest: &Path, paths: &[PathBuf]) -> anyhow::Result<PythonRun> {
     let o = Command::new(".venv/bin/python")
-        .args([
-            "tests/python/score_pipeline.py",
-            "models/segmenter/softspin-seg.toml",
-            "2",
-        ])
+        .arg("tests/python/score_pipeline.py")
+        .arg(manifest)
+        .arg("2")
         .args(paths)
         .output()
         .context("cannot run .venv/bin/python (run scripts/setup.sh from the repository root)")?;
@@ -418,7 +421,7 @@ fn cpu_times() -> Option<(u64, u64)> {
 }
 
 /// The median (the mean of the middle two for an even count).
-fn median(v: &[f64]) -> f64 {
+pub(crate) fn median(v: &[f64]) -> f64 {
     let mut v = v.to_vec();
     v.sort_by(f64::total_cmp);
     match v.len() {

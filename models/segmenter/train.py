@@ -7,12 +7,23 @@ files with the `mcap` package: colour frames, ground-truth masks (/sim/object_ma
 pixels (/sim/object_state). Training and validation trials come from disjoint seed ranges
 (campaign names `segtrain` and `segval`); the Rust tests use a third range.
 
+With --masks DIR it trains instead on a mask folder, what `softspin segment TRIALS --out DIR`
+writes (a larger model's masks, e.g. SAM 2's, distilled into this one): per trial,
+DIR/<trial stem>/segment.json (`trial`: the .mcap file, absolute or relative to that folder;
+`frames`, `model`, `width`, `height`), mask_NNN.png (8-bit greyscale at the frame size, 255 =
+object, NNN = the index of the colour message on /camera/color/image_raw) and prompts.json
+(`points_px`: the first frame's prompt points, frame pixels). Only the trials' colour frames
+are read (no /sim/ topics: a lab's trials have none); the marker prompts of the training
+samples come from prompts.json (first frame) and from the masks (the others). Validation:
+held-out trials recorded as usual (--recorder) and/or a second mask folder (--val-masks).
+
 Run it through `models/segmenter/train.sh`, which makes the venv and builds the recorder.
 Writes OUT/encoder.onnx, OUT/decoder.onnx, OUT/metrics.json (validation IoU, Python
 onnxruntime propagation), and checks the ONNX graphs against the JAX model.
 """
 
 import argparse
+import io
 import json
 import os
 import subprocess
@@ -150,6 +161,272 @@ def read_trial(path, every=1):
 
 def normalise(rgb_mean):
     return ((rgb_mean / 255.0 - MEAN) / STD).transpose(2, 0, 1).astype(np.float32)
+
+
+# ---------------------------------------------------------------- mask folders (--masks)
+
+
+class DataError(Exception):
+    """A mask folder, trial or file that cannot be used; main prints the message (which names
+    the file and what is wrong) and exits, without a traceback."""
+
+
+COLOUR_TOPIC = "/camera/color/image_raw"
+MARKER_QUANTILES = (0.03, 0.08)  # the sim's markers sit about 5% of a mask's pixels from each end
+
+
+def pillow():
+    """Pillow's Image module, imported only where a mask folder or a compressed frame needs it."""
+    try:
+        from PIL import Image
+    except ImportError:
+        raise DataError("Pillow is needed to read mask folders and compressed frames "
+                        "(pip install -r models/segmenter/requirements.txt)") from None
+    return Image
+
+
+def decode_colour(schema, msg, where):
+    """One colour message as a (480, 640, 3) uint8 RGB frame: `foxglove.RawImage` (`rgb8`,
+    `bgr8`) or `foxglove.CompressedImage` (`png`, `jpeg`, decoded by Pillow)."""
+    if schema == "foxglove.RawImage":
+        if (msg.width, msg.height) != (FRAME_W, FRAME_H):
+            raise DataError(f"{where}: a {msg.width}x{msg.height} frame, expected {FRAME_W}x{FRAME_H}")
+        if msg.encoding not in ("rgb8", "bgr8"):
+            raise DataError(f"{where}: colour encoding {msg.encoding!r}, expected rgb8 or bgr8")
+        step = msg.step or FRAME_W * 3
+        buf = np.frombuffer(msg.data, np.uint8)
+        if step < FRAME_W * 3 or buf.size < step * FRAME_H:
+            raise DataError(f"{where}: {buf.size} bytes of image data with step {step}, too few "
+                            f"for a {FRAME_W}x{FRAME_H} rgb8 frame")
+        rgb = buf[:step * FRAME_H].reshape(FRAME_H, step)[:, :FRAME_W * 3].reshape(FRAME_H, FRAME_W, 3)
+        return rgb[:, :, ::-1] if msg.encoding == "bgr8" else rgb
+    if schema == "foxglove.CompressedImage":
+        try:
+            img = pillow().open(io.BytesIO(msg.data))
+            img.load()
+        except DataError:
+            raise
+        except Exception as e:  # noqa: BLE001  (Pillow raises several kinds)
+            raise DataError(f"{where}: cannot decode the {msg.format or 'compressed'} frame: {e}") from None
+        if img.size != (FRAME_W, FRAME_H):
+            raise DataError(f"{where}: a {img.size[0]}x{img.size[1]} frame, expected {FRAME_W}x{FRAME_H}")
+        return np.asarray(img.convert("RGB"))
+    raise DataError(f"{where}: colour messages of schema {schema!r}; this script reads "
+                    "foxglove.RawImage (rgb8, bgr8) and foxglove.CompressedImage (png, jpeg)")
+
+
+def read_colour(path, frames):
+    """The colour frames of a trial whose indices are in `frames` (index = position of the
+    message on /camera/color/image_raw, from 0), at input size as uint16 sums of 2x2 blocks like
+    read_trial's; reads no other topic. Returns ({index: frame}, number of colour frames)."""
+    colour, n = {}, 0
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for schema, _, _, msg in reader.iter_decoded_messages(topics=[COLOUR_TOPIC]):
+                if n in frames:
+                    rgb = decode_colour(schema.name if schema else None, msg, f"{path}, frame {n}")
+                    colour[n] = rgb.reshape(IN_H, 2, IN_W, 2, 3).astype(np.uint16).sum(axis=(1, 3))
+                n += 1
+    except DataError:
+        raise
+    except OSError as e:
+        raise DataError(f"{path}: cannot read the trial: {e.strerror or e}") from None
+    except Exception as e:  # noqa: BLE001  (mcap and protobuf raise several kinds)
+        raise DataError(f"{path}: cannot read the trial as MCAP: {type(e).__name__}: {e}") from None
+    if n == 0:
+        raise DataError(f"{path}: no colour frames on {COLOUR_TOPIC}")
+    return colour, n
+
+
+def read_mask_png(path):
+    """A mask PNG (8-bit greyscale at the frame size, 255 = object) as a (480, 640) bool array."""
+    try:
+        img = pillow().open(path)
+        img.load()
+    except DataError:
+        raise
+    except Exception as e:  # noqa: BLE001
+        raise DataError(f"{path}: cannot read the mask PNG: {e}") from None
+    if img.size != (FRAME_W, FRAME_H):
+        raise DataError(f"{path}: a {img.size[0]}x{img.size[1]} mask, expected {FRAME_W}x{FRAME_H} "
+                        "(the frame size)")
+    if img.mode not in ("L", "1"):
+        raise DataError(f"{path}: a PNG of mode {img.mode}, expected 8-bit greyscale")
+    return np.asarray(img.convert("L")) >= 128
+
+
+def read_json(path, what):
+    """A JSON object from `path`; a DataError naming the file if it is unreadable or not one."""
+    try:
+        with open(path) as f:
+            value = json.load(f)
+    except OSError as e:
+        raise DataError(f"{path}: cannot read the {what}: {e.strerror or e}") from None
+    except ValueError as e:
+        raise DataError(f"{path}: the {what} is not valid JSON: {e}") from None
+    if not isinstance(value, dict):
+        raise DataError(f"{path}: the {what} is not a JSON object")
+    return value
+
+
+def read_prompts(path):
+    """prompts.json's `points_px` as a (P, 2) float32 array (frame pixels); None if absent."""
+    if not os.path.exists(path):
+        return None
+    pts = read_json(path, "prompts file").get("points_px")
+    try:
+        arr = np.array(pts, np.float32)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.ndim != 2 or arr.shape[0] == 0 or arr.shape[1] != 2 or not np.isfinite(arr).all():
+        raise DataError(f"{path}: \"points_px\" must be a non-empty list of [u, v] pixel pairs")
+    return arr
+
+
+def principal_axis(mask):
+    """A mask's pixel centres (N, 2), their order along the mask's principal axis (indices,
+    by projection on it) and the axis angle (radians); None for an empty mask."""
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        return None
+    p = np.stack([xs + 0.5, ys + 0.5], axis=1)
+    d = p - p.mean(axis=0)
+    _, vecs = np.linalg.eigh(d.T @ d)
+    axis = vecs[:, 1]
+    proj = d @ axis
+    return p, np.argsort(proj, kind="stable"), float(np.arctan2(axis[1], axis[0]))
+
+
+def mask_markers(mask):
+    """Two marker-like prompt points (u1, v1, u2, v2, frame pixels) derived from a mask, for the
+    marker-prompt samples where a trial has no /sim/ marker pixels: near the object's two ends
+    along its principal axis, where the sim's markers sit (the mean of the pixels between 3% and
+    8% of the mask from each end). None for an empty mask."""
+    ax = principal_axis(mask)
+    if ax is None:
+        return None
+    p, order, _ = ax
+    n = len(order)
+    lo, hi = int(MARKER_QUANTILES[0] * n), int(MARKER_QUANTILES[1] * n)
+    hi = max(hi, lo + 1)
+    a = p[order[lo:hi]].mean(axis=0)
+    b = p[order[n - hi:n - lo]].mean(axis=0)
+    return (a[0], a[1], b[0], b[1])
+
+
+def mask_theta(masks):
+    """Per-frame in-plane angle of the masks' principal axis, unwrapped (radians; a mask is
+    symmetric, so modulo pi before unwrapping), the previous value held through empty masks:
+    what stands for the sim's theta_z when telling fast-spin frames of a mask folder."""
+    angles, last = [], 0.0
+    for m in masks:
+        ax = principal_axis(m) if m.sum() >= 4 * MIN_MASK_PX else None  # frame pixels
+        last = ax[2] if ax is not None else last
+        angles.append(last)
+    return np.unwrap(2.0 * np.array(angles, np.float64)) / 2.0
+
+
+def fill_markers(markers, where):
+    """Markers of empty masks taken from the nearest earlier frame with the object (the first
+    such frame's for leading ones); a (n, 4) float32 array."""
+    known = [i for i, m in enumerate(markers) if m is not None]
+    if not known:
+        raise DataError(f"{where}: no mask holds the object")
+    out, last = [], markers[known[0]]
+    for m in markers:
+        last = m if m is not None else last
+        out.append(last)
+    return np.array(out, np.float32)
+
+
+def read_mask_trial(folder, every=1):
+    """One trial of a mask folder (`softspin segment --out`'s DIR/<trial stem>/): colour
+    frames from the trial it names (segment.json's `trial`), masks from mask_NNN.png, marker-like
+    prompts from prompts.json (frame 0) and the masks (other frames); the keys of read_trial
+    except theta (derived from the masks) and occluded (unknown). None when the folder has no
+    segment.json (unfinished)."""
+    seg_path = os.path.join(folder, "segment.json")
+    if not os.path.exists(seg_path):
+        return None
+    meta = read_json(seg_path, "segment.json")
+    trial = meta.get("trial")
+    if not isinstance(trial, str) or not trial:
+        raise DataError(f"{seg_path}: no \"trial\" (the path of the trial's .mcap file)")
+    size = (meta.get("width"), meta.get("height"))
+    if size != (None, None) and size != (FRAME_W, FRAME_H):
+        raise DataError(f"{seg_path}: masks of {size[0]}x{size[1]}, expected {FRAME_W}x{FRAME_H}")
+    trial_path = trial if os.path.isabs(trial) else os.path.normpath(os.path.join(folder, trial))
+    files = {}
+    try:
+        names = os.listdir(folder)
+    except OSError as e:
+        raise DataError(f"{folder}: cannot read the folder: {e.strerror or e}") from None
+    for name in names:
+        stem, ext = os.path.splitext(name)
+        if ext == ".png" and stem.startswith("mask_") and stem[5:].isdigit():
+            files[int(stem[5:])] = os.path.join(folder, name)
+    if not files:
+        raise DataError(f"{folder}: segment.json but no mask_NNN.png")
+    wanted = sorted(i for i in files if i % every == 0)
+    try:
+        colour, n_colour = read_colour(trial_path, set(wanted))
+    except DataError as e:
+        raise DataError(f"{e} (the trial named by {seg_path})") from None
+    missing = [i for i in wanted if i not in colour]
+    if missing:
+        raise DataError(f"{files[missing[0]]}: frame {missing[0]} is not in {trial_path} "
+                        f"({n_colour} colour frames)")
+    masks = np.stack([read_mask_png(files[i]) for i in wanted])
+    markers = [mask_markers(m) for m in masks]
+    prompt = read_prompts(os.path.join(folder, "prompts.json"))
+    if prompt is not None and wanted[0] == 0 and len(prompt) == 2:
+        markers[0] = tuple(prompt.reshape(-1))
+    markers = fill_markers(markers, folder)
+    return {
+        "rgb_sum": np.stack([colour[i] for i in wanted]),
+        "mask": masks,
+        "markers": markers,
+        "prompt": prompt if prompt is not None else markers[0].reshape(2, 2),
+        "theta": mask_theta(masks),
+        "frame": np.array(wanted),
+        "trial": trial_path,
+        "model": str(meta.get("model", "")),
+        "declared_frames": meta.get("frames"),
+        "mask_files": len(files),
+    }
+
+
+def read_mask_folder(path, every, log):
+    """Every finished trial of a mask folder (subfolders with a segment.json, in name order;
+    unfinished ones skipped with a note), or the one trial of a folder with its own
+    segment.json (`softspin segment` of a single trial). A DataError if the folder is missing
+    or has none."""
+    if not os.path.isdir(path):
+        raise DataError(f"{path}: no such mask folder" if not os.path.exists(path)
+                        else f"{path}: not a folder (a mask folder has one subfolder per trial)")
+    try:
+        names = sorted(os.listdir(path))
+    except OSError as e:
+        raise DataError(f"{path}: cannot read the mask folder: {e.strerror or e}") from None
+    if "segment.json" in names:
+        return [read_mask_trial(path, every)]
+    trials = []
+    for name in names:
+        folder = os.path.join(path, name)
+        if not os.path.isdir(folder):
+            continue
+        t = read_mask_trial(folder, every)
+        if t is None:
+            log(f"{folder}: no segment.json (unfinished), skipped")
+            continue
+        if isinstance(t["declared_frames"], int) and t["declared_frames"] != t["mask_files"]:
+            log(f"{folder}: segment.json says {t['declared_frames']} masks, the folder holds "
+                f"{t['mask_files']}; using those")
+        trials.append(t)
+    if not trials:
+        raise DataError(f"{path}: no usable trial (no subfolder with a segment.json)")
+    return trials
 
 
 # ---------------------------------------------------------------- model (JAX)
@@ -619,9 +896,22 @@ def sha256(path):
         return hashlib.sha256(f.read()).hexdigest()
 
 
-def write_manifest(out_dir):
+DISTILLED_HEADER = """# A lab's own segmenter: softspin's small SAM-style model (SAM 2's two-graph layout and
+# tensor names) trained by models/segmenter/train.sh --masks on a mask folder's masks
+# (made by {teachers}). Its output: this file, both graphs and metrics.json.
+name = "softspin-seg-small-v3-distilled"
+"""
+
+
+def write_manifest(out_dir, teachers=None):
+    """softspin-seg.toml with both graphs' SHA-256; `teachers` (the mask folder's model ids)
+    marks a model trained on a mask folder, with its own name and header."""
     text = MANIFEST.format(enc=sha256(os.path.join(out_dir, "encoder.onnx")),
                            dec=sha256(os.path.join(out_dir, "decoder.onnx")))
+    if teachers is not None:
+        body = text.split('name = "softspin-seg-small-v3"\n', 1)[1]
+        names = ", ".join(teachers).replace("\n", " ") or "an unnamed model"
+        text = DISTILLED_HEADER.format(teachers=names) + body
     path = os.path.join(out_dir, "softspin-seg.toml")
     with open(path + ".tmp", "w") as f:
         f.write(text)
@@ -671,6 +961,15 @@ def upsample_logits(logits):
 MIN_MASK_PX = 40  # a propagated mask smaller than this (input pixels) counts as lost
 
 
+def first_prompt(t):
+    """The first frame's prompt points at input size, (P, 2) float32: the marker centres, or a
+    mask folder's prompts.json points."""
+    if "prompt" in t:
+        return (t["prompt"] / 2.0).astype(np.float32)
+    m = t["markers"][0] / 2.0
+    return np.array([[m[0], m[1]], [m[2], m[3]]], np.float32)
+
+
 def propagate_trial(seg, t):
     """Prompts frame 0 with the marker centres, propagates with mask_input, re-prompts from
     the last good mask when lost. Returns per-frame full-size masks."""
@@ -679,9 +978,8 @@ def propagate_trial(seg, t):
     for i in range(len(t["frame"])):
         img = normalise(t["rgb_sum"][i].astype(np.float32) / 4.0)
         if i == 0:
-            m = t["markers"][0] / 2.0
-            pts = np.array([[m[0], m[1]], [m[2], m[3]]], np.float32)
-            logits, _ = seg.run(img, pts, np.array([1, 1], np.float32),
+            pts = first_prompt(t)
+            logits, _ = seg.run(img, pts, np.ones(len(pts), np.float32),
                                 np.zeros((1, 1, MASK_H, MASK_W), np.float32), 0.0)
         else:
             pts = np.zeros((2, 2), np.float32)
@@ -709,11 +1007,14 @@ OCCLUDED_FRACTION = 0.05  # at least this share of the object hidden: an occlude
 
 
 def evaluate(out_dir, trials):
+    """Mean IoU of the propagation loop over frames with the object in view, all of them, fast
+    spins and occluded frames (a mask folder's trials have no occluded-pixel counts: none)."""
     seg = OnnxSegmenter(out_dir)
     ious = {"all": [], "fast_spin": [], "occluded": []}
     for t in trials:
         masks = propagate_trial(seg, t)
         dtheta = np.abs(np.diff(t["theta"], prepend=t["theta"][0])) * 180 / np.pi
+        occluded = t.get("occluded")
         for i, m in enumerate(masks):
             gt = t["mask"][i]
             visible = gt.sum()
@@ -723,7 +1024,7 @@ def evaluate(out_dir, trials):
             ious["all"].append(v)
             if dtheta[i] > FAST_DEG_PER_FRAME:
                 ious["fast_spin"].append(v)
-            if t["occluded"][i] >= OCCLUDED_FRACTION * (visible + t["occluded"][i]):
+            if occluded is not None and occluded[i] >= OCCLUDED_FRACTION * (visible + occluded[i]):
                 ious["occluded"].append(v)
     return {k: {"mean_iou": float(np.mean(v)) if v else None, "frames": len(v)}
             for k, v in ious.items()}
@@ -775,6 +1076,14 @@ def main():
                          "decoder.onnx and write them with this script's export (a change of "
                          "the graphs' form only; checked against the JAX model at several "
                          "input sizes, metrics.json kept with the check added)")
+    ap.add_argument("--masks", metavar="DIR",
+                    help="train on a mask folder (`softspin segment TRIALS --out DIR`: "
+                         "DIR/<trial>/segment.json, mask_NNN.png, prompts.json) instead of "
+                         "recorded trials: the trials' colour frames and the folder's masks, no "
+                         "/sim/ topics. Validation: --recorder (held-out recorded trials and "
+                         "their ground truth) and/or --val-masks")
+    ap.add_argument("--val-masks", metavar="DIR",
+                    help="with --masks: also validate on a second mask folder, against its masks")
     ap.add_argument("--out", required=True, help="folder for encoder.onnx, decoder.onnx, metrics.json")
     ap.add_argument("--work", help="scratch folder for recorded trials (default: a temporary one)")
     ap.add_argument("--train-per-object", type=int, default=8)
@@ -789,43 +1098,101 @@ def main():
     if args.reexport_from:
         reexport(args.reexport_from, args.out, log)
         return
-    if not args.recorder:
+    if args.val_masks and not args.masks:
+        ap.error("--val-masks goes with --masks")
+    if args.masks and not (args.recorder or args.val_masks):
+        ap.error("--masks needs validation trials: --recorder (records held-out trials with "
+                 "ground truth) or --val-masks DIR (a second mask folder)")
+    if not args.recorder and not args.masks:
         ap.error("--recorder is needed to record the training trials")
+    try:
+        run(args, log)
+    except DataError as e:
+        sys.exit(f"train.py: {e}")
+
+
+def to_training(t):
+    """A read trial as training data: its masks at input size as soft (2x2 mean) targets."""
+    t["soft"] = t["mask"].reshape(-1, IN_H, 2, IN_W, 2).mean(axis=(2, 4)).astype(np.float32)
+    del t["mask"]
+    return t
+
+
+def run(args, log):
+    """Reads or records the data, trains, exports, checks, writes the manifest and metrics."""
     work_ctx = tempfile.TemporaryDirectory() if args.work is None else None
     work = args.work or work_ctx.name
     # Training trials: seed 1000 + seed; validation: seed 2000 + seed (disjoint rig seeds
     # and campaign names). The Rust tests use seeds >= 7_000_000.
-    log("recording training trials")
-    train_paths = record(args.recorder, "segtrain", args.train_per_object, 1000 + args.seed, work)
-    log("recording validation trials")
-    val_paths = record(args.recorder, "segval", args.val_per_object, 2000 + args.seed, work)
-    log(f"reading {len(train_paths)} training trials")
-    data = []
-    for p in train_paths:
-        t = read_trial(p, args.every)
-        t["soft"] = t["mask"].reshape(-1, IN_H, 2, IN_W, 2).mean(axis=(2, 4)).astype(np.float32)
-        del t["mask"]
-        data.append(t)
+    if args.masks:
+        log(f"reading the mask folder {args.masks}")
+        data = [to_training(t) for t in read_mask_folder(args.masks, args.every, log)]
+        log(f"{len(data)} training trials (masks by {', '.join(teacher_ids(data)) or '?'})")
+        val_masks = read_mask_folder(args.val_masks, 1, log) if args.val_masks else []
+    else:
+        log("recording training trials")
+        train_paths = record(args.recorder, "segtrain", args.train_per_object, 1000 + args.seed, work)
+    val_paths = []
+    if args.recorder:
+        log("recording validation trials")
+        val_paths = record(args.recorder, "segval", args.val_per_object, 2000 + args.seed, work)
+    if not args.masks:
+        log(f"reading {len(train_paths)} training trials")
+        data = [to_training(read_trial(p, args.every)) for p in train_paths]
+        val_masks = []
     val = [read_trial(p) for p in val_paths]
-    log(f"training on {sum(len(t['frame']) for t in data)} frames")
+    train_frames = sum(len(t["frame"]) for t in data)
+    log(f"training on {train_frames} frames")
     params = train(data, args.steps, args.batch, args.seed, log)
     export(params, args.out)
-    diff = max(check_export(params, args.out, val[0]), check_export_sizes(params, args.out))
+    diff = max(check_export(params, args.out, (val or val_masks)[0]),
+               check_export_sizes(params, args.out))
     log(f"ONNX vs JAX max |difference|: {diff:.2e}")
     if diff > 1e-4:
         sys.exit(f"train.py: exported graphs differ from the JAX model by {diff}")
-    write_manifest(args.out)
-    metrics = evaluate(args.out, val)
+    write_manifest(args.out, teacher_ids(data) if args.masks else None)
+    metrics = evaluate(args.out, val) if val else {}
+    if val_masks:
+        # Against the second mask folder's masks: fast spins from the masks' axis, no
+        # occluded-pixel counts. The headline numbers when no trial was recorded.
+        m = evaluate(args.out, val_masks)
+        if val:
+            metrics["val_masks_iou"] = m
+        else:
+            metrics.update(m)
     metrics["onnx_vs_jax_max_abs_diff"] = diff
-    metrics["train_trials"] = len(train_paths)
-    metrics["val_trials"] = len(val_paths)
-    metrics["args"] = {k: v for k, v in vars(args).items() if k not in ("recorder", "out", "work")}
+    skip = {"recorder", "out", "work", "masks", "val_masks"}
+    if args.masks:
+        metrics["masks"] = args.masks
+        metrics["teacher_models"] = teacher_ids(data)
+        metrics["train_trials"] = len(data)
+        metrics["train_frames"] = train_frames
+        metrics["validation"] = (
+            "recorded held-out trials against their ground truth" if val else
+            "the val_masks folder against its masks (fast_spin from the masks' principal axis, "
+            "no occluded-pixel counts)")
+        if args.val_masks:
+            metrics["val_masks"] = args.val_masks
+            metrics["val_masks_trials"] = len(val_masks)
+        skip.add("train_per_object")
+        if not val:
+            skip.add("val_per_object")
+    else:
+        metrics["train_trials"] = len(train_paths)
+    if val:
+        metrics["val_trials"] = len(val_paths)
+    metrics["args"] = {k: v for k, v in vars(args).items() if k not in skip}
     log(json.dumps(metrics))
     tmp = os.path.join(args.out, "metrics.json.tmp")
     with open(tmp, "w") as f:
         json.dump(metrics, f, indent=2)
         f.write("\n")
     os.replace(tmp, os.path.join(args.out, "metrics.json"))
+
+
+def teacher_ids(trials):
+    """The model ids of a mask folder's trials (segment.json's `model`), sorted, unique."""
+    return sorted({t["model"] for t in trials if t.get("model")})
 
 
 def reexport(src, out_dir, log):

@@ -332,3 +332,41 @@ fn video4_carries_the_memory_bank_prompted_frame_and_six_most_recent() {
     let last = &calls[frames as usize - 1]["memory"]["frames"];
     assert!(!last.as_array().unwrap().contains(&serde_json::json!(1)));
 }
+
+/// An export whose weights are stored beside the graph (`NAME.onnx.data`, as pagarcia's
+/// exports come) runs: ONNX Runtime loads it from its file and finds them.
+#[test]
+fn an_export_with_its_weights_in_a_data_file_beside_it_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = standins().join("samexporter");
+    std::fs::copy(src.join("decoder.onnx"), dir.path().join("decoder.onnx")).unwrap();
+    std::fs::copy(src.join("model.toml"), dir.path().join("model.toml")).unwrap();
+    let o = Command::new(venv_python())
+        .arg("-c")
+        .arg(
+            "import onnx, sys\n\
+             m = onnx.load(sys.argv[1])\n\
+             onnx.save_model(m, sys.argv[2], save_as_external_data=True,\n\
+                             all_tensors_to_one_file=True, location='encoder.onnx.data',\n\
+                             size_threshold=0)\n",
+        )
+        .arg(src.join("encoder.onnx"))
+        .arg(dir.path().join("encoder.onnx"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let data = dir.path().join("encoder.onnx.data");
+    assert!(std::fs::metadata(&data).unwrap().len() > 100_000);
+    let out = dir.path().join("out");
+    let o = Command::new(bin("softspin"))
+        .arg("segment")
+        .arg(trial())
+        .arg("--out")
+        .arg(&out)
+        .args(["--frames", "2", "--model"])
+        .arg(dir.path().join("model.toml"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.join("mask_001.png").exists());
+}

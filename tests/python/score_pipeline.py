@@ -74,8 +74,9 @@ class Model:
                                         providers=providers)
         self.dec = ort.InferenceSession(os.path.join(base, m["decoder"]["file"]), so,
                                         providers=providers)
-        self.mean = np.array(m["preprocess"]["mean"], np.float32)
-        self.std = np.array(m["preprocess"]["std"], np.float32)
+        pre = m.get("preprocess", {})
+        self.mean = np.array(pre.get("mean", [0.485, 0.456, 0.406]), np.float32)
+        self.std = np.array(pre.get("std", [0.229, 0.224, 0.225]), np.float32)
         self.image = m["encoder"].get("image", "image")
         # samexporter's names unless the manifest gives others (the layout softspin ships).
         self.d = {"point_coords": "point_coords", "point_labels": "point_labels",

@@ -282,7 +282,12 @@ impl Scoring<'_> {
     /// What the cached segmentation depends on besides the file: the segmenter, and a ROS 2
     /// bag's topics when the config's `[input]` names them (other topics, other frames).
     fn cache_id(&self) -> Result<String, Arc<ModelError>> {
-        let id = self.segmenters.id()?;
+        let mut id = self.segmenters.id()?;
+        // The fingertip square is placed by the box: another box, other masks.
+        if id.contains(":tip") && self.config.fingertip_box != FingertipBox::default() {
+            let b = self.config.fingertip_box;
+            id.push_str(&format!(" box {:?}-{:?}", b.min_m, b.max_m));
+        }
         let i = &self.config.input;
         Ok(if *i == softspin_trial::InputTopics::default() {
             id

@@ -193,11 +193,21 @@ pub struct SamModel {
     decoder: Arc<[u8]>,
     /// `video4`'s memory attention and memory encoder graphs.
     memory_graphs: Option<[(PathBuf, Arc<[u8]>); 2]>,
+    /// The graphs are files (a manifest's), not the built-in model.
+    on_disk: bool,
     id: String,
     options: RuntimeOptions,
 }
 
-fn session(bytes: &[u8], path: &Path, options: &RuntimeOptions) -> Result<Session, ModelError> {
+/// A session on a graph: from its file when it is one on disk (ONNX Runtime then finds
+/// weights stored beside it, `NAME.onnx.data`, as pagarcia's exports have), else from memory
+/// (the built-in model).
+fn session(
+    bytes: &[u8],
+    path: &Path,
+    on_disk: bool,
+    options: &RuntimeOptions,
+) -> Result<Session, ModelError> {
     let env = environment(options.library.as_deref())?;
     let file_err = |message: String| ModelError::File {
         path: path.into(),
@@ -220,9 +230,12 @@ fn session(bytes: &[u8], path: &Path, options: &RuntimeOptions) -> Result<Sessio
             .with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()])
             .map_err(|e| file_err(format!("CUDA execution provider: {e}")))?;
     }
-    builder
-        .commit_from_memory(bytes)
-        .map_err(|e| file_err(format!("not a usable ONNX model: {e}")))
+    if on_disk {
+        builder.commit_from_file(path)
+    } else {
+        builder.commit_from_memory(bytes)
+    }
+    .map_err(|e| file_err(format!("not a usable ONNX model: {e}")))
 }
 
 impl SamModel {
@@ -251,7 +264,9 @@ impl SamModel {
             })?;
             graphs.push((path, Arc::<[u8]>::from(bytes), expected.map(str::to_string)));
         }
-        SamModel::from_graphs(manifest, graphs, options)
+        let mut model = SamModel::from_graphs(manifest, graphs, options)?;
+        model.on_disk = true;
+        Ok(model)
     }
 
     fn from_parts(
@@ -316,6 +331,7 @@ impl SamModel {
             encoder,
             decoder,
             memory_graphs,
+            on_disk: false,
             id,
             options: options.clone(),
         })
@@ -348,8 +364,18 @@ impl SamModel {
         k: &Intrinsics,
         fingertip_box: &FingertipBox,
     ) -> Result<SamSegmenter, ModelError> {
-        let encoder = session(&self.encoder, &self.encoder_path, &self.options)?;
-        let decoder = session(&self.decoder, &self.decoder_path, &self.options)?;
+        let encoder = session(
+            &self.encoder,
+            &self.encoder_path,
+            self.on_disk,
+            &self.options,
+        )?;
+        let decoder = session(
+            &self.decoder,
+            &self.decoder_path,
+            self.on_disk,
+            &self.options,
+        )?;
         let shapes = graph::check_tensors(
             &self.manifest,
             &encoder,
@@ -375,8 +401,8 @@ impl SamModel {
                 (encoder, decoder),
             )?)))),
             Some([(attention_path, attention), (memory_path, memory)]) => {
-                let attention = session(attention, attention_path, &self.options)?;
-                let memory = session(memory, memory_path, &self.options)?;
+                let attention = session(attention, attention_path, self.on_disk, &self.options)?;
+                let memory = session(memory, memory_path, self.on_disk, &self.options)?;
                 graph::check_memory_graphs(
                     &self.manifest,
                     (&encoder, &self.encoder_path),

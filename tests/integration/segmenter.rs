@@ -306,3 +306,57 @@ fn following_the_pen_encodes_a_fraction_of_each_frame_and_keeps_the_whole_frames
         );
     }
 }
+
+/// `softspin segment` over a folder: a subfolder per trial with `segment.json` last, a
+/// damaged trial reported while the others are written, and a second run skipping what is
+/// finished (resumable) without touching it.
+#[test]
+fn segment_over_a_folder_writes_each_trial_resumes_and_reports_failures() {
+    let dir = tempfile::tempdir().unwrap();
+    let trials = dir.path().join("trials");
+    std::fs::create_dir_all(trials.join("g000")).unwrap();
+    let shared = &crate::shared_trials::shared().trials;
+    std::os::unix::fs::symlink(shared.join("t00.mcap"), trials.join("g000/t00.mcap")).unwrap();
+    std::os::unix::fs::symlink(shared.join("t01.mcap"), trials.join("t01.mcap")).unwrap();
+    std::fs::write(trials.join("broken.mcap"), b"not an mcap file").unwrap();
+    let out = dir.path().join("masks");
+    let run = || {
+        Command::new(bin("softspin"))
+            .arg("segment")
+            .arg(&trials)
+            .arg("--out")
+            .arg(&out)
+            .args(["--truth", "--jobs", "2", "--frames", "5"])
+            .output()
+            .unwrap()
+    };
+    let o = run();
+    let err = stderr(&o);
+    assert!(!o.status.success(), "a failed trial is a failed run: {err}");
+    assert!(
+        err.contains("broken.mcap") && err.contains("1 failed"),
+        "{err}"
+    );
+    for name in ["g000__t00", "t01"] {
+        let done: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join(name).join("segment.json")).unwrap())
+                .unwrap();
+        assert_eq!(done["frames"], 5, "{name}: {done}");
+        assert_eq!(done["model"], "sim-ground-truth");
+        assert!(out.join(name).join("mask_004.png").exists());
+        assert!(out.join(name).join("prompts.json").exists());
+    }
+    assert!(!out.join("broken").join("segment.json").exists());
+    let before = std::fs::metadata(out.join("t01/mask_000.png"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    let o = run();
+    let err = stderr(&o);
+    assert!(err.contains("2 already there"), "{err}");
+    let after = std::fs::metadata(out.join("t01/mask_000.png"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert_eq!(before, after, "a finished trial was written again");
+}

@@ -14,7 +14,9 @@ Per run it reports the evaluation (10 fresh trials, rig seeds from 7,000,000) of
 The last line is the share of runs whose chosen action passes 9/10.
 
 Usage: .venv/bin/python tests/python/cma_landscape.py OBJECT [full|sd] [RUNS] [GENS]
-Environment: INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.05)."""
+Environment: INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.05), STDS
+(per-coordinate multipliers of SIGMA0, 8 comma-separated values, pycma's CMA_stds: e.g. a
+larger step for the grasp offset, whose scale differs from the servos')."""
 
 import json
 import os
@@ -76,8 +78,10 @@ def run(obj, space, run_seed, gens):
     dim = 8 if space == "full" else 7
     x0 = ((INITIAL - LO) / (HI - LO))[:dim]
     sigma0 = float(os.environ.get("SIGMA0", "0.05"))
-    es = cma.CMAEvolutionStrategy(list(x0), sigma0, {"popsize": 13, "bounds": [0, 1],
-                                                     "seed": run_seed, "verbose": -9})
+    options = {"popsize": 13, "bounds": [0, 1], "seed": run_seed, "verbose": -9}
+    if os.environ.get("STDS"):
+        options["CMA_stds"] = [float(v) for v in os.environ["STDS"].split(",")][:dim]
+    es = cma.CMAEvolutionStrategy(list(x0), sigma0, options)
     pad = lambda u: np.concatenate([u, [0.5] * (8 - dim)])  # noqa: E731
     xs, rewards, successes = [], [], []
     first_success, mean_before_last = None, None
@@ -106,10 +110,14 @@ if __name__ == "__main__":
     space = sys.argv[2] if len(sys.argv) > 2 else "full"
     runs = int(sys.argv[3]) if len(sys.argv) > 3 else 3
     gens = int(sys.argv[4]) if len(sys.argv) > 4 else 10
-    passed = 0
+    passed, half, firsts = 0, 0, []
     for s in range(1, runs + 1):
         wb, wm, wc, fs = run(obj, space, s, gens)
         passed += wc >= 9
+        half += wc >= 5
+        firsts.append(fs if fs is not None else float("inf"))
         print(f"{obj} {space} run {s}: best-reward action {wb}/10, final mean {wm}/10, "
               f"confirmed choice {wc}/10, first success at trial {fs}")
+    print(f"{obj} {space}: confirmed choice reaches 5/10 in {half} of {runs} runs; "
+          f"trials to the first success: median {np.median(firsts)}")
     print(f"{obj} {space}: confirmed choice passes 9/10 in {passed} of {runs} runs")

@@ -19,6 +19,19 @@ pub struct Intrinsics {
     pub cy: f64,
 }
 
+impl Intrinsics {
+    /// A typical RealSense D435 colour camera at 640x480 (`../shared/notes/rig-facts.md`):
+    /// the simulated rig's camera, and the frame checks run against before a trial is read.
+    pub const D435_640X480: Intrinsics = Intrinsics {
+        width: 640,
+        height: 480,
+        fx: 615.0,
+        fy: 615.0,
+        cx: 320.0,
+        cy: 240.0,
+    };
+}
+
 /// A rigid transform `parent_from_child`: rotation as a unit quaternion `[x, y, z, w]`,
 /// translation in metres.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -89,21 +89,33 @@ fn score_with(model: &Path, extra: &[&str]) -> (Option<String>, u32) {
     (error, frames)
 }
 
-/// `softspin segment --logits` of the trial's first `frames` frames into a new folder.
-fn segment_with(model: &Path, frames: usize, extra: &[&str]) -> tempfile::TempDir {
-    let dir = tempfile::tempdir().unwrap();
-    let o = Command::new(bin("softspin"))
+/// `softspin segment` of the trial's first `frames` frames with `model` into `out`.
+fn segment_run(model: &Path, out: &Path, frames: usize, extra: &[&str]) -> std::process::Output {
+    Command::new(bin("softspin"))
         .arg("segment")
         .arg(trial())
         .arg("--out")
-        .arg(dir.path())
-        .args(["--frames", &frames.to_string(), "--logits", "--model"])
+        .arg(out)
+        .args(["--frames", &frames.to_string(), "--model"])
         .arg(model)
         .args(extra)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+/// `softspin segment --logits` of the trial's first `frames` frames into a new folder.
+fn segment_with(model: &Path, frames: usize, extra: &[&str]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let mut args = vec!["--logits"];
+    args.extend_from_slice(extra);
+    let o = segment_run(model, dir.path(), frames, &args);
     assert!(o.status.success(), "{}", stderr(&o));
     dir
+}
+
+/// The decoder-call log a `--logits` run wrote.
+fn read_calls(dump: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dump.join("calls.json")).unwrap()).unwrap()
 }
 
 /// `tests/python/check_logits.py` on a segment dump: its JSON line.
@@ -167,8 +179,7 @@ fn any_size_export_encodes_the_fingertip_square_and_matches_python() {
     let (error, frames) = score_with(&m, &[]);
     assert_eq!((error, frames), (None, 120));
     let dump = segment_with(&m, 3, &[]);
-    let calls: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dump.path().join("calls.json")).unwrap()).unwrap();
+    let calls = read_calls(dump.path());
     for c in calls.as_array().unwrap() {
         // The default fingertip box covers more than the 480-row frame: the central square.
         assert_eq!(
@@ -184,8 +195,7 @@ fn any_size_export_encodes_the_fingertip_square_and_matches_python() {
     assert!(v["max_abs_diff"].as_f64().unwrap() <= 1e-4, "{v}");
     // --roi off: the whole frame at the graphs' 1024x1024.
     let dump = segment_with(&m, 2, &["--roi", "off"]);
-    let calls: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dump.path().join("calls.json")).unwrap()).unwrap();
+    let calls = read_calls(dump.path());
     assert_eq!(calls[0]["window"], serde_json::Value::Null);
     assert_eq!(calls[0]["crop"]["w"].as_u64(), Some(1024));
     let v = python_check(dump.path(), &m);
@@ -209,15 +219,7 @@ fn a_graph_lacking_a_layouts_tensor_is_refused_naming_file_tensor_and_layout() {
          [decoder]\nfile = \"decoder.onnx\"\n",
     )
     .unwrap();
-    let o = Command::new(bin("softspin"))
-        .arg("segment")
-        .arg(trial())
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .args(["--frames", "1", "--model"])
-        .arg(&m)
-        .output()
-        .unwrap();
+    let o = segment_run(&m, &dir.path().join("out"), 1, &[]);
     assert!(!o.status.success());
     let err = stderr(&o);
     assert!(
@@ -233,15 +235,7 @@ fn a_graph_lacking_a_layouts_tensor_is_refused_naming_file_tensor_and_layout() {
          [decoder]\nfile = \"decoder.onnx\"\n",
     )
     .unwrap();
-    let o = Command::new(bin("softspin"))
-        .args(["segment"])
-        .arg(trial())
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .arg("--model")
-        .arg(&m)
-        .output()
-        .unwrap();
+    let o = segment_run(&m, &dir.path().join("out"), 1, &[]);
     assert!(!o.status.success());
     let err = stderr(&o);
     assert!(
@@ -278,8 +272,7 @@ fn video4_carries_the_memory_bank_prompted_frame_and_six_most_recent() {
     let m = manifest("video4");
     let frames = 10_u32;
     let dump = segment_with(&m, frames as usize, &[]);
-    let calls: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dump.path().join("calls.json")).unwrap()).unwrap();
+    let calls = read_calls(dump.path());
     let calls = calls.as_array().unwrap();
     assert_eq!(calls.len(), frames as usize);
     assert_eq!(calls[0]["memory"], serde_json::Value::Null);
@@ -358,15 +351,7 @@ fn an_export_with_its_weights_in_a_data_file_beside_it_runs() {
     let data = dir.path().join("encoder.onnx.data");
     assert!(std::fs::metadata(&data).unwrap().len() > 100_000);
     let out = dir.path().join("out");
-    let o = Command::new(bin("softspin"))
-        .arg("segment")
-        .arg(trial())
-        .arg("--out")
-        .arg(&out)
-        .args(["--frames", "2", "--model"])
-        .arg(dir.path().join("model.toml"))
-        .output()
-        .unwrap();
+    let o = segment_run(&dir.path().join("model.toml"), &out, 2, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(out.join("mask_001.png").exists());
 }

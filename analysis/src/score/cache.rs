@@ -388,14 +388,7 @@ mod tests {
         CachedHeader::new(
             "onnx:test",
             "c0ffee",
-            &Intrinsics {
-                width: 640,
-                height: 480,
-                fx: 615.0,
-                fy: 615.0,
-                cx: 320.0,
-                cy: 240.0,
-            },
+            &Intrinsics::D435_640X480,
             &TrialRow {
                 trial_id: "c/x".into(),
                 generation: Some(3),

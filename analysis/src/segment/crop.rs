@@ -296,14 +296,7 @@ mod tests {
 
     #[test]
     fn the_fingertip_box_gives_a_square_inside_the_frame_around_its_projection() {
-        let k = softspin_schemas::camera::Intrinsics {
-            width: 640,
-            height: 480,
-            fx: 615.0,
-            fy: 615.0,
-            cx: 320.0,
-            cy: 240.0,
-        };
+        let k = softspin_schemas::camera::Intrinsics::D435_640X480;
         // A small box on the axis: its projection, a margin, square.
         let r = box_square(&k, ([-0.05, -0.05, 0.4], [0.05, 0.05, 0.44]), 10);
         assert_eq!((r.w, r.h), (173, 173));

@@ -69,6 +69,8 @@ pub enum ExportError {
 pub struct ExportSummary {
     /// Frames segmented.
     pub frames: usize,
+    /// The frames' size (columns, rows).
+    pub size: (u32, u32),
     /// Output folder.
     pub out: PathBuf,
 }
@@ -102,6 +104,40 @@ fn png_gray(mask: &[bool], width: u32, height: u32) -> Result<Vec<u8>, png::Enco
         w.write_image_data(&pixels)?;
     }
     Ok(buf)
+}
+
+/// An export's output folder: made on creation, every file written atomically.
+struct OutDir<'a>(&'a Path);
+
+impl<'a> OutDir<'a> {
+    fn create(out: &'a Path) -> Result<OutDir<'a>, ExportError> {
+        std::fs::create_dir_all(out).map_err(|source| ExportError::Write {
+            path: out.into(),
+            source,
+        })?;
+        Ok(OutDir(out))
+    }
+
+    fn write(&self, name: &str, bytes: &[u8]) -> Result<(), ExportError> {
+        let path = self.0.join(name);
+        write_atomically(&path, bytes).map_err(|source| ExportError::Write { path, source })
+    }
+
+    /// `mask_NNN.png` of frame `index`.
+    fn mask(&self, index: u32, mask: &[bool], (w, h): (u32, u32)) -> Result<(), ExportError> {
+        let name = format!("mask_{index:03}.png");
+        let png = png_gray(mask, w, h).map_err(|e| ExportError::Write {
+            path: self.0.join(&name),
+            source: std::io::Error::other(e),
+        })?;
+        self.write(&name, &png)
+    }
+
+    /// `prompts.json`: the first frame's prompt points.
+    fn prompts(&self, points_px: &impl serde::Serialize) -> Result<(), ExportError> {
+        let json = serde_json::json!({ "points_px": points_px });
+        self.write("prompts.json", json.to_string().as_bytes())
+    }
 }
 
 /// Where the masks come from.
@@ -172,18 +208,14 @@ pub fn export_masks(
         MaskSource::Model(model) => export(trial_path, model, out, max_frames, logits)?,
         MaskSource::Truth => export_truth(trial_path, out, max_frames)?,
     };
-    let trial = Trial::open(trial_path)?;
-    let k = trial.calibration;
     let done = serde_json::json!({
         "trial": std::fs::canonicalize(trial_path).unwrap_or_else(|_| trial_path.into()),
         "frames": summary.frames,
         "model": source.id(),
-        "width": k.width,
-        "height": k.height,
+        "width": summary.size.0,
+        "height": summary.size.1,
     });
-    let path = out.join(DONE_FILE);
-    write_atomically(&path, done.to_string().as_bytes())
-        .map_err(|source| ExportError::Write { path, source })?;
+    OutDir(out).write(DONE_FILE, done.to_string().as_bytes())?;
     Ok(summary)
 }
 
@@ -194,35 +226,22 @@ fn export_truth(
     max_frames: Option<usize>,
 ) -> Result<ExportSummary, ExportError> {
     let truth = crate::truth::sim_truth::read_truth(trial_path)?;
-    let trial = Trial::open(trial_path)?;
-    let k = trial.calibration;
-    std::fs::create_dir_all(out).map_err(|source| ExportError::Write {
-        path: out.into(),
-        source,
-    })?;
-    let write = |name: String, bytes: &[u8]| -> Result<(), ExportError> {
-        let path = out.join(name);
-        write_atomically(&path, bytes).map_err(|source| ExportError::Write { path, source })
-    };
+    let k = Trial::open(trial_path)?.calibration;
+    let dir = OutDir::create(out)?;
     let frames: Vec<_> = truth
         .frames
         .iter()
         .take(max_frames.unwrap_or(usize::MAX))
         .collect();
     if let Some(first) = frames.first() {
-        let json = serde_json::json!({ "points_px": first.markers_px });
-        write("prompts.json".into(), json.to_string().as_bytes())?;
+        dir.prompts(&first.markers_px)?;
     }
     for f in &frames {
-        let name = format!("mask_{:03}.png", f.index);
-        let png = png_gray(&f.mask, k.width, k.height).map_err(|e| ExportError::Write {
-            path: out.join(&name),
-            source: std::io::Error::other(e),
-        })?;
-        write(name, &png)?;
+        dir.mask(f.index, &f.mask, (k.width, k.height))?;
     }
     Ok(ExportSummary {
         frames: frames.len(),
+        size: (k.width, k.height),
         out: out.into(),
     })
 }
@@ -237,14 +256,7 @@ pub fn export(
 ) -> Result<ExportSummary, ExportError> {
     let trial = Trial::open(trial_path)?;
     let k = trial.calibration;
-    std::fs::create_dir_all(out).map_err(|source| ExportError::Write {
-        path: out.into(),
-        source,
-    })?;
-    let write = |name: String, bytes: &[u8]| -> Result<(), ExportError> {
-        let path = out.join(name);
-        write_atomically(&path, bytes).map_err(|source| ExportError::Write { path, source })
-    };
+    let dir = OutDir::create(out)?;
     let mut seg = model
         .segmenter(&k, &FingertipBox::default())
         .map_err(|source| ExportError::Model {
@@ -266,8 +278,7 @@ pub fn export(
                     path: trial_path.into(),
                     source,
                 })?;
-            let json = serde_json::json!({ "points_px": prompts });
-            write("prompts.json".into(), json.to_string().as_bytes())?;
+            dir.prompts(&prompts)?;
             seg.prompt(&frame, &prompts)
         } else {
             seg.propagate(&frame)
@@ -276,15 +287,11 @@ pub fn export(
             path: trial_path.into(),
             source,
         })?;
-        let png = png_gray(&mask, k.width, k.height).map_err(|e| ExportError::Write {
-            path: out.join(format!("mask_{:03}.png", frame.index)),
-            source: std::io::Error::other(e),
-        })?;
-        write(format!("mask_{:03}.png", frame.index), &png)?;
+        dir.mask(frame.index, &mask, (k.width, k.height))?;
         if logits {
             let (w, h) = seg.mask_size();
-            write(
-                format!("logits_{:03}.npy", frame.index),
+            dir.write(
+                &format!("logits_{:03}.npy", frame.index),
                 &npy_f32(seg.last_logits(), h, w),
             )?;
             calls.push(seg.last_call().clone());
@@ -292,13 +299,13 @@ pub fn export(
             if let Some((made, fed)) = seg.last_memory() {
                 let rows = |v: &[f32], per: usize| v.len() / per.max(1);
                 let per = made.len();
-                write(
-                    format!("memory_{:03}.npy", frame.index),
+                dir.write(
+                    &format!("memory_{:03}.npy", frame.index),
                     &npy_f32(made, 1, per),
                 )?;
                 if !fed.is_empty() {
-                    write(
-                        format!("fed_memory_{:03}.npy", frame.index),
+                    dir.write(
+                        &format!("fed_memory_{:03}.npy", frame.index),
                         &npy_f32(fed, rows(fed, per), per),
                     )?;
                 }
@@ -312,10 +319,11 @@ pub fn export(
             path: out.join("calls.json"),
             source: std::io::Error::other(e),
         })?;
-        write("calls.json".into(), text.as_bytes())?;
+        dir.write("calls.json", text.as_bytes())?;
     }
     Ok(ExportSummary {
         frames: count,
+        size: (k.width, k.height),
         out: out.into(),
     })
 }

@@ -5,14 +5,7 @@ use super::scene::{Background, Capsule, Material, Scene, Sphere};
 use softspin_schemas::camera::{Intrinsics, Transform};
 
 /// RealSense D435-like colour intrinsics at 640x480 (depth is aligned to colour).
-pub const INTRINSICS: Intrinsics = Intrinsics {
-    width: 640,
-    height: 480,
-    fx: 615.0,
-    fy: 615.0,
-    cx: 320.0,
-    cy: 240.0,
-};
+pub const INTRINSICS: Intrinsics = Intrinsics::D435_640X480;
 
 /// Height of the camera's optical centre above m3's pad, metres; the camera looks straight
 /// down m3, so its z axis points at m3 and is parallel to it.

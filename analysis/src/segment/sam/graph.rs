@@ -244,26 +244,20 @@ pub(super) fn check_tensors(
         c.output(name, "decoder.iou_predictions")?;
     }
     let grid_of = |shape: &[i64]| (shape[3], shape[2]);
-    let (logits, grid) = match (&low_res, &mask_in) {
-        (Some((name, shape)), _) => (LogitsSource::LowRes(name.clone()), shape.clone()),
-        (None, Some(mi))
-            if masks.len() == 4
-                && (!fixed_hw(&masks) || !fixed_hw(mi) || grid_of(&masks) == grid_of(mi))
-                && !(m.layout == Layout::Ibai) =>
-        {
-            c.float(&d.masks, masks_ty)?;
-            (LogitsSource::Masks, masks.clone())
-        }
-        (None, None) => {
-            c.float(&d.masks, masks_ty)?;
-            (LogitsSource::Masks, masks.clone())
-        }
-        (None, Some(mi)) => {
-            // Masks at the original size: pooled back to `mask_input`'s grid.
-            c.float(&d.masks, masks_ty)?;
-            (LogitsSource::FullSize, mi.clone())
-        }
+    // A decoder given the original size and no low-resolution output gives its masks at
+    // that size (ibai's): they are resampled to `mask_input`'s grid to feed back.
+    let (logits, grid) = match &low_res {
+        Some((name, shape)) => (LogitsSource::LowRes(name.clone()), shape.clone()),
+        None if d.orig_im_size.is_some() => (
+            LogitsSource::FullSize,
+            mask_in.clone().unwrap_or_else(|| masks.clone()),
+        ),
+        None => (LogitsSource::Masks, masks.clone()),
     };
+    if !matches!(logits, LogitsSource::LowRes(_)) {
+        // onnxruntime's `masks` may be bool: only the logits read must be float.
+        c.float(&d.masks, masks_ty)?;
+    }
     if grid.len() != 4 {
         return Err(c.shape_err(
             &d.masks,

@@ -345,14 +345,7 @@ impl SamModel {
     /// Loads ONNX Runtime and the graphs and checks every tensor the manifest names;
     /// returns the encoder's input size (columns, rows) for 640x480 frames.
     pub fn validate(&self) -> Result<(usize, usize), ModelError> {
-        let k = softspin_schemas::camera::Intrinsics {
-            width: 640,
-            height: 480,
-            fx: 615.0,
-            fy: 615.0,
-            cx: 320.0,
-            cy: 240.0,
-        };
+        let k = Intrinsics::D435_640X480;
         Ok(self.segmenter(&k, &FingertipBox::default())?.input_size())
     }
 
@@ -391,15 +384,19 @@ impl SamModel {
             )),
             _ => None,
         };
-        let size = (k.width, k.height);
-        match &self.memory_graphs {
-            None => Ok(SamSegmenter(Inner::Image(Box::new(ImageSegmenter::new(
+        let full = (k.width.max(1) as usize, k.height.max(1) as usize);
+        let window = window
+            .map(|w| w.inside(full))
+            .filter(|w| w.w > 0 && w.h > 0 && !w.is_whole(full));
+        let size = window.map_or(full, |w| (w.w, w.h));
+        let inner = match &self.memory_graphs {
+            None => Inner::Image(Box::new(ImageSegmenter::new(
                 self,
                 size,
                 window,
                 &shapes,
                 (encoder, decoder),
-            )?)))),
+            )?)),
             Some([(attention_path, attention), (memory_path, memory)]) => {
                 let attention = session(attention, attention_path, self.on_disk, &self.options)?;
                 let memory = session(memory, memory_path, self.on_disk, &self.options)?;
@@ -410,14 +407,15 @@ impl SamModel {
                     (&attention, attention_path),
                     (&memory, memory_path),
                 )?;
-                Ok(SamSegmenter(Inner::Video(Box::new(VideoSegmenter::new(
+                Inner::Video(Box::new(VideoSegmenter::new(
                     self,
                     size,
                     window,
                     &shapes,
                     [encoder, decoder, attention, memory],
-                )?))))
+                )?))
             }
-        }
+        };
+        Ok(SamSegmenter::new(inner, window, full))
     }
 }

@@ -14,7 +14,7 @@ use super::graph::{GraphShapes, LogitsSource};
 use super::image::{
     HalvingTable, halve_to_chw, halving_table, normalise_to_chw, resize_bilinear, upsample_mask,
 };
-use super::segmenter::{DecodeCall, StageTimes, cut_window, numeric_tensor, paste_window};
+use super::segmenter::{DecodeCall, StageTimes, numeric_tensor};
 use super::{ModelError, SamModel};
 use crate::segment::crop::{CropRule, Rect, crop_for, mask_box, paste, reaches_inner_edge, slice};
 use crate::segment::{SegmentError, Segmenter};
@@ -136,10 +136,7 @@ pub(super) struct ImageSegmenter {
     model: SamModel,
     /// The image segmented (columns, rows): the window's size, else the frame's.
     frame: (usize, usize),
-    /// The whole frame's size (columns, rows).
-    full: (usize, usize),
-    /// The fixed part of every frame that is segmented (`RoiMode::Fingertip`), frame pixels;
-    /// the mask is false outside it.
+    /// The part of the frame the facade cuts out (`RoiMode::Fingertip`), for the call log.
     window: Option<Rect>,
     geometry: Geometry,
     /// The manifest's normalisation of a 2x2 block, by its sum (the halving fast path).
@@ -164,23 +161,18 @@ pub(super) struct ImageSegmenter {
 }
 
 impl ImageSegmenter {
+    /// A segmenter of `frame`-sized images (the window's, when the facade cuts one out).
     pub(super) fn new(
         model: &SamModel,
-        (width, height): (u32, u32),
+        frame: (usize, usize),
         window: Option<Rect>,
         shapes: &GraphShapes,
         (encoder, decoder): (Session, Session),
     ) -> Result<ImageSegmenter, ModelError> {
-        let full = (width.max(1) as usize, height.max(1) as usize);
-        let window = window
-            .map(|w| w.inside(full))
-            .filter(|w| w.w > 0 && w.h > 0 && !w.is_whole(full));
-        let frame = window.map_or(full, |w| (w.w, w.h));
         let mode = model.options.roi.resolve(&model.manifest);
         Ok(ImageSegmenter {
             model: model.clone(),
             frame,
-            full,
             window,
             geometry: Geometry::new(model, shapes, frame, mode)?,
             halving: halving_table(&model.manifest.preprocess),
@@ -200,11 +192,6 @@ impl ImageSegmenter {
     /// The whole-frame (or window's) encoder input size (columns, rows).
     pub fn input_size(&self) -> (usize, usize) {
         self.geometry.input
-    }
-
-    /// The fixed window segmented in every frame (`RoiMode::Fingertip`), frame pixels.
-    pub fn window(&self) -> Option<Rect> {
-        self.window
     }
 
     /// The chosen low-resolution logits of the last segmented frame, on the whole frame's
@@ -506,35 +493,6 @@ impl ImageSegmenter {
 
 impl Segmenter for ImageSegmenter {
     fn prompt(&mut self, frame: &Frame, points_px: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
-        let Some(w) = self.window else {
-            return self.prompt_image(frame, points_px);
-        };
-        let inside = cut_window(frame, self.full, w);
-        let points: Vec<[f64; 2]> = points_px
-            .iter()
-            .map(|p| [p[0] - w.x as f64, p[1] - w.y as f64])
-            .collect();
-        let mask = self.prompt_image(&inside, &points)?;
-        Ok(paste_window(&mask, self.full, w))
-    }
-
-    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
-        let Some(w) = self.window else {
-            return self.propagate_image(frame);
-        };
-        let inside = cut_window(frame, self.full, w);
-        let mask = self.propagate_image(&inside)?;
-        Ok(paste_window(&mask, self.full, w))
-    }
-}
-
-impl ImageSegmenter {
-    /// [`Segmenter::prompt`] on the segmented image (the window, else the frame).
-    fn prompt_image(
-        &mut self,
-        frame: &Frame,
-        points_px: &[[f64; 2]],
-    ) -> Result<Vec<bool>, SegmentError> {
         let (iw, ih) = self.geometry.input;
         let sx = iw as f64 / self.frame.0 as f64;
         let sy = ih as f64 / self.frame.1 as f64;
@@ -549,8 +507,7 @@ impl ImageSegmenter {
         Ok(self.finish(frame, logits, whole))
     }
 
-    /// [`Segmenter::propagate`] on the segmented image.
-    fn propagate_image(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
+    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
         let mut rect = self.next_crop();
         let mut features = self.encode(frame, rect)?;
         // The previous frame's logits are `last_logits` (empty before the first frame).

@@ -103,7 +103,7 @@ pub(super) fn numeric_tensor(
 }
 
 /// The window's pixels of a frame (colour only: the segmenter reads no depth).
-pub(super) fn cut_window(frame: &Frame, (fw, _): (usize, usize), w: Rect) -> Frame {
+fn cut_window(frame: &Frame, (fw, _): (usize, usize), w: Rect) -> Frame {
     let mut rgb = Vec::with_capacity(w.w * w.h * 3);
     if frame.rgb.len() >= fw * (w.y + w.h) * 3 {
         for y in w.y..w.y + w.h {
@@ -119,7 +119,7 @@ pub(super) fn cut_window(frame: &Frame, (fw, _): (usize, usize), w: Rect) -> Fra
 }
 
 /// A window's mask in the whole frame (false outside the window).
-pub(super) fn paste_window(mask: &[bool], (fw, fh): (usize, usize), w: Rect) -> Vec<bool> {
+fn paste_window(mask: &[bool], (fw, fh): (usize, usize), w: Rect) -> Vec<bool> {
     let mut out = vec![false; fw * fh];
     for (y, line) in mask.chunks_exact(w.w.max(1)).take(w.h).enumerate() {
         let row = (w.y + y) * fw + w.x;
@@ -128,8 +128,17 @@ pub(super) fn paste_window(mask: &[bool], (fw, fh): (usize, usize), w: Rect) -> 
     out
 }
 
-/// One trial's segmenter (made by [`super::SamModel::segmenter`]).
-pub struct SamSegmenter(pub(super) Inner);
+/// One trial's segmenter (made by [`super::SamModel::segmenter`]): the layout's loop on the
+/// segmented image, the fixed window (when there is one) cut out of each frame and its mask
+/// pasted back here, for both loops.
+pub struct SamSegmenter {
+    inner: Inner,
+    /// The fixed part of every frame that is segmented (`RoiMode::Fingertip`), frame pixels;
+    /// the mask is false outside it.
+    window: Option<Rect>,
+    /// The whole frame's size (columns, rows).
+    full: (usize, usize),
+}
 
 /// Which loop the layout runs.
 pub(super) enum Inner {
@@ -140,9 +149,18 @@ pub(super) enum Inner {
 }
 
 impl SamSegmenter {
+    /// The segmenter of `full`-sized frames running `inner` on `window` (or the whole frame).
+    pub(super) fn new(inner: Inner, window: Option<Rect>, full: (usize, usize)) -> SamSegmenter {
+        SamSegmenter {
+            inner,
+            window,
+            full,
+        }
+    }
+
     /// The encoder input size (columns, rows) of the whole segmented image.
     pub fn input_size(&self) -> (usize, usize) {
-        match &self.0 {
+        match &self.inner {
             Inner::Image(s) => s.input_size(),
             Inner::Video(s) => s.input_size(),
         }
@@ -150,16 +168,13 @@ impl SamSegmenter {
 
     /// The fixed window segmented in every frame (`RoiMode::Fingertip`), frame pixels.
     pub fn window(&self) -> Option<Rect> {
-        match &self.0 {
-            Inner::Image(s) => s.window(),
-            Inner::Video(s) => s.window(),
-        }
+        self.window
     }
 
     /// The chosen low-resolution logits of the last segmented frame, on the segmented
     /// image's grid ([`SamSegmenter::mask_size`], row-major).
     pub fn last_logits(&self) -> &[f32] {
-        match &self.0 {
+        match &self.inner {
             Inner::Image(s) => s.last_logits(),
             Inner::Video(s) => s.last_logits(),
         }
@@ -167,7 +182,7 @@ impl SamSegmenter {
 
     /// The inputs of the decoder call that gave [`SamSegmenter::last_logits`].
     pub fn last_call(&self) -> &DecodeCall {
-        match &self.0 {
+        match &self.inner {
             Inner::Image(s) => s.last_call(),
             Inner::Video(s) => s.last_call(),
         }
@@ -175,7 +190,7 @@ impl SamSegmenter {
 
     /// Time spent per stage since the last call (or since the segmenter was made).
     pub fn take_stage_times(&mut self) -> StageTimes {
-        match &mut self.0 {
+        match &mut self.inner {
             Inner::Image(s) => s.take_stage_times(),
             Inner::Video(s) => s.take_stage_times(),
         }
@@ -183,7 +198,7 @@ impl SamSegmenter {
 
     /// The low-resolution mask size (columns, rows) of the segmented image.
     pub fn mask_size(&self) -> (usize, usize) {
-        match &self.0 {
+        match &self.inner {
             Inner::Image(s) => s.mask_size(),
             Inner::Video(s) => s.mask_size(),
         }
@@ -192,25 +207,42 @@ impl SamSegmenter {
     /// `video4`: the mask memory the memory encoder made at the last frame (`[64, 64 * 64]`
     /// for SAM 2), and the `memory_1` fed to memory attention there (one row per memory).
     pub fn last_memory(&self) -> Option<(&[f32], &[f32])> {
-        match &self.0 {
+        match &self.inner {
             Inner::Image(_) => None,
             Inner::Video(s) => Some(s.last_memory()),
         }
     }
 }
 
+impl SamSegmenter {
+    fn inner(&mut self) -> &mut dyn Segmenter {
+        match &mut self.inner {
+            Inner::Image(s) => s.as_mut(),
+            Inner::Video(s) => s.as_mut(),
+        }
+    }
+}
+
 impl Segmenter for SamSegmenter {
     fn prompt(&mut self, frame: &Frame, points_px: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
-        match &mut self.0 {
-            Inner::Image(s) => s.prompt(frame, points_px),
-            Inner::Video(s) => s.prompt(frame, points_px),
-        }
+        let Some(w) = self.window else {
+            return self.inner().prompt(frame, points_px);
+        };
+        let inside = cut_window(frame, self.full, w);
+        let points: Vec<[f64; 2]> = points_px
+            .iter()
+            .map(|p| [p[0] - w.x as f64, p[1] - w.y as f64])
+            .collect();
+        let mask = self.inner().prompt(&inside, &points)?;
+        Ok(paste_window(&mask, self.full, w))
     }
 
     fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
-        match &mut self.0 {
-            Inner::Image(s) => s.propagate(frame),
-            Inner::Video(s) => s.propagate(frame),
-        }
+        let Some(w) = self.window else {
+            return self.inner().propagate(frame);
+        };
+        let inside = cut_window(frame, self.full, w);
+        let mask = self.inner().propagate(&inside)?;
+        Ok(paste_window(&mask, self.full, w))
     }
 }

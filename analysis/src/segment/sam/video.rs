@@ -25,9 +25,7 @@ use ort::value::{Tensor, TensorElementType, TensorRef};
 
 use super::graph::GraphShapes;
 use super::image::{normalise_to_chw, resize_bilinear, upsample_mask};
-use super::segmenter::{
-    DecodeCall, MemoryCall, StageTimes, cut_window, numeric_tensor, paste_window,
-};
+use super::segmenter::{DecodeCall, MemoryCall, StageTimes, numeric_tensor};
 use super::{ModelError, SamModel};
 use crate::segment::crop::Rect;
 use crate::segment::manifest::VideoSpec;
@@ -111,7 +109,7 @@ pub(super) struct VideoSegmenter {
     spec: VideoSpec,
     /// The image segmented (columns, rows): the window's size, else the frame's.
     frame: (usize, usize),
-    full: (usize, usize),
+    /// The part of the frame the facade cuts out, for the call log.
     window: Option<Rect>,
     /// Encoder input (columns, rows).
     input: (usize, usize),
@@ -124,8 +122,8 @@ pub(super) struct VideoSegmenter {
     bank: MemoryBank,
     last_logits: Vec<f32>,
     last_call: DecodeCall,
-    /// The last frame's new mask memory and the `memory_1` fed at it.
-    last_memory: (Vec<f32>, Vec<f32>),
+    /// The `memory_1` fed at the last frame (empty on the prompted frame).
+    last_fed: Vec<f32>,
     times: StageTimes,
 }
 
@@ -137,9 +135,10 @@ fn find<'a>(named: &'a Named, name: &str) -> Option<&'a (String, Vec<i64>, Vec<f
 }
 
 impl VideoSegmenter {
+    /// A segmenter of `frame`-sized images (the window's, when the facade cuts one out).
     pub(super) fn new(
         model: &SamModel,
-        (width, height): (u32, u32),
+        frame: (usize, usize),
         window: Option<Rect>,
         shapes: &GraphShapes,
         sessions: [Session; 4],
@@ -157,11 +156,6 @@ impl VideoSegmenter {
             tensor: tensor.into(),
             problem,
         };
-        let full = (width.max(1) as usize, height.max(1) as usize);
-        let window = window
-            .map(|w| w.inside(full))
-            .filter(|w| w.w > 0 && w.h > 0 && !w.is_whole(full));
-        let frame = window.map_or(full, |w| (w.w, w.h));
         let (Some(input), Some(mask)) = (shapes.input, shapes.mask) else {
             return Err(shape_err(
                 &model.decoder_path,
@@ -189,7 +183,6 @@ impl VideoSegmenter {
             model: model.clone(),
             spec,
             frame,
-            full,
             window,
             input,
             mask,
@@ -199,7 +192,7 @@ impl VideoSegmenter {
             bank: MemoryBank::default(),
             last_logits: Vec::new(),
             last_call: DecodeCall::default(),
-            last_memory: (Vec::new(), Vec::new()),
+            last_fed: Vec::new(),
             times: StageTimes::default(),
         })
     }
@@ -207,11 +200,6 @@ impl VideoSegmenter {
     /// The encoder input size (columns, rows).
     pub fn input_size(&self) -> (usize, usize) {
         self.input
-    }
-
-    /// The fixed window segmented in every frame, frame pixels.
-    pub fn window(&self) -> Option<Rect> {
-        self.window
     }
 
     /// The last frame's `pred_mask` logits (`mask_size()`, row-major).
@@ -227,7 +215,14 @@ impl VideoSegmenter {
     /// The last frame's new mask memory, and the `memory_1` fed at it (empty on the
     /// prompted frame).
     pub fn last_memory(&self) -> (&[f32], &[f32]) {
-        (&self.last_memory.0, &self.last_memory.1)
+        // The newest memory in the bank is the one the last frame made.
+        let made = self
+            .bank
+            .recent
+            .front()
+            .or(self.bank.prompted.as_ref())
+            .map_or(&[][..], |m| &m.features[..]);
+        (made, &self.last_fed)
     }
 
     /// Time spent per stage since the last call.
@@ -398,7 +393,7 @@ impl VideoSegmenter {
             .try_extract_tensor::<f32>()
             .map_err(|e| fail(name, e))?;
         let fused = (shape.to_vec(), data.to_vec());
-        self.last_memory.1 = memory_1;
+        self.last_fed = memory_1;
         self.times.memory_secs += started.elapsed().as_secs_f64();
         Ok((fused.0, fused.1, call))
     }
@@ -529,7 +524,6 @@ impl VideoSegmenter {
             self.bank.num_maskmem = num_maskmem;
             self.bank.temporal_code = code;
         }
-        self.last_memory.0 = features.clone();
         self.bank.add(
             Memory {
                 frame,
@@ -571,7 +565,7 @@ impl VideoSegmenter {
             .cloned()
             .ok_or_else(|| Self::err(frame.index, "no vision features".into()))?;
         let (logits, obj_ptr) = self.decode(frame.index, &enc, (&vision.1, &vision.2), &points)?;
-        self.last_memory.1 = Vec::new();
+        self.last_fed = Vec::new();
         self.remember(frame.index, &enc, &logits, obj_ptr, true)?;
         Ok(self.finish(logits))
     }
@@ -600,16 +594,7 @@ impl VideoSegmenter {
 
 impl Segmenter for VideoSegmenter {
     fn prompt(&mut self, frame: &Frame, points_px: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
-        let Some(w) = self.window else {
-            return self.prompt_image(frame, points_px);
-        };
-        let inside = cut_window(frame, self.full, w);
-        let points: Vec<[f64; 2]> = points_px
-            .iter()
-            .map(|p| [p[0] - w.x as f64, p[1] - w.y as f64])
-            .collect();
-        let mask = self.prompt_image(&inside, &points)?;
-        Ok(paste_window(&mask, self.full, w))
+        self.prompt_image(frame, points_px)
     }
 
     fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
@@ -619,12 +604,7 @@ impl Segmenter for VideoSegmenter {
                 "video4: a frame propagated before any was prompted".into(),
             ));
         }
-        let Some(w) = self.window else {
-            return self.propagate_image(frame);
-        };
-        let inside = cut_window(frame, self.full, w);
-        let mask = self.propagate_image(&inside)?;
-        Ok(paste_window(&mask, self.full, w))
+        self.propagate_image(frame)
     }
 }
 

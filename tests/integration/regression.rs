@@ -73,9 +73,10 @@ fn sagged_pen_crept_down_because_the_tilt_lock_held_only_a_flat_one() {
     }
 }
 
-/// Fixed in 30c3616: the screwdriver's green marker sits inside its end piece and is never visible,
-/// and scoring refused every screwdriver trial for want of two markers. One visible marker is
-/// enough to prompt the segmenter; the trial must score.
+/// Fixed in 30c3616: the screwdriver's green marker sat inside its end piece and was never
+/// visible, and scoring refused every screwdriver trial for want of two markers. One visible
+/// marker is enough to prompt the segmenter (`markers::tests::one_marker_is_enough_...`); since
+/// issue 21 the screwdriver shows both, and its trial must still score.
 #[test]
 fn screwdriver_trial_failed_to_score_with_only_one_marker_visible() {
     let dir = tempfile::tempdir().unwrap();
@@ -89,6 +90,25 @@ fn screwdriver_trial_failed_to_score_with_only_one_marker_visible() {
     let table = std::fs::read_to_string(&out).unwrap();
     let row = table.lines().nth(1).unwrap();
     assert!(row.ends_with(','), "the error column must be empty: {row}");
+}
+
+/// Fixed for issue 21: the marker detector's red was a channel's excess over the mean of the
+/// other two, so the screwdriver's yellow handle (red and green both high) was "redder" than
+/// the red marker and its round end was taken for it, 187 px off. Red is now the excess over
+/// the stronger of the other two.
+#[test]
+fn screwdriver_yellow_handle_was_taken_for_the_red_marker() {
+    let (frame, truth) = crate::sim_render::first_frame("screwdriver");
+    let [red, _] = softspin_analysis::score::markers::detect_markers(&frame, 640, 480).unwrap();
+    let red = red.expect("the red marker on the shaft is in view");
+    let off = ((red.center_px[0] - truth.red_px[0]).powi(2)
+        + (red.center_px[1] - truth.red_px[1]).powi(2))
+    .sqrt();
+    assert!(
+        off < 3.0 && red.radius_px < 15.0,
+        "red found {off:.0} px from the marker, radius {:.1} px",
+        red.radius_px
+    );
 }
 
 /// Fixed for issue 22: a chunk whose declared `uncompressed_size` is smaller than its data (one

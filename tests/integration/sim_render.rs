@@ -160,3 +160,44 @@ fn depth_of_object_pixels_matches_the_pose_within_the_noise_model() {
     assert!(invalid * 5 < n, "{invalid} of {n} object pixels invalid");
     let _ = rig.name();
 }
+
+/// Issue 21: on every object's first frame the scorer's own detector (OpenCV Hough circles)
+/// finds both markers where the ground truth projects them. The screwdriver's green marker
+/// used to sit inside its end piece, so scoring prompted from one marker only.
+#[test]
+fn every_objects_first_frame_shows_both_markers_to_the_scorers_detector() {
+    use softspin_analysis::score::markers::detect_markers;
+    for spec in ["pen1", "pen2", "pen3", "brush", "screwdriver"] {
+        let (frame, truth) = first_frame(spec);
+        let found = detect_markers(&frame, 640, 480).unwrap();
+        for (marker, (colour, expect)) in found
+            .iter()
+            .zip([("red", truth.red_px), ("green", truth.green_px)])
+        {
+            let m = marker.unwrap_or_else(|| panic!("{spec}: no {colour} marker found"));
+            let err = ((m.center_px[0] - expect[0]).powi(2) + (m.center_px[1] - expect[1]).powi(2))
+                .sqrt();
+            assert!(
+                err < 3.0,
+                "{spec}: {colour} marker {err:.1} px from the truth"
+            );
+        }
+    }
+}
+
+/// An object's first frame on the simulated rig, as the scorer reads it, and its truth.
+pub fn first_frame(object: &str) -> (softspin_trial::Frame, softspin_recorder::rig::FrameTruth) {
+    let mut rig = SimRig::new(objects::by_name(object).unwrap(), 11, true);
+    rig.grasp(0.0).unwrap();
+    rig.command(&[0.0; 6]).unwrap();
+    rig.sleep_until_ns(0).unwrap();
+    let frame = rig.poll_frames().unwrap().remove(0);
+    let truth = rig.take_frame_truth().remove(0);
+    let frame = softspin_trial::Frame {
+        index: 0,
+        time_ns: frame.time_ns,
+        rgb: frame.rgb,
+        depth_mm: frame.depth_mm,
+    };
+    (frame, truth)
+}

@@ -16,7 +16,12 @@ The last line is the share of runs whose chosen action passes 9/10.
 Usage: .venv/bin/python tests/python/cma_landscape.py OBJECT [full|sd] [RUNS] [GENS]
 Environment: INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.05), STDS
 (per-coordinate multipliers of SIGMA0, 8 comma-separated values, pycma's CMA_stds: e.g. a
-larger step for the grasp offset, whose scale differs from the servos')."""
+larger step for the grasp offset, whose scale differs from the servos'), CONFIRM (candidates
+re-tried besides the mean: 3 gives 4 trials each and the mean 1, as softspin did before issue
+21; any other K shares the 13 trials evenly, the remainder to the mean), POP (candidates per
+generation, default 13), REPS (trials per candidate, their mean reward told) and UH=1
+(UH-CMA-ES: two candidates of each generation re-tried, the step grown when the noise hides
+their ranking; use POP=11 for 13 trials a generation)."""
 
 import json
 import os
@@ -61,8 +66,10 @@ def chosen_by_confirmation(obj, space, xs, rewards, successes, mean, seed):
     d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
     w = np.exp(-d2 / (2 * BANDWIDTH ** 2))
     ks, kr = (w @ s) / w.sum(1), (w @ r) / w.sum(1)
-    order = sorted(range(len(x)), key=lambda i: (-s[i], -ks[i], -kr[i], i))[:3]
-    pool = [(x[i], 4) for i in order] + [(np.array(mean), 1)]
+    k = int(os.environ.get("CONFIRM", "3"))
+    order = sorted(range(len(x)), key=lambda i: (-s[i], -ks[i], -kr[i], i))[:k]
+    per = 12 // k if k == 3 else 13 // (k + 1)
+    pool = [(x[i], per) for i in order] + [(np.array(mean), 13 - per * k)]
     best, key = None, None
     trial_seed = seed
     for rank, (u, n) in enumerate(pool):
@@ -74,30 +81,85 @@ def chosen_by_confirmation(obj, space, xs, rewards, successes, mean, seed):
     return best
 
 
+def prctile(data, p):
+    """pycma's Mh.prctile: the p-th percentile with linear interpolation between the sorted
+    values' midpoints."""
+    x = np.sort(np.asarray(data, float))
+    n = len(x)
+    i = p / 100.0 * n - 0.5
+    if i <= 0:
+        return x[0]
+    if i >= n - 1:
+        return x[-1]
+    lo = int(np.floor(i))
+    return x[lo] + (i - lo) * (x[lo + 1] - x[lo])
+
+
+def uh_measure(fit, fitre, idx, theta=0.5):
+    """pycma's NoiseHandler.update_measure: the mean, over the re-tried candidates, of their
+    rank change between the two evaluations minus the change chance alone gives."""
+    lam = len(fit)
+    order = np.argsort(np.array(fit + fitre), kind="stable")
+    ranks = np.argsort(order, kind="stable").reshape((2, lam))
+    delta = ranks[0] - ranks[1] - np.sign(ranks[0] - ranks[1])
+    r = np.arange(1, 2 * lam)
+    limits = [0.5 * (prctile(np.abs(r - (ranks[0, i] + 1 - (ranks[0, i] > ranks[1, i]))), theta * 50)
+                     + prctile(np.abs(r - (ranks[1, i] + 1 - (ranks[1, i] > ranks[0, i]))), theta * 50))
+              for i in idx]
+    return float(np.mean(np.abs(delta[idx]) - np.maximum(limits, 1)))
+
+
 def run(obj, space, run_seed, gens):
     dim = 8 if space == "full" else 7
     x0 = ((INITIAL - LO) / (HI - LO))[:dim]
     sigma0 = float(os.environ.get("SIGMA0", "0.05"))
-    options = {"popsize": 13, "bounds": [0, 1], "seed": run_seed, "verbose": -9}
+    pop = int(os.environ.get("POP", "13"))
+    reps = int(os.environ.get("REPS", "1"))
+    options = {"popsize": pop, "bounds": [0, 1], "seed": run_seed, "verbose": -9}
     if os.environ.get("STDS"):
         options["CMA_stds"] = [float(v) for v in os.environ["STDS"].split(",")][:dim]
     es = cma.CMAEvolutionStrategy(list(x0), sigma0, options)
     pad = lambda u: np.concatenate([u, [0.5] * (8 - dim)])  # noqa: E731
     xs, rewards, successes = [], [], []
     first_success, mean_before_last = None, None
+    done = 0
+    uh, noise_s = os.environ.get("UH") == "1", 0.0
     for gen in range(gens):
         if gen == gens - 1:
             mean_before_last = pad(es.mean)
             history = (list(xs), list(rewards), list(successes))
         batch = es.ask()
-        res = evaluate(obj, [to_action(pad(u), space) for u in batch], 100000 * run_seed + 13 * gen)
-        for k, (u, q) in enumerate(zip(batch, res)):
-            if q["success"] and first_success is None:
-                first_success = 13 * gen + k + 1
-            xs.append(pad(u))
-            rewards.append(q["reward"])
-            successes.append(q["success"])
-        es.tell(batch, [-q["reward"] for q in res])
+        res = evaluate(obj, [to_action(pad(u), space) for u in batch for _ in range(reps)],
+                       100000 * run_seed + 13 * gen)
+        if uh:
+            # UH-CMA-ES (Hansen et al. 2009, pycma's NoiseHandler): re-try the first and the best
+            # of the rest once; a rank change beyond what chance gives means the noise hides
+            # the ranking, so the step grows.
+            f0 = [-q["reward"] for q in res]
+            idx = [0, 1 + int(np.argmin(f0[1:]))]
+            again = evaluate(obj, [to_action(pad(batch[i]), space) for i in idx],
+                             100000 * run_seed + 13 * gen + len(batch))
+            fre = list(f0)
+            for i, q in zip(idx, again):
+                fre[i] = -q["reward"]
+            noise_s = noise_s + 0.3 * (uh_measure(f0, fre, idx) - noise_s)
+            for i, q in zip(idx, again):
+                res[i] = dict(res[i], reward=(res[i]["reward"] + q["reward"]) / 2,
+                              extra=q)
+        f = []
+        for k, u in enumerate(batch):
+            rs = res[k * reps:(k + 1) * reps]
+            for q in rs + [q["extra"] for q in rs if "extra" in q]:
+                done += 1
+                if q["success"] and first_success is None:
+                    first_success = done
+                xs.append(pad(u))
+                rewards.append(q["reward"])
+                successes.append(q["success"])
+            f.append(-np.mean([q["reward"] for q in rs]))
+        es.tell(batch, f)
+        if uh and noise_s > 0:
+            es.sigma *= 1 + 2.0 / (dim + 10)
     best = xs[int(np.argmax(rewards))]
     chosen = chosen_by_confirmation(obj, space, *history, mean_before_last,
                                     100000 * run_seed + 13 * (gens - 1))

@@ -232,6 +232,7 @@ pub fn run(
             || found.space != settings.space
             || found.popsize != settings.popsize
             || found.sigma0.to_bits() != settings.sigma0.to_bits()
+            || found.grasp_step.to_bits() != settings.grasp_step.to_bits()
             || found.seed != settings.seed
         {
             return Err(LoopError::Mismatch {
@@ -278,8 +279,8 @@ pub fn run(
 
 fn describe(s: &CampaignSettings) -> String {
     format!(
-        "{} in the {:?} space (population {}, sigma0 {}, seed {})",
-        s.object, s.space, s.popsize, s.sigma0, s.seed
+        "{} in the {:?} space (population {}, sigma0 {}, grasp step {}, seed {})",
+        s.object, s.space, s.popsize, s.sigma0, s.grasp_step, s.seed
     )
 }
 

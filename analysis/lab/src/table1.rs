@@ -115,6 +115,7 @@ pub fn run(
             space,
             popsize,
             sigma0: 0.05,
+            grasp_step: softspin_analysis::optimize::campaign::GRASP_STEP,
             seed,
         };
         let searched = search_generations(generations);
@@ -245,6 +246,227 @@ pub fn markdown(
                 (k - 1) / popsize.max(1)
             ))
         ));
+    }
+    s
+}
+
+/// What a row must show for the table to reproduce the paper (issue 6's bars, and issue 21's
+/// for the screwdriver), on the camera's success labels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Bar {
+    /// At most this many successes (the initialisation fails).
+    AtMost(usize),
+    /// At least this many (full optimisation works).
+    AtLeast(usize),
+}
+
+impl Bar {
+    /// Whether `successes` meets it.
+    pub fn holds(self, successes: usize) -> bool {
+        match self {
+            Bar::AtMost(k) => successes <= k,
+            Bar::AtLeast(k) => successes >= k,
+        }
+    }
+
+    fn describe(self, trials: usize) -> String {
+        match self {
+            Bar::AtMost(k) => format!("<= {k}/{trials}"),
+            Bar::AtLeast(k) => format!(">= {k}/{trials}"),
+        }
+    }
+}
+
+/// The row's bar, if it has one: the initialisation 0 on pens 1 to 3; full optimisation 9/10
+/// on pens 1 to 3 and the brush, and the paper's 5/10 on the screwdriver (scaled to the
+/// trials run).
+pub fn bar(row: &Row) -> Option<Bar> {
+    let n = row.ours.trials;
+    let share = |p: usize| (p * n).div_ceil(10);
+    match (row.parameterisation, row.object.as_str()) {
+        ("Initialization", _) => Some(Bar::AtMost(0)),
+        ("Full optimization (proposed)", "screwdriver") => Some(Bar::AtLeast(share(5))),
+        ("Full optimization (proposed)", _) => Some(Bar::AtLeast(share(9))),
+        _ => None,
+    }
+}
+
+/// Issue 6's last bar: on at least one unbalanced pen (2 or 3) the centre grasp is clearly
+/// worse than full optimisation, by at least 3 successes in 10.
+pub fn sd_clearly_worse(rows: &[Row]) -> bool {
+    ["pen2", "pen3"].iter().any(|obj| {
+        let of = |p: &str| {
+            rows.iter()
+                .find(|r| r.parameterisation == p && r.object == *obj)
+        };
+        match (
+            of("No grasp optimization"),
+            of("Full optimization (proposed)"),
+        ) {
+            (Some(sd), Some(full)) => {
+                let margin = (3 * full.ours.trials).div_ceil(10);
+                full.ours.label_successes >= sd.ours.label_successes + margin
+            }
+            _ => false,
+        }
+    })
+}
+
+/// One seed's Table I.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeedTable {
+    /// The seed of its optimisers and rig.
+    pub seed: u64,
+    /// Its rows, in [`run`]'s order.
+    pub rows: Vec<Row>,
+    /// Its first successes.
+    pub firsts: FirstSuccesses,
+}
+
+impl SeedTable {
+    /// Whether every bar holds in this seed.
+    pub fn passes(&self) -> bool {
+        self.rows
+            .iter()
+            .all(|r| bar(r).is_none_or(|b| b.holds(r.ours.label_successes)))
+            && sd_clearly_worse(&self.rows)
+    }
+}
+
+/// Folder of one seed's Table I inside a `softspin table1 --seeds` folder.
+pub fn seed_dir(dir: &Path, seed: u64) -> std::path::PathBuf {
+    dir.join(format!("seed-{seed}"))
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => v[n / 2],
+        _ => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+    }
+}
+
+/// Table I over seeds as Markdown: per row the median, minimum and maximum successes and how
+/// many seeds meet its bar; then the seeds meeting every bar, and the trials to the first
+/// success per object.
+pub fn seeds_markdown(tables: &[SeedTable], generations: u64, popsize: usize) -> String {
+    let k = tables.len();
+    let seeds: Vec<String> = tables.iter().map(|t| t.seed.to_string()).collect();
+    let mut s = format!(
+        "# Table I on the simulated rig over {k} seeds\n\nSeeds {}; each as `softspin table1 --seed S` (its table in `seed-S/table1.md`): CMA-ES, population {popsize}, {} generations, then one of confirmation. Successes are softspin's labels from the camera (\"truth\": the simulator's).\n\n| action parameterisation | parameters | object | median | min | max | per seed | truth median | paper | bar | seeds meeting it |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        seeds.join(", "),
+        search_generations(generations),
+    );
+    let Some(first) = tables.first() else {
+        s.push_str("\n(no seeds)\n");
+        return s;
+    };
+    for (i, r) in first.rows.iter().enumerate() {
+        let same: Vec<&Row> = tables.iter().filter_map(|t| t.rows.get(i)).collect();
+        let mut label: Vec<f64> = same.iter().map(|r| r.ours.label_successes as f64).collect();
+        let mut truth: Vec<f64> = same.iter().map(|r| r.ours.truth_successes as f64).collect();
+        let per: Vec<String> = same
+            .iter()
+            .map(|r| r.ours.label_successes.to_string())
+            .collect();
+        let (lo, hi) = label
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let (bar_text, meeting) = match bar(r) {
+            Some(b) => (
+                b.describe(r.ours.trials),
+                format!(
+                    "{} / {k}",
+                    same.iter()
+                        .filter(|r| b.holds(r.ours.label_successes))
+                        .count()
+                ),
+            ),
+            None => ("-".to_string(), "-".to_string()),
+        };
+        s.push_str(&format!(
+            "| {} | {} | {} | {} / {n} | {lo} | {hi} | {} | {} | {} | {bar_text} | {meeting} |\n",
+            r.parameterisation,
+            r.parameters,
+            r.object,
+            median(&mut label),
+            per.join(" "),
+            median(&mut truth),
+            r.paper.map_or("-".to_string(), |p| format!("{p} / 10")),
+            n = r.ours.trials,
+        ));
+    }
+    let sd = tables.iter().filter(|t| sd_clearly_worse(&t.rows)).count();
+    let all = tables.iter().filter(|t| t.passes()).count();
+    s.push_str(&format!(
+        "\n(s,d) clearly worse than full (by 3 in 10 or more) on pen 2 or pen 3: {sd} / {k} seeds.\n\n**Every bar met: {all} / {k} seeds.**\n\nTrial of the first labelled success in the full optimisation (1-based, {popsize} per generation; the paper saw the brush's and the screwdriver's in generation 4, trials 40 to 52):\n\n| object | median | min | max | per seed | seeds without one |\n|---|---|---|---|---|---|\n"
+    ));
+    for (i, (obj, _)) in first.firsts.iter().enumerate() {
+        let all: Vec<Option<usize>> = tables
+            .iter()
+            .filter_map(|t| t.firsts.get(i).map(|f| f.1))
+            .collect();
+        let mut found: Vec<f64> = all.iter().flatten().map(|&v| v as f64).collect();
+        let none = all.iter().filter(|f| f.is_none()).count();
+        // A seed without a success counts as later than any with one.
+        let mut ranked: Vec<f64> = all
+            .iter()
+            .map(|f| f.map_or(f64::INFINITY, |v| v as f64))
+            .collect();
+        let med = median(&mut ranked);
+        found.sort_by(f64::total_cmp);
+        let show = |v: Option<&f64>| v.map_or("none".to_string(), |v| v.to_string());
+        let per: Vec<String> = all
+            .iter()
+            .map(|f| f.map_or("none".to_string(), |v| v.to_string()))
+            .collect();
+        s.push_str(&format!(
+            "| {obj} | {} | {} | {} | {} | {none} |\n",
+            if med.is_finite() {
+                med.to_string()
+            } else {
+                "none".to_string()
+            },
+            show(found.first()),
+            if none > 0 {
+                "none".to_string()
+            } else {
+                show(found.last())
+            },
+            per.join(" "),
+        ));
+    }
+    s
+}
+
+/// Every row of every seed as CSV (one line per seed and row), for pandas or polars.
+pub fn seeds_csv(tables: &[SeedTable]) -> String {
+    let mut s = String::from(
+        "seed,parameterisation,parameters,object,trials,label_successes,truth_successes,paper_successes,bar,meets_bar\n",
+    );
+    for t in tables {
+        for r in &t.rows {
+            let b = bar(r);
+            s.push_str(&format!(
+                "{},{},{},{},{},{},{},{},{},{}\n",
+                t.seed,
+                r.parameterisation,
+                r.parameters.replace(',', ";"),
+                r.object,
+                r.ours.trials,
+                r.ours.label_successes,
+                r.ours.truth_successes,
+                r.paper.map_or(String::new(), |p| p.to_string()),
+                b.map_or(String::new(), |b| b.describe(r.ours.trials)),
+                b.map_or(String::new(), |b| b
+                    .holds(r.ours.label_successes)
+                    .to_string()),
+            ));
+        }
     }
     s
 }

@@ -37,8 +37,32 @@ pub struct CampaignSettings {
     pub popsize: usize,
     /// Initial step size as a fraction of each parameter's range.
     pub sigma0: f64,
+    /// The grasp offset's initial step as a multiple of `sigma0` (the `full` space only): its
+    /// range (80 mm) is another scale than the servos', and an unbalanced object's grasp lies
+    /// centimetres from the centre. Campaigns written before it existed ran with 1.
+    #[serde(default = "unit_scale")]
+    pub grasp_step: f64,
     /// Seed of the optimiser.
     pub seed: u64,
+}
+
+/// The default of [`CampaignSettings::grasp_step`] for the best setting by the study of issue
+/// 21 (`tests/python/cma_landscape.py` over 40 seeds per object).
+pub const GRASP_STEP: f64 = 3.0;
+
+fn unit_scale() -> f64 {
+    1.0
+}
+
+impl CampaignSettings {
+    /// Per-coordinate multipliers of `sigma0` for the optimiser, `None` when all are 1.
+    pub fn step_scales(&self) -> Option<Vec<f64>> {
+        let mut s = vec![1.0; self.space.dimension()];
+        if self.space == SearchSpace::Full {
+            s[SearchSpace::Full.dimension() - 1] = self.grasp_step;
+        }
+        s.iter().any(|v| *v != 1.0).then_some(s)
+    }
 }
 
 /// The best action seen so far.
@@ -202,6 +226,7 @@ pub fn initial_optimiser(settings: &CampaignSettings) -> Result<Cmaes, CampaignE
     let mut config = CmaesConfig::new(Action::INITIAL.to_vector(settings.space), settings.sigma0);
     config.bounds = Some((lo, hi));
     config.popsize = Some(settings.popsize);
+    config.stds = settings.step_scales();
     config.seed = settings.seed;
     config.max_generations = 1000;
     Ok(Cmaes::new(config)?)

@@ -18,6 +18,11 @@ pub struct CmaesConfig {
     /// Initial step size, in the same units as `x0` (or as a fraction of the box width per
     /// coordinate when `bounds` is set, since the search runs normalised to the box).
     pub sigma0: f64,
+    /// Per-coordinate multipliers of `sigma0` (pycma's `CMA_stds`), for coordinates whose
+    /// scales differ; a fixed diagonal scaling of every step, kept out of the covariance.
+    /// `None` is 1 everywhere.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stds: Option<Vec<f64>>,
     /// Population size; `None` for the default `4 + floor(3 ln n)`.
     pub popsize: Option<usize>,
     /// Box `(lower, upper)`, or none.
@@ -38,6 +43,7 @@ impl CmaesConfig {
         CmaesConfig {
             x0,
             sigma0,
+            stds: None,
             popsize: None,
             bounds: None,
             seed: 1,
@@ -170,6 +176,13 @@ impl Cmaes {
                 "sigma0 = {} must be > 0",
                 config.sigma0
             )));
+        }
+        if let Some(stds) = &config.stds {
+            if stds.len() != n || stds.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(CmaesError::Config(format!(
+                    "stds must be {n} numbers > 0, not {stds:?}"
+                )));
+            }
         }
         let mut mean = config.x0.clone();
         if let Some((lo, hi)) = &config.bounds {
@@ -308,6 +321,14 @@ impl Cmaes {
         }
     }
 
+    /// The fixed per-coordinate scaling of every step ([`CmaesConfig::stds`]).
+    fn step_scales(&self) -> DVector<f64> {
+        match &self.config.stds {
+            Some(s) => DVector::from_column_slice(s),
+            None => DVector::from_element(self.n, 1.0),
+        }
+    }
+
     fn matrices(&self) -> (DMatrix<f64>, DVector<f64>) {
         let c = DMatrix::from_row_slice(self.n, self.n, &self.cov);
         let eig = SymmetricEigen::new(c);
@@ -323,10 +344,11 @@ impl Cmaes {
         let (b, d) = self.matrices();
         let mut rng = SplitMix64::from_state(self.rng_state);
         let mean = DVector::from_column_slice(&self.mean);
+        let scales = self.step_scales();
         let mut out = Vec::with_capacity(self.lambda);
         for k in 0..self.lambda {
             let z = DVector::from_fn(self.n, |_, _| rng.normal());
-            let y = &b * d.component_mul(&z);
+            let y = (&b * d.component_mul(&z)).component_mul(&scales);
             let x = &mean + y * self.sigma;
             let genotype: Vec<f64> = x.iter().copied().collect();
             out.push(Candidate {
@@ -393,17 +415,20 @@ impl Cmaes {
         let (b, d) = self.matrices();
         let c_inv_sqrt = &b * DMatrix::from_diagonal(&d.map(|v| 1.0 / v)) * b.transpose();
         let old_mean = DVector::from_column_slice(&self.mean);
+        let scales = self.step_scales();
+        // Steps in the covariance's own coordinates: the fixed scaling divided out.
         let ys: Vec<DVector<f64>> = order
             .iter()
             .map(|&k| {
-                (DVector::from_column_slice(&self.pending[k].genotype) - &old_mean) / self.sigma
+                ((DVector::from_column_slice(&self.pending[k].genotype) - &old_mean) / self.sigma)
+                    .component_div(&scales)
             })
             .collect();
         let mut y_w = DVector::zeros(n);
         for (y, w) in ys.iter().zip(&self.weights).take(self.mu) {
             y_w += y * *w;
         }
-        let mean = &old_mean + &y_w * self.sigma;
+        let mean = &old_mean + y_w.component_mul(&scales) * self.sigma;
         let mut ps = DVector::from_column_slice(&self.ps);
         ps = ps * (1.0 - self.cs)
             + (&c_inv_sqrt * &y_w) * (self.cs * (2.0 - self.cs) * self.mueff).sqrt();
@@ -459,11 +484,18 @@ impl Cmaes {
             }
         }
         let n = self.n;
+        let scales = self.step_scales();
         let max_sd = (0..n)
-            .map(|i| self.cov[i * n + i].sqrt())
+            .map(|i| self.cov[i * n + i].sqrt() * scales[i])
             .fold(0.0, f64::max)
             * self.sigma;
-        let pc_max = self.pc.iter().map(|v| v.abs()).fold(0.0, f64::max) * self.sigma;
+        let pc_max = self
+            .pc
+            .iter()
+            .zip(scales.iter())
+            .map(|(v, s)| (v * s).abs())
+            .fold(0.0, f64::max)
+            * self.sigma;
         if max_sd < self.config.tol_x && pc_max < self.config.tol_x {
             return Some(Termination::TolX);
         }
@@ -515,7 +547,7 @@ mod tests {
 /// tells, and inside its box.
 #[cfg(test)]
 mod behaviour {
-    use super::{Cmaes, CmaesConfig, CmaesError};
+    use super::{Candidate, Cmaes, CmaesConfig, CmaesError};
 
     fn sphere(x: &[f64]) -> f64 {
         x.iter().map(|v| v * v).sum()
@@ -669,5 +701,51 @@ mod behaviour {
         let (_, f) = es.best().unwrap();
         assert!(f < 1e-12, "best f {f}");
         assert!(es.should_stop().is_none() || es.sigma() < 1e-6);
+    }
+
+    /// Issue 21: a coordinate whose scale differs (the grasp offset) gets its own initial
+    /// step. The first generation's spread follows the multipliers, a badly scaled sphere is
+    /// solved in fewer generations with them than without, and a state saved before the
+    /// setting existed (no `stds` key) still loads.
+    #[test]
+    fn per_coordinate_steps_scale_the_spread_and_help_a_badly_scaled_problem() {
+        let mut config = CmaesConfig::new(vec![0.0; 4], 0.1);
+        config.stds = Some(vec![1.0, 1.0, 1.0, 10.0]);
+        config.popsize = Some(200);
+        let mut es = Cmaes::new(config.clone()).unwrap();
+        let spread = |cands: &[Candidate], i: usize| {
+            let m = cands.iter().map(|c| c.x[i]).sum::<f64>() / cands.len() as f64;
+            (cands.iter().map(|c| (c.x[i] - m).powi(2)).sum::<f64>() / cands.len() as f64).sqrt()
+        };
+        let cands = es.ask().unwrap();
+        let ratio = spread(&cands, 3) / spread(&cands, 0);
+        assert!((8.0..12.5).contains(&ratio), "spread ratio {ratio}");
+
+        let scaled = |x: &[f64]| x[..3].iter().map(|v| v * v).sum::<f64>() + (x[3] / 10.0).powi(2);
+        let generations_to = |stds: Option<Vec<f64>>| {
+            let mut c = CmaesConfig::new(vec![1.0, 1.0, 1.0, 10.0], 0.5);
+            c.stds = stds;
+            let mut es = Cmaes::new(c).unwrap();
+            while es.best().is_none_or(|(_, f)| f > 1e-8) {
+                tell_all(&mut es, scaled);
+                assert!(es.generation() < 2000);
+            }
+            es.generation()
+        };
+        let plain = generations_to(None);
+        let with = generations_to(Some(vec![1.0, 1.0, 1.0, 10.0]));
+        assert!(
+            with < plain,
+            "with stds {with} generations, without {plain}"
+        );
+
+        let mut old = Cmaes::new(CmaesConfig::new(vec![0.5; 3], 0.1)).unwrap();
+        tell_all(&mut old, sphere);
+        let json = old.to_json().unwrap();
+        assert!(!json.contains("stds"));
+        assert!(Cmaes::from_json(&json).unwrap() == old);
+
+        config.stds = Some(vec![1.0, 0.0, 1.0, 1.0]);
+        assert!(matches!(Cmaes::new(config), Err(CmaesError::Config(_))));
     }
 }

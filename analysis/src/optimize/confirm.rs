@@ -309,6 +309,7 @@ mod tests {
             space: SearchSpace::Full,
             popsize: 13,
             sigma0: 0.1,
+            grasp_step: 1.0,
             seed: 1,
         }
     }

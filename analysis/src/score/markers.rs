@@ -36,12 +36,18 @@ pub enum MarkerError {
     OpenCv(String),
 }
 
-/// How red (or green) each pixel is, 0..255: the channel's excess over the other two.
+/// How red (or green) each pixel is, 0..255: the channel's excess over the stronger of the
+/// other two, so a yellow or orange object (red and green both high, as a screwdriver's
+/// handle) is neither red nor green; the mean of the other two made it red.
 fn chroma(rgb: &[u8], channel: usize) -> Vec<u8> {
     rgb.chunks_exact(3)
         .map(|p| {
             let c = i32::from(p[channel]);
-            let others = (i32::from(p[0]) + i32::from(p[1]) + i32::from(p[2]) - c) / 2;
+            let others = (0..3)
+                .filter(|&k| k != channel)
+                .map(|k| i32::from(p[k]))
+                .max()
+                .unwrap_or(0);
             (2 * (c - others) - 40).clamp(0, 255) as u8
         })
         .collect()
@@ -149,4 +155,39 @@ pub fn prompts_from(markers: &[Option<Marker>; 2]) -> Result<Vec<[f64; 2]>, Mark
 /// [`detect_markers`] then [`prompts_from`].
 pub fn find_prompts(frame: &Frame, width: u32, height: u32) -> Result<Vec<[f64; 2]>, MarkerError> {
     prompts_from(&detect_markers(frame, width, height)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_marker_is_enough_to_prompt_and_none_is_an_error() {
+        let m = Marker {
+            center_px: [10.5, 20.5],
+            radius_px: 8.0,
+        };
+        assert_eq!(prompts_from(&[None, Some(m)]).unwrap(), vec![[10.5, 20.5]]);
+        assert_eq!(prompts_from(&[Some(m), Some(m)]).unwrap().len(), 2);
+        assert!(matches!(
+            prompts_from(&[None, None]),
+            Err(MarkerError::NoneFound)
+        ));
+    }
+
+    #[test]
+    fn yellow_is_neither_red_nor_green() {
+        let px = [
+            [230u8, 190, 40],
+            [220, 20, 15],
+            [15, 200, 30],
+            [128, 128, 128],
+        ];
+        let rgb: Vec<u8> = px.iter().flatten().copied().collect();
+        let (red, green) = (chroma(&rgb, 0), chroma(&rgb, 1));
+        assert_eq!((red[0], green[0]), (40, 0), "yellow");
+        assert_eq!(red[1], 255, "red");
+        assert_eq!(green[2], 255, "green");
+        assert_eq!((red[3], green[3]), (0, 0), "grey");
+    }
 }

@@ -207,7 +207,9 @@ pub fn brush() -> ObjectSpec {
 }
 
 /// Screwdriver: 216 mm, 38 g, radius 3.8 mm (steel shaft, red end) to 20.5 mm (handle, green
-/// end); centre of mass about 24 mm towards the handle.
+/// end); centre of mass about 24 mm towards the handle. The red marker is threaded on the shaft
+/// 10 mm from its tip; the green one sits on top of the handle 15 mm from its end, where the
+/// camera above sees it (inside the end piece, as before issue 21, no camera could).
 pub fn screwdriver() -> ObjectSpec {
     ObjectSpec {
         name: "screwdriver",
@@ -233,7 +235,7 @@ pub fn screwdriver() -> ObjectSpec {
             },
         ],
         point_masses: Vec::new(),
-        marker_u_m: [-0.098, 0.104],
+        marker_u_m: [-0.098, 0.085],
         marker_radius_m: 0.006,
         flipped: false,
         color: [0.85, 0.55, 0.05],

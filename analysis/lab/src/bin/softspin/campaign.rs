@@ -24,6 +24,11 @@ pub struct Args {
     /// Initial step size, as a fraction of each parameter's range.
     #[arg(long, default_value_t = 0.05)]
     pub sigma: f64,
+    /// The grasp offset's initial step as a multiple of --sigma (`full` only): its 80 mm range
+    /// is another scale than the servos', and an unbalanced object's grasp lies centimetres
+    /// from the centre (3 by the study over 40 seeds per object; 1 is the step before).
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
+    pub grasp_step: f64,
     /// Seed of the optimiser and of the simulated rig's noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -53,6 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         space,
         popsize,
         sigma,
+        grasp_step,
         seed,
         jobs,
         out,
@@ -60,7 +66,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         confirm,
     } = args;
 
-    let settings = campaign_settings(object, space, popsize, sigma, seed, &out)?;
+    let settings = campaign_settings(object, space, popsize, sigma, grasp_step, seed, &out)?;
     let real = rig.real(seed)?;
     // One campaign, one rig: its trials' scores are not comparable across rigs.
     let marked = softspin_lab::rig_recorder::recorded_on(&out);

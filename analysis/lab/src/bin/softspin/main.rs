@@ -104,6 +104,15 @@ enum Command {
 
 /// A count given on the command line that must be at least `min` (`--jobs`, `--trials`,
 /// `--popsize`): 0 is refused by clap with the range in the message.
+/// A finite number above zero (a step multiplier).
+fn positive_f64(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(v) => Err(format!("{v} must be a finite number above 0")),
+        Err(e) => Err(format!("{text:?} is not a number: {e}")),
+    }
+}
+
 fn at_least(min: u64) -> clap::builder::RangedU64ValueParser<usize> {
     clap::builder::RangedU64ValueParser::<usize>::new().range(min..)
 }
@@ -245,6 +254,7 @@ fn campaign_settings(
     space: SpaceArg,
     popsize: usize,
     sigma0: f64,
+    grasp_step: f64,
     seed: u64,
     out: &std::path::Path,
 ) -> anyhow::Result<CampaignSettings> {
@@ -272,6 +282,7 @@ fn campaign_settings(
         space,
         popsize,
         sigma0,
+        grasp_step,
         seed,
     })
 }

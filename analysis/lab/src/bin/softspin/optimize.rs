@@ -36,6 +36,11 @@ pub struct InitArgs {
     /// Initial step size, as a fraction of each parameter's range.
     #[arg(long, default_value_t = 0.05)]
     pub sigma: f64,
+    /// The grasp offset's initial step as a multiple of --sigma (`full` only): its 80 mm range
+    /// is another scale than the servos', and an unbalanced object's grasp lies centimetres
+    /// from the centre (3 by the study over 40 seeds per object; 1 is the step before).
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
+    pub grasp_step: f64,
     /// Optimiser seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -80,10 +85,12 @@ pub fn run(command: OptimizeCommand) -> anyhow::Result<bool> {
             space,
             popsize,
             sigma,
+            grasp_step,
             seed,
             out,
         }) => {
-            let settings = campaign_settings(object, space, popsize, sigma, seed, &out)?;
+            let settings =
+                campaign_settings(object, space, popsize, sigma, grasp_step, seed, &out)?;
             let plan = softspin_analysis::optimize::campaign::init(&out, &settings)?;
             eprintln!(
                 "campaign {}: generation 0's plan is {}",

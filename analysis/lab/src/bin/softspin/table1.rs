@@ -3,7 +3,9 @@
 use super::*;
 
 /// Regenerate the paper's Table I on the simulated rig (runs eight campaigns and fourteen
-/// evaluations; resumable) and write OUT/table1.md.
+/// evaluations; resumable) and write OUT/table1.md. With --seeds K, run it for K seeds (one
+/// folder each, OUT/seed-S, as `--seed S` would) and write OUT/table1-seeds.md: per row the
+/// median, minimum and maximum successes and how many seeds meet the paper's bars.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Folder for the campaigns, evaluations and the table.
@@ -19,13 +21,19 @@ pub struct Args {
     /// Trials per evaluation.
     #[arg(long, default_value_t = 10, value_parser = at_least(1))]
     pub trials: usize,
-    /// Seed of the optimisers and the rig.
+    /// Seed of the optimisers and the rig (with --seeds, the first seed).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Run the table for this many seeds (SEED, SEED+1, ...), each in OUT/seed-S, and report
+    /// the spread over them (about 40 minutes a seed on 2 cores; resumable: seeds and
+    /// campaigns already on disk are reused).
+    #[arg(long, value_parser = at_least(1))]
+    pub seeds: Option<usize>,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
     /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
-    #[arg(long, value_enum, default_value = "best")]
-    pub keep_trials: KeepTrialsArg,
+    /// Default: `best`, or `none` with --seeds.
+    #[arg(long, value_enum)]
+    pub keep_trials: Option<KeepTrialsArg>,
 }
 
 /// Runs the subcommand; `Ok(false)` is a run that finished with failures to report.
@@ -36,26 +44,57 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         popsize,
         trials,
         seed,
+        seeds,
         keep_trials,
     } = args;
     let popsize = popsize as usize;
-
+    let keep = keep_trials
+        .unwrap_or(if seeds.is_some() {
+            KeepTrialsArg::None
+        } else {
+            KeepTrialsArg::Best
+        })
+        .into();
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let (rows, firsts) = softspin_lab::table1::run(
-        &out,
-        generations,
-        popsize,
-        trials,
-        seed,
-        keep_trials.into(),
-        &mut |m| eprintln!("{m}"),
-    )?;
-    let md = softspin_lab::table1::markdown(&rows, &firsts, generations, popsize);
-    let path = out.join("table1.md");
-    softspin_schemas::atomic_file::write_atomically(&path, md.as_bytes())
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    let result = softspin_lab::report_inputs::table1_result(&rows, &firsts, generations, popsize);
-    softspin_lab::report_inputs::write_table1_json(&out, &result)?;
+    let one = |dir: &std::path::Path, seed: u64, progress: &mut dyn FnMut(&str)| {
+        let (rows, firsts) =
+            softspin_lab::table1::run(dir, generations, popsize, trials, seed, keep, progress)?;
+        let md = softspin_lab::table1::markdown(&rows, &firsts, generations, popsize);
+        let path = dir.join("table1.md");
+        softspin_schemas::atomic_file::write_atomically(&path, md.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        let result =
+            softspin_lab::report_inputs::table1_result(&rows, &firsts, generations, popsize);
+        softspin_lab::report_inputs::write_table1_json(dir, &result)?;
+        anyhow::Ok((md, softspin_lab::table1::SeedTable { seed, rows, firsts }))
+    };
+    let Some(k) = seeds else {
+        let (md, _) = one(&out, seed, &mut |m| eprintln!("{m}"))?;
+        print!("{md}");
+        return Ok(true);
+    };
+    let mut tables = Vec::with_capacity(k);
+    for s in (0..k as u64).map(|i| seed + i) {
+        let dir = softspin_lab::table1::seed_dir(&out, s);
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
+        eprintln!("seed {s} ({} of {k}) in {}", s - seed + 1, dir.display());
+        let (_, table) = one(&dir, s, &mut |m| eprintln!("seed {s}: {m}"))?;
+        eprintln!(
+            "seed {s}: every bar {}",
+            if table.passes() { "met" } else { "not met" }
+        );
+        tables.push(table);
+    }
+    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize);
+    for (name, text) in [
+        ("table1-seeds.md", md.clone()),
+        ("table1-seeds.csv", softspin_lab::table1::seeds_csv(&tables)),
+    ] {
+        let path = out.join(name);
+        softspin_schemas::atomic_file::write_atomically(&path, text.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     print!("{md}");
     Ok(true)
 }

@@ -18,10 +18,13 @@ Environment: INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.
 (per-coordinate multipliers of SIGMA0, 8 comma-separated values, pycma's CMA_stds: e.g. a
 larger step for the grasp offset, whose scale differs from the servos'), CONFIRM (candidates
 re-tried besides the mean: 3 gives 4 trials each and the mean 1, as softspin did before issue
-21; any other K shares the 13 trials evenly, the remainder to the mean), POP (candidates per
+21; any other K shares the 13 trials evenly, the remainder to the mean; `race`: the mean and
+the top 3 two trials each, the two leading two more, the leader one more), POP (candidates per
 generation, default 13), REPS (trials per candidate, their mean reward told) and UH=1
 (UH-CMA-ES: two candidates of each generation re-tried, the step grown when the noise hides
-their ranking; use POP=11 for 13 trials a generation)."""
+their ranking; use POP=11 for 13 trials a generation), PROTOCOL=paper (the paper's for the brush
+and the screwdriver: stop after the first generation with a success and hand over the first
+success; without one, the confirmation as usual)."""
 
 import json
 import os
@@ -66,6 +69,8 @@ def chosen_by_confirmation(obj, space, xs, rewards, successes, mean, seed):
     d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
     w = np.exp(-d2 / (2 * BANDWIDTH ** 2))
     ks, kr = (w @ s) / w.sum(1), (w @ r) / w.sum(1)
+    if os.environ.get("CONFIRM") == "race":
+        return race(obj, space, x, s, ks, kr, mean, seed)
     k = int(os.environ.get("CONFIRM", "3"))
     order = sorted(range(len(x)), key=lambda i: (-s[i], -ks[i], -kr[i], i))[:k]
     per = 12 // k if k == 3 else 13 // (k + 1)
@@ -79,6 +84,28 @@ def chosen_by_confirmation(obj, space, xs, rewards, successes, mean, seed):
         if key is None or k > key:
             best, key = u, k
     return best
+
+
+def race(obj, space, x, s, ks, kr, mean, seed, rounds=((4, 2), (2, 2), (1, 1))):
+    """Confirmation as a race over 13 trials: the mean and the top 3 get 2 trials each, the 2
+    leading then 2 more each, the leader 1 more; leaders by Laplace's rate over all their
+    trials, then trials, then mean reward."""
+    order = sorted(range(len(x)), key=lambda i: (-s[i], -ks[i], -kr[i], i))[:3]
+    pool = [np.array(mean)] + [x[i] for i in order]
+    tally = [[0, 0, 0.0] for _ in pool]  # successes, trials, reward sum
+    alive = list(range(len(pool)))
+    trial_seed = seed
+    key = lambda j: ((tally[j][0] + 1) / (tally[j][1] + 2), tally[j][1],  # noqa: E731
+                     tally[j][2] / max(tally[j][1], 1), -j)
+    for keep, n in rounds:
+        alive = sorted(alive, key=key, reverse=True)[:keep] if tally[0][1] else alive[:keep]
+        for j in alive:
+            res = evaluate(obj, [to_action(pool[j], space)] * n, trial_seed)
+            trial_seed += n
+            tally[j][0] += sum(q["success"] for q in res)
+            tally[j][1] += n
+            tally[j][2] += sum(q["reward"] for q in res)
+    return pool[max(range(len(pool)), key=key)]
 
 
 def prctile(data, p):
@@ -124,6 +151,7 @@ def run(obj, space, run_seed, gens):
     first_success, mean_before_last = None, None
     done = 0
     uh, noise_s = os.environ.get("UH") == "1", 0.0
+    paper = os.environ.get("PROTOCOL") == "paper"
     for gen in range(gens):
         if gen == gens - 1:
             mean_before_last = pad(es.mean)
@@ -158,6 +186,12 @@ def run(obj, space, run_seed, gens):
                 successes.append(q["success"])
             f.append(-np.mean([q["reward"] for q in rs]))
         es.tell(batch, f)
+        if paper and first_success is not None:
+            # The paper's protocol for the brush and the screwdriver: stop after the first
+            # generation with a success and hand over the first success.
+            u = xs[first_success - 1]
+            a = to_action(u, space)
+            return wins(obj, a), wins(obj, to_action(pad(es.mean), space)), wins(obj, a), first_success
         if uh and noise_s > 0:
             es.sigma *= 1 + 2.0 / (dim + 10)
     best = xs[int(np.argmax(rewards))]

@@ -177,12 +177,12 @@ impl Cmaes {
                 config.sigma0
             )));
         }
-        if let Some(stds) = &config.stds {
-            if stds.len() != n || stds.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(CmaesError::Config(format!(
-                    "stds must be {n} numbers > 0, not {stds:?}"
-                )));
-            }
+        if let Some(stds) = &config.stds
+            && (stds.len() != n || stds.iter().any(|v| !(v.is_finite() && *v > 0.0)))
+        {
+            return Err(CmaesError::Config(format!(
+                "stds must be {n} numbers > 0, not {stds:?}"
+            )));
         }
         let mut mean = config.x0.clone();
         if let Some((lo, hi)) = &config.bounds {

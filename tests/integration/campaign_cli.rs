@@ -225,3 +225,123 @@ fn killed_between_and_during_generations_the_campaign_ends_as_an_uninterrupted_r
     assert!(stderr(&o).contains("Sd"), "{}", stderr(&o));
     assert_eq!(read(&a.join("state.json")), before);
 }
+
+/// Issue 21: the default confirmation is a race. With the paper's population of 13 the mean
+/// and the top 3 candidates get 2 trials each (`confirm/`), the 2 leading 2 more
+/// (`confirm/round-2/`), the leader 1 more (`confirm/round-3/`), leaders by Laplace's rate,
+/// then trials, then mean reward, then the order first planned; every trial id is new, and
+/// `chosen.json` is the leader over all 13 trials with its tally.
+#[test]
+fn the_confirmation_race_gives_its_later_rounds_to_the_leaders() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = dir.path().join("race");
+    let o = Command::new(bin("softspin"))
+        .args([
+            "campaign",
+            "--object",
+            "pen1",
+            "--generations",
+            "1",
+            "--confirm",
+            "--keep-trials",
+            "none",
+            "--out",
+        ])
+        .arg(&c)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rounds = [
+        c.join("confirm"),
+        c.join("confirm/round-2"),
+        c.join("confirm/round-3"),
+    ];
+    // (source, successes, trials, reward sum) in the order first planned.
+    let mut tally: Vec<(String, usize, usize, f64)> = Vec::new();
+    let mut ids = std::collections::BTreeSet::new();
+    let rank = |tally: &[(String, usize, usize, f64)]| {
+        let rate = |t: &(String, usize, usize, f64)| (t.1 as f64 + 1.0) / (t.2 as f64 + 2.0);
+        let mut order: Vec<usize> = (0..tally.len()).collect();
+        order.sort_by(|&i, &j| {
+            let (a, b) = (&tally[i], &tally[j]);
+            rate(b)
+                .total_cmp(&rate(a))
+                .then(b.2.cmp(&a.2))
+                .then((b.3 / b.2 as f64).total_cmp(&(a.3 / a.2 as f64)))
+                .then(i.cmp(&j))
+        });
+        order
+            .into_iter()
+            .map(|i| tally[i].0.clone())
+            .collect::<Vec<_>>()
+    };
+    for (r, rdir) in rounds.iter().enumerate() {
+        let plan: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(rdir.join("plan.json")).unwrap())
+                .unwrap();
+        let planned: Vec<String> = plan["candidates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["id"].as_str().unwrap().to_string())
+            .collect();
+        let source = |id: &str| {
+            id.strip_prefix("confirm-")
+                .unwrap()
+                .rsplit_once("-r")
+                .unwrap()
+                .0
+                .to_string()
+        };
+        let mut sources: Vec<String> = planned.iter().map(|id| source(id)).collect();
+        sources.dedup();
+        match r {
+            0 => {
+                assert_eq!(planned.len(), 8, "{planned:?}");
+                assert_eq!(sources.len(), 4);
+                assert_eq!(sources[0], "mean", "the mean races first");
+            }
+            1 => assert_eq!(
+                sources,
+                rank(&tally)[..2].to_vec(),
+                "round 2 = the 2 leading"
+            ),
+            _ => assert_eq!(sources, rank(&tally)[..1].to_vec(), "round 3 = the leader"),
+        }
+        assert_eq!(planned.len(), [8, 4, 1][r]);
+        for id in &planned {
+            assert!(ids.insert(id.clone()), "{id} planned twice");
+        }
+        let df = polars::prelude::ParquetReader::new(
+            std::fs::File::open(rdir.join("scores.parquet")).unwrap(),
+        )
+        .finish()
+        .unwrap();
+        let cand = df.column("candidate").unwrap().str().unwrap().clone();
+        let success = df.column("success").unwrap().bool().unwrap().clone();
+        let reward = df.column("reward").unwrap().f64().unwrap().clone();
+        for i in 0..df.height() {
+            let s = source(cand.get(i).unwrap());
+            let k = match tally.iter().position(|t| t.0 == s) {
+                Some(k) => k,
+                None => {
+                    tally.push((s, 0, 0, 0.0));
+                    tally.len() - 1
+                }
+            };
+            tally[k].1 += usize::from(success.get(i) == Some(true));
+            tally[k].2 += 1;
+            tally[k].3 += reward.get(i).unwrap();
+        }
+    }
+    let chosen: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.join("chosen.json")).unwrap()).unwrap();
+    let leader = rank(&tally)[0].clone();
+    let t = tally.iter().find(|t| t.0 == leader).unwrap();
+    assert_eq!(chosen["source"], leader.as_str());
+    assert_eq!(
+        (chosen["successes"].clone(), chosen["trials"].clone()),
+        (t.1.into(), t.2.into())
+    );
+    assert_eq!(tally.iter().map(|t| t.2).sum::<usize>(), 13);
+}

@@ -233,6 +233,7 @@ pub fn run(
             || found.popsize != settings.popsize
             || found.sigma0.to_bits() != settings.sigma0.to_bits()
             || found.grasp_step.to_bits() != settings.grasp_step.to_bits()
+            || found.confirmation != settings.confirmation
             || found.seed != settings.seed
         {
             return Err(LoopError::Mismatch {
@@ -267,20 +268,20 @@ pub fn run(
     if let Ok(chosen) = confirm::read_chosen(dir) {
         return Ok(Some(chosen));
     }
-    let plan = confirm::write_plan(dir, &settings, generations)?;
-    let cdir = confirm::confirm_dir(dir);
-    let (trials, rows) = record_and_score(dir, &plan, &cdir, generations, record, jobs)?;
-    let chosen = confirm::write_chosen(dir, &settings, generations)?;
-    let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
-    prune_trials(&trials, &all_rewards, keep);
-    on_generation(&summary(generations, &rows, load_state(dir)?.sigma()));
-    Ok(Some(chosen))
+    // Round by round (one for the fixed confirmation); a scored round is never recorded again.
+    while let Some((plan, rdir)) = confirm::next_round(dir, &settings, generations)? {
+        let (trials, rows) = record_and_score(dir, &plan, &rdir, generations, record, jobs)?;
+        let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
+        prune_trials(&trials, &all_rewards, keep);
+        on_generation(&summary(generations, &rows, load_state(dir)?.sigma()));
+    }
+    Ok(Some(confirm::write_chosen(dir, &settings, generations)?))
 }
 
 fn describe(s: &CampaignSettings) -> String {
     format!(
-        "{} in the {:?} space (population {}, sigma0 {}, grasp step {}, seed {})",
-        s.object, s.space, s.popsize, s.sigma0, s.grasp_step, s.seed
+        "{} in the {:?} space (population {}, sigma0 {}, grasp step {}, {:?} confirmation, seed {})",
+        s.object, s.space, s.popsize, s.sigma0, s.grasp_step, s.confirmation, s.seed
     )
 }
 

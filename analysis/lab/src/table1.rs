@@ -11,6 +11,7 @@ use std::path::Path;
 use softspin_schemas::action::{Action, SearchSpace};
 
 use softspin_analysis::optimize::campaign::{CampaignSettings, generation_dir};
+use softspin_analysis::optimize::confirm::Confirmation;
 
 use crate::campaign_loop::{self, KeepTrials, LoopError};
 use crate::evaluate::{Evaluation, evaluate_sim, wilson_interval};
@@ -67,12 +68,14 @@ pub fn first_success(dir: &Path, popsize: usize, generations: u64) -> Option<usi
 
 /// Runs everything and returns the rows and, per object of the full optimisation, the trial
 /// of its first success.
+#[allow(clippy::too_many_arguments)] // each is one of the table's plain settings
 pub fn run(
     dir: &Path,
     generations: u64,
     popsize: usize,
     trials: usize,
     seed: u64,
+    confirmation: Confirmation,
     keep: KeepTrials,
     progress: &mut dyn FnMut(&str),
 ) -> Result<(Vec<Row>, FirstSuccesses), LoopError> {
@@ -116,6 +119,7 @@ pub fn run(
             popsize,
             sigma0: 0.05,
             grasp_step: softspin_analysis::optimize::campaign::GRASP_STEP,
+            confirmation,
             seed,
         };
         let searched = search_generations(generations);

@@ -42,6 +42,10 @@ pub struct CampaignSettings {
     /// centimetres from the centre. Campaigns written before it existed ran with 1.
     #[serde(default = "unit_scale")]
     pub grasp_step: f64,
+    /// How the confirmation spends its trials; campaigns written before it existed confirm
+    /// with [`Confirmation::Fixed`].
+    #[serde(default)]
+    pub confirmation: crate::optimize::confirm::Confirmation,
     /// Seed of the optimiser.
     pub seed: u64,
 }

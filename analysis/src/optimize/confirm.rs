@@ -147,46 +147,221 @@ pub fn rank(history: &[Evaluated], settings: &CampaignSettings) -> Vec<usize> {
     order
 }
 
-/// The confirmation plan: the top-ranked candidates and the CMA-ES mean, sharing one
+/// How the confirmation spends its population of trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Confirmation {
+    /// One round: the top three candidates four trials each and the mean once (13 trials);
+    /// campaigns written before issue 21 ran this.
+    #[default]
+    Fixed,
+    /// A race (issue 21): the mean and the top three twice each, the two leading twice more,
+    /// the leader once more (13 trials). Four trials cannot tell an action that passes 8 in 10
+    /// from one that passes 10; the race gives the leaders more.
+    Race,
+}
+
+/// One round of a confirmation: how many sources it re-tries and how many trials each gets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Round {
+    /// Sources re-tried: the leaders so far (all of them in the first round).
+    pub sources: usize,
+    /// Trials each.
+    pub trials: usize,
+}
+
+/// The rounds of a race over `budget` trials and `sources` sources: up to 4 sources twice
+/// each, then the 2 leading up to twice more, then the leader the rest.
+pub fn race_rounds(budget: usize, sources: usize) -> Vec<Round> {
+    let first = sources.min(4).min(budget).max(1);
+    let per = (budget / first).clamp(1, 2);
+    let mut rounds = vec![Round {
+        sources: first,
+        trials: per,
+    }];
+    let mut left = budget.saturating_sub(first * per);
+    if left >= 2 && first > 2 {
+        let trials = (left / 2).min(2);
+        rounds.push(Round { sources: 2, trials });
+        left -= 2 * trials;
+    }
+    if left > 0 {
+        rounds.push(Round {
+            sources: 1,
+            trials: left,
+        });
+    }
+    rounds
+}
+
+/// Folder of round `round` (1-based): `confirm/` for the first, `confirm/round-N` after.
+pub fn round_dir(campaign: &Path, round: usize) -> PathBuf {
+    match round {
+        0 | 1 => confirm_dir(campaign),
+        r => confirm_dir(campaign).join(format!("round-{r}")),
+    }
+}
+
+/// The sources a confirmation starts from: the top-ranked candidates of the history, then
+/// the CMA-ES mean, each with its action.
+fn sources(
+    dir: &Path,
+    settings: &CampaignSettings,
+    generations: u64,
+) -> Result<Vec<(String, Action)>, CampaignError> {
+    let past = history(dir, settings, generations)?;
+    let es = load_state(dir)?;
+    let mut out: Vec<(String, Action)> = rank(&past, settings)
+        .into_iter()
+        .take(CONFIRMED_CANDIDATES)
+        .map(|i| (past[i].id.clone(), past[i].action))
+        .collect();
+    out.push((
+        MEAN_SOURCE.to_string(),
+        Action::from_vector(&es.mean(), settings.space)?,
+    ));
+    Ok(out)
+}
+
+/// How many rounds the campaign's confirmation has.
+fn round_count(
+    dir: &Path,
+    settings: &CampaignSettings,
+    generations: u64,
+) -> Result<usize, CampaignError> {
+    Ok(match settings.confirmation {
+        Confirmation::Fixed => 1,
+        Confirmation::Race => {
+            race_rounds(settings.popsize, sources(dir, settings, generations)?.len()).len()
+        }
+    })
+}
+
+/// The fixed confirmation's plan: the top-ranked candidates and the CMA-ES mean, sharing one
 /// population's worth of trials (13: four trials each for three candidates, one for the mean).
 pub fn plan(
     dir: &Path,
     settings: &CampaignSettings,
     generations: u64,
 ) -> Result<Plan, CampaignError> {
-    let past = history(dir, settings, generations)?;
-    let es = load_state(dir)?;
-    let picked: Vec<&Evaluated> = rank(&past, settings)
-        .into_iter()
-        .take(CONFIRMED_CANDIDATES)
-        .map(|i| &past[i])
-        .collect();
+    let all = sources(dir, settings, generations)?;
+    let Some((mean, picked)) = all.split_last() else {
+        return Ok(round_plan(settings, generations, &[], &BTreeMap::new()));
+    };
     let population = settings.popsize.max(picked.len() + 1);
     let per = ((population - 1) / picked.len().max(1)).max(1);
     let mean_trials = population.saturating_sub(per * picked.len()).max(1);
-    let mean = Action::from_vector(&es.mean(), settings.space)?;
+    let mut counts: Vec<(&(String, Action), usize)> = picked.iter().map(|p| (p, per)).collect();
+    counts.push((mean, mean_trials));
+    Ok(round_plan(settings, generations, &counts, &BTreeMap::new()))
+}
+
+/// The plan of one round: each source its trials, numbered on from its earlier rounds' so
+/// every trial id (and so its rig seed) is new.
+fn round_plan(
+    settings: &CampaignSettings,
+    generations: u64,
+    counts: &[(&(String, Action), usize)],
+    done: &BTreeMap<String, usize>,
+) -> Plan {
     let mut candidates = Vec::new();
-    for e in &picked {
-        for k in 1..=per {
+    for ((source, action), n) in counts {
+        let before = done.get(source).copied().unwrap_or(0);
+        for k in before + 1..=before + n {
             candidates.push(Candidate {
-                id: format!("confirm-{}-r{k}", e.id),
-                action: e.action,
+                id: format!("confirm-{source}-r{k}"),
+                action: *action,
             });
         }
     }
-    for k in 1..=mean_trials {
-        candidates.push(Candidate {
-            id: format!("confirm-{MEAN_SOURCE}-r{k}"),
-            action: mean,
-        });
-    }
-    Ok(Plan {
+    Plan {
         campaign: settings.name.clone(),
         generation: generations as u32,
         object: settings.object.clone(),
         space: settings.space,
         candidates,
-    })
+    }
+}
+
+/// The next confirmation round to record: its plan (written into its folder, or checked
+/// against the one there) and folder; `None` once every round is scored. A round counts as
+/// scored when its folder holds `scores.parquet`.
+pub fn next_round(
+    dir: &Path,
+    settings: &CampaignSettings,
+    generations: u64,
+) -> Result<Option<(Plan, PathBuf)>, CampaignError> {
+    for r in 1..=round_count(dir, settings, generations)? {
+        let rdir = round_dir(dir, r);
+        if rdir.join("scores.parquet").exists() {
+            continue;
+        }
+        let plan = round_plan_at(dir, settings, generations, r)?;
+        write_or_check(&rdir.join("plan.json"), &plan)?;
+        return Ok(Some((plan, rdir)));
+    }
+    Ok(None)
+}
+
+/// Round `r`'s plan (1-based), from the rounds before it.
+fn round_plan_at(
+    dir: &Path,
+    settings: &CampaignSettings,
+    generations: u64,
+    r: usize,
+) -> Result<Plan, CampaignError> {
+    if settings.confirmation == Confirmation::Fixed {
+        return plan(dir, settings, generations);
+    }
+    let all = sources(dir, settings, generations)?;
+    let rounds = race_rounds(settings.popsize, all.len());
+    let round = rounds[(r.max(1) - 1).min(rounds.len() - 1)];
+    // Sources in race order: the mean first (CMA-ES's own estimate), then the history's.
+    let ordered: Vec<&(String, Action)> = all
+        .last()
+        .into_iter()
+        .chain(&all[..all.len().saturating_sub(1)])
+        .collect();
+    let (leaders, done) = if r <= 1 {
+        (ordered, BTreeMap::new())
+    } else {
+        let tallies = tally(dir, settings, generations, r - 1)?;
+        let done = tallies
+            .iter()
+            .map(|t| (t.source.clone(), t.trials))
+            .collect();
+        let leaders = ranked(tallies)
+            .iter()
+            .filter_map(|t| ordered.iter().find(|s| s.0 == t.source).copied())
+            .collect();
+        (leaders, done)
+    };
+    let counts: Vec<(&(String, Action), usize)> = leaders
+        .into_iter()
+        .take(round.sources)
+        .map(|s| (s, round.trials))
+        .collect();
+    Ok(round_plan(settings, generations, &counts, &done))
+}
+
+fn write_or_check(path: &Path, plan: &Plan) -> Result<(), CampaignError> {
+    if path.exists() {
+        let on_disk = load_plan(path)?;
+        if &on_disk != plan {
+            return Err(CampaignError::PlanEdited {
+                path: path.into(),
+                problem: "the confirmation plan differs from the one the history gives".into(),
+            });
+        }
+        return Ok(());
+    }
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|source| CampaignError::Write {
+            path: parent.into(),
+            source,
+        })?;
+    }
+    write_json(path, plan)
 }
 
 /// Source of a confirmation candidate id (`confirm-SOURCE-rK`).
@@ -195,89 +370,99 @@ fn source_of(id: &str) -> &str {
     inner.rsplit_once("-r").map_or(inner, |(s, _)| s)
 }
 
-/// Tallies the confirmation scores and chooses: the best success rate by Laplace's rule,
-/// (successes + 1) / (trials + 2), so one lucky trial of the mean does not beat 3 of 4; then
-/// more trials, then the higher mean reward, then the plan's order (the better ranked).
+/// Each source's confirmation tally over rounds `1..=rounds`, in the order first planned.
+fn tally(
+    dir: &Path,
+    settings: &CampaignSettings,
+    generations: u64,
+    rounds: usize,
+) -> Result<Vec<Chosen>, CampaignError> {
+    let mut tallies: Vec<Chosen> = Vec::new();
+    for r in 1..=rounds {
+        let rdir = round_dir(dir, r);
+        let plan = load_plan(&rdir.join("plan.json"))?;
+        let scores = rdir.join("scores.parquet");
+        let outcomes = by_id(read_outcomes(&scores, settings, generations)?);
+        for c in &plan.candidates {
+            let o = outcome_of(&outcomes, &c.id, &scores)?;
+            let source = source_of(&c.id);
+            let i = match tallies.iter().position(|t| t.source == source) {
+                Some(i) => i,
+                None => {
+                    tallies.push(Chosen {
+                        action: c.action,
+                        source: source.to_string(),
+                        successes: 0,
+                        trials: 0,
+                        mean_reward: 0.0,
+                    });
+                    tallies.len() - 1
+                }
+            };
+            let t = &mut tallies[i];
+            t.successes += usize::from(o.success);
+            t.trials += 1;
+            // Summed here, divided below.
+            t.mean_reward += o.reward;
+        }
+    }
+    for t in &mut tallies {
+        t.mean_reward /= t.trials.max(1) as f64;
+    }
+    Ok(tallies)
+}
+
+/// Tallies best first: the success rate by Laplace's rule, (successes + 1) / (trials + 2), so
+/// one lucky trial does not beat 3 of 4; then more trials, then the higher mean reward, then
+/// the order first planned (the better ranked).
+fn ranked(tallies: Vec<Chosen>) -> Vec<Chosen> {
+    let rate = |t: &Chosen| (t.successes as f64 + 1.0) / (t.trials as f64 + 2.0);
+    let mut order: Vec<(usize, Chosen)> = tallies.into_iter().enumerate().collect();
+    order.sort_by(|(i, a), (j, b)| {
+        rate(b)
+            .total_cmp(&rate(a))
+            .then(b.trials.cmp(&a.trials))
+            .then(b.mean_reward.total_cmp(&a.mean_reward))
+            .then(i.cmp(j))
+    });
+    order.into_iter().map(|(_, t)| t).collect()
+}
+
+/// Tallies every round's scores and chooses the best-ranked source ([`ranked`]); refused
+/// while a round waits for its scores.
 pub fn choose(
     dir: &Path,
     settings: &CampaignSettings,
     generations: u64,
 ) -> Result<Chosen, CampaignError> {
-    let cdir = confirm_dir(dir);
-    let plan_path = cdir.join("plan.json");
-    let plan = load_plan(&plan_path)?;
-    let scores = cdir.join("scores.parquet");
-    let outcomes = by_id(read_outcomes(&scores, settings, generations)?);
-    let mut tallies: Vec<Chosen> = Vec::new();
-    for c in &plan.candidates {
-        let o = outcome_of(&outcomes, &c.id, &scores)?;
-        let source = source_of(&c.id);
-        let i = match tallies.iter().position(|t| t.source == source) {
-            Some(i) => i,
-            None => {
-                tallies.push(Chosen {
-                    action: c.action,
-                    source: source.to_string(),
-                    successes: 0,
-                    trials: 0,
-                    mean_reward: 0.0,
-                });
-                tallies.len() - 1
-            }
-        };
-        let t = &mut tallies[i];
-        t.successes += usize::from(o.success);
-        t.trials += 1;
-        t.mean_reward += o.reward;
-    }
-    for t in &mut tallies {
-        t.mean_reward /= t.trials.max(1) as f64;
-    }
-    let rate = |t: &Chosen| (t.successes as f64 + 1.0) / (t.trials as f64 + 2.0);
-    let mut best: Option<Chosen> = None;
-    for t in tallies {
-        let better = best.as_ref().is_none_or(|b| {
-            rate(&t)
-                .total_cmp(&rate(b))
-                .then(t.trials.cmp(&b.trials))
-                .then(t.mean_reward.total_cmp(&b.mean_reward))
-                .is_gt()
+    let rounds = round_count(dir, settings, generations)?;
+    if let Some(r) = (1..=rounds).find(|&r| !round_dir(dir, r).join("scores.parquet").exists()) {
+        return Err(CampaignError::Scores {
+            path: round_dir(dir, r).join("scores.parquet"),
+            problem: format!(
+                "confirmation round {r} of {rounds} is not scored yet; run `softspin optimize \
+                 confirm`, record and score its plan"
+            ),
         });
-        if better {
-            best = Some(t);
-        }
     }
-    best.ok_or_else(|| CampaignError::Scores {
-        path: scores,
-        problem: "no confirmation trials".into(),
-    })
+    ranked(tally(dir, settings, generations, rounds)?)
+        .into_iter()
+        .next()
+        .ok_or_else(|| CampaignError::Scores {
+            path: confirm_dir(dir).join("scores.parquet"),
+            problem: "no confirmation trials".into(),
+        })
 }
 
-/// Writes the confirmation plan into `CAMPAIGN/confirm/plan.json`, or checks the one there is
-/// it (a plan edited by hand is refused); returns it.
+/// Writes the first confirmation round's plan into `CAMPAIGN/confirm/plan.json`, or checks
+/// the one there is it (a plan edited by hand is refused); returns it.
 pub fn write_plan(
     dir: &Path,
     settings: &CampaignSettings,
     generations: u64,
 ) -> Result<Plan, CampaignError> {
-    let plan = plan(dir, settings, generations)?;
-    let cdir = confirm_dir(dir);
-    let path = cdir.join("plan.json");
-    if path.exists() {
-        let on_disk = load_plan(&path)?;
-        if on_disk != plan {
-            return Err(CampaignError::PlanEdited {
-                path,
-                problem: "the confirmation plan differs from the one the history gives".into(),
-            });
-        }
-        return Ok(plan);
-    }
-    std::fs::create_dir_all(&cdir).map_err(|source| CampaignError::Write {
-        path: cdir.clone(),
-        source,
-    })?;
-    write_json(&path, &plan)?;
+    let plan = round_plan_at(dir, settings, generations, 1)?;
+    write_or_check(&confirm_dir(dir).join("plan.json"), &plan)?;
     Ok(plan)
 }
 
@@ -310,6 +495,7 @@ mod tests {
             popsize: 13,
             sigma0: 0.1,
             grasp_step: 1.0,
+            confirmation: Confirmation::Fixed,
             seed: 1,
         }
     }
@@ -345,6 +531,26 @@ mod tests {
         );
         assert_eq!(h[order[3]].id, "g000-c00", "{order:?}");
         assert!(order[4..].iter().all(|&i| !h[i].success));
+    }
+
+    #[test]
+    fn a_race_spends_the_population_on_the_leaders() {
+        let r = |sources, trials| Round { sources, trials };
+        // The paper's population: the mean and 3 candidates twice, 2 twice more, 1 once more.
+        assert_eq!(race_rounds(13, 4), vec![r(4, 2), r(2, 2), r(1, 1)]);
+        assert_eq!(race_rounds(8, 4), vec![r(4, 2)]);
+        assert_eq!(race_rounds(10, 4), vec![r(4, 2), r(2, 1)]);
+        // A small population is one round; a short history has fewer sources.
+        assert_eq!(race_rounds(4, 4), vec![r(4, 1)]);
+        assert_eq!(race_rounds(3, 4), vec![r(3, 1)]);
+        assert_eq!(race_rounds(13, 2), vec![r(2, 2), r(1, 9)]);
+        for (budget, sources) in [(13, 4), (8, 4), (10, 4), (4, 4), (13, 2), (20, 4)] {
+            let spent: usize = race_rounds(budget, sources)
+                .iter()
+                .map(|r| r.sources * r.trials)
+                .sum();
+            assert_eq!(spent, budget, "budget {budget}, {sources} sources");
+        }
     }
 
     #[test]

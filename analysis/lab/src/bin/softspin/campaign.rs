@@ -29,6 +29,11 @@ pub struct Args {
     /// from the centre (3 by the study over 40 seeds per object; 1 is the step before).
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
     pub grasp_step: f64,
+    /// How the confirmation (--confirm, `optimize confirm`) spends its population of trials:
+    /// `race` (the mean and the top 3 candidates twice each, the 2 leading twice more, the
+    /// leader once more) or `fixed` (the top 3 four times each, the mean once; before issue 21).
+    #[arg(long, value_enum, default_value = "race")]
+    pub confirmation: ConfirmationArg,
     /// Seed of the optimiser and of the simulated rig's noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -59,6 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         popsize,
         sigma,
         grasp_step,
+        confirmation,
         seed,
         jobs,
         out,
@@ -66,7 +72,15 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         confirm,
     } = args;
 
-    let settings = campaign_settings(object, space, popsize, sigma, grasp_step, seed, &out)?;
+    let settings = campaign_settings(
+        object,
+        space,
+        popsize,
+        (sigma, grasp_step),
+        confirmation,
+        seed,
+        &out,
+    )?;
     let real = rig.real(seed)?;
     // One campaign, one rig: its trials' scores are not comparable across rigs.
     let marked = softspin_lab::rig_recorder::recorded_on(&out);

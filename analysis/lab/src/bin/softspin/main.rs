@@ -144,6 +144,25 @@ impl From<KeepTrialsArg> for softspin_lab::campaign_loop::KeepTrials {
     }
 }
 
+/// `--confirmation` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ConfirmationArg {
+    /// The mean and the top 3 twice each, the 2 leading twice more, the leader once more.
+    Race,
+    /// The top 3 four times each and the mean once (campaigns before issue 21).
+    Fixed,
+}
+
+impl From<ConfirmationArg> for softspin_analysis::optimize::confirm::Confirmation {
+    fn from(c: ConfirmationArg) -> Self {
+        use softspin_analysis::optimize::confirm::Confirmation;
+        match c {
+            ConfirmationArg::Race => Confirmation::Race,
+            ConfirmationArg::Fixed => Confirmation::Fixed,
+        }
+    }
+}
+
 /// `--device` values: the ONNX Runtime execution provider.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum DeviceArg {
@@ -253,8 +272,8 @@ fn campaign_settings(
     object: String,
     space: SpaceArg,
     popsize: usize,
-    sigma0: f64,
-    grasp_step: f64,
+    (sigma0, grasp_step): (f64, f64),
+    confirmation: ConfirmationArg,
     seed: u64,
     out: &std::path::Path,
 ) -> anyhow::Result<CampaignSettings> {
@@ -283,6 +302,7 @@ fn campaign_settings(
         popsize,
         sigma0,
         grasp_step,
+        confirmation: confirmation.into(),
         seed,
     })
 }

@@ -10,10 +10,11 @@ pub enum OptimizeCommand {
     Init(InitArgs),
     /// Tell the pending generation's scores and write the next generation's plan.
     Step(StepArgs),
-    /// After the last generation: write CAMPAIGN/confirm/plan.json, one population's worth of
-    /// trials re-trying the most promising actions (successful candidates whose neighbours
-    /// also succeeded, and the CMA-ES mean). Record it, score it into
-    /// CAMPAIGN/confirm/scores.parquet, then run `optimize choose`.
+    /// After the last generation: write the next confirmation round's plan
+    /// (CAMPAIGN/confirm/plan.json, then confirm/round-2/..., a race's rounds), one population's
+    /// worth of trials in all re-trying the most promising actions (successful candidates
+    /// whose neighbours also succeeded, and the CMA-ES mean). Record and score each round
+    /// into its folder's scores.parquet and run this again; then `optimize choose`.
     Confirm(ConfirmArgs),
     /// Choose the action with the best success rate in the scored confirmation trials and
     /// write CAMPAIGN/chosen.json (`softspin eval --action chosen` reads it).
@@ -41,6 +42,11 @@ pub struct InitArgs {
     /// from the centre (3 by the study over 40 seeds per object; 1 is the step before).
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
     pub grasp_step: f64,
+    /// How the confirmation (--confirm, `optimize confirm`) spends its population of trials:
+    /// `race` (the mean and the top 3 candidates twice each, the 2 leading twice more, the
+    /// leader once more) or `fixed` (the top 3 four times each, the mean once; before issue 21).
+    #[arg(long, value_enum, default_value = "race")]
+    pub confirmation: ConfirmationArg,
     /// Optimiser seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -59,10 +65,7 @@ pub struct StepArgs {
     pub scores: Option<PathBuf>,
 }
 
-/// After the last generation: write CAMPAIGN/confirm/plan.json, one population's worth of
-/// trials re-trying the most promising actions (successful candidates whose neighbours
-/// also succeeded, and the CMA-ES mean). Record it, score it into
-/// CAMPAIGN/confirm/scores.parquet, then run `optimize choose`.
+/// After the last generation: write the next confirmation round's plan (see the subcommand).
 #[derive(Debug, clap::Args)]
 pub struct ConfirmArgs {
     /// Campaign folder.
@@ -86,11 +89,19 @@ pub fn run(command: OptimizeCommand) -> anyhow::Result<bool> {
             popsize,
             sigma,
             grasp_step,
+            confirmation,
             seed,
             out,
         }) => {
-            let settings =
-                campaign_settings(object, space, popsize, sigma, grasp_step, seed, &out)?;
+            let settings = campaign_settings(
+                object,
+                space,
+                popsize,
+                (sigma, grasp_step),
+                confirmation,
+                seed,
+                &out,
+            )?;
             let plan = softspin_analysis::optimize::campaign::init(&out, &settings)?;
             eprintln!(
                 "campaign {}: generation 0's plan is {}",
@@ -112,15 +123,26 @@ pub fn run(command: OptimizeCommand) -> anyhow::Result<bool> {
             Ok(true)
         }
         OptimizeCommand::Confirm(ConfirmArgs { campaign: dir }) => {
+            use softspin_analysis::optimize::confirm;
             let (settings, told) = softspin_analysis::optimize::campaign::settings_and_told(&dir)?;
-            softspin_analysis::optimize::confirm::write_plan(&dir, &settings, told)?;
-            eprintln!(
-                "campaign {}: confirmation plan of generations 0..{told} is {}",
-                dir.display(),
-                softspin_analysis::optimize::confirm::confirm_dir(&dir)
-                    .join("plan.json")
-                    .display()
-            );
+            // The first round's plan is checked even when every round is scored.
+            confirm::write_plan(&dir, &settings, told)?;
+            match confirm::next_round(&dir, &settings, told)? {
+                Some((_, round)) => eprintln!(
+                    "campaign {}: the next confirmation round's plan (generations 0..{told}) is \
+                     {}; record it into {} and score it into {}, then run this again",
+                    dir.display(),
+                    round.join("plan.json").display(),
+                    round.join("trials").display(),
+                    round.join("scores.parquet").display()
+                ),
+                None => eprintln!(
+                    "campaign {}: every confirmation round is scored; run `softspin optimize \
+                     choose {}`",
+                    dir.display(),
+                    dir.display()
+                ),
+            }
             Ok(true)
         }
         OptimizeCommand::Choose(ChooseArgs { campaign: dir }) => {

@@ -29,6 +29,10 @@ pub struct Args {
     /// campaigns already on disk are reused).
     #[arg(long, value_parser = at_least(1))]
     pub seeds: Option<usize>,
+    /// How each campaign's confirmation spends its trials: `race` or `fixed` (see
+    /// `softspin campaign --help`).
+    #[arg(long, value_enum, default_value = "race")]
+    pub confirmation: ConfirmationArg,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
     /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
     /// Default: `best`, or `none` with --seeds.
@@ -45,6 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         trials,
         seed,
         seeds,
+        confirmation,
         keep_trials,
     } = args;
     let popsize = popsize as usize;
@@ -57,8 +62,16 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         .into();
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let one = |dir: &std::path::Path, seed: u64, progress: &mut dyn FnMut(&str)| {
-        let (rows, firsts) =
-            softspin_lab::table1::run(dir, generations, popsize, trials, seed, keep, progress)?;
+        let (rows, firsts) = softspin_lab::table1::run(
+            dir,
+            generations,
+            popsize,
+            trials,
+            seed,
+            confirmation.into(),
+            keep,
+            progress,
+        )?;
         let md = softspin_lab::table1::markdown(&rows, &firsts, generations, popsize);
         let path = dir.join("table1.md");
         softspin_schemas::atomic_file::write_atomically(&path, md.as_bytes())

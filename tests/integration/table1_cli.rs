@@ -147,7 +147,7 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
     assert_eq!(again.stdout, first.stdout);
     let err = String::from_utf8_lossy(&again.stderr);
     assert!(
-        !err.contains(" generation ") && !err.contains("confirmation:"),
+        !err.contains(" generation ") && !err.contains("confirmation round"),
         "a finished campaign ran again:\n{err}"
     );
 }

@@ -43,6 +43,8 @@ pub struct GenerationSummary {
     pub trials: usize,
     /// Step size after the update.
     pub sigma: f64,
+    /// The confirmation round (1-based) these trials were, or 0 for a CMA-ES generation.
+    pub round: usize,
 }
 
 /// Why the learning loop stopped.
@@ -273,7 +275,11 @@ pub fn run(
         let (trials, rows) = record_and_score(dir, &plan, &rdir, generations, record, jobs)?;
         let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
         prune_trials(&trials, &all_rewards, keep);
-        on_generation(&summary(generations, &rows, load_state(dir)?.sigma()));
+        let round = confirm::round_of(dir, &rdir);
+        on_generation(&GenerationSummary {
+            round,
+            ..summary(generations, &rows, load_state(dir)?.sigma())
+        });
     }
     Ok(Some(confirm::write_chosen(dir, &settings, generations)?))
 }
@@ -298,5 +304,6 @@ fn summary(
         successes: rows.iter().filter(|r| r.success == Some(true)).count(),
         trials: rows.len(),
         sigma,
+        round: 0,
     }
 }

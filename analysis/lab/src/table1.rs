@@ -126,7 +126,7 @@ pub fn run(
         let chosen =
             campaign_loop::run_sim(&cdir, &settings, searched, seed, 2, keep, true, &mut |s| {
                 let stage = if s.generation >= searched {
-                    "confirmation".to_string()
+                    format!("confirmation round {}", s.round.max(1))
                 } else {
                     format!("generation {}", s.generation)
                 };

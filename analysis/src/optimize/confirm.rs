@@ -202,6 +202,13 @@ pub fn round_dir(campaign: &Path, round: usize) -> PathBuf {
     }
 }
 
+/// The round (1-based) whose folder is `round_dir` in `campaign`.
+pub fn round_of(campaign: &Path, round_dir: &Path) -> usize {
+    (2..64)
+        .find(|&r| self::round_dir(campaign, r) == round_dir)
+        .unwrap_or(1)
+}
+
 /// The sources a confirmation starts from: the top-ranked candidates of the history, then
 /// the CMA-ES mean, each with its action.
 fn sources(

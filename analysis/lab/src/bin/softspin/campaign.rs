@@ -106,7 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
     );
     let mut on_generation = |s: &softspin_lab::campaign_loop::GenerationSummary| {
         let label = if s.generation >= generations {
-            "conf".to_string()
+            format!("conf{}", s.round.max(1))
         } else {
             s.generation.to_string()
         };

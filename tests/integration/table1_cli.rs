@@ -138,7 +138,10 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
             .any(|p| p.extension().is_some_and(|e| e == "mcap")),
         "trial files kept"
     );
-    // Run again: everything is reused and the report is the same.
+    // Run again: everything is reused (the evaluations too, though their trials are gone)
+    // and the report is the same.
+    let eval_scores = out.join("seed-4/full-pen1-eval/scores.parquet");
+    let written = std::fs::metadata(&eval_scores).unwrap().modified().unwrap();
     let again = TestCommand::new("softspin")
         .args(small)
         .args(["--seed", "4", "--seeds", "2", "--out"])
@@ -149,5 +152,10 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
     assert!(
         !err.contains(" generation ") && !err.contains("confirmation round"),
         "a finished campaign ran again:\n{err}"
+    );
+    assert_eq!(
+        std::fs::metadata(&eval_scores).unwrap().modified().unwrap(),
+        written,
+        "a finished evaluation was recorded and scored again"
     );
 }

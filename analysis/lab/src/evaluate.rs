@@ -16,7 +16,7 @@ use softspin_analysis::score::batch::score_all;
 use softspin_analysis::score::config::ScoreConfig;
 
 /// An evaluation's counts.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Evaluation {
     /// Trials run.
     pub trials: usize,
@@ -111,6 +111,16 @@ pub fn evaluate(
             })
             .collect(),
     };
+    // A finished evaluation of the same plan is reused: its trials may be gone (--keep-trials),
+    // and recording them again only to count what `evaluation.json` already says costs minutes.
+    let done_path = dir.join("evaluation.json");
+    if let Some(done) = std::fs::read_to_string(&done_path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Finished>(&t).ok())
+        .filter(|d| d.plan == plan && dir.join("scores.parquet").is_file())
+    {
+        return Ok(done.evaluation);
+    }
     let trials_dir = dir.join("trials");
     record(&plan, &trials_dir)?;
     let paths: Vec<PathBuf> = plan
@@ -154,8 +164,7 @@ pub fn evaluate(
     softspin_analysis::score::tables::write_table(&mut df, &dir.join("scores.parquet"))
         .map_err(|e| score_err(e.into()))?;
     let rewards: Vec<Option<f64>> = results.iter().map(|r| r.row.reward).collect();
-    crate::campaign_loop::prune_trials(&paths, &rewards, keep);
-    Ok(Evaluation {
+    let evaluation = Evaluation {
         trials,
         label_successes: results
             .iter()
@@ -166,5 +175,20 @@ pub fn evaluate(
         operator_successes: operator.iter().filter(|o| **o == Some(true)).count(),
         operator_trials: operator.iter().filter(|o| o.is_some()).count(),
         failed: results.iter().filter(|r| r.row.error.is_some()).count(),
-    })
+    };
+    // Written before the trials are pruned, so a killed run never needs them again.
+    let finished = Finished { plan, evaluation };
+    if let Ok(text) = serde_json::to_string_pretty(&finished) {
+        // Without it the next run records the evaluation again; nothing is lost.
+        let _ = softspin_schemas::atomic_file::write_atomically(&done_path, text.as_bytes());
+    }
+    crate::campaign_loop::prune_trials(&paths, &rewards, keep);
+    Ok(finished.evaluation)
+}
+
+/// `DIR/evaluation.json`: a finished evaluation's plan and counts.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct Finished {
+    plan: Plan,
+    evaluation: Evaluation,
 }

@@ -271,13 +271,13 @@ pub fn run(
         return Ok(Some(chosen));
     }
     // Round by round (one for the fixed confirmation); a scored round is never recorded again.
-    while let Some((plan, rdir)) = confirm::next_round(dir, &settings, generations)? {
-        let (trials, rows) = record_and_score(dir, &plan, &rdir, generations, record, jobs)?;
+    while let Some(next) = confirm::next_round(dir, &settings, generations)? {
+        let (trials, rows) =
+            record_and_score(dir, &next.plan, &next.dir, generations, record, jobs)?;
         let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
         prune_trials(&trials, &all_rewards, keep);
-        let round = confirm::round_of(dir, &rdir);
         on_generation(&GenerationSummary {
-            round,
+            round: next.round,
             ..summary(generations, &rows, load_state(dir)?.sigma())
         });
     }

@@ -202,13 +202,6 @@ pub fn round_dir(campaign: &Path, round: usize) -> PathBuf {
     }
 }
 
-/// The round (1-based) whose folder is `round_dir` in `campaign`.
-pub fn round_of(campaign: &Path, round_dir: &Path) -> usize {
-    (2..64)
-        .find(|&r| self::round_dir(campaign, r) == round_dir)
-        .unwrap_or(1)
-}
-
 /// The sources a confirmation starts from: the top-ranked candidates of the history, then
 /// the CMA-ES mean, each with its action.
 fn sources(
@@ -290,14 +283,25 @@ fn round_plan(
     }
 }
 
-/// The next confirmation round to record: its plan (written into its folder, or checked
-/// against the one there) and folder; `None` once every round is scored. A round counts as
-/// scored when its folder holds `scores.parquet`.
+/// A confirmation round waiting to be recorded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NextRound {
+    /// Its plan.
+    pub plan: Plan,
+    /// Its folder ([`round_dir`]).
+    pub dir: PathBuf,
+    /// Its number, from 1.
+    pub round: usize,
+}
+
+/// The next confirmation round to record, its plan written into its folder (or checked
+/// against the one there); `None` once every round is scored. A round counts as scored when
+/// its folder holds `scores.parquet`.
 pub fn next_round(
     dir: &Path,
     settings: &CampaignSettings,
     generations: u64,
-) -> Result<Option<(Plan, PathBuf)>, CampaignError> {
+) -> Result<Option<NextRound>, CampaignError> {
     for r in 1..=round_count(dir, settings, generations)? {
         let rdir = round_dir(dir, r);
         if rdir.join("scores.parquet").exists() {
@@ -305,7 +309,11 @@ pub fn next_round(
         }
         let plan = round_plan_at(dir, settings, generations, r)?;
         write_or_check(&rdir.join("plan.json"), &plan)?;
-        return Ok(Some((plan, rdir)));
+        return Ok(Some(NextRound {
+            plan,
+            dir: rdir,
+            round: r,
+        }));
     }
     Ok(None)
 }

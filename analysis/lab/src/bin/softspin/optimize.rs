@@ -128,7 +128,7 @@ pub fn run(command: OptimizeCommand) -> anyhow::Result<bool> {
             // The first round's plan is checked even when every round is scored.
             confirm::write_plan(&dir, &settings, told)?;
             match confirm::next_round(&dir, &settings, told)? {
-                Some((_, round)) => eprintln!(
+                Some(confirm::NextRound { dir: round, .. }) => eprintln!(
                     "campaign {}: the next confirmation round's plan (generations 0..{told}) is \
                      {}; record it into {} and score it into {}, then run this again",
                     dir.display(),

@@ -19,12 +19,24 @@ cmd=${1:-start}
 
 cannot() { echo "local-cluster: cannot run Slurm here: $*" >&2; exit 2; }
 
+# Whether PID is the daemon NAME (munged, slurmctld or slurmd) started for this STATE_DIR: its
+# command is NAME and its command line names the state folder. A pid file outlives its daemon
+# (a reboot, a container ending, a CI run sharing /tmp) and its number is then another
+# process's: trusting it killed the test run itself (regression.rs).
+ours() {
+  local name=$1 pid=$2
+  [[ "$pid" =~ ^[0-9]+$ ]] || return 1
+  [ "$(cat "/proc/$pid/comm" 2>/dev/null)" = "$name" ] || return 1
+  tr '\0' ' ' < "/proc/$pid/cmdline" 2>/dev/null | grep -qF -- "$STATE_DIR/"
+}
+
+# Stops the daemon NAME of this state folder, if its pid file names it, and removes the file.
 stop_pid() {
-  local f=$1
+  local name=$1 f="$STATE_DIR/$1.pid"
   if [ -f "$f" ]; then
     local pid
     pid=$(cat "$f")
-    if [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null; then
+    if ours "$name" "$pid"; then
       kill "$pid" 2>/dev/null || true
       for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
     fi
@@ -33,16 +45,17 @@ stop_pid() {
 }
 
 running() {
-  [ -f "$STATE_DIR/slurmctld.pid" ] && kill -0 "$(cat "$STATE_DIR/slurmctld.pid")" 2>/dev/null &&
-    [ -f "$STATE_DIR/slurmd.pid" ] && kill -0 "$(cat "$STATE_DIR/slurmd.pid")" 2>/dev/null &&
-    [ -f "$STATE_DIR/munged.pid" ] && kill -0 "$(cat "$STATE_DIR/munged.pid")" 2>/dev/null
+  local d
+  for d in slurmctld slurmd munged; do
+    [ -f "$STATE_DIR/$d.pid" ] && ours "$d" "$(cat "$STATE_DIR/$d.pid")" || return 1
+  done
 }
 
 case "$cmd" in
   stop)
-    stop_pid "$STATE_DIR/slurmd.pid"
-    stop_pid "$STATE_DIR/slurmctld.pid"
-    stop_pid "$STATE_DIR/munged.pid"
+    stop_pid slurmd
+    stop_pid slurmctld
+    stop_pid munged
     exit 0
     ;;
   status)

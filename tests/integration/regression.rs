@@ -231,3 +231,45 @@ fn stale_stopped_report_in_flight_ended_a_move_as_stopped() {
         .unwrap_err();
     assert!(err.to_string().contains("state 4"), "{err}");
 }
+
+/// Fixed for CI run 26: `scripts/slurm/local-cluster.sh` trusted the pid files it left in
+/// `/tmp/softspin-slurm`. On a machine where the daemons had gone but the files stayed (a CI
+/// run sharing `/tmp`, a reboot), the numbers named other processes, and "stop what is left
+/// of an earlier start" sent SIGTERM to the test binary itself. A pid is now stopped only when
+/// it is the daemon of that name started for that state folder.
+#[test]
+fn slurm_stop_killed_whatever_process_a_stale_pid_file_named() {
+    use std::process::{Command, Stdio};
+    let state = tempfile::tempdir().unwrap();
+    let mut bystander = Command::new("sleep")
+        .arg("60")
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    for daemon in ["slurmd", "slurmctld", "munged"] {
+        std::fs::write(
+            state.path().join(format!("{daemon}.pid")),
+            bystander.id().to_string(),
+        )
+        .unwrap();
+    }
+    let o = Command::new(workspace_root().join("scripts/slurm/local-cluster.sh"))
+        .arg("stop")
+        .env("SOFTSPIN_SLURM_DIR", state.path())
+        .output()
+        .unwrap();
+    let alive = bystander.try_wait().unwrap().is_none();
+    let _ = bystander.kill();
+    let _ = bystander.wait();
+    assert!(o.status.success(), "stop failed: {}", stderr(&o));
+    assert!(
+        alive,
+        "stop killed a process that was no Slurm daemon of its state folder"
+    );
+    for daemon in ["slurmd", "slurmctld", "munged"] {
+        assert!(
+            !state.path().join(format!("{daemon}.pid")).exists(),
+            "the stale {daemon}.pid was kept"
+        );
+    }
+}

@@ -42,6 +42,9 @@ LO = np.array([-20.0] * 6 + [0.0, -40.0])
 HI = np.array([20.0] * 6 + [0.5, 40.0])
 INITIAL = np.array([float(v) for v in os.environ.get("INIT", "-12,0,12,0,0,0,0.25,0").split(",")])
 BANDWIDTH = 0.1
+BONUS = float(os.environ.get("BONUS", "0"))
+GROW = float(os.environ.get("GROW", "1"))
+SHRINK = float(os.environ.get("SHRINK", "1"))
 
 
 def to_action(u, space):
@@ -143,6 +146,7 @@ def run(obj, space, run_seed, gens):
     pop = int(os.environ.get("POP", "13"))
     reps = int(os.environ.get("REPS", "1"))
     options = {"popsize": pop, "bounds": [0, 1], "seed": run_seed, "verbose": -9}
+    options.update(json.loads(os.environ.get("OPTS", "{}")))
     if os.environ.get("STDS"):
         options["CMA_stds"] = [float(v) for v in os.environ["STDS"].split(",")][:dim]
     es = cma.CMAEvolutionStrategy(list(x0), sigma0, options)
@@ -150,6 +154,7 @@ def run(obj, space, run_seed, gens):
     xs, rewards, successes = [], [], []
     first_success, mean_before_last = None, None
     done = 0
+    shrunk = False
     uh, noise_s = os.environ.get("UH") == "1", 0.0
     paper = os.environ.get("PROTOCOL") == "paper"
     for gen in range(gens):
@@ -184,7 +189,7 @@ def run(obj, space, run_seed, gens):
                 xs.append(pad(u))
                 rewards.append(q["reward"])
                 successes.append(q["success"])
-            f.append(-np.mean([q["reward"] for q in rs]))
+            f.append(-np.mean([q["reward"] + BONUS * q["success"] for q in rs]))
         es.tell(batch, f)
         if paper and first_success is not None:
             # The paper's protocol for the brush and the screwdriver: stop after the first
@@ -192,6 +197,13 @@ def run(obj, space, run_seed, gens):
             u = xs[first_success - 1]
             a = to_action(u, space)
             return wins(obj, a), wins(obj, to_action(pad(es.mean), space)), wins(obj, a), first_success
+        if SHRINK != 1 and first_success is not None and not shrunk:
+            # The first success: narrow the search once.
+            es.sigma *= SHRINK
+            shrunk = True
+        if GROW != 1 and first_success is None:
+            # No trial has succeeded yet: widen the search.
+            es.sigma *= GROW
         if uh and noise_s > 0:
             es.sigma *= 1 + 2.0 / (dim + 10)
     best = xs[int(np.argmax(rewards))]
@@ -207,7 +219,8 @@ if __name__ == "__main__":
     runs = int(sys.argv[3]) if len(sys.argv) > 3 else 3
     gens = int(sys.argv[4]) if len(sys.argv) > 4 else 10
     passed, half, firsts = 0, 0, []
-    for s in range(1, runs + 1):
+    first = int(os.environ.get("SEED0", "1"))
+    for s in range(first, first + runs):
         wb, wm, wc, fs = run(obj, space, s, gens)
         passed += wc >= 9
         half += wc >= 5

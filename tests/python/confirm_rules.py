@@ -6,6 +6,7 @@ Development aid for docs/learning-loop.md.
 
 Usage: .venv/bin/python tests/python/confirm_rules.py OBJECT [RUNS]"""
 
+import json
 import os
 import sys
 
@@ -21,7 +22,7 @@ STDS = [1, 1, 1, 1, 1, 1, 1, 3]
 def pool(obj, seed, gens=10):
     es = cma.CMAEvolutionStrategy(list((L.INITIAL - L.LO) / (L.HI - L.LO)), 0.05,
                                   {"popsize": 13, "bounds": [0, 1], "seed": seed, "verbose": -9,
-                                   "CMA_stds": STDS})
+                                   "CMA_stds": STDS, **json.loads(os.environ.get("OPTS", "{}"))})
     xs, rw, sc = [], [], []
     for gen in range(gens - 1):
         batch = es.ask()

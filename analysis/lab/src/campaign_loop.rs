@@ -235,6 +235,8 @@ pub fn run(
             || found.popsize != settings.popsize
             || found.sigma0.to_bits() != settings.sigma0.to_bits()
             || found.grasp_step.to_bits() != settings.grasp_step.to_bits()
+            || found.servo_step.to_bits() != settings.servo_step.to_bits()
+            || found.narrow_at_first_success.to_bits() != settings.narrow_at_first_success.to_bits()
             || found.confirmation != settings.confirmation
             || found.seed != settings.seed
         {
@@ -286,8 +288,16 @@ pub fn run(
 
 fn describe(s: &CampaignSettings) -> String {
     format!(
-        "{} in the {:?} space (population {}, sigma0 {}, grasp step {}, {:?} confirmation, seed {})",
-        s.object, s.space, s.popsize, s.sigma0, s.grasp_step, s.confirmation, s.seed
+        "{} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {}, narrowed by {} at the first success, {:?} confirmation, seed {})",
+        s.object,
+        s.space,
+        s.popsize,
+        s.sigma0,
+        s.grasp_step,
+        s.servo_step,
+        s.narrow_at_first_success,
+        s.confirmation,
+        s.seed
     )
 }
 

@@ -119,6 +119,8 @@ pub fn run(
             popsize,
             sigma0: 0.05,
             grasp_step: softspin_analysis::optimize::campaign::GRASP_STEP,
+            servo_step: 1.0,
+            narrow_at_first_success: 1.0,
             confirmation,
             seed,
         };

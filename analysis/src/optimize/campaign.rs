@@ -42,6 +42,16 @@ pub struct CampaignSettings {
     /// centimetres from the centre. Campaigns written before it existed ran with 1.
     #[serde(default = "unit_scale")]
     pub grasp_step: f64,
+    /// The six servos' initial step as a multiple of `sigma0`: wider finds a narrow success
+    /// region more often (the screwdriver's), at a cost on the pens unless the search narrows
+    /// at the first success. Campaigns written before it existed ran with 1.
+    #[serde(default = "unit_scale")]
+    pub servo_step: f64,
+    /// Factor on the step size, applied once, when the first generation with a success is
+    /// told (1: never): search wide until something works, then close in on it. Campaigns
+    /// written before it existed ran with 1.
+    #[serde(default = "unit_scale")]
+    pub narrow_at_first_success: f64,
     /// How the confirmation spends its trials; campaigns written before it existed confirm
     /// with [`Confirmation::Fixed`].
     #[serde(default)]
@@ -62,11 +72,28 @@ impl CampaignSettings {
     /// Per-coordinate multipliers of `sigma0` for the optimiser, `None` when all are 1.
     pub fn step_scales(&self) -> Option<Vec<f64>> {
         let mut s = vec![1.0; self.space.dimension()];
+        for servo in s.iter_mut().take(softspin_schemas::action::SERVO_COUNT) {
+            *servo = self.servo_step;
+        }
         if self.space == SearchSpace::Full {
             s[SearchSpace::Full.dimension() - 1] = self.grasp_step;
         }
         s.iter().any(|v| *v != 1.0).then_some(s)
     }
+
+    /// Whether telling a generation narrows the step: it has a success, no generation told
+    /// before had one, and narrowing is asked for.
+    pub fn narrows(&self, succeeded_before: bool, succeeds_now: bool) -> bool {
+        self.narrow_at_first_success != 1.0 && succeeds_now && !succeeded_before
+    }
+}
+
+/// `CAMPAIGN/narrowed.json`: the generation whose telling narrowed the step (the first with
+/// a success), written before the state so that a step killed between the two redoes it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Narrowed {
+    /// The generation.
+    pub generation: u64,
 }
 
 /// The best action seen so far.
@@ -356,6 +383,16 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
         path: scores_path.clone(),
         problem: e.to_string(),
     })?;
+    let narrowed_path = dir.join("narrowed.json");
+    let narrowed: Option<Narrowed> = narrowed_path
+        .exists()
+        .then(|| read_json(&narrowed_path))
+        .transpose()?;
+    let before = narrowed.is_some_and(|n| n.generation < g);
+    if settings.narrows(before, outcomes.iter().any(|o| o.success)) {
+        write_json(&narrowed_path, &Narrowed { generation: g })?;
+        es.scale_sigma(settings.narrow_at_first_success);
+    }
     // Best so far.
     let best_path = dir.join("best.json");
     let mut best: Option<Best> = read_json(&best_path).ok();
@@ -384,4 +421,109 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
     }
     save_state(dir, &es)?;
     Ok(next_plan)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::score::tables::{TrialRow, trials_frame, write_table};
+
+    fn settings(name: &str, narrow: f64) -> CampaignSettings {
+        CampaignSettings {
+            name: name.into(),
+            object: "screwdriver".into(),
+            space: SearchSpace::Full,
+            popsize: 4,
+            sigma0: 0.05,
+            grasp_step: 3.0,
+            servo_step: 2.0,
+            narrow_at_first_success: narrow,
+            confirmation: Default::default(),
+            seed: 7,
+        }
+    }
+
+    /// Writes the pending generation's scores (candidate `i` rewarded `0.1 i`, successes at
+    /// `succeeded`) and returns what `step` will tell.
+    fn score(dir: &Path, s: &CampaignSettings, succeeded: &[usize]) -> Vec<(String, f64)> {
+        let g = load_state(dir).unwrap().generation();
+        let plan = load_plan(&generation_dir(dir, g).join("plan.json")).unwrap();
+        let rows: Vec<TrialRow> = plan
+            .candidates
+            .iter()
+            .enumerate()
+            .map(|(i, c)| TrialRow {
+                trial_id: format!("{}/{}", s.name, c.id),
+                object: s.object.clone(),
+                campaign: s.name.clone(),
+                generation: Some(g as u32),
+                candidate: c.id.clone(),
+                reward: Some(0.1 * i as f64),
+                success: Some(succeeded.contains(&i)),
+                ..Default::default()
+            })
+            .collect();
+        let mut df = trials_frame(&rows).unwrap();
+        write_table(&mut df, &generation_dir(dir, g).join("scores.parquet")).unwrap();
+        rows.iter()
+            .map(|r| (r.candidate.clone(), -r.reward.unwrap()))
+            .collect()
+    }
+
+    #[test]
+    fn servo_and_grasp_steps_scale_their_coordinates() {
+        let s = settings("a", 1.0);
+        assert_eq!(
+            s.step_scales(),
+            Some(vec![2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 1.0, 3.0])
+        );
+        let sd = CampaignSettings {
+            space: SearchSpace::Sd,
+            servo_step: 1.0,
+            ..s
+        };
+        assert_eq!(sd.step_scales(), None);
+    }
+
+    #[test]
+    fn the_step_narrows_once_at_the_first_generation_with_a_success_and_a_rerun_redoes_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+        let (sa, sb) = (settings("a", 0.5), settings("b", 1.0));
+        init(&a, &sa).unwrap();
+        init(&b, &sb).unwrap();
+        // Generation 0 has no success: nothing narrows.
+        score(&a, &sa, &[]);
+        score(&b, &sb, &[]);
+        step(&a, None).unwrap();
+        step(&b, None).unwrap();
+        assert_eq!(
+            load_state(&a).unwrap().sigma(),
+            load_state(&b).unwrap().sigma()
+        );
+        assert!(!a.join("narrowed.json").exists());
+        // Generation 1 has the first success: a's step is halved, b's is not.
+        score(&a, &sa, &[2]);
+        score(&b, &sb, &[2]);
+        let before = std::fs::read(a.join("state.json")).unwrap();
+        step(&a, None).unwrap();
+        step(&b, None).unwrap();
+        let (ea, eb) = (load_state(&a).unwrap(), load_state(&b).unwrap());
+        assert_eq!(ea.sigma(), 0.5 * eb.sigma());
+        let n: Narrowed = read_json(&a.join("narrowed.json")).unwrap();
+        assert_eq!(n.generation, 1);
+        // Killed after narrowed.json but before the state: the rerun narrows again, once.
+        std::fs::write(a.join("state.json"), &before).unwrap();
+        step(&a, None).unwrap();
+        assert_eq!(load_state(&a).unwrap(), ea);
+        // Generation 2 succeeds too: told as usual, not narrowed again.
+        let told = score(&a, &sa, &[0, 1]);
+        let mut expected = ea.clone();
+        expected.tell(&told).unwrap();
+        expected.ask().unwrap();
+        step(&a, None).unwrap();
+        assert_eq!(load_state(&a).unwrap(), expected);
+        let n: Narrowed = read_json(&a.join("narrowed.json")).unwrap();
+        assert_eq!(n.generation, 1);
+    }
 }

@@ -293,6 +293,14 @@ impl Cmaes {
         self.sigma
     }
 
+    /// Multiplies the step size by `factor` (positive), as pycma's `es.sigma *= factor`:
+    /// for a protocol that widens or narrows the search between generations.
+    pub fn scale_sigma(&mut self, factor: f64) {
+        if factor.is_finite() && factor > 0.0 {
+            self.sigma *= factor;
+        }
+    }
+
     /// The distribution mean as a point to evaluate (phenotype).
     pub fn mean(&self) -> Vec<f64> {
         self.phenotype(&self.mean)

@@ -510,6 +510,8 @@ mod tests {
             popsize: 13,
             sigma0: 0.1,
             grasp_step: 1.0,
+            servo_step: 1.0,
+            narrow_at_first_success: 1.0,
             confirmation: Confirmation::Fixed,
             seed: 1,
         }

@@ -103,6 +103,7 @@ fn replay(
     let mut es = initial_optimiser(settings).ok()?;
     es.ask().ok()?;
     let mut history = Vec::new();
+    let mut succeeded = false;
     for g in 0..saved.generation() {
         history.push(Sampling {
             generation: g,
@@ -116,6 +117,11 @@ fn replay(
             .map(|c| c.reward.map(|r| (c.id.clone(), -r)))
             .collect();
         es.tell(&told?).ok()?;
+        let succeeds = gen_scores.candidates.iter().any(|c| c.success);
+        if settings.narrows(succeeded, succeeds) {
+            es.scale_sigma(settings.narrow_at_first_success);
+        }
+        succeeded |= succeeds;
         es.ask().ok()?;
     }
     history.push(Sampling {

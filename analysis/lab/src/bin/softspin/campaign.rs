@@ -21,14 +21,8 @@ pub struct Args {
     /// Candidates per generation (at least 2).
     #[arg(long, default_value_t = 13, value_parser = at_least(2))]
     pub popsize: usize,
-    /// Initial step size, as a fraction of each parameter's range.
-    #[arg(long, default_value_t = 0.05)]
-    pub sigma: f64,
-    /// The grasp offset's initial step as a multiple of --sigma (`full` only): its 80 mm range
-    /// is another scale than the servos', and an unbalanced object's grasp lies centimetres
-    /// from the centre (3 by the study over 40 seeds per object; 1 is the step before).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
-    pub grasp_step: f64,
+    #[command(flatten)]
+    pub steps: crate::StepArgs,
     /// How the confirmation (--confirm, `optimize confirm`) spends its population of trials:
     /// `race` (the mean and the top 3 candidates twice each, the 2 leading twice more, the
     /// leader once more) or `fixed` (the top 3 four times each, the mean once; before issue 21).
@@ -62,8 +56,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         generations,
         space,
         popsize,
-        sigma,
-        grasp_step,
+        steps,
         confirmation,
         seed,
         jobs,
@@ -72,15 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         confirm,
     } = args;
 
-    let settings = campaign_settings(
-        object,
-        space,
-        popsize,
-        (sigma, grasp_step),
-        confirmation,
-        seed,
-        &out,
-    )?;
+    let settings = campaign_settings(object, space, popsize, &steps, confirmation, seed, &out)?;
     let real = rig.real(seed)?;
     // One campaign, one rig: its trials' scores are not comparable across rigs.
     let marked = softspin_lab::rig_recorder::recorded_on(&out);

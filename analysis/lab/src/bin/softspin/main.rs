@@ -267,12 +267,35 @@ impl From<SpaceArg> for softspin_schemas::action::SearchSpace {
     }
 }
 
+/// The search's step sizes, shared by `campaign` and `optimize init`.
+#[derive(Debug, clap::Args)]
+pub struct StepArgs {
+    /// Initial step size, as a fraction of each parameter's range.
+    #[arg(long, default_value_t = 0.05)]
+    pub sigma: f64,
+    /// The grasp offset's initial step as a multiple of --sigma (`full` only): its 80 mm range
+    /// is another scale than the servos', and an unbalanced object's grasp lies centimetres
+    /// from the centre (3 by the study over 40 seeds per object; 1 is the step before).
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
+    pub grasp_step: f64,
+    /// The six servos' initial step as a multiple of --sigma. Wider (2) finds a narrow
+    /// success region more often, such as the screwdriver's; use it with
+    /// --narrow-at-first-success so that the pens do not pay for it (docs/learning-loop.md).
+    #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
+    pub servo_step: f64,
+    /// Multiply the step size by this once, when the first generation with a success is told
+    /// (1: never): search wide until something works, then close in on it (0.6 with
+    /// --servo-step 2 by the study; CAMPAIGN/narrowed.json records when).
+    #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
+    pub narrow_at_first_success: f64,
+}
+
 /// Campaign settings from the command line; the folder's name is the campaign's name.
 fn campaign_settings(
     object: String,
     space: SpaceArg,
     popsize: usize,
-    (sigma0, grasp_step): (f64, f64),
+    steps: &StepArgs,
     confirmation: ConfirmationArg,
     seed: u64,
     out: &std::path::Path,
@@ -300,8 +323,10 @@ fn campaign_settings(
         object,
         space,
         popsize,
-        sigma0,
-        grasp_step,
+        sigma0: steps.sigma,
+        grasp_step: steps.grasp_step,
+        servo_step: steps.servo_step,
+        narrow_at_first_success: steps.narrow_at_first_success,
         confirmation: confirmation.into(),
         seed,
     })

@@ -34,14 +34,8 @@ pub struct InitArgs {
     /// Candidates per generation (the paper: 13).
     #[arg(long, default_value_t = 13, value_parser = at_least(2))]
     pub popsize: usize,
-    /// Initial step size, as a fraction of each parameter's range.
-    #[arg(long, default_value_t = 0.05)]
-    pub sigma: f64,
-    /// The grasp offset's initial step as a multiple of --sigma (`full` only): its 80 mm range
-    /// is another scale than the servos', and an unbalanced object's grasp lies centimetres
-    /// from the centre (3 by the study over 40 seeds per object; 1 is the step before).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
-    pub grasp_step: f64,
+    #[command(flatten)]
+    pub steps: crate::StepArgs,
     /// How the confirmation (--confirm, `optimize confirm`) spends its population of trials:
     /// `race` (the mean and the top 3 candidates twice each, the 2 leading twice more, the
     /// leader once more) or `fixed` (the top 3 four times each, the mean once; before issue 21).
@@ -87,21 +81,13 @@ pub fn run(command: OptimizeCommand) -> anyhow::Result<bool> {
             object,
             space,
             popsize,
-            sigma,
-            grasp_step,
+            steps,
             confirmation,
             seed,
             out,
         }) => {
-            let settings = campaign_settings(
-                object,
-                space,
-                popsize,
-                (sigma, grasp_step),
-                confirmation,
-                seed,
-                &out,
-            )?;
+            let settings =
+                campaign_settings(object, space, popsize, &steps, confirmation, seed, &out)?;
             let plan = softspin_analysis::optimize::campaign::init(&out, &settings)?;
             eprintln!(
                 "campaign {}: generation 0's plan is {}",

@@ -24,7 +24,11 @@ generation, default 13), REPS (trials per candidate, their mean reward told) and
 (UH-CMA-ES: two candidates of each generation re-tried, the step grown when the noise hides
 their ranking; use POP=11 for 13 trials a generation), PROTOCOL=paper (the paper's for the brush
 and the screwdriver: stop after the first generation with a success and hand over the first
-success; without one, the confirmation as usual)."""
+success; without one, the confirmation as usual), OPTS (more pycma options as JSON, e.g.
+'{"CMA_rankmu": 2}'), BONUS (the success label's bonus in the fitness told), GROW (the step's
+factor each generation while no trial has succeeded), SHRINK (the step's factor, once, after
+the first generation with a success: softspin's --narrow-at-first-success) and SEED0 (the first
+run's seed, default 1)."""
 
 import json
 import os

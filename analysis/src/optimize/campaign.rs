@@ -7,6 +7,7 @@
 //! CAMPAIGN/campaign.json        object, space, population, step size, seed
 //! CAMPAIGN/state.json           CMA-ES state (random generator included)
 //! CAMPAIGN/best.json            best action so far and its reward
+//! CAMPAIGN/narrowed.json        the generation that narrowed the step (--narrow-at-first-success)
 //! CAMPAIGN/gen000/plan.json     the generation's candidates (softspin-record run --plan)
 //! CAMPAIGN/gen000/trials/       the recorded trials
 //! CAMPAIGN/gen000/scores.parquet  softspin score output
@@ -525,5 +526,12 @@ mod tests {
         assert_eq!(load_state(&a).unwrap(), expected);
         let n: Narrowed = read_json(&a.join("narrowed.json")).unwrap();
         assert_eq!(n.generation, 1);
+        // `softspin viz` replays the narrowing and arrives at the saved state.
+        let shown = crate::viz::campaign::load(&a).unwrap();
+        assert!(shown.history_verified, "{:?}", shown.notes);
+        assert_eq!(
+            shown.history[2].sigma,
+            0.5 * load_state(&b).unwrap().sigma()
+        );
     }
 }

@@ -158,4 +158,23 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
         written,
         "a finished evaluation was recorded and scored again"
     );
+    // Another search on the same folder is refused, naming the campaign and both settings,
+    // rather than mixed into the finished campaigns.
+    let other = TestCommand::new("softspin")
+        .args(small)
+        .args(["--seed", "4", "--seeds", "2", "--servo-step", "2"])
+        .args(["--narrow-at-first-success", "0.6", "--out"])
+        .arg(&out)
+        .assert_fails();
+    let err = stderr(&other);
+    assert!(
+        err.contains("seed-4") && err.contains("servo step 1,") && err.contains("servo step 2,"),
+        "{err}"
+    );
+    assert!(err.contains("narrowed by 0.6"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(out.join("table1-seeds.md")).unwrap(),
+        md,
+        "the refused run changed the report"
+    );
 }

@@ -66,6 +66,17 @@ pub fn first_success(dir: &Path, popsize: usize, generations: u64) -> Option<usi
     None
 }
 
+/// How every campaign of the table searches and confirms (`softspin campaign`'s switches).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Search {
+    /// How the confirmation spends its trials.
+    pub confirmation: Confirmation,
+    /// [`CampaignSettings::servo_step`].
+    pub servo_step: f64,
+    /// [`CampaignSettings::narrow_at_first_success`].
+    pub narrow_at_first_success: f64,
+}
+
 /// Runs everything and returns the rows and, per object of the full optimisation, the trial
 /// of its first success.
 #[allow(clippy::too_many_arguments)] // each is one of the table's plain settings
@@ -75,7 +86,7 @@ pub fn run(
     popsize: usize,
     trials: usize,
     seed: u64,
-    confirmation: Confirmation,
+    search: Search,
     keep: KeepTrials,
     progress: &mut dyn FnMut(&str),
 ) -> Result<(Vec<Row>, FirstSuccesses), LoopError> {
@@ -119,9 +130,9 @@ pub fn run(
             popsize,
             sigma0: 0.05,
             grasp_step: softspin_analysis::optimize::campaign::GRASP_STEP,
-            servo_step: 1.0,
-            narrow_at_first_success: 1.0,
-            confirmation,
+            servo_step: search.servo_step,
+            narrow_at_first_success: search.narrow_at_first_success,
+            confirmation: search.confirmation,
             seed,
         };
         let searched = search_generations(generations);

@@ -33,6 +33,14 @@ pub struct Args {
     /// `softspin campaign --help`).
     #[arg(long, value_enum, default_value = "race")]
     pub confirmation: ConfirmationArg,
+    /// The six servos' initial step as a multiple of the step (see `softspin campaign
+    /// --help`), for every campaign of the table.
+    #[arg(long, default_value_t = 1.0, value_parser = crate::positive_f64)]
+    pub servo_step: f64,
+    /// The step's factor, once, at each campaign's first generation with a success (see
+    /// `softspin campaign --help`; 1: never).
+    #[arg(long, default_value_t = 1.0, value_parser = crate::positive_f64)]
+    pub narrow_at_first_success: f64,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
     /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
     /// Default: `best`, or `none` with --seeds.
@@ -50,8 +58,15 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         seed,
         seeds,
         confirmation,
+        servo_step,
+        narrow_at_first_success,
         keep_trials,
     } = args;
+    let search = softspin_lab::table1::Search {
+        confirmation: confirmation.into(),
+        servo_step,
+        narrow_at_first_success,
+    };
     let popsize = popsize as usize;
     let keep = keep_trials
         .unwrap_or(if seeds.is_some() {
@@ -68,7 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             popsize,
             trials,
             seed,
-            confirmation.into(),
+            search,
             keep,
             progress,
         )?;

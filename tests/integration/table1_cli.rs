@@ -162,8 +162,14 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
     // rather than mixed into the finished campaigns.
     let other = TestCommand::new("softspin")
         .args(small)
-        .args(["--seed", "4", "--seeds", "2", "--servo-step", "2"])
-        .args(["--narrow-at-first-success", "0.6", "--out"])
+        .args(["--seed", "4", "--seeds", "2", "--servo-step", "1"])
+        .args([
+            "--narrow-at-first-success",
+            "1",
+            "--restart-after",
+            "0",
+            "--out",
+        ])
         .arg(&out)
         .assert_fails();
     let err = stderr(&other);
@@ -172,6 +178,10 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
         "{err}"
     );
     assert!(err.contains("narrowed by 0.6"), "{err}");
+    assert!(
+        err.contains("no restart") && err.contains("restarted after 5 generations"),
+        "{err}"
+    );
     assert_eq!(
         std::fs::read_to_string(out.join("table1-seeds.md")).unwrap(),
         md,

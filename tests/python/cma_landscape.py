@@ -49,6 +49,8 @@ BANDWIDTH = 0.1
 BONUS = float(os.environ.get("BONUS", "0"))
 GROW = float(os.environ.get("GROW", "1"))
 SHRINK = float(os.environ.get("SHRINK", "1"))
+RECENTRE = os.environ.get("RECENTRE") == "1"
+RESTART_AT = int(os.environ.get("RESTART_AT", "0"))
 
 
 def to_action(u, space):
@@ -155,7 +157,7 @@ def run(obj, space, run_seed, gens):
         options["CMA_stds"] = [float(v) for v in os.environ["STDS"].split(",")][:dim]
     es = cma.CMAEvolutionStrategy(list(x0), sigma0, options)
     pad = lambda u: np.concatenate([u, [0.5] * (8 - dim)])  # noqa: E731
-    xs, rewards, successes = [], [], []
+    xs, rewards, successes, drops = [], [], [], []
     first_success, mean_before_last = None, None
     done = 0
     shrunk = False
@@ -191,6 +193,7 @@ def run(obj, space, run_seed, gens):
                 if q["success"] and first_success is None:
                     first_success = done
                 xs.append(pad(u))
+                drops.append(q["dropped"])
                 rewards.append(q["reward"])
                 successes.append(q["success"])
             f.append(-np.mean([q["reward"] + BONUS * q["success"] for q in rs]))
@@ -205,6 +208,18 @@ def run(obj, space, run_seed, gens):
             # The first success: narrow the search once.
             es.sigma *= SHRINK
             shrunk = True
+            if RECENTRE:
+                # Move the mean to the generation's best success.
+                wins_now = [k for k in range(len(xs) - len(batch) * reps, len(xs)) if successes[k]]
+                if wins_now:
+                    es.mean = np.array(xs[max(wins_now, key=lambda k: rewards[k])][:dim])
+        if RESTART_AT and gen + 1 == RESTART_AT and first_success is None:
+            # No success yet: a fresh search from the best-rewarded trial.
+            pool = [k for k in range(len(xs)) if not drops[k]] or list(range(len(xs)))
+            if os.environ.get("RESTART_FROM") != "held":
+                pool = list(range(len(xs)))
+            start = list(xs[max(pool, key=lambda k: (rewards[k], -k))][:dim])
+            es = cma.CMAEvolutionStrategy(start, sigma0, dict(options, seed=run_seed + 1000))
         if GROW != 1 and first_success is None:
             # No trial has succeeded yet: widen the search.
             es.sigma *= GROW

@@ -237,6 +237,7 @@ pub fn run(
             || found.grasp_step.to_bits() != settings.grasp_step.to_bits()
             || found.servo_step.to_bits() != settings.servo_step.to_bits()
             || found.narrow_at_first_success.to_bits() != settings.narrow_at_first_success.to_bits()
+            || found.restart_after != settings.restart_after
             || found.confirmation != settings.confirmation
             || found.seed != settings.seed
         {
@@ -288,7 +289,7 @@ pub fn run(
 
 fn describe(s: &CampaignSettings) -> String {
     format!(
-        "{} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {}, narrowed by {} at the first success, {:?} confirmation, seed {})",
+        "{} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {}, narrowed by {} at the first success, {}, {:?} confirmation, seed {})",
         s.object,
         s.space,
         s.popsize,
@@ -296,6 +297,10 @@ fn describe(s: &CampaignSettings) -> String {
         s.grasp_step,
         s.servo_step,
         s.narrow_at_first_success,
+        match s.restart_after {
+            0 => "no restart".to_string(),
+            n => format!("restarted after {n} generations without a success"),
+        },
         s.confirmation,
         s.seed
     )

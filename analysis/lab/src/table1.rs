@@ -75,6 +75,8 @@ pub struct Search {
     pub servo_step: f64,
     /// [`CampaignSettings::narrow_at_first_success`].
     pub narrow_at_first_success: f64,
+    /// [`CampaignSettings::restart_after`].
+    pub restart_after: u64,
 }
 
 /// Runs everything and returns the rows and, per object of the full optimisation, the trial
@@ -132,6 +134,7 @@ pub fn run(
             grasp_step: softspin_analysis::optimize::campaign::GRASP_STEP,
             servo_step: search.servo_step,
             narrow_at_first_success: search.narrow_at_first_success,
+            restart_after: search.restart_after,
             confirmation: search.confirmation,
             seed,
         };

@@ -8,6 +8,7 @@
 //! CAMPAIGN/state.json           CMA-ES state (random generator included)
 //! CAMPAIGN/best.json            best action so far and its reward
 //! CAMPAIGN/narrowed.json        the generation that narrowed the step (--narrow-at-first-success)
+//! CAMPAIGN/restarted.json       the generation after which the search restarted (--restart-after)
 //! CAMPAIGN/gen000/plan.json     the generation's candidates (softspin-record run --plan)
 //! CAMPAIGN/gen000/trials/       the recorded trials
 //! CAMPAIGN/gen000/scores.parquet  softspin score output
@@ -53,6 +54,13 @@ pub struct CampaignSettings {
     /// written before it existed ran with 1.
     #[serde(default = "unit_scale")]
     pub narrow_at_first_success: f64,
+    /// Generations without a single success after which the search starts afresh from the
+    /// best-rewarded trial so far that was held throughout ([`restart_point`]), with the
+    /// initial step (0: never): a run stuck on a plateau beside a narrow success region gets a
+    /// second, local look. Campaigns written before it
+    /// existed ran with 0.
+    #[serde(default)]
+    pub restart_after: u64,
     /// How the confirmation spends its trials; campaigns written before it existed confirm
     /// with [`Confirmation::Fixed`].
     #[serde(default)]
@@ -64,6 +72,17 @@ pub struct CampaignSettings {
 /// The default of [`CampaignSettings::grasp_step`] for the best setting by the study of issue
 /// 21 (`tests/python/cma_landscape.py` over 40 seeds per object).
 pub const GRASP_STEP: f64 = 3.0;
+
+/// The default of [`CampaignSettings::servo_step`], with [`NARROW_AT_FIRST_SUCCESS`] and
+/// [`RESTART_AFTER`]: the best of issue 21's study over 80 seeds per object
+/// (docs/learning-loop.md).
+pub const SERVO_STEP: f64 = 2.0;
+
+/// The default of [`CampaignSettings::narrow_at_first_success`].
+pub const NARROW_AT_FIRST_SUCCESS: f64 = 0.6;
+
+/// The default of [`CampaignSettings::restart_after`].
+pub const RESTART_AFTER: u64 = 5;
 
 fn unit_scale() -> f64 {
     1.0
@@ -87,6 +106,22 @@ impl CampaignSettings {
     pub fn narrows(&self, succeeded_before: bool, succeeds_now: bool) -> bool {
         self.narrow_at_first_success != 1.0 && succeeds_now && !succeeded_before
     }
+
+    /// Whether telling generation `generation` restarts the search: a restart is asked for,
+    /// this is its generation, and no generation told so far (this one included) had a success.
+    pub fn restarts(&self, generation: u64, succeeded_so_far: bool) -> bool {
+        self.restart_after > 0 && generation + 1 == self.restart_after && !succeeded_so_far
+    }
+}
+
+/// `CAMPAIGN/restarted.json`: the generation whose telling restarted the search, and the
+/// trial it restarted from; written before the state, so a step killed between redoes it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Restarted {
+    /// The generation.
+    pub generation: u64,
+    /// The new search's starting point ([`restart_point`]).
+    pub from: Best,
 }
 
 /// `CAMPAIGN/narrowed.json`: the generation whose telling narrowed the step (the first with
@@ -298,6 +333,9 @@ pub struct Outcome {
     pub reward: f64,
     /// Its success label.
     pub success: bool,
+    /// Held in every frame (`p_fall` 0): the camera's rotation of a trial that dropped can
+    /// include the tumble as the object leaves the fingertips, so its reward can flatter it.
+    pub held_throughout: bool,
 }
 
 /// Rewards and success labels of a generation from a scores table, checked to belong to it.
@@ -338,9 +376,50 @@ pub fn read_outcomes(
             id: id.to_string(),
             reward: r,
             success: row.success == Some(true),
+            held_throughout: row.p_fall == Some(0.0),
         });
     }
     Ok(out)
+}
+
+/// The generations before `g` as told: plan and outcomes, from their folders.
+fn told_before(
+    dir: &Path,
+    settings: &CampaignSettings,
+    g: u64,
+) -> Result<Vec<(u64, Plan, Vec<Outcome>)>, CampaignError> {
+    (0..g)
+        .map(|earlier| {
+            let gen_dir = generation_dir(dir, earlier);
+            let plan = load_plan(&gen_dir.join("plan.json"))?;
+            let outcomes = read_outcomes(&gen_dir.join("scores.parquet"), settings, earlier)?;
+            Ok((earlier, plan, outcomes))
+        })
+        .collect()
+}
+
+/// Where a restart starts: the best-rewarded trial held throughout, or the best-rewarded one
+/// when every trial dropped (the first seen on a tie). A dropped trial's reward can count the
+/// tumble as the object leaves the fingertips, which would restart the search at a cliff.
+pub fn restart_point(told: &[(u64, Plan, Vec<Outcome>)]) -> Option<Best> {
+    let mut best: Option<(bool, Best)> = None;
+    for (g, plan, outcomes) in told {
+        for o in outcomes {
+            let better = best
+                .as_ref()
+                .is_none_or(|(held, b)| (o.held_throughout, o.reward) > (*held, b.reward));
+            if better && let Some(c) = plan.candidates.iter().find(|c| c.id == o.id) {
+                let from = Best {
+                    action: c.action,
+                    reward: o.reward,
+                    generation: *g as u32,
+                    candidate: o.id.clone(),
+                };
+                best = Some((o.held_throughout, from));
+            }
+        }
+    }
+    best.map(|(_, b)| b)
 }
 
 /// Tells generation `g`'s scores (from `scores`, or `gen{g}/scores.parquet`) and writes the
@@ -384,16 +463,6 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
         path: scores_path.clone(),
         problem: e.to_string(),
     })?;
-    let narrowed_path = dir.join("narrowed.json");
-    let narrowed: Option<Narrowed> = narrowed_path
-        .exists()
-        .then(|| read_json(&narrowed_path))
-        .transpose()?;
-    let before = narrowed.is_some_and(|n| n.generation < g);
-    if settings.narrows(before, outcomes.iter().any(|o| o.success)) {
-        write_json(&narrowed_path, &Narrowed { generation: g })?;
-        es.scale_sigma(settings.narrow_at_first_success);
-    }
     // Best so far.
     let best_path = dir.join("best.json");
     let mut best: Option<Best> = read_json(&best_path).ok();
@@ -407,6 +476,33 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
                 generation: g as u32,
                 candidate: o.id.clone(),
             });
+        }
+    }
+    let narrowed_path = dir.join("narrowed.json");
+    let narrowed: Option<Narrowed> = narrowed_path
+        .exists()
+        .then(|| read_json(&narrowed_path))
+        .transpose()?;
+    let before = narrowed.is_some_and(|n| n.generation < g);
+    if settings.narrows(before, outcomes.iter().any(|o| o.success)) {
+        write_json(&narrowed_path, &Narrowed { generation: g })?;
+        es.scale_sigma(settings.narrow_at_first_success);
+    }
+    if settings.restart_after > 0 && g + 1 == settings.restart_after {
+        let mut told = told_before(dir, &settings, g)?;
+        told.push((g, plan.clone(), outcomes.clone()));
+        let succeeded_so_far = told.iter().any(|(_, _, os)| os.iter().any(|o| o.success));
+        if settings.restarts(g, succeeded_so_far)
+            && let Some(from) = restart_point(&told)
+        {
+            write_json(
+                &dir.join("restarted.json"),
+                &Restarted {
+                    generation: g,
+                    from: from.clone(),
+                },
+            )?;
+            es.restart_from(&from.action.to_vector(settings.space))?;
         }
     }
     es.ask()?;
@@ -439,13 +535,15 @@ mod tests {
             grasp_step: 3.0,
             servo_step: 2.0,
             narrow_at_first_success: narrow,
+            restart_after: 0,
             confirmation: Default::default(),
             seed: 7,
         }
     }
 
     /// Writes the pending generation's scores (candidate `i` rewarded `0.1 i`, successes at
-    /// `succeeded`) and returns what `step` will tell.
+    /// `succeeded`; candidate 3 dropped, the others held throughout) and returns what `step`
+    /// will tell.
     fn score(dir: &Path, s: &CampaignSettings, succeeded: &[usize]) -> Vec<(String, f64)> {
         let g = load_state(dir).unwrap().generation();
         let plan = load_plan(&generation_dir(dir, g).join("plan.json")).unwrap();
@@ -460,6 +558,7 @@ mod tests {
                 generation: Some(g as u32),
                 candidate: c.id.clone(),
                 reward: Some(0.1 * i as f64),
+                p_fall: Some(if i == 3 { 0.5 } else { 0.0 }),
                 success: Some(succeeded.contains(&i)),
                 ..Default::default()
             })
@@ -533,5 +632,125 @@ mod tests {
             shown.history[2].sigma,
             0.5 * load_state(&b).unwrap().sigma()
         );
+    }
+
+    #[test]
+    fn a_search_without_a_success_restarts_once_from_its_best_held_trial_and_a_rerun_redoes_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let (r, w, n) = (
+            dir.path().join("r"),
+            dir.path().join("w"),
+            dir.path().join("n"),
+        );
+        let restarting = |name: &str| CampaignSettings {
+            restart_after: 3,
+            ..settings(name, 1.0)
+        };
+        let (sr, sw, sn) = (restarting("r"), restarting("w"), settings("n", 1.0));
+        for (d, s) in [(&r, &sr), (&w, &sw), (&n, &sn)] {
+            init(d, s).unwrap();
+        }
+        // Generations 0 and 1: no success in r; w's generation 1 has one.
+        for g in 0..2 {
+            score(&r, &sr, &[]);
+            score(&w, &sw, if g == 1 { &[1] } else { &[] });
+            score(&n, &sn, &[]);
+            step(&r, None).unwrap();
+            step(&w, None).unwrap();
+            step(&n, None).unwrap();
+        }
+        assert!(!r.join("restarted.json").exists());
+        // Generation 2 is the third without a success: r restarts, with the initial step, from
+        // its best trial held throughout (generation 0's candidate 2: the first of the rewards
+        // 0.2; candidate 3's 0.3 dropped).
+        let first_best = load_plan(&generation_dir(&r, 0).join("plan.json"))
+            .unwrap()
+            .candidates[2]
+            .action;
+        score(&r, &sr, &[]);
+        score(&w, &sw, &[]);
+        score(&n, &sn, &[]);
+        let before = std::fs::read(r.join("state.json")).unwrap();
+        step(&r, None).unwrap();
+        step(&w, None).unwrap();
+        step(&n, None).unwrap();
+        let restarted: Restarted = read_json(&r.join("restarted.json")).unwrap();
+        assert_eq!(restarted.generation, 2);
+        assert_eq!(restarted.from.candidate, "g000-c02");
+        assert_eq!(restarted.from.reward, 0.2);
+        assert_eq!(restarted.from.action, first_best);
+        let er = load_state(&r).unwrap();
+        assert_eq!(er.generation(), 3);
+        assert_eq!(er.sigma(), 0.05);
+        for (m, x) in er
+            .mean()
+            .iter()
+            .zip(first_best.to_vector(SearchSpace::Full))
+        {
+            assert!((m - x).abs() < 1e-9, "{m} vs {x}");
+        }
+        let en = load_state(&n).unwrap();
+        assert!(en.sigma() != 0.05 && en.mean() != er.mean());
+        // w had a success: no restart, the same search as without the switch.
+        assert!(!w.join("restarted.json").exists());
+        assert_eq!(load_state(&w).unwrap().mean(), en.mean());
+        assert_eq!(load_state(&w).unwrap().sigma(), en.sigma());
+        // The next plan is sampled around the restart point with fresh ids.
+        let next = load_plan(&generation_dir(&r, 3).join("plan.json")).unwrap();
+        assert!(next.candidates.iter().all(|c| c.id.starts_with("g003-")));
+        // Killed after restarted.json but before the state: the rerun restarts the same way.
+        std::fs::write(r.join("state.json"), &before).unwrap();
+        step(&r, None).unwrap();
+        assert_eq!(load_state(&r).unwrap(), er);
+        // Later generations without a success do not restart again.
+        score(&r, &sr, &[]);
+        step(&r, None).unwrap();
+        assert!(load_state(&r).unwrap().sigma() != 0.05);
+        assert_eq!(
+            read_json::<Restarted>(&r.join("restarted.json")).unwrap(),
+            restarted
+        );
+        // `softspin viz` replays the restart and arrives at the saved state.
+        let shown = crate::viz::campaign::load(&r).unwrap();
+        assert!(shown.history_verified, "{:?}", shown.notes);
+        assert_eq!(shown.history[3].sigma, 0.05);
+    }
+
+    #[test]
+    fn a_restart_prefers_a_trial_held_throughout_and_takes_the_best_drop_when_all_dropped() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = settings("p", 1.0);
+        init(&dir.path().join("p"), &s).unwrap();
+        let plan = load_plan(&generation_dir(&dir.path().join("p"), 0).join("plan.json")).unwrap();
+        let outcome = |k: usize, reward: f64, held: bool| Outcome {
+            id: plan.candidates[k].id.clone(),
+            reward,
+            success: false,
+            held_throughout: held,
+        };
+        // A spinning drop out-rewards every held trial; the held one is chosen.
+        let told = vec![(
+            0,
+            plan.clone(),
+            vec![
+                outcome(0, 0.9, false),
+                outcome(1, 0.4, true),
+                outcome(2, 0.4, true),
+            ],
+        )];
+        let from = restart_point(&told).unwrap();
+        assert_eq!((from.candidate.as_str(), from.reward), ("g000-c01", 0.4));
+        // Every trial dropped: the best-rewarded.
+        let told = vec![(
+            0,
+            plan.clone(),
+            vec![
+                outcome(0, -0.5, false),
+                outcome(1, 0.1, false),
+                outcome(3, 0.1, false),
+            ],
+        )];
+        assert_eq!(restart_point(&told).unwrap().candidate, "g000-c01");
+        assert!(restart_point(&[]).is_none());
     }
 }

@@ -129,6 +129,10 @@ pub struct Cmaes {
     pc: Vec<f64>,
     ps: Vec<f64>,
     generation: u64,
+    /// The generation the search last (re)started at: the evolution path's normalisation
+    /// counts from it. States saved before restarts existed started at 0.
+    #[serde(default)]
+    started_at: u64,
     evaluations: u64,
     rng_state: u64,
     pending: Vec<Candidate>,
@@ -161,6 +165,20 @@ fn transform_coordinate(x: f64, lb: f64, ub: f64) -> f64 {
         ub - (x - (ub + au)).powi(2) / (4.0 * au)
     } else {
         x
+    }
+}
+
+/// A genotype that [`transform_coordinate`] maps to `y` (in `[lb, ub]`): the identity inside,
+/// the quadratic pieces' inverse near the bounds.
+fn untransform_coordinate(y: f64, lb: f64, ub: f64) -> f64 {
+    let w = ub - lb;
+    let a = (w / 20.0).min(w / 2.0);
+    if y < lb + a {
+        lb - a + (4.0 * a * (y - lb).max(0.0)).sqrt()
+    } else if y > ub - a {
+        ub + a - (4.0 * a * (ub - y).max(0.0)).sqrt()
+    } else {
+        y
     }
 }
 
@@ -266,6 +284,7 @@ impl Cmaes {
             pc: vec![0.0; n],
             ps: vec![0.0; n],
             generation: 0,
+            started_at: 0,
             evaluations: 0,
             pending: Vec::new(),
             recent_best: Vec::new(),
@@ -299,6 +318,46 @@ impl Cmaes {
         if factor.is_finite() && factor > 0.0 {
             self.sigma *= factor;
         }
+    }
+
+    /// Starts the search afresh from `x0` (a phenotype inside the bounds): the mean moves there,
+    /// the step size, covariance and evolution paths return to their initial values. The
+    /// generation count, the random generator and the best point so far carry on, so candidate
+    /// ids stay unique and a saved run still resumes bit for bit (a local restart, as pycma's
+    /// `restart_from_best`). Refused while candidates wait for `tell`.
+    pub fn restart_from(&mut self, x0: &[f64]) -> Result<(), CmaesError> {
+        if !self.pending.is_empty() {
+            return Err(CmaesError::Pending(self.generation));
+        }
+        if x0.len() != self.n || x0.iter().any(|v| !v.is_finite()) {
+            return Err(CmaesError::Config(format!(
+                "restart point must be {} finite numbers, not {x0:?}",
+                self.n
+            )));
+        }
+        let mut mean = x0.to_vec();
+        if let Some((lo, hi)) = &self.config.bounds {
+            for i in 0..self.n {
+                if x0[i] < lo[i] || x0[i] > hi[i] {
+                    return Err(CmaesError::Config(format!(
+                        "restart point [{i}] = {} must lie in [{}, {}]",
+                        x0[i], lo[i], hi[i]
+                    )));
+                }
+                mean[i] = untransform_coordinate((x0[i] - lo[i]) / (hi[i] - lo[i]), 0.0, 1.0);
+            }
+        }
+        self.mean = mean;
+        self.sigma = self.config.sigma0;
+        self.cov = vec![0.0; self.n * self.n];
+        for i in 0..self.n {
+            self.cov[i * self.n + i] = 1.0;
+        }
+        self.pc = vec![0.0; self.n];
+        self.ps = vec![0.0; self.n];
+        self.recent_best.clear();
+        self.started_at = self.generation;
+        Ok(())
     }
 
     /// The distribution mean as a point to evaluate (phenotype).
@@ -440,7 +499,7 @@ impl Cmaes {
         let mut ps = DVector::from_column_slice(&self.ps);
         ps = ps * (1.0 - self.cs)
             + (&c_inv_sqrt * &y_w) * (self.cs * (2.0 - self.cs) * self.mueff).sqrt();
-        let g1 = (self.generation + 1) as f64;
+        let g1 = (self.generation - self.started_at + 1) as f64;
         let ps_norm = ps.norm();
         let hsig = ps_norm / (1.0 - (1.0 - self.cs).powf(2.0 * g1)).sqrt() / self.chi_n
             < 1.4 + 2.0 / (n as f64 + 1.0);
@@ -549,6 +608,18 @@ mod tests {
             assert!((a - b).abs() < 1e-6, "jump at {x}: {a} vs {b}");
         }
     }
+
+    #[test]
+    fn the_inverse_box_transform_gives_back_every_point_of_the_box() {
+        for k in 0..=1000 {
+            let y = f64::from(k) * 0.001;
+            let x = untransform_coordinate(y, 0.0, 1.0);
+            assert!(
+                (transform_coordinate(x, 0.0, 1.0) - y).abs() < 1e-12,
+                "{y} -> {x}"
+            );
+        }
+    }
 }
 
 /// Behaviour a campaign relies on: deterministic, resumable from JSON mid-run, strict about
@@ -604,6 +675,52 @@ mod behaviour {
         let (b, sb) = run(3);
         assert!(a == b && sa == sb, "same seed, different generations");
         assert!(a != run(4).0, "a different seed should sample differently");
+    }
+
+    #[test]
+    fn a_restart_starts_afresh_from_its_point_and_keeps_counting_generations() {
+        let mut es = boxed(4);
+        for _ in 0..5 {
+            tell_all(&mut es, shifted);
+        }
+        assert!(es.sigma() != 0.3);
+        let point = vec![-5.0, 1.0, 10.0, 2.0, -3.0, 0.0, 0.3, 24.0];
+        es.ask().unwrap();
+        assert!(matches!(
+            es.restart_from(&point),
+            Err(CmaesError::Pending(5))
+        ));
+        let mut es = boxed(4);
+        for _ in 0..5 {
+            tell_all(&mut es, shifted);
+        }
+        let outside = [vec![0.0; 7], vec![30.0; 8]];
+        for bad in &outside {
+            assert!(matches!(es.restart_from(bad), Err(CmaesError::Config(_))));
+        }
+        es.restart_from(&point).unwrap();
+        assert_eq!(es.sigma(), 0.3);
+        for (m, p) in es.mean().iter().zip(&point) {
+            assert!((m - p).abs() < 1e-9, "{m} vs {p}");
+        }
+        assert_eq!(es.generation(), 5);
+        // The next generation is sampled around the point with the initial spread, its ids
+        // follow on, and the restarted run resumes bit for bit.
+        let saved = es.to_json().unwrap();
+        let cands = es.ask().unwrap();
+        assert!(cands.iter().all(|c| c.id.starts_with("g005-")));
+        let n = cands.len() as f64;
+        let grasp_mean = cands.iter().map(|c| c.x[7]).sum::<f64>() / n;
+        let grasp_spread = (cands
+            .iter()
+            .map(|c| (c.x[7] - grasp_mean).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        assert!((grasp_mean - 24.0).abs() < 15.0, "{grasp_mean}");
+        assert!(grasp_spread > 8.0 && grasp_spread < 45.0, "{grasp_spread}");
+        let mut again = Cmaes::from_json(&saved).unwrap();
+        assert_eq!(again.ask().unwrap(), cands);
     }
 
     #[test]

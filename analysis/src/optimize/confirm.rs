@@ -512,6 +512,7 @@ mod tests {
             grasp_step: 1.0,
             servo_step: 1.0,
             narrow_at_first_success: 1.0,
+            restart_after: 0,
             confirmation: Confirmation::Fixed,
             seed: 1,
         }

@@ -6,6 +6,7 @@
 //! `state.json`; if they differ (a re-scored generation), only the current state is shown.
 
 use crate::score::tables::read_trial_rows;
+use softspin_schemas::action::Action;
 use softspin_schemas::scores;
 use std::path::{Path, PathBuf};
 
@@ -25,6 +26,8 @@ pub struct CandidateScore {
     pub reward: Option<f64>,
     /// Success label.
     pub success: bool,
+    /// Held in every frame (`p_fall` 0).
+    pub held_throughout: bool,
 }
 
 /// A scored generation.
@@ -86,6 +89,7 @@ fn read_scores(path: &Path, generation: u64) -> Result<Generation, VizError> {
             id: r.candidate,
             reward: r.reward,
             success: r.success.unwrap_or(false),
+            held_throughout: r.p_fall == Some(0.0),
         })
         .collect();
     Ok(Generation {
@@ -104,6 +108,9 @@ fn replay(
     es.ask().ok()?;
     let mut history = Vec::new();
     let mut succeeded = false;
+    // Where a restart would start, as `step` picks it (`restart_point`): the best-rewarded
+    // trial held throughout, else the best-rewarded; the first seen wins a tie.
+    let mut best: Option<(bool, f64, Vec<f64>)> = None;
     for g in 0..saved.generation() {
         history.push(Sampling {
             generation: g,
@@ -116,12 +123,29 @@ fn replay(
             .iter()
             .map(|c| c.reward.map(|r| (c.id.clone(), -r)))
             .collect();
+        for c in &gen_scores.candidates {
+            let (Some(r), Some(p)) = (c.reward, es.pending().iter().find(|p| p.id == c.id)) else {
+                continue;
+            };
+            if best
+                .as_ref()
+                .is_none_or(|(held, b, _)| (c.held_throughout, r) > (*held, *b))
+            {
+                let action = Action::from_vector(&p.x, settings.space).ok()?;
+                best = Some((c.held_throughout, r, action.to_vector(settings.space)));
+            }
+        }
         es.tell(&told?).ok()?;
         let succeeds = gen_scores.candidates.iter().any(|c| c.success);
         if settings.narrows(succeeded, succeeds) {
             es.scale_sigma(settings.narrow_at_first_success);
         }
         succeeded |= succeeds;
+        if settings.restarts(g, succeeded)
+            && let Some((_, _, x)) = &best
+        {
+            es.restart_from(x).ok()?;
+        }
         es.ask().ok()?;
     }
     history.push(Sampling {

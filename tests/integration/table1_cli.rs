@@ -162,12 +162,12 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
     // rather than mixed into the finished campaigns.
     let other = TestCommand::new("softspin")
         .args(small)
-        .args(["--seed", "4", "--seeds", "2", "--servo-step", "1"])
+        .args(["--seed", "4", "--seeds", "2", "--servo-step", "2"])
         .args([
             "--narrow-at-first-success",
-            "1",
+            "0.6",
             "--restart-after",
-            "0",
+            "5",
             "--out",
         ])
         .arg(&out)

@@ -73,17 +73,6 @@ pub struct CampaignSettings {
 /// 21 (`tests/python/cma_landscape.py` over 40 seeds per object).
 pub const GRASP_STEP: f64 = 3.0;
 
-/// The default of [`CampaignSettings::servo_step`], with [`NARROW_AT_FIRST_SUCCESS`] and
-/// [`RESTART_AFTER`]: the best of issue 21's study over 80 seeds per object
-/// (docs/learning-loop.md).
-pub const SERVO_STEP: f64 = 2.0;
-
-/// The default of [`CampaignSettings::narrow_at_first_success`].
-pub const NARROW_AT_FIRST_SUCCESS: f64 = 0.6;
-
-/// The default of [`CampaignSettings::restart_after`].
-pub const RESTART_AFTER: u64 = 5;
-
 fn unit_scale() -> f64 {
     1.0
 }

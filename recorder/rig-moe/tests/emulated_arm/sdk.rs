@@ -15,7 +15,15 @@ fn repo_root() -> PathBuf {
 }
 
 /// The venv's Python (or `SOFTSPIN_PYTHON`); fails, never skips, when it or the SDK is missing.
+/// Checked once per test binary, before any script runs: the SDK's first import creates its
+/// log folder (`~/.UFACTORY/log/xarm/sdk`) with an exists-then-create race, so two tests
+/// importing it at once on a fresh machine made one fail with `FileExistsError`.
 fn python() -> PathBuf {
+    static CHECKED: std::sync::Mutex<Option<PathBuf>> = std::sync::Mutex::new(None);
+    let mut checked = CHECKED.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(python) = checked.as_ref() {
+        return python.clone();
+    }
     let python = std::env::var_os("SOFTSPIN_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|| repo_root().join(".venv/bin/python"));
@@ -31,6 +39,7 @@ fn python() -> PathBuf {
          scripts/requirements.txt into .venv), or point SOFTSPIN_PYTHON at a Python that has it",
         python.display()
     );
+    *checked = Some(python.clone());
     python
 }
 

@@ -278,22 +278,22 @@ pub struct StepArgs {
     /// from the centre (3 by the study over 40 seeds per object; 1 is the step before).
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
     pub grasp_step: f64,
-    /// The six servos' initial step as a multiple of --sigma. Wider finds a narrow success
-    /// region more often, such as the screwdriver's; --narrow-at-first-success keeps the pens
-    /// from paying for it (2 by the study over 80 seeds per object, docs/learning-loop.md; 1
-    /// is the step before).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::SERVO_STEP, value_parser = positive_f64)]
+    /// The six servos' initial step as a multiple of --sigma. Wider (2) finds a narrow
+    /// success region more often on the ground-truth mirror, such as the screwdriver's; use it
+    /// with --narrow-at-first-success so that the pens do not pay for it (docs/learning-loop.md).
+    #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
     pub servo_step: f64,
     /// Multiply the step size by this once, when the first generation with a success is told
-    /// (1: never): search wide until something works, then close in on it
-    /// (CAMPAIGN/narrowed.json records when).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::NARROW_AT_FIRST_SUCCESS, value_parser = positive_f64)]
+    /// (1: never): search wide until something works, then close in on it (0.6 with
+    /// --servo-step 2 by the study; CAMPAIGN/narrowed.json records when).
+    #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
     pub narrow_at_first_success: f64,
-    /// Start the search afresh from the best-rewarded trial so far, with the initial step,
+    /// Start the search afresh from its best trial held throughout, with the initial step,
     /// when this many generations have been told and none had a success (0: never): a second,
-    /// local look for a run stuck on a plateau beside a narrow success region
-    /// (CAMPAIGN/restarted.json records it).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_AFTER)]
+    /// local look for a run stuck on a plateau beside a narrow success region (5, with
+    /// --servo-step 2 --narrow-at-first-success 0.6, is the mirror's best; the camera-scored
+    /// loop disagreed on 3 seeds, docs/learning-loop.md; CAMPAIGN/restarted.json records it).
+    #[arg(long, default_value_t = 0)]
     pub restart_after: u64,
 }
 

@@ -35,15 +35,15 @@ pub struct Args {
     pub confirmation: ConfirmationArg,
     /// The six servos' initial step as a multiple of the step (see `softspin campaign
     /// --help`), for every campaign of the table.
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::SERVO_STEP, value_parser = crate::positive_f64)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::positive_f64)]
     pub servo_step: f64,
     /// The step's factor, once, at each campaign's first generation with a success (see
     /// `softspin campaign --help`; 1: never).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::NARROW_AT_FIRST_SUCCESS, value_parser = crate::positive_f64)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::positive_f64)]
     pub narrow_at_first_success: f64,
     /// Restart each campaign's search from its best-rewarded trial when this many generations
     /// have had no success (see `softspin campaign --help`; 0: never).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_AFTER)]
+    #[arg(long, default_value_t = 0)]
     pub restart_after: u64,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
     /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.

@@ -55,10 +55,9 @@ pub struct CampaignSettings {
     #[serde(default = "unit_scale")]
     pub narrow_at_first_success: f64,
     /// Generations without a single success after which the search starts afresh from the
-    /// best-rewarded trial so far that was held throughout ([`restart_point`]), with the
+    /// best-rewarded trial so far that was held throughout ([`RestartPoint`]), with the
     /// initial step (0: never): a run stuck on a plateau beside a narrow success region gets a
-    /// second, local look. Campaigns written before it
-    /// existed ran with 0.
+    /// second, local look. Campaigns written before it existed ran with 0.
     #[serde(default)]
     pub restart_after: u64,
     /// How the confirmation spends its trials; campaigns written before it existed confirm
@@ -103,13 +102,63 @@ impl CampaignSettings {
     }
 }
 
+/// Where a restart starts, offered every told trial in order: the best-rewarded trial held
+/// throughout, or the best-rewarded one when every trial dropped (the first offered wins a
+/// tie). A dropped trial's reward can count the tumble as the object leaves the fingertips,
+/// which would restart the search at a cliff. `step` and `softspin viz`'s replay share it.
+#[derive(Debug, Clone, Default)]
+pub struct RestartPoint {
+    best: Option<(bool, Best)>,
+}
+
+impl RestartPoint {
+    /// Considers one told trial: its candidate, reward, whether it was held throughout, its
+    /// action and generation.
+    pub fn offer(
+        &mut self,
+        candidate: &str,
+        reward: f64,
+        held_throughout: bool,
+        action: Action,
+        generation: u64,
+    ) {
+        let better = self
+            .best
+            .as_ref()
+            .is_none_or(|(held, b)| (held_throughout, reward) > (*held, b.reward));
+        if better {
+            let from = Best {
+                action,
+                reward,
+                generation: generation as u32,
+                candidate: candidate.to_string(),
+            };
+            self.best = Some((held_throughout, from));
+        }
+    }
+
+    /// Considers every trial of a told generation (`outcomes` matched to `plan` by id).
+    pub fn offer_generation(&mut self, generation: u64, plan: &Plan, outcomes: &[Outcome]) {
+        for o in outcomes {
+            if let Some(c) = plan.candidates.iter().find(|c| c.id == o.id) {
+                self.offer(&o.id, o.reward, o.held_throughout, c.action, generation);
+            }
+        }
+    }
+
+    /// The restart point, once any trial was offered.
+    pub fn point(&self) -> Option<&Best> {
+        self.best.as_ref().map(|(_, b)| b)
+    }
+}
+
 /// `CAMPAIGN/restarted.json`: the generation whose telling restarted the search, and the
 /// trial it restarted from; written before the state, so a step killed between redoes it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Restarted {
     /// The generation.
     pub generation: u64,
-    /// The new search's starting point ([`restart_point`]).
+    /// The new search's starting point ([`RestartPoint`]).
     pub from: Best,
 }
 
@@ -371,46 +420,6 @@ pub fn read_outcomes(
     Ok(out)
 }
 
-/// The generations before `g` as told: plan and outcomes, from their folders.
-fn told_before(
-    dir: &Path,
-    settings: &CampaignSettings,
-    g: u64,
-) -> Result<Vec<(u64, Plan, Vec<Outcome>)>, CampaignError> {
-    (0..g)
-        .map(|earlier| {
-            let gen_dir = generation_dir(dir, earlier);
-            let plan = load_plan(&gen_dir.join("plan.json"))?;
-            let outcomes = read_outcomes(&gen_dir.join("scores.parquet"), settings, earlier)?;
-            Ok((earlier, plan, outcomes))
-        })
-        .collect()
-}
-
-/// Where a restart starts: the best-rewarded trial held throughout, or the best-rewarded one
-/// when every trial dropped (the first seen on a tie). A dropped trial's reward can count the
-/// tumble as the object leaves the fingertips, which would restart the search at a cliff.
-pub fn restart_point(told: &[(u64, Plan, Vec<Outcome>)]) -> Option<Best> {
-    let mut best: Option<(bool, Best)> = None;
-    for (g, plan, outcomes) in told {
-        for o in outcomes {
-            let better = best
-                .as_ref()
-                .is_none_or(|(held, b)| (o.held_throughout, o.reward) > (*held, b.reward));
-            if better && let Some(c) = plan.candidates.iter().find(|c| c.id == o.id) {
-                let from = Best {
-                    action: c.action,
-                    reward: o.reward,
-                    generation: *g as u32,
-                    candidate: o.id.clone(),
-                };
-                best = Some((o.held_throughout, from));
-            }
-        }
-    }
-    best.map(|(_, b)| b)
-}
-
 /// Tells generation `g`'s scores (from `scores`, or `gen{g}/scores.parquet`) and writes the
 /// next plan; returns its path.
 pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError> {
@@ -477,12 +486,20 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
         write_json(&narrowed_path, &Narrowed { generation: g })?;
         es.scale_sigma(settings.narrow_at_first_success);
     }
-    if settings.restart_after > 0 && g + 1 == settings.restart_after {
-        let mut told = told_before(dir, &settings, g)?;
-        told.push((g, plan.clone(), outcomes.clone()));
-        let succeeded_so_far = told.iter().any(|(_, _, os)| os.iter().any(|o| o.success));
+    if settings.restarts(g, false) {
+        // Only at the restart's generation: the earlier generations, from their folders.
+        let mut point = RestartPoint::default();
+        let mut succeeded_so_far = outcomes.iter().any(|o| o.success);
+        for earlier in 0..g {
+            let gen_dir = generation_dir(dir, earlier);
+            let plan = load_plan(&gen_dir.join("plan.json"))?;
+            let told = read_outcomes(&gen_dir.join("scores.parquet"), &settings, earlier)?;
+            succeeded_so_far |= told.iter().any(|o| o.success);
+            point.offer_generation(earlier, &plan, &told);
+        }
+        point.offer_generation(g, &plan, &outcomes);
         if settings.restarts(g, succeeded_so_far)
-            && let Some(from) = restart_point(&told)
+            && let Some(from) = point.point()
         {
             write_json(
                 &dir.join("restarted.json"),
@@ -717,29 +734,26 @@ mod tests {
             success: false,
             held_throughout: held,
         };
+        let restart_point = |outcomes: Vec<Outcome>| {
+            let mut point = RestartPoint::default();
+            point.offer_generation(0, &plan, &outcomes);
+            point.point().cloned()
+        };
         // A spinning drop out-rewards every held trial; the held one is chosen.
-        let told = vec![(
-            0,
-            plan.clone(),
-            vec![
-                outcome(0, 0.9, false),
-                outcome(1, 0.4, true),
-                outcome(2, 0.4, true),
-            ],
-        )];
-        let from = restart_point(&told).unwrap();
+        let from = restart_point(vec![
+            outcome(0, 0.9, false),
+            outcome(1, 0.4, true),
+            outcome(2, 0.4, true),
+        ])
+        .unwrap();
         assert_eq!((from.candidate.as_str(), from.reward), ("g000-c01", 0.4));
         // Every trial dropped: the best-rewarded.
-        let told = vec![(
-            0,
-            plan.clone(),
-            vec![
-                outcome(0, -0.5, false),
-                outcome(1, 0.1, false),
-                outcome(3, 0.1, false),
-            ],
-        )];
-        assert_eq!(restart_point(&told).unwrap().candidate, "g000-c01");
-        assert!(restart_point(&[]).is_none());
+        let from = restart_point(vec![
+            outcome(0, -0.5, false),
+            outcome(1, 0.1, false),
+            outcome(3, 0.1, false),
+        ]);
+        assert_eq!(from.unwrap().candidate, "g000-c01");
+        assert!(restart_point(vec![]).is_none());
     }
 }

@@ -168,6 +168,15 @@ fn transform_coordinate(x: f64, lb: f64, ub: f64) -> f64 {
     }
 }
 
+/// The n x n identity, row-major: the initial covariance.
+fn identity(n: usize) -> Vec<f64> {
+    let mut m = vec![0.0; n * n];
+    for i in 0..n {
+        m[i * n + i] = 1.0;
+    }
+    m
+}
+
 /// A genotype that [`transform_coordinate`] maps to `y` (in `[lb, ub]`): the identity inside,
 /// the quadratic pieces' inverse near the bounds.
 fn untransform_coordinate(y: f64, lb: f64, ub: f64) -> f64 {
@@ -260,10 +269,7 @@ impl Cmaes {
             })
             .collect();
         let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
-        let mut cov = vec![0.0; n * n];
-        for i in 0..n {
-            cov[i * n + i] = 1.0;
-        }
+        let cov = identity(n);
         Ok(Cmaes {
             rng_state: SplitMix64::new(config.seed).state(),
             sigma: config.sigma0,
@@ -349,10 +355,7 @@ impl Cmaes {
         }
         self.mean = mean;
         self.sigma = self.config.sigma0;
-        self.cov = vec![0.0; self.n * self.n];
-        for i in 0..self.n {
-            self.cov[i * self.n + i] = 1.0;
-        }
+        self.cov = identity(self.n);
         self.pc = vec![0.0; self.n];
         self.ps = vec![0.0; self.n];
         self.recent_best.clear();

@@ -14,7 +14,9 @@ use rerun::{RecordingStream, TimeColumn};
 
 use super::paths::*;
 use super::{VizError, rerun_err};
-use crate::optimize::campaign::{Best, CampaignSettings, generation_dir, initial_optimiser};
+use crate::optimize::campaign::{
+    Best, CampaignSettings, RestartPoint, generation_dir, initial_optimiser,
+};
 use crate::optimize::cmaes::Cmaes;
 
 /// One candidate's score.
@@ -108,9 +110,7 @@ fn replay(
     es.ask().ok()?;
     let mut history = Vec::new();
     let mut succeeded = false;
-    // Where a restart would start, as `step` picks it (`restart_point`): the best-rewarded
-    // trial held throughout, else the best-rewarded; the first seen wins a tie.
-    let mut best: Option<(bool, f64, Vec<f64>)> = None;
+    let mut restart_point = RestartPoint::default();
     for g in 0..saved.generation() {
         history.push(Sampling {
             generation: g,
@@ -123,16 +123,14 @@ fn replay(
             .iter()
             .map(|c| c.reward.map(|r| (c.id.clone(), -r)))
             .collect();
-        for c in &gen_scores.candidates {
-            let (Some(r), Some(p)) = (c.reward, es.pending().iter().find(|p| p.id == c.id)) else {
-                continue;
-            };
-            if best
-                .as_ref()
-                .is_none_or(|(held, b, _)| (c.held_throughout, r) > (*held, *b))
-            {
+        if settings.restart_after > 0 {
+            for c in &gen_scores.candidates {
+                let (Some(r), Some(p)) = (c.reward, es.pending().iter().find(|p| p.id == c.id))
+                else {
+                    continue;
+                };
                 let action = Action::from_vector(&p.x, settings.space).ok()?;
-                best = Some((c.held_throughout, r, action.to_vector(settings.space)));
+                restart_point.offer(&c.id, r, c.held_throughout, action, g);
             }
         }
         es.tell(&told?).ok()?;
@@ -142,9 +140,10 @@ fn replay(
         }
         succeeded |= succeeds;
         if settings.restarts(g, succeeded)
-            && let Some((_, _, x)) = &best
+            && let Some(from) = restart_point.point()
         {
-            es.restart_from(x).ok()?;
+            es.restart_from(&from.action.to_vector(settings.space))
+                .ok()?;
         }
         es.ask().ok()?;
     }

@@ -41,8 +41,8 @@ pub struct Args {
     /// `softspin campaign --help`; 1: never).
     #[arg(long, default_value_t = 1.0, value_parser = crate::positive_f64)]
     pub narrow_at_first_success: f64,
-    /// Restart each campaign's search from its best-rewarded trial when this many generations
-    /// have had no success (see `softspin campaign --help`; 0: never).
+    /// Restart each campaign's search from its best trial held throughout when this many
+    /// generations have had no success (see `softspin campaign --help`; 0: never).
     #[arg(long, default_value_t = 0)]
     pub restart_after: u64,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's

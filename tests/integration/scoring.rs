@@ -181,6 +181,9 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
     let mut theta_errors_deg = Vec::new();
     let mut labels = (0, 0);
     let mut kinds = (0, 0, 0);
+    // The camera's reward modelled from the ground truth (`softspin_sim::seen`, what the
+    // ground-truth mirror optimises): its held frames and reward against the scoring's.
+    let (mut seen_frames, mut seen_agree, mut seen_worst) = (0usize, 0usize, 0.0f64);
     for (id, object, s, d, g) in &cands {
         let plan = dir.path().join(format!("{id}.json"));
         write_plan(&plan, object, &[(id, *s, *d, *g)]);
@@ -254,6 +257,26 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
                 theta_errors_deg.push((est - t.theta_z_unwrapped_rad).to_degrees().abs());
             }
         }
+        let plan = softspin_schemas::plan::Plan::load(&plan).unwrap();
+        let seed = softspin_recorder::record_plan::trial_seed(17, &plan, id);
+        let spec = softspin_sim::objects::by_name(object).unwrap();
+        let (_, traced) =
+            softspin_sim::evaluate_traced(&spec, &plan.candidates[0].action, seed).unwrap();
+        let seen = softspin_sim::seen::seen_reward(
+            &spec,
+            &traced,
+            &trial.calibration,
+            &Default::default(),
+        );
+        seen_frames += seen.held.len();
+        seen_agree += seen
+            .held
+            .iter()
+            .zip(&score.rows)
+            .filter(|(m, row)| **m == row.held)
+            .count();
+        assert_eq!(seen.held.len(), score.rows.len(), "{id}: frames");
+        seen_worst = seen_worst.max((seen.reward - score.terms.reward).abs());
         let turn_err = (score.terms.r_rot - truth_r_rot).abs();
         assert!(
             turn_err <= 0.05,
@@ -280,6 +303,11 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
         labels.0, labels.1,
         "success labels agree on {} of {}",
         labels.1, labels.0
+    );
+    assert!(
+        seen_agree * 100 >= seen_frames * 99 && seen_worst <= 0.05,
+        "the seen model's held flag agrees on {seen_agree} of {seen_frames} frames; \
+         its reward is up to {seen_worst} from the scoring's"
     );
     theta_errors_deg.sort_by(f64::total_cmp);
     let median = theta_errors_deg[theta_errors_deg.len() / 2];
@@ -323,4 +351,16 @@ fn whole_pipeline_with_the_shipped_model_matches_ground_truth() {
     assert!(s.theta_median_deg <= 2.0 && s.theta_p95_deg <= 5.0, "{s:?}");
     assert!(s.r_rot_max_error_turns <= 0.05, "{s:?}");
     assert_eq!(s.label_agreement, 1.0, "{s:?}");
+}
+
+#[test]
+fn the_seen_reward_model_uses_the_scorings_default_box_points_and_lambda() {
+    // The simulator repeats the analysis' defaults (it may not depend on it): a change on one
+    // side must reach the other, or the ground-truth mirror optimises another reward.
+    let c = ScoreConfig::default();
+    let s = softspin_sim::seen::SeenScoring::default();
+    assert_eq!(s.box_min_m, c.fingertip_box.min_m);
+    assert_eq!(s.box_max_m, c.fingertip_box.max_m);
+    assert_eq!(s.n_points, c.n_points);
+    assert_eq!(s.lambda, c.lambda);
 }

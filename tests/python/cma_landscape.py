@@ -1,8 +1,12 @@
 """Probes whether the simulated rig's landscape is solvable the paper's way, and how often the
 campaign protocol hands over an action that passes an evaluation: pycma (population 13), one
-trial per candidate, on a ground-truth reward (rotation while held minus the fraction of the
-trial spent dropped) and ground-truth success, which the camera's agree with (softspin-bench
-accuracy). Development aid: the real loop scores trials from the camera (softspin campaign).
+trial per candidate, on ground-truth success and a reward from the ground truth: by default
+the camera's reward modelled from the true poses (`seen_reward`, recorder/sim/src/seen.rs:
+rotation over the frames with enough of the object in the fingertip box, a dropped object's
+last frames in it included, minus the fraction of frames without), which matches the
+camera-scored loop's reward within 0.03 (sd) on 1,650 of its trials; REWARD=held for the
+rotation until the drop minus the fraction of the trial after it (sessions 9 to 11).
+Development aid: the real loop scores trials from the camera (softspin campaign).
 
 Per run it reports the evaluation (10 fresh trials, rig seeds from 7,000,000) of
   - the best-rewarded trial's action and the final CMA-ES mean after GENS generations, and
@@ -14,7 +18,7 @@ Per run it reports the evaluation (10 fresh trials, rig seeds from 7,000,000) of
 The last line is the share of runs whose chosen action passes 9/10.
 
 Usage: .venv/bin/python tests/python/cma_landscape.py OBJECT [full|sd] [RUNS] [GENS]
-Environment: INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.05), STDS
+Environment: REWARD (`seen`, the default, or `held`), INIT (initial action, 8 comma-separated values), SIGMA0 (default 0.05), STDS
 (per-coordinate multipliers of SIGMA0, 8 comma-separated values, pycma's CMA_stds: e.g. a
 larger step for the grasp offset, whose scale differs from the servos'), CONFIRM (candidates
 re-tried besides the mean: 3 gives 4 trials each and the mean 1, as softspin did before issue
@@ -51,6 +55,7 @@ GROW = float(os.environ.get("GROW", "1"))
 SHRINK = float(os.environ.get("SHRINK", "1"))
 RECENTRE = os.environ.get("RECENTRE") == "1"
 RESTART_AT = int(os.environ.get("RESTART_AT", "0"))
+SEEN = os.environ.get("REWARD", "seen") == "seen"
 
 
 def to_action(u, space):
@@ -64,7 +69,13 @@ def evaluate(obj, actions, seed):
     lines = "\n".join(json.dumps(a) for a in actions) + "\n"
     out = subprocess.run([BENCH, "ground-truth", obj, str(seed)], input=lines, capture_output=True,
                          text=True, check=True).stdout
-    return [json.loads(line) for line in out.splitlines()]
+    rows = [json.loads(line) for line in out.splitlines()]
+    if SEEN:
+        # What the camera's scoring would give: its reward, and "held throughout" as its
+        # p_fall of 0.
+        for q in rows:
+            q["reward"], q["dropped"] = q["seen_reward"], q["seen_p_fall"] > 0
+    return rows
 
 
 def wins(obj, action, n=10):

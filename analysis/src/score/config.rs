@@ -41,7 +41,7 @@ pub struct ScoreConfig {
     /// Weight of the fall penalty in `r = r_rot - lambda * p_fall` (paper: unpublished).
     pub lambda: f64,
     /// The object is held in a frame when more than `n` box-filtered points remain (paper:
-    /// unpublished; a held pen gives about 3000 at 0.42 m).
+    /// unpublished; a held pen 1 gives about 5200 on the simulated rig).
     pub n_points: usize,
     /// Rotation about the camera z axis that counts as a full turn for the success label,
     /// turns (the catch stops a full turn a little short of 360 degrees).

@@ -10,9 +10,10 @@ pub mod render;
 pub mod rig;
 pub mod scene;
 pub mod search;
+pub mod seen;
 pub mod view;
 
-use softspin_recorder::rig::{Arm, Clock, Hand, Outcome, RigError};
+use softspin_recorder::rig::{Arm, Clock, FrameTruth, Hand, Outcome, Rig, RigError};
 use softspin_recorder::schedule::{Timeline, ns, schedule};
 use softspin_schemas::action::Action;
 use softspin_schemas::softspin::TrialPhase;
@@ -28,6 +29,16 @@ pub fn evaluate(
     action: &Action,
     seed: u64,
 ) -> Result<Outcome, RigError> {
+    evaluate_traced(object, action, seed).map(|(outcome, _)| outcome)
+}
+
+/// [`evaluate`], also returning each camera frame's ground truth (pose, rotation, support;
+/// no mask, since nothing is rendered): what a recorded trial's `/sim/*` topics would hold.
+pub fn evaluate_traced(
+    object: &objects::ObjectSpec,
+    action: &Action,
+    seed: u64,
+) -> Result<(Outcome, Vec<FrameTruth>), RigError> {
     let mut rig = SimRig::new(object.clone(), seed, false);
     let timeline = Timeline::default();
     let steps = schedule(action, &timeline);
@@ -53,8 +64,12 @@ pub fn evaluate(
         }
         tick += 1;
     }
-    rig.current_outcome().ok_or(RigError::Device {
+    let outcome = rig.current_outcome().ok_or(RigError::Device {
         device: "sim",
         message: "the trial ended without an outcome (the object was never grasped)".into(),
-    })
+    })?;
+    let mut frames = rig.take_frame_truth();
+    // A recording's camera stops at the trial's end and keeps the frames before it.
+    frames.retain(|f| f.time_ns < end_ns);
+    Ok((outcome, frames))
 }

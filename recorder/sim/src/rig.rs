@@ -73,7 +73,8 @@ pub struct SimRig {
 
 impl SimRig {
     /// A rig with `object` in its slot; `seed` fixes all of the trial's noise. With
-    /// `render_frames` false the camera delivers nothing (fast physics-only evaluation).
+    /// `render_frames` false the camera delivers nothing (fast physics-only evaluation), but
+    /// each frame's ground truth, without its mask, is still kept for [`crate::evaluate_traced`].
     pub fn new(object: ObjectSpec, seed: u64, render_frames: bool) -> SimRig {
         SimRig {
             object,
@@ -110,11 +111,6 @@ impl SimRig {
         let yaw = p.body.yaw_rad;
         let yaw0 = *self.yaw0_rad.get_or_insert(yaw);
         self.last_yaw_rad = yaw;
-        if !self.render_frames {
-            return;
-        }
-        let scene = super::view::scene(p);
-        let frame = render(&scene, &INTRINSICS, &self.sensor, self.seed, k);
         let time_ns = Self::frame_time_ns(k);
         let (origin, ax, up) = p.object_frame();
         let x = camera_from_hand_dir(ax);
@@ -125,7 +121,7 @@ impl SimRig {
             z[0] * x[1] - z[1] * x[0],
         ];
         let markers = marker_centres(p);
-        self.truth.push(FrameTruth {
+        let mut truth = FrameTruth {
             time_ns,
             sequence: k,
             camera_from_object: Transform {
@@ -137,15 +133,22 @@ impl SimRig {
             supported: p.body.supported,
             red_px: project(camera_from_hand(markers[0]), &INTRINSICS),
             green_px: project(camera_from_hand(markers[1]), &INTRINSICS),
-            mask_runs: encode_mask_runs(&frame.object_mask),
-            occluded_pixels: frame.occluded_object_pixels,
-        });
-        self.frames.push(RgbdFrame {
-            time_ns,
-            sequence: k,
-            rgb: frame.rgb,
-            depth_mm: frame.depth_mm,
-        });
+            mask_runs: Vec::new(),
+            occluded_pixels: 0,
+        };
+        if self.render_frames {
+            let scene = super::view::scene(p);
+            let frame = render(&scene, &INTRINSICS, &self.sensor, self.seed, k);
+            truth.mask_runs = encode_mask_runs(&frame.object_mask);
+            truth.occluded_pixels = frame.occluded_object_pixels;
+            self.frames.push(RgbdFrame {
+                time_ns,
+                sequence: k,
+                rgb: frame.rgb,
+                depth_mm: frame.depth_mm,
+            });
+        }
+        self.truth.push(truth);
     }
 
     /// The outcome so far: rotation since the grasp, and whether the object is still held.

@@ -8,9 +8,12 @@
 //! `trial`: wall time to simulate and record one 4-second trial (120 frames);
 //! `search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every
 //! object, with the trials each needed;
-//! `ground-truth OBJECT SEED`: reads actions (JSON, one per line) on stdin and prints each one's
-//! true outcome and a ground-truth reward (rotation while held minus the fraction of the trial
-//! spent dropped) as JSON lines, so an external optimiser (e.g. pycma) can probe the landscape.
+//! `ground-truth OBJECT SEED [--trace]`: reads actions (JSON, one per line; or
+//! `{"action": ..., "seed": N}` for a given trial seed, else SEED + line number) on stdin and
+//! prints each one's true outcome, a ground-truth reward (rotation while held minus the
+//! fraction of the trial spent dropped) and the camera's reward modelled from the ground truth
+//! (`seen_reward`, `softspin_sim::seen`) as JSON lines, so an external optimiser (e.g. pycma)
+//! can probe the landscape; `--trace` adds each frame's pose.
 
 use std::time::Instant;
 
@@ -345,19 +348,42 @@ fn ground_truth() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let name = args.get(2).map(String::as_str).unwrap_or("pen1");
     let seed: u64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(0);
+    let trace = args.iter().any(|a| a == "--trace");
     let obj = objects::by_name(name).ok_or_else(|| anyhow::anyhow!("unknown object {name}"))?;
     for (i, line) in std::io::stdin().lock().lines().enumerate() {
-        let action: softspin_schemas::action::Action = serde_json::from_str(&line?)?;
-        let o = softspin_sim::evaluate(&obj, &action, seed + i as u64)?;
+        let line = line?;
+        // An action, or {"action": ..., "seed": N} to run it on a given trial seed.
+        let value: serde_json::Value = serde_json::from_str(&line)?;
+        let (action, trial_seed) = match value.get("action") {
+            Some(a) => (
+                serde_json::from_value::<Action>(a.clone())?,
+                value["seed"].as_u64().unwrap_or(seed + i as u64),
+            ),
+            None => (serde_json::from_value::<Action>(value)?, seed + i as u64),
+        };
+        let (o, frames) = softspin_sim::evaluate_traced(&obj, &action, trial_seed)?;
         let dropped_fraction = o
             .drop_time_secs
             .map_or(0.0, |t| ((4.0 - t) / 4.0).clamp(0.0, 1.0));
         let reward = o.held_rotation_turns - dropped_fraction;
-        println!(
-            "{}",
-            serde_json::json!({"reward": reward, "success": o.success,
-                "held_rotation_turns": o.held_rotation_turns, "dropped": o.dropped})
-        );
+        let seen = softspin_sim::seen::seen_reward(&obj, &frames, &INTRINSICS, &Default::default());
+        let mut out = serde_json::json!({"reward": reward, "success": o.success,
+            "held_rotation_turns": o.held_rotation_turns, "dropped": o.dropped,
+            "seen_reward": seen.reward, "seen_r_rot_turns": seen.r_rot_turns,
+            "seen_p_fall": seen.p_fall});
+        if trace {
+            // Per frame: theta_z unwrapped (rad), supported, camera_from_object's translation
+            // (m) and rotation (xyzw).
+            out["frames"] = frames
+                .iter()
+                .map(|f| {
+                    let t = f.camera_from_object.translation_m;
+                    let q = f.camera_from_object.rotation_xyzw;
+                    serde_json::json!([f.theta_z_unwrapped_rad, f.supported, t, q])
+                })
+                .collect();
+        }
+        println!("{out}");
     }
     Ok(())
 }

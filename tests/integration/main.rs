@@ -22,6 +22,7 @@ mod rosbag_input;
 mod sam2_layouts;
 mod score_cli;
 mod scoring;
+mod seen_cli;
 mod segmenter;
 mod shard_cli;
 mod shared_trials;

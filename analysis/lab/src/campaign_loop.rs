@@ -4,7 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use softspin_analysis::optimize::campaign::{
-    CampaignError, CampaignSettings, generation_dir, init, load_plan, load_state, read_json, step,
+    CampaignError, CampaignSettings, Scoring, generation_dir, init, load_plan, load_state,
+    read_json, step,
 };
 use softspin_analysis::optimize::confirm::{self, Chosen};
 use softspin_recorder::record_plan::RecordError;
@@ -27,6 +28,35 @@ pub enum ScoreStepError {
 /// Records a plan's trials into a folder (reusing finished ones): the simulated rig with a
 /// seed, or a real rig ([`crate::rig_recorder`]). The loop does not know which.
 pub type RecordPlan<'a> = dyn FnMut(&Plan, &Path) -> Result<(), LoopError> + 'a;
+
+/// Where a loop's scored trials come from.
+pub enum Trials<'r, 'f> {
+    /// Recorded (any rig) and scored from the camera's frames.
+    Recorded(&'r mut RecordPlan<'f>),
+    /// Not recorded: the simulated rig's ground truth with this seed, scored by the camera's
+    /// modelled reward ([`crate::seen_trials`], `--score seen`).
+    Seen {
+        /// The seed trials are drawn from, as `record_plan_sim`'s.
+        seed: u64,
+    },
+}
+
+impl Trials<'_, '_> {
+    /// The simulated rig with `seed`, recorded or seen as `scoring` says, given to `f`.
+    pub fn sim<T>(scoring: Scoring, seed: u64, f: impl FnOnce(&mut Trials<'_, '_>) -> T) -> T {
+        match scoring {
+            Scoring::Camera => {
+                let mut record = |plan: &Plan, out: &Path| {
+                    softspin_sim::record_plan_sim(plan, out, seed, |_, _| {})
+                        .map(|_| ())
+                        .map_err(LoopError::from)
+                };
+                f(&mut Trials::Recorded(&mut record))
+            }
+            Scoring::Seen => f(&mut Trials::Seen { seed }),
+        }
+    }
+}
 
 /// One generation's summary, for progress output.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,6 +89,9 @@ pub enum LoopError {
     /// Recording on a real rig failed.
     #[error(transparent)]
     RigRecord(#[from] crate::rig_recorder::RigRecordError),
+    /// Trials scored from the simulator's ground truth failed.
+    #[error(transparent)]
+    Seen(#[from] crate::seen_trials::SeenError),
     /// Scoring or its tables failed.
     #[error("scoring generation {generation}: {source}")]
     Score {
@@ -82,8 +115,14 @@ pub enum LoopError {
         /// Campaign folder.
         campaign: PathBuf,
     },
+    /// `--score seen` on a real rig.
+    #[error("{}: --score seen needs the simulated rig (it reads the simulator's ground truth); score a real rig's trials from the camera", campaign.display())]
+    SeenNeedsSim {
+        /// Campaign folder.
+        campaign: PathBuf,
+    },
     /// The folder holds a campaign with other settings.
-    #[error("{path} holds a campaign for {found}, not {wanted}; use another folder")]
+    #[error("{path} holds {found}, not {wanted}; use another folder")]
     Mismatch {
         /// Campaign folder.
         path: PathBuf,
@@ -130,13 +169,14 @@ pub fn prune_trials(trials: &[PathBuf], rewards: &[Option<f64>], keep: KeepTrial
 }
 
 /// Records a plan into `gen_dir/trials` (reusing finished trials), scores it with the
-/// campaign's cache and writes `scores.parquet` and `frames.parquet` beside it.
+/// campaign's cache and writes `scores.parquet` and `frames.parquet` beside it; or, for
+/// [`Trials::Seen`], scores it from the ground truth and writes the same tables.
 fn record_and_score(
     dir: &Path,
     plan: &Plan,
     gen_dir: &Path,
     generation: u64,
-    record: &mut RecordPlan<'_>,
+    trials_from: &mut Trials<'_, '_>,
     jobs: usize,
 ) -> Result<
     (
@@ -145,36 +185,50 @@ fn record_and_score(
     ),
     LoopError,
 > {
-    let config = softspin_analysis::score::config::ScoreConfig::default();
-    let trials_dir = gen_dir.join("trials");
-    record(plan, &trials_dir)?;
-    let trials: Vec<PathBuf> = plan
-        .candidates
-        .iter()
-        .map(|c| trial_path(&trials_dir, &c.id))
-        .collect();
     let score_err = |e: ScoreStepError| LoopError::Score {
         generation,
         source: e,
     };
-    let results = softspin_analysis::score::batch::score_all(
-        &trials,
-        &config,
-        Some(&dir.join("cache")),
-        &softspin_analysis::score::batch::default_segmenters(jobs),
-        jobs,
-        &|_| {},
-    )
-    .map_err(|e| score_err(e.into()))?;
-    let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
+    let (trials, rows, per) = match trials_from {
+        Trials::Seen { seed } => {
+            let seen = crate::seen_trials::score_plan(plan, *seed, jobs)?;
+            let rows: Vec<_> = seen.iter().map(|t| t.row.clone()).collect();
+            let per: Vec<_> = seen
+                .into_iter()
+                .map(|t| (t.row.trial_id, t.frames))
+                .collect();
+            (Vec::new(), rows, per)
+        }
+        Trials::Recorded(record) => {
+            let config = softspin_analysis::score::config::ScoreConfig::default();
+            let trials_dir = gen_dir.join("trials");
+            record(plan, &trials_dir)?;
+            let trials: Vec<PathBuf> = plan
+                .candidates
+                .iter()
+                .map(|c| trial_path(&trials_dir, &c.id))
+                .collect();
+            let results = softspin_analysis::score::batch::score_all(
+                &trials,
+                &config,
+                Some(&dir.join("cache")),
+                &softspin_analysis::score::batch::default_segmenters(jobs),
+                jobs,
+                &|_| {},
+            )
+            .map_err(|e| score_err(e.into()))?;
+            let rows: Vec<_> = results.iter().map(|r| r.row.clone()).collect();
+            let per: Vec<_> = results
+                .iter()
+                .map(|r| (r.row.trial_id.clone(), r.frames.clone()))
+                .collect();
+            (trials, rows, per)
+        }
+    };
     let mut df =
         softspin_analysis::score::tables::trials_frame(&rows).map_err(|e| score_err(e.into()))?;
     softspin_analysis::score::tables::write_table(&mut df, &gen_dir.join("scores.parquet"))
         .map_err(|e| score_err(e.into()))?;
-    let per: Vec<_> = results
-        .iter()
-        .map(|r| (r.row.trial_id.clone(), r.frames.clone()))
-        .collect();
     let mut df =
         softspin_analysis::score::tables::frames_frame(&per).map_err(|e| score_err(e.into()))?;
     softspin_analysis::score::tables::write_table(&mut df, &gen_dir.join("frames.parquet"))
@@ -182,7 +236,9 @@ fn record_and_score(
     Ok((trials, rows))
 }
 
-/// [`run`] on the simulated rig, every trial seeded from `record_seed` and its candidate.
+/// [`run`] on the simulated rig, every trial seeded from `record_seed` and its candidate;
+/// recorded and scored from the camera, or seen from the ground truth, as the settings'
+/// `scoring` says.
 #[allow(clippy::too_many_arguments)] // each is one of the loop's plain settings
 pub fn run_sim(
     dir: &Path,
@@ -194,25 +250,22 @@ pub fn run_sim(
     confirm: bool,
     on_generation: &mut dyn FnMut(&GenerationSummary),
 ) -> Result<Option<Chosen>, LoopError> {
-    let mut record = |plan: &Plan, out: &Path| {
-        softspin_sim::record_plan_sim(plan, out, record_seed, |_, _| {})
-            .map(|_| ())
-            .map_err(LoopError::from)
-    };
-    run(
-        dir,
-        settings,
-        generations,
-        &mut record,
-        jobs,
-        keep,
-        confirm,
-        on_generation,
-    )
+    Trials::sim(settings.scoring, record_seed, |trials| {
+        run(
+            dir,
+            settings,
+            generations,
+            trials,
+            jobs,
+            keep,
+            confirm,
+            on_generation,
+        )
+    })
 }
 
 /// Runs the learning loop until `generations` generations are told: record each
-/// generation's plan with `record`, score it, step. With `confirm`, one more population's
+/// generation's plan with `trials`, score it, step. With `confirm`, one more population's
 /// worth of trials then re-tries the most promising actions and `chosen.json` names the one
 /// to use (`softspin_analysis::optimize::confirm`). Everything on disk is reused, so a killed
 /// run started again ends with the same state as an uninterrupted one. Returns the chosen
@@ -222,12 +275,17 @@ pub fn run(
     dir: &Path,
     settings: &CampaignSettings,
     generations: u64,
-    record: &mut RecordPlan<'_>,
+    trials_from: &mut Trials<'_, '_>,
     jobs: usize,
     keep: KeepTrials,
     confirm: bool,
     on_generation: &mut dyn FnMut(&GenerationSummary),
 ) -> Result<Option<Chosen>, LoopError> {
+    if settings.scoring == Scoring::Seen && matches!(trials_from, Trials::Recorded(_)) {
+        return Err(LoopError::SeenNeedsSim {
+            campaign: dir.into(),
+        });
+    }
     let settings = if dir.join("state.json").exists() {
         let found: CampaignSettings = read_json(&dir.join("campaign.json"))?;
         if found.object != settings.object
@@ -239,6 +297,7 @@ pub fn run(
             || found.narrow_at_first_success.to_bits() != settings.narrow_at_first_success.to_bits()
             || found.restart_after != settings.restart_after
             || found.confirmation != settings.confirmation
+            || found.scoring != settings.scoring
             || found.seed != settings.seed
         {
             return Err(LoopError::Mismatch {
@@ -260,7 +319,7 @@ pub fn run(
         let gen_dir = generation_dir(dir, g);
         let plan_path = gen_dir.join("plan.json");
         let plan = load_plan(&plan_path)?;
-        let (trials, rows) = record_and_score(dir, &plan, &gen_dir, g, record, jobs)?;
+        let (trials, rows) = record_and_score(dir, &plan, &gen_dir, g, trials_from, jobs)?;
         step(dir, None)?;
         // After the step, so a killed run never needs these trials again.
         let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
@@ -276,7 +335,7 @@ pub fn run(
     // Round by round (one for the fixed confirmation); a scored round is never recorded again.
     while let Some(next) = confirm::next_round(dir, &settings, generations)? {
         let (trials, rows) =
-            record_and_score(dir, &next.plan, &next.dir, generations, record, jobs)?;
+            record_and_score(dir, &next.plan, &next.dir, generations, trials_from, jobs)?;
         let all_rewards: Vec<Option<f64>> = rows.iter().map(|r| r.reward).collect();
         prune_trials(&trials, &all_rewards, keep);
         on_generation(&GenerationSummary {
@@ -289,7 +348,7 @@ pub fn run(
 
 fn describe(s: &CampaignSettings) -> String {
     format!(
-        "{} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {}, narrowed by {} at the first success, {}, {:?} confirmation, seed {})",
+        "a campaign for {} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {}, narrowed by {} at the first success, {}, {:?} confirmation, {}, seed {})",
         s.object,
         s.space,
         s.popsize,
@@ -302,6 +361,10 @@ fn describe(s: &CampaignSettings) -> String {
             n => format!("restarted after {n} generations without a success"),
         },
         s.confirmation,
+        match s.scoring {
+            Scoring::Camera => "scored from the camera",
+            Scoring::Seen => "scored from the ground truth (--score seen)",
+        },
         s.seed
     )
 }

@@ -4,14 +4,14 @@
 
 use std::path::{Path, PathBuf};
 
+use softspin_analysis::optimize::campaign::Scoring;
 use softspin_analysis::truth::sim_truth::read_outcome;
 use softspin_schemas::action::{Action, SearchSpace};
 use softspin_schemas::plan::trial_path;
 use softspin_schemas::plan::{Candidate, Plan};
 pub use softspin_schemas::stats::wilson_interval;
-use softspin_sim::record_plan_sim;
 
-use crate::campaign_loop::LoopError;
+use crate::campaign_loop::{LoopError, Trials};
 use softspin_analysis::score::batch::score_all;
 use softspin_analysis::score::config::ScoreConfig;
 
@@ -64,7 +64,8 @@ fn truth_success(path: &Path) -> Option<bool> {
 }
 
 /// Records `trials` trials of `action` on `object` into `dir` on the simulated rig (reusing
-/// those already there) and counts successes.
+/// those already there) and counts successes; with [`Scoring::Seen`], scores them from the
+/// ground truth instead and records nothing.
 #[allow(clippy::too_many_arguments)] // each is one of the evaluation's plain settings
 pub fn evaluate_sim(
     dir: &Path,
@@ -73,19 +74,17 @@ pub fn evaluate_sim(
     action: &Action,
     trials: usize,
     seed: u64,
+    scoring: Scoring,
     jobs: usize,
     keep: crate::campaign_loop::KeepTrials,
 ) -> Result<Evaluation, LoopError> {
-    let mut record = |plan: &Plan, out: &Path| {
-        record_plan_sim(plan, out, seed, |_, _| {})
-            .map(|_| ())
-            .map_err(LoopError::from)
-    };
-    evaluate(dir, name, object, action, trials, &mut record, jobs, keep)
+    Trials::sim(scoring, seed, |from| {
+        evaluate(dir, name, object, action, trials, from, jobs, keep)
+    })
 }
 
-/// Records `trials` trials of `action` on `object` into `dir/trials` with `record` (any rig;
-/// trials already there are reused), scores them into `dir/scores.parquet` (with the
+/// Records `trials` trials of `action` on `object` into `dir/trials` with `from` (any rig;
+/// trials already there are reused; or seen from the ground truth), scores them into `dir/scores.parquet` (with the
 /// operator's answers as `operator_success` when `softspin-record --ask-success` kept any),
 /// and counts successes by the label, the ground truth (simulated trials) and the operator.
 #[allow(clippy::too_many_arguments)] // each is one of the evaluation's plain settings
@@ -95,10 +94,14 @@ pub fn evaluate(
     object: &str,
     action: &Action,
     trials: usize,
-    record: &mut crate::campaign_loop::RecordPlan<'_>,
+    from: &mut Trials<'_, '_>,
     jobs: usize,
     keep: crate::campaign_loop::KeepTrials,
 ) -> Result<Evaluation, LoopError> {
+    let scoring = match from {
+        Trials::Recorded(_) => Scoring::Camera,
+        Trials::Seen { .. } => Scoring::Seen,
+    };
     let plan = Plan {
         campaign: name.into(),
         generation: 0,
@@ -114,13 +117,28 @@ pub fn evaluate(
     // A finished evaluation of the same plan is reused: its trials may be gone (--keep-trials),
     // and recording them again only to count what `evaluation.json` already says costs minutes.
     let done_path = dir.join("evaluation.json");
-    if let Some(done) = std::fs::read_to_string(&done_path)
+    let done = std::fs::read_to_string(&done_path)
         .ok()
-        .and_then(|t| serde_json::from_str::<Finished>(&t).ok())
-        .filter(|d| d.plan == plan && dir.join("scores.parquet").is_file())
-    {
-        return Ok(done.evaluation);
+        .and_then(|t| serde_json::from_str::<Finished>(&t).ok());
+    if let Some(done) = &done {
+        // Camera-scored and seen scores are not to be mixed, nor one replaced by the other.
+        if done.scoring != scoring {
+            return Err(LoopError::Mismatch {
+                path: dir.into(),
+                found: describe_scoring(done.scoring),
+                wanted: describe_scoring(scoring),
+            });
+        }
+        if done.plan == plan && dir.join("scores.parquet").is_file() {
+            return Ok(done.evaluation.clone());
+        }
     }
+    if let Trials::Seen { seed } = from {
+        return evaluate_seen(dir, plan, *seed, jobs);
+    }
+    let Trials::Recorded(record) = from else {
+        unreachable!("seen evaluations returned above")
+    };
     let trials_dir = dir.join("trials");
     record(&plan, &trials_dir)?;
     let paths: Vec<PathBuf> = plan
@@ -177,7 +195,11 @@ pub fn evaluate(
         failed: results.iter().filter(|r| r.row.error.is_some()).count(),
     };
     // Written before the trials are pruned, so a killed run never needs them again.
-    let finished = Finished { plan, evaluation };
+    let finished = Finished {
+        plan,
+        scoring,
+        evaluation,
+    };
     if let Ok(text) = serde_json::to_string_pretty(&finished) {
         // Without it the next run records the evaluation again; nothing is lost.
         let _ = softspin_schemas::atomic_file::write_atomically(&done_path, text.as_bytes());
@@ -186,9 +208,61 @@ pub fn evaluate(
     Ok(finished.evaluation)
 }
 
+/// [`evaluate`] from the ground truth: the seen rows into `dir/scores.parquet`, the
+/// simulator's success as both the label and the truth.
+fn evaluate_seen(dir: &Path, plan: Plan, seed: u64, jobs: usize) -> Result<Evaluation, LoopError> {
+    std::fs::create_dir_all(dir).map_err(|source| crate::seen_trials::SeenError::Folder {
+        path: dir.into(),
+        source,
+    })?;
+    let seen = crate::seen_trials::score_plan(&plan, seed, jobs)?;
+    let rows: Vec<_> = seen.into_iter().map(|t| t.row).collect();
+    let score_err = |e: crate::campaign_loop::ScoreStepError| LoopError::Score {
+        generation: 0,
+        source: e,
+    };
+    let mut df =
+        softspin_analysis::score::tables::trials_frame(&rows).map_err(|e| score_err(e.into()))?;
+    softspin_analysis::score::tables::write_table(&mut df, &dir.join("scores.parquet"))
+        .map_err(|e| score_err(e.into()))?;
+    let successes = rows.iter().filter(|r| r.success == Some(true)).count();
+    let evaluation = Evaluation {
+        trials: rows.len(),
+        label_successes: successes,
+        truth_successes: successes,
+        truth_trials: rows.len(),
+        operator_successes: 0,
+        operator_trials: 0,
+        failed: 0,
+    };
+    let finished = Finished {
+        plan,
+        scoring: Scoring::Seen,
+        evaluation,
+    };
+    if let Ok(text) = serde_json::to_string_pretty(&finished) {
+        // Without it the next run scores the evaluation again; nothing is lost.
+        let _ = softspin_schemas::atomic_file::write_atomically(
+            &dir.join("evaluation.json"),
+            text.as_bytes(),
+        );
+    }
+    Ok(finished.evaluation)
+}
+
+fn describe_scoring(scoring: Scoring) -> String {
+    match scoring {
+        Scoring::Camera => "an evaluation scored from the camera".into(),
+        Scoring::Seen => "an evaluation scored from the ground truth (--score seen)".into(),
+    }
+}
+
 /// `DIR/evaluation.json`: a finished evaluation's plan and counts.
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
 struct Finished {
     plan: Plan,
+    /// Evaluations written before it existed were scored from the camera.
+    #[serde(default)]
+    scoring: Scoring,
     evaluation: Evaluation,
 }

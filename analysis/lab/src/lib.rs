@@ -8,4 +8,5 @@ pub mod convert;
 pub mod evaluate;
 pub mod report_inputs;
 pub mod rig_recorder;
+pub mod seen_trials;
 pub mod table1;

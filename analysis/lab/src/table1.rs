@@ -10,7 +10,7 @@ use std::path::Path;
 
 use softspin_schemas::action::{Action, SearchSpace};
 
-use softspin_analysis::optimize::campaign::{CampaignSettings, generation_dir};
+use softspin_analysis::optimize::campaign::{CampaignSettings, Scoring, generation_dir};
 use softspin_analysis::optimize::confirm::Confirmation;
 
 use crate::campaign_loop::{self, KeepTrials, LoopError};
@@ -77,6 +77,8 @@ pub struct Search {
     pub narrow_at_first_success: f64,
     /// [`CampaignSettings::restart_after`].
     pub restart_after: u64,
+    /// How every trial of the table, evaluations included, is scored.
+    pub scoring: Scoring,
 }
 
 /// Runs everything and returns the rows and, per object of the full optimisation, the trial
@@ -104,6 +106,7 @@ pub fn run(
             &Action::INITIAL,
             trials,
             eval_seed,
+            search.scoring,
             2,
             keep,
         )?;
@@ -136,6 +139,7 @@ pub fn run(
             narrow_at_first_success: search.narrow_at_first_success,
             restart_after: search.restart_after,
             confirmation: search.confirmation,
+            scoring: search.scoring,
             seed,
         };
         let searched = search_generations(generations);
@@ -158,7 +162,17 @@ pub fn run(
     for (i, obj) in pens.iter().enumerate() {
         let a = run_campaign(format!("sd-{obj}"), obj, SearchSpace::Sd, progress)?;
         let name = format!("sd-{obj}-eval");
-        let e = evaluate_sim(&dir.join(&name), &name, obj, &a, trials, eval_seed, 2, keep)?;
+        let e = evaluate_sim(
+            &dir.join(&name),
+            &name,
+            obj,
+            &a,
+            trials,
+            eval_seed,
+            search.scoring,
+            2,
+            keep,
+        )?;
         progress(&format!(
             "(s,d) on {obj}: {}/{}",
             e.label_successes, e.trials
@@ -187,6 +201,7 @@ pub fn run(
             &full_best[0].1,
             trials,
             eval_seed,
+            search.scoring,
             2,
             keep,
         )?;
@@ -205,7 +220,17 @@ pub fn run(
     let mut firsts = Vec::new();
     for (i, (obj, a)) in full_best.iter().enumerate() {
         let name = format!("full-{obj}-eval");
-        let e = evaluate_sim(&dir.join(&name), &name, obj, a, trials, eval_seed, 2, keep)?;
+        let e = evaluate_sim(
+            &dir.join(&name),
+            &name,
+            obj,
+            a,
+            trials,
+            eval_seed,
+            search.scoring,
+            2,
+            keep,
+        )?;
         progress(&format!(
             "full on {obj}: {}/{}",
             e.label_successes, e.trials

@@ -4,7 +4,7 @@
 //! atomically and the state last, so a killed step is simply run again.
 //!
 //! ```text
-//! CAMPAIGN/campaign.json        object, space, population, step size, seed
+//! CAMPAIGN/campaign.json        object, space, population, step size, scoring, seed
 //! CAMPAIGN/state.json           CMA-ES state (random generator included)
 //! CAMPAIGN/best.json            best action so far and its reward
 //! CAMPAIGN/narrowed.json        the generation that narrowed the step (--narrow-at-first-success)
@@ -64,8 +64,25 @@ pub struct CampaignSettings {
     /// with [`Confirmation::Fixed`].
     #[serde(default)]
     pub confirmation: crate::optimize::confirm::Confirmation,
+    /// How the trials get their rewards; campaigns written before it existed were scored
+    /// from the camera.
+    #[serde(default)]
+    pub scoring: Scoring,
     /// Seed of the optimiser.
     pub seed: u64,
+}
+
+/// How a campaign's trials get their rewards and labels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scoring {
+    /// Recorded, and scored from the camera's frames: the real loop.
+    #[default]
+    Camera,
+    /// The simulated rig only, nothing recorded: the camera's reward modelled from the
+    /// simulator's ground truth (`softspin_sim::seen`) and the simulator's success, hundreds
+    /// of times faster, for studying the search over many seeds.
+    Seen,
 }
 
 /// The default of [`CampaignSettings::grasp_step`] for the best setting by the study of issue
@@ -543,6 +560,7 @@ mod tests {
             narrow_at_first_success: narrow,
             restart_after: 0,
             confirmation: Default::default(),
+            scoring: Scoring::Camera,
             seed: 7,
         }
     }

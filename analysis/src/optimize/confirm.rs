@@ -514,6 +514,7 @@ mod tests {
             narrow_at_first_success: 1.0,
             restart_after: 0,
             confirmation: Confirmation::Fixed,
+            scoring: crate::optimize::campaign::Scoring::Camera,
             seed: 1,
         }
     }

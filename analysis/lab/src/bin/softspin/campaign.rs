@@ -28,6 +28,12 @@ pub struct Args {
     /// leader once more) or `fixed` (the top 3 four times each, the mean once; before issue 21).
     #[arg(long, value_enum, default_value = "race")]
     pub confirmation: ConfirmationArg,
+    /// `camera` records every trial and scores it from its frames; `seen` (simulated rig
+    /// only) records nothing and scores each trial by the camera's reward modelled from the
+    /// simulator's ground truth (the object's points in the fingertip box, from its pose) and
+    /// the simulator's success: hundreds of times faster, to study the search over many seeds.
+    #[arg(long, value_enum, default_value = "camera")]
+    pub score: ScoreArg,
     /// Seed of the optimiser and of the simulated rig's noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -58,6 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         popsize,
         steps,
         confirmation,
+        score,
         seed,
         jobs,
         out,
@@ -65,7 +72,9 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         confirm,
     } = args;
 
-    let settings = campaign_settings(object, space, popsize, &steps, confirmation, seed, &out)?;
+    let mut settings = campaign_settings(object, space, popsize, &steps, confirmation, seed, &out)?;
+    settings.scoring = score.into();
+    rig.check_scoring(score)?;
     let real = rig.real(seed)?;
     // One campaign, one rig: its trials' scores are not comparable across rigs.
     let marked = softspin_lab::rig_recorder::recorded_on(&out);
@@ -115,7 +124,9 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             &out,
             &settings,
             generations,
-            &mut |plan, trials| Ok(recorder.record(plan, trials, &[])?),
+            &mut softspin_lab::campaign_loop::Trials::Recorded(&mut |plan, trials| {
+                Ok(recorder.record(plan, trials, &[])?)
+            }),
             jobs,
             keep_trials.into(),
             confirm,

@@ -27,6 +27,12 @@ pub struct Args {
     /// Trials to run.
     #[arg(long, default_value_t = 10, value_parser = at_least(1))]
     pub trials: usize,
+    /// `camera` records every trial and scores it from its frames; `seen` (simulated rig
+    /// only) records nothing and scores each trial by the camera's reward modelled from the
+    /// simulator's ground truth (the object's points in the fingertip box, from its pose) and
+    /// the simulator's success: hundreds of times faster, to study the search over many seeds.
+    #[arg(long, value_enum, default_value = "camera")]
+    pub score: ScoreArg,
     /// Seed of the simulated rig's noise.
     #[arg(long, default_value_t = 1000)]
     pub seed: u64,
@@ -48,6 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         action,
         campaign: campaign_dir,
         trials,
+        score,
         seed,
         out,
         keep_trials,
@@ -76,6 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         serde_json::from_str(&text).with_context(|| format!("{action} is not a valid action"))?
     };
     act.validate().with_context(|| format!("action {action}"))?;
+    rig.check_scoring(score)?;
     let name = format!("eval-{object}");
     let out = out.unwrap_or_else(|| match &campaign_dir {
         Some(d) => d.join(&name),
@@ -96,6 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
                 &act,
                 trials,
                 seed,
+                score.into(),
                 2,
                 keep_trials.into(),
             )?
@@ -112,7 +121,9 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
                 &object,
                 &act,
                 trials,
-                &mut |plan, dir| Ok(recorder.record(plan, dir, extra)?),
+                &mut softspin_lab::campaign_loop::Trials::Recorded(&mut |plan, dir| {
+                    Ok(recorder.record(plan, dir, extra)?)
+                }),
                 2,
                 keep_trials.into(),
             )?

@@ -163,6 +163,26 @@ impl From<ConfirmationArg> for softspin_analysis::optimize::confirm::Confirmatio
     }
 }
 
+/// `--score` values: how a simulated campaign's or evaluation's trials get their rewards.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ScoreArg {
+    /// Record every trial and score it from the camera's frames (the real loop).
+    Camera,
+    /// Record nothing: the camera's reward modelled from the simulator's ground truth and
+    /// the simulator's success, hundreds of times faster, to study the search over many seeds.
+    Seen,
+}
+
+impl From<ScoreArg> for softspin_analysis::optimize::campaign::Scoring {
+    fn from(s: ScoreArg) -> Self {
+        use softspin_analysis::optimize::campaign::Scoring;
+        match s {
+            ScoreArg::Camera => Scoring::Camera,
+            ScoreArg::Seen => Scoring::Seen,
+        }
+    }
+}
+
 /// `--device` values: the ONNX Runtime execution provider.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum DeviceArg {
@@ -224,6 +244,18 @@ fn rig_parser(s: &str) -> Result<RigArg, String> {
 }
 
 impl RigArgs {
+    /// Refuses `--score seen` on a real rig, before anything is opened.
+    fn check_scoring(&self, score: ScoreArg) -> anyhow::Result<()> {
+        if let (RigArg::File(path), ScoreArg::Seen) = (&self.rig, score) {
+            anyhow::bail!(
+                "--score seen reads the simulator's ground truth, and {} is a real rig: score \
+                 its trials from the camera (--score camera)",
+                path.display()
+            );
+        }
+        Ok(())
+    }
+
     /// The recorder of a real rig; `None` for the simulated rig.
     fn real(&self, seed: u64) -> anyhow::Result<Option<softspin_lab::rig_recorder::RigRecorder>> {
         match &self.rig {
@@ -297,7 +329,8 @@ pub struct StepArgs {
     pub restart_after: u64,
 }
 
-/// Campaign settings from the command line; the folder's name is the campaign's name.
+/// Campaign settings from the command line, scored from the camera; the folder's name is the
+/// campaign's name.
 fn campaign_settings(
     object: String,
     space: SpaceArg,
@@ -336,6 +369,7 @@ fn campaign_settings(
         narrow_at_first_success: steps.narrow_at_first_success,
         restart_after: steps.restart_after,
         confirmation: confirmation.into(),
+        scoring: Default::default(),
         seed,
     })
 }

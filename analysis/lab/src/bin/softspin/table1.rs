@@ -45,6 +45,12 @@ pub struct Args {
     /// generations have had no success (see `softspin campaign --help`; 0: never).
     #[arg(long, default_value_t = 0)]
     pub restart_after: u64,
+    /// `camera` records every trial and scores it from its frames; `seen` (simulated rig
+    /// only) records nothing and scores each trial by the camera's reward modelled from the
+    /// simulator's ground truth (the object's points in the fingertip box, from its pose) and
+    /// the simulator's success: hundreds of times faster, to study the search over many seeds (`--seeds 40 --score seen`: minutes, not days).
+    #[arg(long, value_enum, default_value = "camera")]
+    pub score: ScoreArg,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
     /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
     /// Default: `best`, or `none` with --seeds.
@@ -65,6 +71,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         servo_step,
         narrow_at_first_success,
         restart_after,
+        score,
         keep_trials,
     } = args;
     let search = softspin_lab::table1::Search {
@@ -72,6 +79,16 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         servo_step,
         narrow_at_first_success,
         restart_after,
+        scoring: score.into(),
+    };
+    // Said in every table written, so a seen table is never taken for a camera-scored one.
+    let scored_by = match score {
+        ScoreArg::Camera => "",
+        ScoreArg::Seen => {
+            "\nScored with `--score seen`: nothing was recorded; each trial's reward is the \
+             camera's modelled from the simulator's ground truth and its label the simulator's \
+             success (so label and truth agree).\n"
+        }
     };
     let popsize = popsize as usize;
     let keep = keep_trials
@@ -93,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             keep,
             progress,
         )?;
-        let md = softspin_lab::table1::markdown(&rows, &firsts, generations, popsize);
+        let md = softspin_lab::table1::markdown(&rows, &firsts, generations, popsize) + scored_by;
         let path = dir.join("table1.md");
         softspin_schemas::atomic_file::write_atomically(&path, md.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -120,7 +137,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         );
         tables.push(table);
     }
-    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize);
+    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize) + scored_by;
     for (name, text) in [
         ("table1-seeds.md", md.clone()),
         ("table1-seeds.csv", softspin_lab::table1::seeds_csv(&tables)),

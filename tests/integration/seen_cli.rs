@@ -1,0 +1,226 @@
+//! `--score seen` (campaign, eval, table1): trials scored from the simulator's ground truth by
+//! the camera's modelled reward, nothing recorded. The same trials as the camera-scored loop's
+//! (seeds, actions, labels), their rewards within the model's error; bit-for-bit repeatable;
+//! never mixed with camera-scored results in one folder; refused on a real rig.
+
+use std::path::Path;
+
+use softspin_analysis::score::tables::read_trial_rows;
+
+use crate::common::*;
+
+fn campaign(out: &Path, extra: &[&str]) -> std::process::Output {
+    TestCommand::new("softspin")
+        .args([
+            "campaign",
+            "--object",
+            "pen1",
+            "--popsize",
+            "4",
+            "--seed",
+            "3",
+        ])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .output()
+}
+
+fn files_named(dir: &Path, ext: &str) -> usize {
+    let mut n = 0;
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == ext) {
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+#[test]
+fn a_seen_generation_holds_the_camera_scored_generations_trials_and_records_none() {
+    let dir = tempfile::tempdir().unwrap();
+    // The same campaign name, so the same trial seeds.
+    let (cam, seen) = (
+        dir.path().join("cam/full-pen1"),
+        dir.path().join("seen/full-pen1"),
+    );
+    let o = campaign(&cam, &["--generations", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = campaign(&seen, &["--generations", "1", "--score", "seen"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c = read_trial_rows(&cam.join("gen000/scores.parquet")).unwrap();
+    let s = read_trial_rows(&seen.join("gen000/scores.parquet")).unwrap();
+    assert_eq!(c.len(), 4);
+    assert_eq!(s.len(), 4);
+    for (c, s) in c.iter().zip(&s) {
+        assert_eq!(c.candidate, s.candidate);
+        assert_eq!(c.servo_deltas_deg, s.servo_deltas_deg, "the same actions");
+        assert_eq!(c.grasp_offset_mm, s.grasp_offset_mm);
+        assert_eq!(c.success, s.success, "{}: label", c.candidate);
+        let (rc, rs) = (c.reward.unwrap(), s.reward.unwrap());
+        assert!(
+            (rc - rs).abs() <= 0.05,
+            "{}: camera reward {rc}, seen {rs}",
+            c.candidate
+        );
+    }
+    assert_eq!(
+        files_named(&seen, "mcap"),
+        0,
+        "a seen campaign recorded trials"
+    );
+    assert!(files_named(&cam, "mcap") > 0);
+    let settings: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(seen.join("campaign.json")).unwrap())
+            .unwrap();
+    assert_eq!(settings["scoring"], "seen");
+    // The camera-scored folder resumed as seen is refused, naming both, and left alone.
+    let before = std::fs::read(cam.join("state.json")).unwrap();
+    let o = campaign(&cam, &["--generations", "2", "--score", "seen"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert!(
+        err.contains("scored from the camera") && err.contains("scored from the ground truth"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(cam.join("state.json")).unwrap(), before);
+}
+
+#[test]
+fn a_seen_campaign_and_its_evaluation_repeat_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let out = dir.path().join(name).join("full-screwdriver");
+        TestCommand::new("softspin")
+            .args(["campaign", "--object", "screwdriver", "--generations", "9"])
+            .args(["--confirm", "--score", "seen", "--seed", "2", "--out"])
+            .arg(&out)
+            .assert_ok();
+        let eval = TestCommand::new("softspin")
+            .args(["eval", "--object", "screwdriver", "--action", "chosen"])
+            .args(["--score", "seen", "--trials", "10", "--campaign"])
+            .arg(&out)
+            .assert_ok();
+        (out, String::from_utf8_lossy(&eval.stdout).into_owned())
+    };
+    let (a, eval_a) = run("a");
+    let (b, eval_b) = run("b");
+    for f in ["state.json", "chosen.json", "best.json"] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // The counts (the last line names the folder).
+    assert_eq!(
+        eval_a.lines().take(2).collect::<Vec<_>>(),
+        eval_b.lines().take(2).collect::<Vec<_>>()
+    );
+    // Label and truth are the simulator's success: the same count twice.
+    let label: Vec<&str> = eval_a.lines().collect();
+    assert!(label[0].contains("by the analysis label"), "{eval_a}");
+    let count = |l: &str| {
+        l.split(" / ")
+            .next()
+            .unwrap()
+            .rsplit(' ')
+            .next()
+            .unwrap()
+            .to_string()
+    };
+    assert_eq!(count(label[0]), count(label[1]), "{eval_a}");
+    // A camera-scored evaluation into the seen one's folder is refused, not mixed in.
+    let eval_dir = a.join("eval-screwdriver");
+    let before = std::fs::read(eval_dir.join("scores.parquet")).unwrap();
+    let o = TestCommand::new("softspin")
+        .args(["eval", "--object", "screwdriver", "--action", "chosen"])
+        .args(["--trials", "10", "--campaign"])
+        .arg(&a)
+        .assert_fails();
+    let err = stderr(&o);
+    assert!(
+        err.contains("an evaluation scored from the ground truth")
+            && err.contains("an evaluation scored from the camera"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(eval_dir.join("scores.parquet")).unwrap(),
+        before
+    );
+}
+
+#[test]
+fn seen_scoring_is_refused_on_a_real_rig_before_anything_opens() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("RIG.toml");
+    let action = dir.path().join("action.json");
+    std::fs::write(
+        &action,
+        r#"{"servo_deltas_deg": [-12, 0, 12, 0, 0, 0], "catch_delay_secs": 0.25, "grasp_offset_mm": 0}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let action = action.to_str().unwrap();
+    for sub in [
+        &["campaign", "--object", "pen1"][..],
+        &["eval", "--object", "pen1", "--action", action],
+    ] {
+        let o = TestCommand::new("softspin")
+            .args(sub)
+            .args(["--rig", rig.to_str().unwrap(), "--score", "seen", "--out"])
+            .arg(&out)
+            .assert_fails();
+        let err = stderr(&o);
+        assert!(
+            err.contains("--score seen reads the simulator's ground truth")
+                && err.contains("RIG.toml is a real rig"),
+            "{err}"
+        );
+        assert!(!out.exists(), "{} made {}", sub[0], out.display());
+    }
+}
+
+#[test]
+fn table1_over_seeds_scored_by_the_seen_model_says_so_and_records_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("t");
+    let args = [
+        "table1",
+        "--generations",
+        "3",
+        "--popsize",
+        "4",
+        "--trials",
+        "3",
+        "--seeds",
+        "2",
+        "--score",
+        "seen",
+    ];
+    let o = TestCommand::new("softspin")
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .assert_ok();
+    let md = std::fs::read_to_string(out.join("table1-seeds.md")).unwrap();
+    assert!(md.contains("Scored with `--score seen`"), "{md}");
+    assert!(
+        std::fs::read_to_string(out.join("seed-1/table1.md"))
+            .unwrap()
+            .contains("Scored with `--score seen`")
+    );
+    assert_eq!(files_named(&out, "mcap"), 0);
+    let again = TestCommand::new("softspin")
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .assert_ok();
+    assert_eq!(again.stdout, o.stdout);
+}

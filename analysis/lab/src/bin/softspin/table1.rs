@@ -48,7 +48,7 @@ pub struct Args {
     /// `camera` records every trial and scores it from its frames; `seen` (simulated rig
     /// only) records nothing and scores each trial by the camera's reward modelled from the
     /// simulator's ground truth (the object's points in the fingertip box, from its pose) and
-    /// the simulator's success: hundreds of times faster, to study the search over many seeds (`--seeds 40 --score seen`: minutes, not days).
+    /// the simulator's success: hundreds of times faster, to study the search over many seeds (`--seeds 40 --score seen`: about 12 minutes, against some 20 hours camera-scored).
     #[arg(long, value_enum, default_value = "camera")]
     pub score: ScoreArg,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's

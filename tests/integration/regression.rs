@@ -273,3 +273,51 @@ fn slurm_stop_killed_whatever_process_a_stale_pid_file_named() {
         );
     }
 }
+
+/// Found in session 12: a `softspin table1 --seed 3` beside a `--seeds 3` run on the same
+/// folder recorded the same confirmation trials over each other, and a trial file came out
+/// damaged. A campaign or evaluation folder is now locked (`DIR/.lock`) while a run uses it;
+/// a second run is refused, naming the folder, and writes nothing there.
+#[test]
+fn two_runs_on_one_campaign_folder_at_once_recorded_over_each_others_trials() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("full-pen1");
+    std::fs::create_dir_all(&out).unwrap();
+    let held = std::fs::File::create(out.join(".lock")).unwrap();
+    held.lock().unwrap();
+    let run = |args: &[&str]| {
+        TestCommand::new("softspin")
+            .args(["campaign", "--object", "pen1", "--popsize", "4"])
+            .args(["--generations", "1", "--score", "seen"])
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+    };
+    let o = run(&[]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("in use by another softspin run") && err.contains("full-pen1"),
+        "{err}"
+    );
+    assert!(!out.join("campaign.json").exists(), "the refused run wrote");
+    // An evaluation's folder likewise.
+    let eval = out.join("eval-pen1");
+    std::fs::create_dir_all(&eval).unwrap();
+    let held_eval = std::fs::File::create(eval.join(".lock")).unwrap();
+    held_eval.lock().unwrap();
+    drop(held);
+    assert!(run(&[]).status.success());
+    let o = TestCommand::new("softspin")
+        .args([
+            "eval", "--object", "pen1", "--action", "best", "--score", "seen",
+        ])
+        .arg("--campaign")
+        .arg(&out)
+        .output();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("in use by another softspin run"));
+    assert!(!eval.join("scores.parquet").exists());
+    drop(held_eval);
+}

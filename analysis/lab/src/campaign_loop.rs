@@ -115,6 +115,23 @@ pub enum LoopError {
         /// Campaign folder.
         campaign: PathBuf,
     },
+    /// Another run holds the folder.
+    #[error("{} is in use by another softspin run (it holds {}); wait for it to end, or use another folder", path.display(), lock.display())]
+    Busy {
+        /// The campaign or evaluation folder.
+        path: PathBuf,
+        /// Its lock file.
+        lock: PathBuf,
+    },
+    /// The folder or its lock file could not be made.
+    #[error("cannot lock {}: {source}", path.display())]
+    Lock {
+        /// The lock file.
+        path: PathBuf,
+        /// What the system said.
+        #[source]
+        source: std::io::Error,
+    },
     /// `--score seen` on a real rig.
     #[error("{}: --score seen needs the simulated rig (it reads the simulator's ground truth); score a real rig's trials from the camera", campaign.display())]
     SeenNeedsSim {
@@ -131,6 +148,31 @@ pub enum LoopError {
         /// What was asked for.
         wanted: String,
     },
+}
+
+/// Holds `dir/.lock` (an advisory lock, released when the file is dropped or the process
+/// ends): two runs on one folder at once would record the same trials over each other.
+pub fn lock_folder(dir: &Path) -> Result<std::fs::File, LoopError> {
+    let lock = dir.join(".lock");
+    let io = |source| LoopError::Lock {
+        path: lock.clone(),
+        source,
+    };
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&lock)
+        .map_err(io)?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(LoopError::Busy {
+            path: dir.into(),
+            lock,
+        }),
+        Err(std::fs::TryLockError::Error(source)) => Err(io(source)),
+    }
 }
 
 /// Which trial files a loop keeps once they are scored (the tables keep every score). A
@@ -286,6 +328,7 @@ pub fn run(
             campaign: dir.into(),
         });
     }
+    let _lock = lock_folder(dir)?;
     let settings = if dir.join("state.json").exists() {
         let found: CampaignSettings = read_json(&dir.join("campaign.json"))?;
         if found.object != settings.object

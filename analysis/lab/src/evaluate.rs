@@ -116,6 +116,7 @@ pub fn evaluate(
     };
     // A finished evaluation of the same plan is reused: its trials may be gone (--keep-trials),
     // and recording them again only to count what `evaluation.json` already says costs minutes.
+    let _lock = crate::campaign_loop::lock_folder(dir)?;
     let done_path = dir.join("evaluation.json");
     let done = std::fs::read_to_string(&done_path)
         .ok()

@@ -254,7 +254,9 @@ pub fn run(path: Option<&Path>, out: &Path) -> Result<Section, NotebookError> {
         ],
         &rows,
     ));
-    body.push_str("\nFirst labelled success in the full optimisation:\n\n");
+    body.push_str(
+        "\nFirst labelled success in the full optimisation (trials and generations counted from 1, as the paper does):\n\n",
+    );
     let firsts: Vec<Vec<String>> = t
         .first_successes
         .iter()
@@ -264,7 +266,7 @@ pub fn run(path: Option<&Path>, out: &Path) -> Result<Section, NotebookError> {
                 f.trial.map_or("none".into(), |k| {
                     format!(
                         "trial {k} (generation {})",
-                        k.saturating_sub(1) / t.popsize.max(1)
+                        k.saturating_sub(1) / t.popsize.max(1) + 1
                     )
                 }),
             ]

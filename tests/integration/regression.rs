@@ -321,3 +321,84 @@ fn two_runs_on_one_campaign_folder_at_once_recorded_over_each_others_trials() {
     assert!(!eval.join("scores.parquet").exists());
     drop(held_eval);
 }
+
+/// Found in session 13: `table1.md` gave the first success's generation counted from 0
+/// ("trial 40 (generation 3)") beside the paper's count from 1 ("generation 4, trials 40 to
+/// 52"), so a table matching the paper read as one generation early; and a `--score seen`
+/// table's header still said its labels came from the camera.
+#[test]
+fn table1_counted_the_first_successs_generation_from_0_against_the_papers_count_from_1() {
+    use softspin_analysis::optimize::campaign::Scoring;
+    let firsts = [
+        ("brush".to_string(), Some(40)),
+        ("screwdriver".to_string(), Some(39)),
+        ("pen1".to_string(), Some(1)),
+    ];
+    let md = softspin_lab::table1::markdown(&[], &firsts, 10, 13, Scoring::Camera);
+    assert!(md.contains("| brush | trial 40 (generation 4) |"), "{md}");
+    assert!(
+        md.contains("| screwdriver | trial 39 (generation 3) |"),
+        "{md}"
+    );
+    assert!(md.contains("| pen1 | trial 1 (generation 1) |"), "{md}");
+    assert!(md.contains("label from the camera"), "{md}");
+    let seen = softspin_lab::table1::markdown(&[], &firsts, 10, 13, Scoring::Seen);
+    assert!(
+        !seen.contains("from the camera") && seen.contains("`--score seen`"),
+        "{seen}"
+    );
+}
+
+/// Found in session 13: with ONNX Runtime missing, every trial of `softspin table1`'s
+/// initialisation evaluations failed to score, yet each evaluation was written as finished
+/// ("0/10", which meets the initialisation's bar) and its trials deleted, so the table run
+/// again after the fix reused three false rows. An evaluation with a trial that failed to
+/// score is now not finished: its trials stay, the next run scores them, and `table1` stops
+/// on it naming its scores.
+#[test]
+fn evaluation_whose_trials_failed_to_score_was_kept_as_finished_and_its_trials_deleted() {
+    let dir = tempfile::tempdir().unwrap();
+    let action = dir.path().join("action.json");
+    std::fs::write(
+        &action,
+        r#"{"servo_deltas_deg": [-20, 0, 14, 0, 0, 0], "catch_delay_secs": 0.4, "grasp_offset_mm": 0}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("eval");
+    let eval = |broken: bool| {
+        let mut c = TestCommand::new("softspin");
+        c.args(["eval", "--object", "pen1", "--trials", "2"])
+            .args(["--keep-trials", "none", "--action"])
+            .arg(&action)
+            .arg("--out")
+            .arg(&out);
+        if broken {
+            c.env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so");
+        }
+        c.output()
+    };
+    let o = eval(true);
+    assert_ne!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("pen1: 2 trial(s) failed to score"), "{text}");
+    assert!(
+        !out.join("evaluation.json").exists(),
+        "an evaluation with unscored trials was written as finished"
+    );
+    assert_eq!(
+        std::fs::read_dir(out.join("trials")).unwrap().count(),
+        2,
+        "the unscored trials were deleted"
+    );
+    let o = eval(false);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("pen1: 2 / 2 by the analysis label"), "{text}");
+    assert!(!text.contains("failed to score"), "{text}");
+    assert!(out.join("evaluation.json").is_file());
+    let left = std::fs::read_dir(out.join("trials")).map_or(0, |d| d.count());
+    assert_eq!(
+        left, 0,
+        "--keep-trials none kept trials of a finished evaluation"
+    );
+}

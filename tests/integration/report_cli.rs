@@ -322,7 +322,7 @@ fn report_of_small_campaigns_writes_decodable_plots_and_the_tables_numbers() {
     assert_eq!(rows[1][7], "10 / 10");
     assert!(
         rows.iter()
-            .any(|r| r == &["pen1", "trial 20 (generation 1)"])
+            .any(|r| r == &["pen1", "trial 20 (generation 2)"])
     );
 
     // (e) Sensitivity: the reference setting reproduces every trial's scores.parquet

@@ -167,7 +167,7 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
             "--narrow-at-first-success",
             "0.6",
             "--restart-after",
-            "5",
+            "0",
             "--out",
         ])
         .arg(&out)

@@ -115,6 +115,16 @@ pub enum LoopError {
         /// Campaign folder.
         campaign: PathBuf,
     },
+    /// An evaluation whose trials did not all score; a table is not made of it.
+    #[error("{}: {failed} of {trials} evaluation trials failed to score (the `error` column says why); fix the cause and run again: they are kept and scored again", path.display())]
+    Unscored {
+        /// The evaluation's scores table.
+        path: PathBuf,
+        /// Trials that failed to score.
+        failed: usize,
+        /// Trials evaluated.
+        trials: usize,
+    },
     /// Another run holds the folder.
     #[error("{} is in use by another softspin run (it holds {}); wait for it to end, or use another folder", path.display(), lock.display())]
     Busy {

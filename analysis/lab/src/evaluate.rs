@@ -195,6 +195,12 @@ pub fn evaluate(
         operator_trials: operator.iter().filter(|o| o.is_some()).count(),
         failed: results.iter().filter(|r| r.row.error.is_some()).count(),
     };
+    // An evaluation with trials that failed to score is not finished: it is not reused as one
+    // (its counts would stand in a table as if every trial had run) and its trials stay for
+    // the next run to score again once the cause is fixed.
+    if evaluation.failed > 0 {
+        return Ok(evaluation);
+    }
     // Written before the trials are pruned, so a killed run never needs them again.
     let finished = Finished {
         plan,

@@ -99,7 +99,7 @@ pub fn run(
     let eval_seed = seed + 10_000;
     let mut rows = Vec::new();
     for (i, obj) in pens.iter().enumerate() {
-        let e = evaluate_sim(
+        let e = evaluate_complete(
             &dir.join(format!("init-{obj}")),
             &format!("init-{obj}"),
             obj,
@@ -162,7 +162,7 @@ pub fn run(
     for (i, obj) in pens.iter().enumerate() {
         let a = run_campaign(format!("sd-{obj}"), obj, SearchSpace::Sd, progress)?;
         let name = format!("sd-{obj}-eval");
-        let e = evaluate_sim(
+        let e = evaluate_complete(
             &dir.join(&name),
             &name,
             obj,
@@ -194,7 +194,7 @@ pub fn run(
     }
     for (i, obj) in pens.iter().enumerate() {
         let name = format!("pen1opt-{obj}");
-        let e = evaluate_sim(
+        let e = evaluate_complete(
             &dir.join(&name),
             &name,
             obj,
@@ -220,7 +220,7 @@ pub fn run(
     let mut firsts = Vec::new();
     for (i, (obj, a)) in full_best.iter().enumerate() {
         let name = format!("full-{obj}-eval");
-        let e = evaluate_sim(
+        let e = evaluate_complete(
             &dir.join(&name),
             &name,
             obj,
@@ -254,17 +254,58 @@ pub fn run(
     Ok((rows, firsts))
 }
 
+/// The generation, counted from 1 as the paper counts ("generation 4", trials 40 to 52 of 13),
+/// that holds the 1-based `trial` of a campaign of `popsize` per generation.
+pub fn paper_generation(trial: usize, popsize: usize) -> usize {
+    trial.saturating_sub(1) / popsize.max(1) + 1
+}
+
+/// [`evaluate_sim`] for a row of the table: an evaluation with trials that failed to score
+/// stops the table, naming its scores, rather than standing in it as fewer successes.
+#[allow(clippy::too_many_arguments)] // evaluate_sim's settings
+fn evaluate_complete(
+    dir: &Path,
+    name: &str,
+    object: &str,
+    action: &Action,
+    trials: usize,
+    seed: u64,
+    scoring: Scoring,
+    jobs: usize,
+    keep: KeepTrials,
+) -> Result<Evaluation, LoopError> {
+    let e = evaluate_sim(dir, name, object, action, trials, seed, scoring, jobs, keep)?;
+    if e.failed > 0 {
+        return Err(LoopError::Unscored {
+            path: dir.join("scores.parquet"),
+            failed: e.failed,
+            trials: e.trials,
+        });
+    }
+    Ok(e)
+}
+
+/// What a table's label is, said in its header: a seen table must not read as camera-scored.
+fn label_source(scoring: Scoring) -> &'static str {
+    match scoring {
+        Scoring::Camera => "softspin's success label from the camera",
+        Scoring::Seen => "the simulator's success (`--score seen`: nothing recorded)",
+    }
+}
+
 /// The table as Markdown.
 pub fn markdown(
     rows: &[Row],
     firsts: &[(String, Option<usize>)],
     generations: u64,
     popsize: usize,
+    scoring: Scoring,
 ) -> String {
     let mut s = format!(
-        "# Table I on the simulated rig\n\nCMA-ES, population {popsize}: {} generations, then one generation of {popsize} confirmation trials re-trying the most promising actions ({} trials per campaign); the chosen action is evaluated on fresh trials. \"label\" is softspin's success label from the camera, \"truth\" the simulator's.\n\n| action parameterisation | parameters | object | ours (label) | 95% Wilson | ours (truth) | paper |\n|---|---|---|---|---|---|---|\n",
+        "# Table I on the simulated rig\n\nCMA-ES, population {popsize}: {} generations, then one generation of {popsize} confirmation trials re-trying the most promising actions ({} trials per campaign); the chosen action is evaluated on fresh trials. \"label\" is {}, \"truth\" the simulator's.\n\n| action parameterisation | parameters | object | ours (label) | 95% Wilson | ours (truth) | paper |\n|---|---|---|---|---|---|---|\n",
         search_generations(generations),
-        popsize as u64 * generations
+        popsize as u64 * generations,
+        label_source(scoring),
     );
     for r in rows {
         let (lo, hi) = wilson_interval(r.ours.label_successes, r.ours.trials);
@@ -282,13 +323,13 @@ pub fn markdown(
             r.paper.map_or("-".to_string(), |p| format!("{p} / 10"))
         ));
     }
-    s.push_str(&format!("\nTrial of the first labelled success in the full optimisation (1-based, {popsize} per generation):\n\n| object | first success |\n|---|---|\n"));
+    s.push_str(&format!("\nTrial of the first labelled success in the full optimisation (trials and generations counted from 1 as the paper does, {popsize} per generation; the campaign's folders `gen-N` count from 0):\n\n| object | first success |\n|---|---|\n"));
     for (o, f) in firsts {
         s.push_str(&format!(
             "| {o} | {} |\n",
             f.map_or("none".to_string(), |k| format!(
                 "trial {k} (generation {})",
-                (k - 1) / popsize.max(1)
+                paper_generation(k, popsize)
             ))
         ));
     }
@@ -396,13 +437,19 @@ fn median(v: &mut [f64]) -> f64 {
 /// Table I over seeds as Markdown: per row the median, minimum and maximum successes and how
 /// many seeds meet its bar; then the seeds meeting every bar, and the trials to the first
 /// success per object.
-pub fn seeds_markdown(tables: &[SeedTable], generations: u64, popsize: usize) -> String {
+pub fn seeds_markdown(
+    tables: &[SeedTable],
+    generations: u64,
+    popsize: usize,
+    scoring: Scoring,
+) -> String {
     let k = tables.len();
     let seeds: Vec<String> = tables.iter().map(|t| t.seed.to_string()).collect();
     let mut s = format!(
-        "# Table I on the simulated rig over {k} seeds\n\nSeeds {}; each as `softspin table1 --seed S` (its table in `seed-S/table1.md`): CMA-ES, population {popsize}, {} generations, then one of confirmation. Successes are softspin's labels from the camera (\"truth\": the simulator's).\n\n| action parameterisation | parameters | object | median | min | max | per seed | truth median | paper | bar | seeds meeting it |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "# Table I on the simulated rig over {k} seeds\n\nSeeds {}; each as `softspin table1 --seed S` (its table in `seed-S/table1.md`): CMA-ES, population {popsize}, {} generations, then one of confirmation. Successes are {} (\"truth\": the simulator's).\n\n| action parameterisation | parameters | object | median | min | max | per seed | truth median | paper | bar | seeds meeting it |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         seeds.join(", "),
         search_generations(generations),
+        label_source(scoring),
     );
     let Some(first) = tables.first() else {
         s.push_str("\n(no seeds)\n");

@@ -43,7 +43,7 @@ pub struct Args {
     pub narrow_at_first_success: f64,
     /// Restart each campaign's search from its best trial held throughout when this many
     /// generations have had no success (see `softspin campaign --help`; 0: never).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_AFTER)]
     pub restart_after: u64,
     /// `camera` records every trial and scores it from its frames; `seen` (simulated rig
     /// only) records nothing and scores each trial by the camera's reward modelled from the
@@ -110,7 +110,9 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             keep,
             progress,
         )?;
-        let md = softspin_lab::table1::markdown(&rows, &firsts, generations, popsize) + scored_by;
+        let md =
+            softspin_lab::table1::markdown(&rows, &firsts, generations, popsize, search.scoring)
+                + scored_by;
         let path = dir.join("table1.md");
         softspin_schemas::atomic_file::write_atomically(&path, md.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -137,7 +139,8 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         );
         tables.push(table);
     }
-    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize) + scored_by;
+    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize, search.scoring)
+        + scored_by;
     for (name, text) in [
         ("table1-seeds.md", md.clone()),
         ("table1-seeds.csv", softspin_lab::table1::seeds_csv(&tables)),

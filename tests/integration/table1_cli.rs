@@ -179,7 +179,11 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
     );
     assert!(err.contains("narrowed by 0.6"), "{err}");
     assert!(
-        err.contains("no restart") && err.contains("restarted after 5 generations"),
+        err.contains("no restart")
+            && err.contains(&format!(
+                "restarted after {} generations",
+                softspin_analysis::optimize::campaign::RESTART_AFTER
+            )),
         "{err}"
     );
     assert_eq!(

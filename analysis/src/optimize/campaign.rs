@@ -89,11 +89,12 @@ pub enum Scoring {
 /// 21 (`tests/python/cma_landscape.py` over 40 seeds per object).
 pub const GRASP_STEP: f64 = 3.0;
 
-/// The command line's default of [`CampaignSettings::restart_after`]: by the real loop scored
-/// from the ground truth over 80 seeds per object (docs/learning-loop.md, session 12) a restart
-/// after 5 generations without a success finds the screwdriver's spin in 54 runs against 43
-/// and loses nothing on the pens and the brush; a search with a success by then never restarts.
-pub const RESTART_AFTER: u64 = 5;
+/// The command line's default of [`CampaignSettings::restart_after`]: on the real loop scored
+/// from the ground truth over 80 seeds (docs/learning-loop.md, session 13) a restart after 6
+/// generations without a success takes the screwdriver to 5/10 in 53 seeds against 43 and
+/// loses no seed on the pens and the brush (after 5: the brush lost 3); a search with a success
+/// by then never restarts.
+pub const RESTART_AFTER: u64 = 6;
 
 fn unit_scale() -> f64 {
     1.0

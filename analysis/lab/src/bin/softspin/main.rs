@@ -322,7 +322,7 @@ pub struct StepArgs {
     pub narrow_at_first_success: f64,
     /// Start the search afresh from its best trial held throughout, with the initial step,
     /// when this many generations have been told and none had a success (0: never): a second,
-    /// local look for a run stuck on a plateau beside a narrow success region (5 by the real
+    /// local look for a run stuck on a plateau beside a narrow success region (6 by the real
     /// loop over 80 seeds per object, docs/learning-loop.md; CAMPAIGN/restarted.json records
     /// it).
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_AFTER)]

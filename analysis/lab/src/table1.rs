@@ -323,7 +323,7 @@ pub fn markdown(
             r.paper.map_or("-".to_string(), |p| format!("{p} / 10"))
         ));
     }
-    s.push_str(&format!("\nTrial of the first labelled success in the full optimisation (trials and generations counted from 1 as the paper does, {popsize} per generation; the campaign's folders `gen-N` count from 0):\n\n| object | first success |\n|---|---|\n"));
+    s.push_str(&format!("\nTrial of the first labelled success in the full optimisation (trials and generations counted from 1 as the paper does, {popsize} per generation; a campaign's folders `gen000`, `gen001`, ... count from 0):\n\n| object | first success |\n|---|---|\n"));
     for (o, f) in firsts {
         s.push_str(&format!(
             "| {o} | {} |\n",

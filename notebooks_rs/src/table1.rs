@@ -266,7 +266,7 @@ pub fn run(path: Option<&Path>, out: &Path) -> Result<Section, NotebookError> {
                 f.trial.map_or("none".into(), |k| {
                     format!(
                         "trial {k} (generation {})",
-                        k.saturating_sub(1) / t.popsize.max(1) + 1
+                        softspin_schemas::plan::paper_generation(k, t.popsize)
                     )
                 }),
             ]

@@ -83,6 +83,13 @@ pub enum PlanError {
 /// Objects the rig knows.
 pub const OBJECTS: [&str; 5] = ["pen1", "pen2", "pen3", "brush", "screwdriver"];
 
+/// The generation, counted from 1 as the paper counts ("generation 4": trials 40 to 52 of 13),
+/// that holds the 1-based `trial` of a campaign of `popsize` per generation; a campaign's
+/// folders (`gen000`, ...) count from 0.
+pub fn paper_generation(trial: usize, popsize: usize) -> usize {
+    trial.saturating_sub(1) / popsize.max(1) + 1
+}
+
 /// The file a candidate's trial is written to in a generation's trials folder.
 pub fn trial_path(trials_dir: &Path, candidate_id: &str) -> PathBuf {
     trials_dir.join(format!("{candidate_id}.mcap"))

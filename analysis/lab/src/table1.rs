@@ -254,12 +254,6 @@ pub fn run(
     Ok((rows, firsts))
 }
 
-/// The generation, counted from 1 as the paper counts ("generation 4", trials 40 to 52 of 13),
-/// that holds the 1-based `trial` of a campaign of `popsize` per generation.
-pub fn paper_generation(trial: usize, popsize: usize) -> usize {
-    trial.saturating_sub(1) / popsize.max(1) + 1
-}
-
 /// [`evaluate_sim`] for a row of the table: an evaluation with trials that failed to score
 /// stops the table, naming its scores, rather than standing in it as fewer successes.
 #[allow(clippy::too_many_arguments)] // evaluate_sim's settings
@@ -290,6 +284,18 @@ fn label_source(scoring: Scoring) -> &'static str {
     match scoring {
         Scoring::Camera => "softspin's success label from the camera",
         Scoring::Seen => "the simulator's success (`--score seen`: nothing recorded)",
+    }
+}
+
+/// The note that ends every table scored from the ground truth (none for the camera's).
+fn scoring_note(scoring: Scoring) -> &'static str {
+    match scoring {
+        Scoring::Camera => "",
+        Scoring::Seen => {
+            "\nScored with `--score seen`: nothing was recorded; each trial's reward is the \
+             camera's modelled from the simulator's ground truth and its label the simulator's \
+             success (so label and truth agree).\n"
+        }
     }
 }
 
@@ -329,11 +335,11 @@ pub fn markdown(
             "| {o} | {} |\n",
             f.map_or("none".to_string(), |k| format!(
                 "trial {k} (generation {})",
-                paper_generation(k, popsize)
+                softspin_schemas::plan::paper_generation(k, popsize)
             ))
         ));
     }
-    s
+    s + scoring_note(scoring)
 }
 
 /// What a row must show for the table to reproduce the paper (issue 6's bars, and issue 21's
@@ -453,7 +459,7 @@ pub fn seeds_markdown(
     );
     let Some(first) = tables.first() else {
         s.push_str("\n(no seeds)\n");
-        return s;
+        return s + scoring_note(scoring);
     };
     for (i, r) in first.rows.iter().enumerate() {
         let same: Vec<&Row> = tables.iter().filter_map(|t| t.rows.get(i)).collect();
@@ -532,7 +538,7 @@ pub fn seeds_markdown(
             per.join(" "),
         ));
     }
-    s
+    s + scoring_note(scoring)
 }
 
 /// Every row of every seed as CSV (one line per seed and row), for pandas or polars.

@@ -81,15 +81,6 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         restart_after,
         scoring: score.into(),
     };
-    // Said in every table written, so a seen table is never taken for a camera-scored one.
-    let scored_by = match score {
-        ScoreArg::Camera => "",
-        ScoreArg::Seen => {
-            "\nScored with `--score seen`: nothing was recorded; each trial's reward is the \
-             camera's modelled from the simulator's ground truth and its label the simulator's \
-             success (so label and truth agree).\n"
-        }
-    };
     let popsize = popsize as usize;
     let keep = keep_trials
         .unwrap_or(if seeds.is_some() {
@@ -111,8 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             progress,
         )?;
         let md =
-            softspin_lab::table1::markdown(&rows, &firsts, generations, popsize, search.scoring)
-                + scored_by;
+            softspin_lab::table1::markdown(&rows, &firsts, generations, popsize, search.scoring);
         let path = dir.join("table1.md");
         softspin_schemas::atomic_file::write_atomically(&path, md.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -139,8 +129,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         );
         tables.push(table);
     }
-    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize, search.scoring)
-        + scored_by;
+    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize, search.scoring);
     for (name, text) in [
         ("table1-seeds.md", md.clone()),
         ("table1-seeds.csv", softspin_lab::table1::seeds_csv(&tables)),

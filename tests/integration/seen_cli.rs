@@ -224,3 +224,51 @@ fn table1_over_seeds_scored_by_the_seen_model_says_so_and_records_nothing() {
         .assert_ok();
     assert_eq!(again.stdout, o.stdout);
 }
+
+#[test]
+fn a_campaign_closes_in_by_the_default_factor_once_its_first_success_is_told() {
+    let dir = tempfile::tempdir().unwrap();
+    let factor = softspin_analysis::optimize::campaign::NARROW_AT_FIRST_SUCCESS;
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name).join("full-pen1");
+        let o = TestCommand::new("softspin")
+            .args(["campaign", "--object", "pen1", "--seed", "1"])
+            .args(["--generations", "1", "--score", "seen"])
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output();
+        assert!(o.status.success(), "{}", stderr(&o));
+        out
+    };
+    let json = |path: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let default = run("default", &[]);
+    let never = run("never", &["--narrow-at-first-success", "1"]);
+    // Seed 1's first generation on pen 1 has a success (the same trials in both runs).
+    let told = read_trial_rows(&default.join("gen000/scores.parquet")).unwrap();
+    assert!(told.iter().any(|r| r.success == Some(true)));
+    let outcomes = |rows: &[softspin_analysis::score::tables::TrialRow]| {
+        rows.iter()
+            .map(|r| (r.candidate.clone(), r.reward, r.success))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        outcomes(&told),
+        outcomes(&read_trial_rows(&never.join("gen000/scores.parquet")).unwrap())
+    );
+    assert_eq!(
+        json(default.join("campaign.json"))["narrow_at_first_success"].as_f64(),
+        Some(factor)
+    );
+    assert_eq!(json(default.join("narrowed.json"))["generation"], 0);
+    assert!(!never.join("narrowed.json").exists());
+    // The next generation is sampled with the step closed in by the factor.
+    let sigma = |d: &Path| json(d.join("state.json"))["sigma"].as_f64().unwrap();
+    let ratio = sigma(&default) / sigma(&never);
+    assert!(
+        (ratio - factor).abs() < 1e-12,
+        "step ratio {ratio}, not {factor}"
+    );
+}

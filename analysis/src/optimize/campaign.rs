@@ -96,6 +96,13 @@ pub const GRASP_STEP: f64 = 3.0;
 /// by then never restarts.
 pub const RESTART_AFTER: u64 = 6;
 
+/// The command line's default of [`CampaignSettings::narrow_at_first_success`]: on the real
+/// loop scored from the ground truth over 80 seeds per object (docs/learning-loop.md, session
+/// 14), closing in by 0.8 once something works hands over an action that passes 9/10 in more
+/// seeds on pen 1 and the brush (the search otherwise keeps its initial step to the end and
+/// the chosen action often sits at the edge of the success region); 0.6 closes in too far.
+pub const NARROW_AT_FIRST_SUCCESS: f64 = 0.8;
+
 fn unit_scale() -> f64 {
     1.0
 }

@@ -316,9 +316,10 @@ pub struct StepArgs {
     #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
     pub servo_step: f64,
     /// Multiply the step size by this once, when the first generation with a success is told
-    /// (1: never): search wide until something works, then close in on it (0.6 with
-    /// --servo-step 2 by the study; CAMPAIGN/narrowed.json records when).
-    #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
+    /// (1: never): search wide until something works, then close in on it (0.8 by the real
+    /// loop over 80 seeds per object, docs/learning-loop.md; CAMPAIGN/narrowed.json records
+    /// when).
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::NARROW_AT_FIRST_SUCCESS, value_parser = positive_f64)]
     pub narrow_at_first_success: f64,
     /// Start the search afresh from its best trial held throughout, with the initial step,
     /// when this many generations have been told and none had a success (0: never): a second,

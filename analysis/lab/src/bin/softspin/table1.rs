@@ -39,7 +39,7 @@ pub struct Args {
     pub servo_step: f64,
     /// The step's factor, once, at each campaign's first generation with a success (see
     /// `softspin campaign --help`; 1: never).
-    #[arg(long, default_value_t = 1.0, value_parser = crate::positive_f64)]
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::NARROW_AT_FIRST_SUCCESS, value_parser = crate::positive_f64)]
     pub narrow_at_first_success: f64,
     /// Restart each campaign's search from its best trial held throughout when this many
     /// generations have had no success (see `softspin campaign --help`; 0: never).

@@ -311,8 +311,8 @@ pub struct StepArgs {
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::GRASP_STEP, value_parser = positive_f64)]
     pub grasp_step: f64,
     /// The six servos' initial step as a multiple of --sigma. Wider (2) finds a narrow
-    /// success region more often on the ground-truth mirror, such as the screwdriver's; use it
-    /// with --narrow-at-first-success so that the pens do not pay for it (docs/learning-loop.md).
+    /// success region more often on the Python mirror, such as the screwdriver's, but on the
+    /// real loop it costs pen 1 even with --narrow-at-first-success (docs/learning-loop.md).
     #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
     pub servo_step: f64,
     /// Multiply the step size by this once, when the first generation with a success is told

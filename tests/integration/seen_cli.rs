@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use softspin_analysis::score::tables::read_trial_rows;
+use softspin_analysis::score::tables::{TrialRow, read_trial_rows};
 
 use crate::common::*;
 
@@ -271,4 +271,99 @@ fn a_campaign_closes_in_by_the_default_factor_once_its_first_success_is_told() {
         (ratio - factor).abs() < 1e-12,
         "step ratio {ratio}, not {factor}"
     );
+}
+
+#[test]
+fn a_search_without_a_success_restarts_at_each_asked_generation_with_the_restart_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, generations: &str, extra: &[&str]| {
+        let out = dir.path().join(name).join("full-screwdriver");
+        let o = TestCommand::new("softspin")
+            .args(["campaign", "--object", "screwdriver", "--seed", "2"])
+            .args(["--generations", generations, "--score", "seen"])
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output();
+        assert!(o.status.success(), "{}", stderr(&o));
+        out
+    };
+    let json = |path: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    // The defaults are the studied ones.
+    let default = json(run("default", "1", &[]).join("campaign.json"));
+    let after: Vec<u64> = serde_json::from_value(default["restart_after"].clone()).unwrap();
+    assert_eq!(after, softspin_analysis::optimize::campaign::RESTART_AFTER);
+    assert_eq!(
+        default["restart_grasp_step"].as_f64(),
+        Some(softspin_analysis::optimize::campaign::RESTART_GRASP_STEP)
+    );
+    assert_eq!(
+        default["restart_servo_step"].as_f64(),
+        Some(softspin_analysis::optimize::campaign::RESTART_SERVO_STEP)
+    );
+    // Seed 2's screwdriver has no success in its first two generations: asked to restart after
+    // 1 and 2 generations, it restarts twice, each time with the initial step size.
+    let twice = run("twice", "2", &["--restart-after", "2,1"]);
+    let never = run("never", "2", &["--restart-after", "0"]);
+    for g in 0..2 {
+        let rows = read_trial_rows(&twice.join(format!("gen00{g}/scores.parquet"))).unwrap();
+        assert!(
+            rows.iter().all(|r| r.success == Some(false)),
+            "generation {g}"
+        );
+    }
+    assert_eq!(
+        json(twice.join("campaign.json"))["restart_after"],
+        serde_json::json!([1, 2])
+    );
+    assert_eq!(
+        json(never.join("campaign.json"))["restart_after"],
+        serde_json::json!([])
+    );
+    let restarts = json(twice.join("restarted.json"));
+    let generations: Vec<u64> = restarts
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["generation"].as_u64().unwrap())
+        .collect();
+    assert_eq!(generations, [0, 1]);
+    assert!(!never.join("restarted.json").exists());
+    let sigma = |d: &Path| json(d.join("state.json"))["sigma"].as_f64().unwrap();
+    assert_eq!(sigma(&twice), 0.05);
+    assert_ne!(sigma(&never), 0.05);
+    // The same restarts at the initial steps (grasp 3, servos 1) sample the same directions:
+    // about the same mean, the grasps lie a third as far out and the servos 1.5 times as far.
+    let wide = run(
+        "wide",
+        "2",
+        &[
+            "--restart-after",
+            "1,2",
+            "--restart-grasp-step",
+            "3",
+            "--restart-servo-step",
+            "1",
+        ],
+    );
+    let spread = |d: &Path, column: fn(&TrialRow) -> f64| {
+        let v: Vec<f64> = read_trial_rows(&d.join("gen001/scores.parquet"))
+            .unwrap()
+            .iter()
+            .map(column)
+            .collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let grasp = |r: &TrialRow| r.grasp_offset_mm.unwrap();
+    let servo = |r: &TrialRow| r.servo_deltas_deg.unwrap()[0];
+    let grasp_ratio = spread(&twice, grasp) / spread(&wide, grasp);
+    let servo_ratio = spread(&twice, servo) / spread(&wide, servo);
+    assert!(
+        (grasp_ratio - 1.0 / 3.0).abs() < 0.02,
+        "grasp {grasp_ratio}"
+    );
+    assert!((servo_ratio - 1.5).abs() < 0.05, "servo {servo_ratio}");
 }

@@ -183,6 +183,10 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
             && err.contains(&format!(
                 "restarted after {} generations",
                 softspin_analysis::optimize::campaign::RESTART_AFTER
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(" and ")
             )),
         "{err}"
     );

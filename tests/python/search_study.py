@@ -3,7 +3,7 @@
     python tests/python/search_study.py OUT OBJECT
 
 For each seed folder OUT/seed-S/full-OBJECT/eval-OBJECT/scores.parquet (100 evaluation
-trials), counts the seeds whose first 10 trials pass the bar (9/10; the screwdriver 5/10,
+trials), per block of 40 seeds (1-40, 41-80, ...), counts the seeds whose first 10 trials pass the bar (9/10; the screwdriver 5/10,
 as Table I's 10-trial evaluation would) and the expected count, the sum over seeds of
 P(Binomial(10, p) >= bar) with p the action's rate over all its trials, which leaves out the
 10-trial evaluation's own luck. Writes OUT/results.json (seed: [first-10 successes, rate]).
@@ -37,7 +37,8 @@ def main() -> None:
     if not results:
         sys.exit(f"error: no evaluation under {out}/seed-*/full-{obj}/eval-{obj}/")
     line = [f"{out.name} {obj}"]
-    for lo, hi in [(1, 40), (41, 80)]:
+    blocks = sorted({(s - 1) // 40 for s in results})
+    for lo, hi in [(40 * b + 1, 40 * b + 40) for b in blocks]:
         v = [results[s] for s in range(lo, hi + 1) if s in results]
         if v:
             passing = sum(k >= bar for k, _ in v)

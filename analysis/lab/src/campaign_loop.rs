@@ -349,6 +349,7 @@ pub fn run(
             || found.servo_step.to_bits() != settings.servo_step.to_bits()
             || found.narrow_at_first_success.to_bits() != settings.narrow_at_first_success.to_bits()
             || found.restart_after != settings.restart_after
+            || found.restart_steps() != settings.restart_steps()
             || found.confirmation != settings.confirmation
             || found.scoring != settings.scoring
             || found.seed != settings.seed
@@ -409,9 +410,18 @@ fn describe(s: &CampaignSettings) -> String {
         s.grasp_step,
         s.servo_step,
         s.narrow_at_first_success,
-        match s.restart_after {
-            0 => "no restart".to_string(),
-            n => format!("restarted after {n} generations without a success"),
+        match s.restart_after.as_slice() {
+            [] => "no restart".to_string(),
+            after => format!(
+                "restarted after {} generations without a success (grasp step {}, servo step {})",
+                after
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(" and "),
+                s.restart_grasp_step.unwrap_or(s.grasp_step),
+                s.restart_servo_step.unwrap_or(s.servo_step)
+            ),
         },
         s.confirmation,
         match s.scoring {

@@ -67,7 +67,7 @@ pub fn first_success(dir: &Path, popsize: usize, generations: u64) -> Option<usi
 }
 
 /// How every campaign of the table searches and confirms (`softspin campaign`'s switches).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Search {
     /// How the confirmation spends its trials.
     pub confirmation: Confirmation,
@@ -76,7 +76,11 @@ pub struct Search {
     /// [`CampaignSettings::narrow_at_first_success`].
     pub narrow_at_first_success: f64,
     /// [`CampaignSettings::restart_after`].
-    pub restart_after: u64,
+    pub restart_after: Vec<u64>,
+    /// [`CampaignSettings::restart_grasp_step`].
+    pub restart_grasp_step: f64,
+    /// [`CampaignSettings::restart_servo_step`].
+    pub restart_servo_step: f64,
     /// How every trial of the table, evaluations included, is scored.
     pub scoring: Scoring,
 }
@@ -137,7 +141,9 @@ pub fn run(
             grasp_step: softspin_analysis::optimize::campaign::GRASP_STEP,
             servo_step: search.servo_step,
             narrow_at_first_success: search.narrow_at_first_success,
-            restart_after: search.restart_after,
+            restart_after: search.restart_after.clone(),
+            restart_grasp_step: Some(search.restart_grasp_step),
+            restart_servo_step: Some(search.restart_servo_step),
             confirmation: search.confirmation,
             scoring: search.scoring,
             seed,

@@ -8,7 +8,7 @@
 //! CAMPAIGN/state.json           CMA-ES state (random generator included)
 //! CAMPAIGN/best.json            best action so far and its reward
 //! CAMPAIGN/narrowed.json        the generation that narrowed the step (--narrow-at-first-success)
-//! CAMPAIGN/restarted.json       the generation after which the search restarted (--restart-after)
+//! CAMPAIGN/restarted.json       the generations after which the search restarted (--restart-after)
 //! CAMPAIGN/gen000/plan.json     the generation's candidates (softspin-record run --plan)
 //! CAMPAIGN/gen000/trials/       the recorded trials
 //! CAMPAIGN/gen000/scores.parquet  softspin score output
@@ -22,7 +22,7 @@ use softspin_schemas::action::{Action, SearchSpace};
 use softspin_schemas::atomic_file::write_atomically;
 use softspin_schemas::plan::{Candidate, Plan};
 
-use crate::optimize::cmaes::{Cmaes, CmaesConfig};
+use crate::optimize::cmaes::{Cmaes, CmaesConfig, CmaesError};
 use crate::score::tables::read_trial_rows;
 
 /// The campaign's settings.
@@ -54,12 +54,24 @@ pub struct CampaignSettings {
     /// written before it existed ran with 1.
     #[serde(default = "unit_scale")]
     pub narrow_at_first_success: f64,
-    /// Generations without a single success after which the search starts afresh from the
-    /// best-rewarded trial so far that was held throughout ([`RestartPoint`]), with the
-    /// initial step (0: never): a run stuck on a plateau beside a narrow success region gets a
-    /// second, local look. Campaigns written before it existed ran with 0.
-    #[serde(default)]
-    pub restart_after: u64,
+    /// Generations told, none with a success, after which the search starts afresh from the
+    /// best-rewarded trial so far that was held throughout ([`RestartPoint`]), in order (empty:
+    /// never): a run stuck on a plateau beside a narrow success region gets another look.
+    /// Campaigns written before it existed ran with none; those written before a second
+    /// restart existed hold one number (0: none).
+    #[serde(default, deserialize_with = "one_or_many_generations")]
+    pub restart_after: Vec<u64>,
+    /// The grasp offset's step when the search restarts, as a multiple of `sigma0` (`None`:
+    /// `grasp_step`, as campaigns written before it existed restarted): by then the first
+    /// search has climbed to the grasp, and a restart as wide there spends its few trials on
+    /// grasps already ruled out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restart_grasp_step: Option<f64>,
+    /// The six servos' step when the search restarts, as a multiple of `sigma0` (`None`:
+    /// `servo_step`, as campaigns written before it existed restarted): the first search
+    /// settled on a plateau beside the success region, and the second looks wider around it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restart_servo_step: Option<f64>,
     /// How the confirmation spends its trials; campaigns written before it existed confirm
     /// with [`Confirmation::Fixed`].
     #[serde(default)]
@@ -90,11 +102,13 @@ pub enum Scoring {
 pub const GRASP_STEP: f64 = 3.0;
 
 /// The command line's default of [`CampaignSettings::restart_after`]: on the real loop scored
-/// from the ground truth over 80 seeds (docs/learning-loop.md, session 13) a restart after 6
-/// generations without a success takes the screwdriver to 5/10 in 53 seeds against 43 and
-/// loses no seed on the pens and the brush (after 5: the brush lost 3); a search with a success
-/// by then never restarts.
-pub const RESTART_AFTER: u64 = 6;
+/// from the ground truth (docs/learning-loop.md, session 15), restarting after 4 and again
+/// after 7 generations without a success, with [`RESTART_GRASP_STEP`] and
+/// [`RESTART_SERVO_STEP`], takes the screwdriver's chosen action to 5/10 in 75% of 160 seeds
+/// (expected from 100-trial evaluations) against 63% with one restart after 6 at the initial
+/// steps; pens 2 and 3 and the brush are as before or better (pen 1 never restarts); a search
+/// with a success by then never restarts.
+pub const RESTART_AFTER: &[u64] = &[4, 7];
 
 /// The command line's default of [`CampaignSettings::narrow_at_first_success`]: on the real
 /// loop scored from the ground truth over 80 seeds per object (docs/learning-loop.md, session
@@ -102,6 +116,42 @@ pub const RESTART_AFTER: u64 = 6;
 /// seeds on pen 1 and the brush (the search otherwise keeps its initial step to the end and
 /// the chosen action often sits at the edge of the success region); 0.6 closes in too far.
 pub const NARROW_AT_FIRST_SUCCESS: f64 = 0.8;
+
+/// The command line's default of [`CampaignSettings::restart_grasp_step`]: by the restart
+/// the first search has climbed to the grasp (the screwdriver's failing searches sit at 20 to
+/// 30 mm, its successes' grasp), so the restart looks there at the servos' scale rather than
+/// 3 times wider; with one restart after 6 it takes the screwdriver from 51 to 56 of 80 seeds
+/// (docs/learning-loop.md, session 15).
+pub const RESTART_GRASP_STEP: f64 = 1.0;
+
+/// The command line's default of [`CampaignSettings::restart_servo_step`] (see
+/// [`RESTART_GRASP_STEP`]).
+pub const RESTART_SERVO_STEP: f64 = 1.5;
+
+/// [`CampaignSettings::restart_after`] from the generations a user asked for: in order, each
+/// once, 0 (the command line's "never") left out.
+pub fn restart_generations(asked: &[u64]) -> Vec<u64> {
+    let mut v: Vec<u64> = asked.iter().copied().filter(|&n| n > 0).collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// Reads [`CampaignSettings::restart_after`] as a list, or as the one number (0: none) that
+/// campaigns written before a second restart existed hold.
+fn one_or_many_generations<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<u64>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum OneOrMany {
+        One(u64),
+        Many(Vec<u64>),
+    }
+    Ok(match OneOrMany::deserialize(d)? {
+        OneOrMany::One(0) => Vec::new(),
+        OneOrMany::One(n) => vec![n],
+        OneOrMany::Many(v) => v,
+    })
+}
 
 fn unit_scale() -> f64 {
     1.0
@@ -120,16 +170,39 @@ impl CampaignSettings {
         s.iter().any(|v| *v != 1.0).then_some(s)
     }
 
+    /// Per-coordinate multipliers of each coordinate's initial step for a restart
+    /// ([`Cmaes::restart_with_steps`]): `restart_servo_step` and `restart_grasp_step` against
+    /// `servo_step` and `grasp_step`, the catch delay's 1.
+    pub fn restart_steps(&self) -> Vec<f64> {
+        let mut s = vec![1.0; self.space.dimension()];
+        let servo = self.restart_servo_step.unwrap_or(self.servo_step) / self.servo_step;
+        for v in s.iter_mut().take(softspin_schemas::action::SERVO_COUNT) {
+            *v = servo;
+        }
+        if self.space == SearchSpace::Full {
+            s[SearchSpace::Full.dimension() - 1] =
+                self.restart_grasp_step.unwrap_or(self.grasp_step) / self.grasp_step;
+        }
+        s
+    }
+
+    /// Restarts `es` from `from` with [`CampaignSettings::restart_steps`]; `step` and
+    /// `softspin viz`'s replay share it.
+    pub fn restart(&self, es: &mut Cmaes, from: &Best) -> Result<(), CmaesError> {
+        es.restart_with_steps(&from.action.to_vector(self.space), &self.restart_steps())
+    }
+
     /// Whether telling a generation narrows the step: it has a success, no generation told
     /// before had one, and narrowing is asked for.
     pub fn narrows(&self, succeeded_before: bool, succeeds_now: bool) -> bool {
         self.narrow_at_first_success != 1.0 && succeeds_now && !succeeded_before
     }
 
-    /// Whether telling generation `generation` restarts the search: a restart is asked for,
-    /// this is its generation, and no generation told so far (this one included) had a success.
+    /// Whether telling generation `generation` restarts the search: a restart is asked for
+    /// with this generation told, and no generation told so far (this one included) had a
+    /// success.
     pub fn restarts(&self, generation: u64, succeeded_so_far: bool) -> bool {
-        self.restart_after > 0 && generation + 1 == self.restart_after && !succeeded_so_far
+        self.restart_after.contains(&(generation + 1)) && !succeeded_so_far
     }
 }
 
@@ -183,14 +256,34 @@ impl RestartPoint {
     }
 }
 
-/// `CAMPAIGN/restarted.json`: the generation whose telling restarted the search, and the
-/// trial it restarted from; written before the state, so a step killed between redoes it.
+/// One restart in `CAMPAIGN/restarted.json` (a list, in order): the generation whose telling
+/// restarted the search, and the trial it restarted from; written before the state, so a step
+/// killed between redoes it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Restarted {
     /// The generation.
     pub generation: u64,
     /// The new search's starting point ([`RestartPoint`]).
     pub from: Best,
+}
+
+/// The restarts recorded in `CAMPAIGN/restarted.json`, in order (none when it does not
+/// exist); campaigns written before a second restart existed hold one object.
+pub fn read_restarts(dir: &Path) -> Result<Vec<Restarted>, CampaignError> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum OneOrMany {
+        One(Restarted),
+        Many(Vec<Restarted>),
+    }
+    let path = dir.join("restarted.json");
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    Ok(match read_json::<OneOrMany>(&path)? {
+        OneOrMany::One(r) => vec![r],
+        OneOrMany::Many(v) => v,
+    })
 }
 
 /// `CAMPAIGN/narrowed.json`: the generation whose telling narrowed the step (the first with
@@ -256,7 +349,7 @@ pub enum CampaignError {
     },
     /// The optimiser refused.
     #[error(transparent)]
-    Cmaes(#[from] crate::optimize::cmaes::CmaesError),
+    Cmaes(#[from] CmaesError),
     /// The scores table cannot be read.
     #[error(transparent)]
     Table {
@@ -365,7 +458,11 @@ pub fn initial_optimiser(settings: &CampaignSettings) -> Result<Cmaes, CampaignE
     config.stds = settings.step_scales();
     config.seed = settings.seed;
     config.max_generations = 1000;
-    Ok(Cmaes::new(config)?)
+    let es = Cmaes::new(config)?;
+    // A restart step the restart would refuse is refused now, before anything is recorded.
+    es.clone()
+        .restart_with_steps(&es.mean(), &settings.restart_steps())?;
+    Ok(es)
 }
 
 /// Creates a campaign in `dir` and writes generation 0's plan; returns the plan's path.
@@ -532,14 +629,15 @@ pub fn step(dir: &Path, scores: Option<&Path>) -> Result<PathBuf, CampaignError>
         if settings.restarts(g, succeeded_so_far)
             && let Some(from) = point.point()
         {
-            write_json(
-                &dir.join("restarted.json"),
-                &Restarted {
-                    generation: g,
-                    from: from.clone(),
-                },
-            )?;
-            es.restart_from(&from.action.to_vector(settings.space))?;
+            // A rerun of this step (killed before the state) replaces its own record.
+            let mut restarts = read_restarts(dir)?;
+            restarts.retain(|r| r.generation < g);
+            restarts.push(Restarted {
+                generation: g,
+                from: from.clone(),
+            });
+            write_json(&dir.join("restarted.json"), &restarts)?;
+            settings.restart(&mut es, from)?;
         }
     }
     es.ask()?;
@@ -572,7 +670,9 @@ mod tests {
             grasp_step: 3.0,
             servo_step: 2.0,
             narrow_at_first_success: narrow,
-            restart_after: 0,
+            restart_after: Vec::new(),
+            restart_grasp_step: None,
+            restart_servo_step: None,
             confirmation: Default::default(),
             scoring: Scoring::Camera,
             seed: 7,
@@ -680,8 +780,11 @@ mod tests {
             dir.path().join("w"),
             dir.path().join("n"),
         );
+        // The restart looks 1/3 as wide at the grasp and 1.5 times as wide at the servos.
         let restarting = |name: &str| CampaignSettings {
-            restart_after: 3,
+            restart_after: vec![3],
+            restart_grasp_step: Some(1.0),
+            restart_servo_step: Some(3.0),
             ..settings(name, 1.0)
         };
         let (sr, sw, sn) = (restarting("r"), restarting("w"), settings("n", 1.0));
@@ -705,14 +808,14 @@ mod tests {
             .unwrap()
             .candidates[2]
             .action;
-        score(&r, &sr, &[]);
+        let told = score(&r, &sr, &[]);
         score(&w, &sw, &[]);
         score(&n, &sn, &[]);
         let before = std::fs::read(r.join("state.json")).unwrap();
         step(&r, None).unwrap();
         step(&w, None).unwrap();
         step(&n, None).unwrap();
-        let restarted: Restarted = read_json(&r.join("restarted.json")).unwrap();
+        let restarted = read_restarts(&r).unwrap()[0].clone();
         assert_eq!(restarted.generation, 2);
         assert_eq!(restarted.from.candidate, "g000-c02");
         assert_eq!(restarted.from.reward, 0.2);
@@ -727,6 +830,21 @@ mod tests {
         {
             assert!((m - x).abs() < 1e-9, "{m} vs {x}");
         }
+        // With the restart's own steps: the state is the told one restarted with them.
+        assert_eq!(
+            sr.restart_steps(),
+            [1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.0, 1.0 / 3.0]
+        );
+        let restarted_with = |steps: &[f64]| {
+            let mut es = Cmaes::from_json(std::str::from_utf8(&before).unwrap()).unwrap();
+            es.tell(&told).unwrap();
+            es.restart_with_steps(&first_best.to_vector(SearchSpace::Full), steps)
+                .unwrap();
+            es.ask().unwrap();
+            es
+        };
+        assert_eq!(restarted_with(&sr.restart_steps()), er);
+        assert_ne!(restarted_with(&[1.0; 8]), er);
         let en = load_state(&n).unwrap();
         assert!(en.sigma() != 0.05 && en.mean() != er.mean());
         // w had a success: no restart, the same search as without the switch.
@@ -744,14 +862,86 @@ mod tests {
         score(&r, &sr, &[]);
         step(&r, None).unwrap();
         assert!(load_state(&r).unwrap().sigma() != 0.05);
-        assert_eq!(
-            read_json::<Restarted>(&r.join("restarted.json")).unwrap(),
-            restarted
-        );
+        assert_eq!(read_restarts(&r).unwrap(), [restarted]);
         // `softspin viz` replays the restart and arrives at the saved state.
         let shown = crate::viz::campaign::load(&r).unwrap();
         assert!(shown.history_verified, "{:?}", shown.notes);
         assert_eq!(shown.history[3].sigma, 0.05);
+    }
+
+    #[test]
+    fn a_search_restarts_again_at_each_asked_generation_while_nothing_succeeds() {
+        let dir = tempfile::tempdir().unwrap();
+        let (r, w) = (dir.path().join("r"), dir.path().join("w"));
+        let twice = |name: &str| CampaignSettings {
+            restart_after: restart_generations(&[5, 0, 2, 2]),
+            ..settings(name, 1.0)
+        };
+        let (sr, sw) = (twice("r"), twice("w"));
+        assert_eq!(sr.restart_after, [2, 5]);
+        init(&r, &sr).unwrap();
+        init(&w, &sw).unwrap();
+        for g in 0..5u64 {
+            score(&r, &sr, &[]);
+            // w's first success comes in generation 3, between its two restarts.
+            score(&w, &sw, if g == 3 { &[1] } else { &[] });
+            step(&r, None).unwrap();
+            step(&w, None).unwrap();
+            let after: Vec<u64> = read_restarts(&r)
+                .unwrap()
+                .iter()
+                .map(|x| x.generation)
+                .collect();
+            let expected: &[u64] = if g < 1 {
+                &[]
+            } else if g < 4 {
+                &[1]
+            } else {
+                &[1, 4]
+            };
+            assert_eq!(after, expected, "after generation {g}");
+            if expected.last() == Some(&g) {
+                assert_eq!(load_state(&r).unwrap().sigma(), 0.05, "generation {g}");
+            }
+        }
+        // w restarted once, before its success, and not after.
+        let w_restarts = read_restarts(&w).unwrap();
+        assert_eq!(w_restarts.len(), 1);
+        assert_eq!(w_restarts[0].generation, 1);
+        // `softspin viz` replays both restarts and arrives at the saved state.
+        let shown = crate::viz::campaign::load(&r).unwrap();
+        assert!(shown.history_verified, "{:?}", shown.notes);
+        assert_eq!(shown.history[5].sigma, 0.05);
+    }
+
+    #[test]
+    fn campaigns_written_before_a_second_restart_existed_read_as_before() {
+        let mut json = serde_json::to_value(settings("old", 1.0)).unwrap();
+        let read = |json: &serde_json::Value| -> CampaignSettings {
+            serde_json::from_value(json.clone()).unwrap()
+        };
+        for (old, now) in [(6, vec![6]), (0, vec![])] {
+            json["restart_after"] = old.into();
+            assert_eq!(read(&json).restart_after, now);
+        }
+        // No restart steps written: the restart keeps the initial steps.
+        json.as_object_mut().unwrap().remove("restart_grasp_step");
+        json.as_object_mut().unwrap().remove("restart_servo_step");
+        assert_eq!(read(&json).restart_steps(), vec![1.0; 8]);
+        // restarted.json held one object.
+        let dir = tempfile::tempdir().unwrap();
+        let one = Restarted {
+            generation: 5,
+            from: Best {
+                action: Action::INITIAL,
+                reward: 0.4,
+                generation: 2,
+                candidate: "g002-c01".into(),
+            },
+        };
+        write_json(&dir.path().join("restarted.json"), &one).unwrap();
+        assert_eq!(read_restarts(dir.path()).unwrap(), [one]);
+        assert!(read_restarts(&dir.path().join("none")).unwrap().is_empty());
     }
 
     #[test]

@@ -332,8 +332,21 @@ impl Cmaes {
     /// ids stay unique and a saved run still resumes bit for bit (a local restart, as pycma's
     /// `restart_from_best`). Refused while candidates wait for `tell`.
     pub fn restart_from(&mut self, x0: &[f64]) -> Result<(), CmaesError> {
+        self.restart_with_steps(x0, &vec![1.0; self.n])
+    }
+
+    /// [`Cmaes::restart_from`] with coordinate `i`'s step `steps[i]` times its initial one (the
+    /// covariance starts as `diag(steps²)`): a restart that knows some coordinates better than
+    /// the first search did looks closer there and wider elsewhere.
+    pub fn restart_with_steps(&mut self, x0: &[f64], steps: &[f64]) -> Result<(), CmaesError> {
         if !self.pending.is_empty() {
             return Err(CmaesError::Pending(self.generation));
+        }
+        if steps.len() != self.n || steps.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(CmaesError::Config(format!(
+                "restart steps must be {} numbers > 0, not {steps:?}",
+                self.n
+            )));
         }
         if x0.len() != self.n || x0.iter().any(|v| !v.is_finite()) {
             return Err(CmaesError::Config(format!(
@@ -356,6 +369,9 @@ impl Cmaes {
         self.mean = mean;
         self.sigma = self.config.sigma0;
         self.cov = identity(self.n);
+        for (i, step) in steps.iter().enumerate() {
+            self.cov[i * self.n + i] = step * step;
+        }
         self.pc = vec![0.0; self.n];
         self.ps = vec![0.0; self.n];
         self.recent_best.clear();
@@ -724,6 +740,44 @@ mod behaviour {
         assert!(grasp_spread > 8.0 && grasp_spread < 45.0, "{grasp_spread}");
         let mut again = Cmaes::from_json(&saved).unwrap();
         assert_eq!(again.ask().unwrap(), cands);
+    }
+
+    #[test]
+    fn a_restart_with_steps_samples_each_coordinate_that_much_closer_or_wider() {
+        let mut es = boxed(6);
+        for _ in 0..5 {
+            tell_all(&mut es, shifted);
+        }
+        let point = vec![-5.0, 1.0, 10.0, 2.0, -3.0, 0.0, 0.3, 24.0];
+        let mut plain = es.clone();
+        plain.restart_from(&point).unwrap();
+        let mut stepped = es.clone();
+        let steps = [1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.0, 1.0 / 3.0];
+        stepped.restart_with_steps(&point, &steps).unwrap();
+        assert_eq!(stepped.mean(), plain.mean());
+        assert_eq!(stepped.sigma(), plain.sigma());
+        // Spread of the genotypes about the mean, per group of coordinates.
+        let spread = |es: &mut Cmaes, coords: &[usize]| {
+            let cands = es.ask().unwrap();
+            let mean = es.mean.clone();
+            let ss: f64 = cands
+                .iter()
+                .flat_map(|c| coords.iter().map(|&i| (c.genotype[i] - mean[i]).powi(2)))
+                .sum();
+            ss.sqrt()
+        };
+        let (servos, grasp) = ([0, 1, 2, 3, 4, 5], [7]);
+        let ratio = |coords: &[usize]| {
+            spread(&mut stepped.clone(), coords) / spread(&mut plain.clone(), coords)
+        };
+        let (servo_ratio, grasp_ratio) = (ratio(&servos), ratio(&grasp));
+        assert!((servo_ratio - 1.5).abs() < 0.2, "servos {servo_ratio}");
+        assert!((grasp_ratio - 1.0 / 3.0).abs() < 0.1, "grasp {grasp_ratio}");
+        let bad_steps = [vec![1.0; 7], vec![0.0; 8], vec![f64::NAN; 8]];
+        for bad in &bad_steps {
+            let r = es.clone().restart_with_steps(&point, bad);
+            assert!(matches!(r, Err(CmaesError::Config(_))), "{bad:?}");
+        }
     }
 
     #[test]

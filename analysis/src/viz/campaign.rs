@@ -123,7 +123,7 @@ fn replay(
             .iter()
             .map(|c| c.reward.map(|r| (c.id.clone(), -r)))
             .collect();
-        if settings.restart_after > 0 {
+        if !settings.restart_after.is_empty() {
             for c in &gen_scores.candidates {
                 let (Some(r), Some(p)) = (c.reward, es.pending().iter().find(|p| p.id == c.id))
                 else {
@@ -142,8 +142,7 @@ fn replay(
         if settings.restarts(g, succeeded)
             && let Some(from) = restart_point.point()
         {
-            es.restart_from(&from.action.to_vector(settings.space))
-                .ok()?;
+            settings.restart(&mut es, from).ok()?;
         }
         es.ask().ok()?;
     }

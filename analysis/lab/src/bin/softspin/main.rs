@@ -321,13 +321,23 @@ pub struct StepArgs {
     /// when).
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::NARROW_AT_FIRST_SUCCESS, value_parser = positive_f64)]
     pub narrow_at_first_success: f64,
-    /// Start the search afresh from its best trial held throughout, with the initial step,
-    /// when this many generations have been told and none had a success (0: never): a second,
-    /// local look for a run stuck on a plateau beside a narrow success region (6 by the real
-    /// loop over 80 seeds per object, docs/learning-loop.md; CAMPAIGN/restarted.json records
-    /// it).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_AFTER)]
-    pub restart_after: u64,
+    /// Start the search afresh from its best trial held throughout when this many generations
+    /// have been told and none had a success, and again at each further count given (`5,8`;
+    /// 0: never): another look for a run stuck on a plateau beside a narrow success region
+    /// (docs/learning-loop.md has the real loop's study; CAMPAIGN/restarted.json records each).
+    #[arg(long, value_delimiter = ',', default_values_t = softspin_analysis::optimize::campaign::RESTART_AFTER.to_vec())]
+    pub restart_after: Vec<u64>,
+    /// The grasp offset's step on a restart, as a multiple of --sigma (`full` only): the first
+    /// search has climbed to the grasp by then, so the restart looks closer there (1 by the
+    /// real loop over 80 seeds, docs/learning-loop.md; --grasp-step restarts as wide as the
+    /// start).
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_GRASP_STEP, value_parser = positive_f64)]
+    pub restart_grasp_step: f64,
+    /// The six servos' step on a restart, as a multiple of --sigma: the first search settled
+    /// beside the success region, so the restart looks wider around it (1.5 by the real loop
+    /// over 80 seeds, docs/learning-loop.md).
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_SERVO_STEP, value_parser = positive_f64)]
+    pub restart_servo_step: f64,
 }
 
 /// Campaign settings from the command line, scored from the camera; the folder's name is the
@@ -368,7 +378,11 @@ fn campaign_settings(
         grasp_step: steps.grasp_step,
         servo_step: steps.servo_step,
         narrow_at_first_success: steps.narrow_at_first_success,
-        restart_after: steps.restart_after,
+        restart_after: softspin_analysis::optimize::campaign::restart_generations(
+            &steps.restart_after,
+        ),
+        restart_grasp_step: Some(steps.restart_grasp_step),
+        restart_servo_step: Some(steps.restart_servo_step),
         confirmation: confirmation.into(),
         scoring: Default::default(),
         seed,

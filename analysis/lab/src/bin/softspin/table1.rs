@@ -42,9 +42,18 @@ pub struct Args {
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::NARROW_AT_FIRST_SUCCESS, value_parser = crate::positive_f64)]
     pub narrow_at_first_success: f64,
     /// Restart each campaign's search from its best trial held throughout when this many
-    /// generations have had no success (see `softspin campaign --help`; 0: never).
-    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_AFTER)]
-    pub restart_after: u64,
+    /// generations have had no success, and again at each further count given (see `softspin
+    /// campaign --help`; 0: never).
+    #[arg(long, value_delimiter = ',', default_values_t = softspin_analysis::optimize::campaign::RESTART_AFTER.to_vec())]
+    pub restart_after: Vec<u64>,
+    /// The grasp offset's step on a restart, as a multiple of the step (see `softspin
+    /// campaign --help`).
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_GRASP_STEP, value_parser = crate::positive_f64)]
+    pub restart_grasp_step: f64,
+    /// The six servos' step on a restart, as a multiple of the step (see `softspin campaign
+    /// --help`).
+    #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_SERVO_STEP, value_parser = crate::positive_f64)]
+    pub restart_servo_step: f64,
     /// `camera` records every trial and scores it from its frames; `seen` (simulated rig
     /// only) records nothing and scores each trial by the camera's reward modelled from the
     /// simulator's ground truth (the object's points in the fingertip box, from its pose) and
@@ -71,6 +80,8 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         servo_step,
         narrow_at_first_success,
         restart_after,
+        restart_grasp_step,
+        restart_servo_step,
         score,
         keep_trials,
     } = args;
@@ -78,7 +89,9 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         confirmation: confirmation.into(),
         servo_step,
         narrow_at_first_success,
-        restart_after,
+        restart_after: softspin_analysis::optimize::campaign::restart_generations(&restart_after),
+        restart_grasp_step,
+        restart_servo_step,
         scoring: score.into(),
     };
     let popsize = popsize as usize;
@@ -97,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             popsize,
             trials,
             seed,
-            search,
+            search.clone(),
             keep,
             progress,
         )?;

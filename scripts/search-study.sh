@@ -8,7 +8,7 @@
 #
 # Each seed S runs `softspin campaign` as `softspin table1 --seed S` runs its full-OBJECT
 # campaign (the same trials), then `softspin eval` on 100 trials from seed S+10000. The
-# summary (tests/python/search_study.py) prints, for seeds 1-40 and 41-80, the seeds whose
+# summary (tests/python/search_study.py) prints, per block of 40 seeds (1-40, 41-80, ...), the seeds whose
 # first 10 evaluation trials pass the bar (9/10; the screwdriver 5/10) and the expected
 # number from each action's 100-trial rate.
 set -euo pipefail

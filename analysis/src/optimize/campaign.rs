@@ -102,13 +102,13 @@ pub enum Scoring {
 pub const GRASP_STEP: f64 = 3.0;
 
 /// The command line's default of [`CampaignSettings::restart_after`]: on the real loop scored
-/// from the ground truth (docs/learning-loop.md, session 15), restarting after 4 and again
-/// after 7 generations without a success, with [`RESTART_GRASP_STEP`] and
-/// [`RESTART_SERVO_STEP`], takes the screwdriver's chosen action to 5/10 in 75% of 160 seeds
+/// from the ground truth (docs/learning-loop.md, sessions 15 and 16), restarting after 5 and
+/// again after 8 generations without a success, with [`RESTART_GRASP_STEP`] and
+/// [`RESTART_SERVO_STEP`], takes the screwdriver's chosen action to 5/10 in 72% of 160 seeds
 /// (expected from 100-trial evaluations) against 63% with one restart after 6 at the initial
-/// steps; pens 2 and 3 and the brush are as before or better (pen 1 never restarts); a search
-/// with a success by then never restarts.
-pub const RESTART_AFTER: &[u64] = &[4, 7];
+/// steps; after 4 and 7 did as well (75%) but left `table1`'s camera-scored seed 1 on a plateau
+/// with no success; a search with a success by then never restarts.
+pub const RESTART_AFTER: &[u64] = &[5, 8];
 
 /// The command line's default of [`CampaignSettings::narrow_at_first_success`]: on the real
 /// loop scored from the ground truth over 80 seeds per object (docs/learning-loop.md, session

@@ -15,7 +15,8 @@ use softspin_trial::{Trial, TrialFile};
 
 use crate::common::*;
 use crate::rig_moe_cli::{
-    Bench, SPIN_B, TOLERANT, clear_wire_log_when_quiet, goal_writes, serial, torque_off_write,
+    Bench, SPIN_B, TOLERANT, clear_wire_log_when_quiet, goal_writes, serial,
+    torque_off_write_once_read,
 };
 
 /// Records the replay camera's source trial on the simulated rig; returns its folder and path.
@@ -329,8 +330,7 @@ fn real_rig_an_arm_error_mid_trial_stops_the_arm_and_the_hand_and_names_the_faul
         .expect("a stop after the error");
     let stop_after = stop.at - injected;
     assert!(stop_after < Duration::from_millis(200), "{stop_after:?}");
-    let log = bench.emulator.wire_log();
-    let off = torque_off_write(&log, spin_index).expect("torque off");
+    let off = torque_off_write_once_read(&bench.emulator, spin_index).expect("torque off");
     let off_after = off.at.saturating_duration_since(injected);
     assert!(off_after < Duration::from_millis(200), "{off_after:?}");
     assert!(bench.partial("a").exists());
@@ -437,7 +437,7 @@ fn real_rig_an_operator_who_does_not_answer_stops_the_run_before_anything_moves(
             .iter()
             .any(|r| r.at > started && r.command == ArmCommand::SetState(4))
     );
-    assert!(torque_off_write(&bench.emulator.wire_log(), 0).is_some());
+    assert!(torque_off_write_once_read(&bench.emulator, 0).is_some());
     assert!(!bench.trial("a").exists() && !bench.partial("a").exists());
 }
 
@@ -476,8 +476,7 @@ fn real_rig_a_lost_arm_connection_mid_trial_stops_the_arm_and_the_hand_and_a_rer
         "{:?}",
         stop.at - cut
     );
-    let wire_log = bench.emulator.wire_log();
-    let off = torque_off_write(&wire_log, spin_index).expect("torque off");
+    let off = torque_off_write_once_read(&bench.emulator, spin_index).expect("torque off");
     let off_after = off.at.saturating_duration_since(cut);
     assert!(off_after < Duration::from_millis(200), "{off_after:?}");
     assert!(bench.partial("a").exists());
@@ -528,8 +527,7 @@ fn real_rig_a_camera_that_stops_mid_trial_ends_it_within_200_ms() {
         .into_iter()
         .find(|r| r.at > started && r.command == ArmCommand::SetState(4))
         .expect("the arm stopped");
-    let log = bench.emulator.wire_log();
-    let off = torque_off_write(&log, 0).expect("torque off");
+    let off = torque_off_write_once_read(&bench.emulator, 0).expect("torque off");
     let gap = if off.at > stop.at {
         off.at - stop.at
     } else {
@@ -565,8 +563,7 @@ fn real_rig_sigterm_mid_trial_stops_the_arm_and_the_hand_and_keeps_finished_tria
         "{:?}",
         stop.at - sent
     );
-    let wire_log = bench.emulator.wire_log();
-    let off = torque_off_write(&wire_log, spin_index).expect("torque off");
+    let off = torque_off_write_once_read(&bench.emulator, spin_index).expect("torque off");
     assert!(off.at.saturating_duration_since(sent) < Duration::from_millis(200));
     // Trial a is untouched; b is left unfinished.
     assert_eq!(std::fs::read(bench.trial("a")).unwrap(), a_bytes);

@@ -164,6 +164,22 @@ pub(crate) fn torque_off_write(log: &[WireRecord], from: usize) -> Option<&WireR
     })
 }
 
+/// [`torque_off_write`] in the emulator's log, waited for up to a second: a process that has
+/// just ended may still have its last writes in the pseudo-terminal, unread by the emulator
+/// (regression: the torque-off a SIGTERM sent was sometimes looked for before it was read).
+pub(crate) fn torque_off_write_once_read(emulator: &Emulator, from: usize) -> Option<WireRecord> {
+    let until = Instant::now() + Duration::from_secs(1);
+    loop {
+        if let Some(off) = torque_off_write(&emulator.wire_log(), from) {
+            return Some(off.clone());
+        }
+        if Instant::now() > until {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
 fn torque_off_on(emulator: &Emulator, ids: &[u8]) -> bool {
     ids.iter()
         .all(|&id| emulator.register(id, ct::TORQUE_ENABLE) == Some(0))
@@ -560,8 +576,8 @@ fn fault_mid_trial(
     let o = child.wait_with_output().unwrap();
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
-    let log = bench.emulator.wire_log();
-    let off = torque_off_write(&log, from).expect("a torque-off Sync Write after the fault");
+    let off = torque_off_write_once_read(&bench.emulator, from)
+        .expect("a torque-off Sync Write after the fault");
     let elapsed = off.at.duration_since(injected_at);
     eprintln!(
         "{}: torque off on the wire {:.1} ms after the injection",

@@ -168,16 +168,12 @@ pub(crate) fn torque_off_write(log: &[WireRecord], from: usize) -> Option<&WireR
 /// just ended may still have its last writes in the pseudo-terminal, unread by the emulator
 /// (regression: the torque-off a SIGTERM sent was sometimes looked for before it was read).
 pub(crate) fn torque_off_write_once_read(emulator: &Emulator, from: usize) -> Option<WireRecord> {
-    let until = Instant::now() + Duration::from_secs(1);
-    loop {
-        if let Some(off) = torque_off_write(&emulator.wire_log(), from) {
-            return Some(off.clone());
-        }
-        if Instant::now() > until {
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let mut off = None;
+    eventually(Duration::from_secs(1), || {
+        off = torque_off_write(&emulator.wire_log(), from).cloned();
+        off.is_some()
+    });
+    off
 }
 
 fn torque_off_on(emulator: &Emulator, ids: &[u8]) -> bool {

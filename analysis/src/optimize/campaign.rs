@@ -106,7 +106,7 @@ pub const GRASP_STEP: f64 = 3.0;
 /// again after 8 generations without a success, with [`RESTART_GRASP_STEP`] and
 /// [`RESTART_SERVO_STEP`], takes the screwdriver's chosen action to 5/10 in 72% of 160 seeds
 /// (expected from 100-trial evaluations) against 63% with one restart after 6 at the initial
-/// steps; after 4 and 7 did as well (75%) but left `table1`'s camera-scored seed 1 on a plateau
+/// steps; after 4 and 7 did as well or slightly better (75%) but left `table1`'s camera-scored seed 1 on a plateau
 /// with no success; a search with a success by then never restarts.
 pub const RESTART_AFTER: &[u64] = &[5, 8];
 

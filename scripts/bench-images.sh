@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Benchmark of `--images jpeg` against raw trials (issue 18, acceptance 3): records N simulated
+# Benchmark of `--images jpeg` against raw trials: records N simulated
 # trials (varied actions around pen 1's spin, so both labels occur) raw, converts them to
 # jpeg (`softspin convert`: the recorder's encoder on the same pixels; with PNG=1 also png),
 # scores the sets with the shipped segmenter, and prints the sizes, the largest reward

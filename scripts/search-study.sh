@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One object's full optimisation over many seeds on the real loop scored from the ground truth
 # (`--score seen`), each chosen action evaluated on 100 trials, to compare search settings with
-# less evaluation noise than Table I's 10 trials (docs/learning-loop.md, session 14).
+# less evaluation noise than Table I's 10 trials (docs/learning-loop.md, "Findings").
 #
 #   scripts/search-study.sh OUT OBJECT FIRST LAST [softspin campaign options...]
 #   scripts/search-study.sh /tmp/nar08 pen1 1 80 --narrow-at-first-success 0.8

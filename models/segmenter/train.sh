@@ -6,7 +6,7 @@
 # `models/segmenter/train.sh DIR --reexport-from models/segmenter` writes the shipped weights
 # in this script's graph form without training (seconds); `models/segmenter/train.sh DIR
 # --masks MASKS [--val-masks MASKS2]` trains on a mask folder (`softspin segment --out`)
-# without building anything (README.md, "A lab's own fast model").
+# without building anything (docs/scoring.md, "A lab's own fast model").
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"

@@ -28,12 +28,13 @@ pub enum SheetError {
         height: u32,
     },
     /// Writing the PNG failed.
-    #[error("cannot write {path}: {message}")]
+    #[error("cannot write {path}: {source}")]
     Write {
         /// Output file.
         path: String,
-        /// What failed.
-        message: String,
+        /// What failed: the PNG encoder or the file system.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
 }
 
@@ -95,17 +96,17 @@ pub fn write_contact_sheet(
             }
         }
     }
-    let err = |e: &dyn std::fmt::Display| SheetError::Write {
+    let err = |source: Box<dyn std::error::Error + Send + Sync + 'static>| SheetError::Write {
         path: path.display().to_string(),
-        message: e.to_string(),
+        source,
     };
     let mut bytes = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut bytes, sheet_w as u32, sheet_h as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc.write_header().map_err(|e| err(&e))?;
-        writer.write_image_data(&img).map_err(|e| err(&e))?;
+        let mut writer = enc.write_header().map_err(|e| err(e.into()))?;
+        writer.write_image_data(&img).map_err(|e| err(e.into()))?;
     }
-    softspin_schemas::atomic_file::write_atomically(path, &bytes).map_err(|e| err(&e))
+    softspin_schemas::atomic_file::write_atomically(path, &bytes).map_err(|e| err(e.into()))
 }

@@ -2,14 +2,12 @@
 //!
 //! It runs the trial procedure of the SWIFT paper on any rig that implements the [`rig`]
 //! traits (the simulated rig in `softspin-sim`, the real MOE hand, xArm and RealSense in
-//! `softspin-rig-moe`) and writes one crash-safe MCAP file per trial. It holds no simulator
+//! `softspin-rig`) and writes one crash-safe MCAP file per trial with `softspin-trial`'s writer. It holds no simulator
 //! and never depends on polars, OpenCV, Rerun or an ONNX runtime: heavy work is offline.
 
 pub mod contact_sheet;
-pub mod image_encoding;
 pub mod operator;
 pub mod procedure;
 pub mod record_plan;
 pub mod rig;
 pub mod schedule;
-pub mod trial_writer;

@@ -9,11 +9,11 @@ use softspin_schemas::softspin::{
 };
 use softspin_schemas::{timestamp_from_ns, topics};
 
-use crate::image_encoding::ImageFormat;
 use crate::rig::{Intrinsics, Rig, RigError};
 use crate::schedule::{Step, Timeline, ns, schedule};
-use crate::trial_writer::{TrialWriter, WriteError, quaternion, vector3};
 use softspin_schemas::action::{Action, SERVO_FINGERS};
+use softspin_trial::image_encoding::ImageFormat;
+use softspin_trial::writer::{TrialWriter, WriteError, quaternion, vector3};
 
 /// Why a trial could not be recorded.
 #[derive(Debug, thiserror::Error)]
@@ -123,7 +123,7 @@ pub fn record_trial_with<R: Rig>(
     w.write_transform(
         0,
         "world",
-        crate::trial_writer::CAMERA_FRAME,
+        softspin_trial::writer::CAMERA_FRAME,
         &rig.world_from_camera(),
     )?;
     // The trial's header (metadata, calibration, camera pose) in a chunk of its own, so a

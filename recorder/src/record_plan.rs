@@ -7,11 +7,11 @@ use softspin_schemas::plan::Plan;
 pub use softspin_schemas::plan::trial_path;
 use softspin_schemas::rng::derive_seed;
 
-use crate::image_encoding::ImageFormat;
 use crate::procedure::{TrialError, TrialInfo, record_trial_with};
 use crate::rig::{Rig, RigError};
 use crate::schedule::Timeline;
-use crate::trial_writer::partial_path;
+use softspin_trial::image_encoding::ImageFormat;
+use softspin_trial::writer::partial_path;
 
 /// Why recording a plan stopped.
 #[derive(Debug, thiserror::Error)]

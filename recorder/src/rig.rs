@@ -2,7 +2,7 @@
 //! Real drivers implement these; so does the simulated rig ([`crate::sim`]).
 
 use softspin_schemas::action::SERVO_COUNT;
-pub use softspin_schemas::camera::{Intrinsics, Transform};
+pub use softspin_schemas::camera::{Intrinsics, RgbdFrame, Transform};
 
 use crate::schedule::Step;
 
@@ -14,22 +14,28 @@ pub enum RigError {
     Device {
         /// Which component (`camera`, `hand`, `arm`).
         device: &'static str,
-        /// What happened.
+        /// What happened, whole (the driver's error and its causes included), for the
+        /// operator and the trial's `fault`.
         message: String,
+        /// The driver's own typed error, when one is behind it (downcast it to the driver's
+        /// error type, e.g. `softspin_rig::HandError`, to tell faults apart).
+        #[source]
+        source: Option<DriverError>,
     },
 }
 
-/// One RGB-D frame, depth aligned to colour.
-#[derive(Debug, Clone)]
-pub struct RgbdFrame {
-    /// Capture time, nanoseconds on the rig clock.
-    pub time_ns: u64,
-    /// Frame counter from the camera (gaps mean dropped frames).
-    pub sequence: u32,
-    /// `rgb8`, row-major, `width * height * 3` bytes.
-    pub rgb: Vec<u8>,
-    /// Depth, millimetres, row-major, 0 = no reading.
-    pub depth_mm: Vec<u16>,
+/// A driver's typed error, kept whole behind [`RigError::Device`].
+pub type DriverError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+impl RigError {
+    /// A device's fault told in words, with no typed error behind it.
+    pub fn device(device: &'static str, message: impl Into<String>) -> RigError {
+        RigError::Device {
+            device,
+            message: message.into(),
+            source: None,
+        }
+    }
 }
 
 /// One servo's measured state.

@@ -41,3 +41,16 @@ pub struct Transform {
     /// Rotation quaternion `[x, y, z, w]`.
     pub rotation_xyzw: [f64; 4],
 }
+
+/// One RGB-D frame, depth aligned to colour.
+#[derive(Debug, Clone)]
+pub struct RgbdFrame {
+    /// Capture time, nanoseconds on the rig clock.
+    pub time_ns: u64,
+    /// Frame counter from the camera (gaps mean dropped frames).
+    pub sequence: u32,
+    /// `rgb8`, row-major, `width * height * 3` bytes.
+    pub rgb: Vec<u8>,
+    /// Depth, millimetres, row-major, 0 = no reading.
+    pub depth_mm: Vec<u16>,
+}

@@ -33,6 +33,11 @@ pub const REWARD: &str = "reward";
 pub const SUCCESS: &str = "success";
 /// Frames scored.
 pub const FRAME_COUNT: &str = "frame_count";
+/// The frame the segmenter was prompted on, where scoring starts: the first whose markers were
+/// found within the prompt window (`[markers] prompt_window_frames`), 0 for a trial whose first
+/// frame shows them; null for a failed trial. Tables written before this column existed read
+/// as 0.
+pub const PROMPT_FRAME: &str = "prompt_frame";
 /// Where and how the trial file is damaged, for a trial scored anyway (`softspin score
 /// --allow-damaged`: the frames up to the first damaged record); null for an intact file.
 /// Tables written before this column existed read as all null.

@@ -1,11 +1,23 @@
-//! The crate rules of ARCHITECTURE.md, checked on the real dependency graph
-//! (`cargo metadata`): the recorder stays thin and holds no simulator, the real hand's crate
-//! is as light, the offline analysis depends on neither the simulator nor rig code.
+//! The crate rules of ARCHITECTURE.md, checked on the real dependency graph (`cargo
+//! metadata`): nothing under `recorder/` depends on anything under `analysis/`, the recorder's
+//! crates hold nothing heavy, the rig's drivers do not link their emulators, the offline
+//! analysis holds no simulator, recorder or rig code; and the optimiser's modules import each
+//! other without a cycle.
 
 use std::collections::{BTreeMap, BTreeSet};
 
 /// Package name -> names of its normal (not dev, not build) dependencies, from the resolve.
 fn normal_dependency_graph() -> BTreeMap<String, BTreeSet<String>> {
+    dependency_graph_and_folders().0
+}
+
+/// The workspace's crates by the folder of their manifest, relative to the workspace root.
+fn workspace_folders() -> BTreeMap<String, String> {
+    dependency_graph_and_folders().1
+}
+
+fn dependency_graph_and_folders() -> (BTreeMap<String, BTreeSet<String>>, BTreeMap<String, String>)
+{
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     // This machine's platform only: a fresh machine's registry cache holds the crates built
     // here, not those of other platforms' dependencies (android_system_properties, ...).
@@ -36,6 +48,26 @@ fn normal_dependency_graph() -> BTreeMap<String, BTreeSet<String>> {
             )
         })
         .collect();
+    let root = crate::common::workspace_root();
+    let folders: BTreeMap<String, String> = meta["workspace_members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|id| {
+            let p = meta["packages"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|p| p["id"] == *id)
+                .unwrap();
+            let manifest = std::path::Path::new(p["manifest_path"].as_str().unwrap());
+            let folder = manifest.parent().unwrap().strip_prefix(&root).unwrap();
+            (
+                p["name"].as_str().unwrap().to_string(),
+                folder.to_string_lossy().into_owned(),
+            )
+        })
+        .collect();
     let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     for node in meta["resolve"]["nodes"].as_array().unwrap() {
         let name = name_of[node["id"].as_str().unwrap()].clone();
@@ -51,7 +83,7 @@ fn normal_dependency_graph() -> BTreeMap<String, BTreeSet<String>> {
             }
         }
     }
-    graph
+    (graph, folders)
 }
 
 /// Every package `root` depends on, directly or not, through normal dependencies.
@@ -77,6 +109,42 @@ fn assert_none_of(graph: &BTreeMap<String, BTreeSet<String>>, root: &str, banned
 
 const HEAVY: [&str; 4] = ["polars", "opencv", "rerun", "ort"];
 
+/// Whether `folder` is `top` or inside it.
+fn under(folder: &str, top: &str) -> bool {
+    folder == top || folder.starts_with(&format!("{top}/"))
+}
+
+#[test]
+fn no_crate_under_recorder_depends_on_one_under_analysis() {
+    let g = normal_dependency_graph();
+    let folders = workspace_folders();
+    let recorder: Vec<&String> = folders
+        .iter()
+        .filter(|(_, f)| under(f, "recorder"))
+        .map(|(n, _)| n)
+        .collect();
+    let analysis: BTreeSet<&String> = folders
+        .iter()
+        .filter(|(_, f)| under(f, "analysis"))
+        .map(|(n, _)| n)
+        .collect();
+    assert!(recorder.len() >= 5, "recorder crates: {recorder:?}");
+    assert!(analysis.len() >= 2, "analysis crates: {analysis:?}");
+    for r in recorder {
+        let deps = closure(&g, r);
+        let up: Vec<&&String> = analysis
+            .iter()
+            .filter(|a| deps.contains(a.as_str()))
+            .collect();
+        assert!(
+            up.is_empty(),
+            "{r} (under recorder/) depends on {up:?} (under analysis/)"
+        );
+    }
+    // The trial format sits beside the messages it writes, under schemas/.
+    assert_eq!(folders["softspin-trial"], "schemas/trial");
+}
+
 #[test]
 fn the_recorder_holds_no_simulator_and_nothing_heavy() {
     let g = normal_dependency_graph();
@@ -85,16 +153,29 @@ fn the_recorder_holds_no_simulator_and_nothing_heavy() {
     banned.push("softspin-analysis");
     assert_none_of(&g, "softspin-recorder", &banned);
     // The binary a lab copies to the rig's computer links the simulator (a default feature)
-    // but still nothing heavy.
-    assert_none_of(&g, "softspin-record", &HEAVY);
+    // but still nothing heavy; nor does any other crate under recorder/.
+    for krate in [
+        "softspin-record",
+        "softspin-sim",
+        "softspin-emulators",
+        "softspin-trial",
+    ] {
+        assert_none_of(&g, krate, &HEAVY);
+    }
 }
 
 #[test]
-fn the_hand_crate_holds_no_simulator_and_nothing_heavy() {
+fn the_rig_crate_holds_no_simulator_no_emulator_and_nothing_heavy() {
     let g = normal_dependency_graph();
-    let deps = closure(&g, "softspin-rig-moe");
-    for wanted in ["softspin-recorder", "dynamixel2", "serial2", "signal-hook"] {
-        assert!(deps.contains(wanted), "softspin-rig-moe lacks {wanted}");
+    let deps = closure(&g, "softspin-rig");
+    for wanted in [
+        "softspin-recorder",
+        "softspin-trial",
+        "dynamixel2",
+        "serial2",
+        "signal-hook",
+    ] {
+        assert!(deps.contains(wanted), "softspin-rig lacks {wanted}");
     }
     let mut banned = HEAVY.to_vec();
     banned.extend([
@@ -102,18 +183,20 @@ fn the_hand_crate_holds_no_simulator_and_nothing_heavy() {
         "onnxruntime",
         "tract",
         "softspin-sim",
+        "softspin-emulators",
         "softspin-analysis",
         "softspin-lab",
     ]);
-    // `softspin-trial` is allowed (the replay camera reads a trial with it): it is light, and
-    // it holds nothing heavy itself (checked below).
-    assert_none_of(&g, "softspin-rig-moe", &banned);
+    assert_none_of(&g, "softspin-rig", &banned);
     // Nor any part of them (rerun's `re_*` crates, `polars-*`, `opencv-*`, `ort-*`).
     let parts: Vec<&String> = deps
         .iter()
         .filter(|d| d.starts_with("re_") || HEAVY.iter().any(|h| d.starts_with(&format!("{h}-"))))
         .collect();
-    assert!(parts.is_empty(), "softspin-rig-moe depends on {parts:?}");
+    assert!(parts.is_empty(), "softspin-rig depends on {parts:?}");
+    // The emulators speak the drivers' wire format from the other side: they use the rig's
+    // framing, never the reverse.
+    assert!(closure(&g, "softspin-emulators").contains("softspin-rig"));
 }
 
 #[test]
@@ -125,9 +208,73 @@ fn the_analysis_depends_on_neither_the_simulator_nor_rig_code() {
         &[
             "softspin-sim",
             "softspin-recorder",
-            "softspin-rig-moe",
+            "softspin-rig",
+            "softspin-emulators",
             "softspin-lab",
         ],
     );
     assert_none_of(&g, "softspin-trial", &HEAVY);
+}
+
+/// Module -> the sibling modules of `folder` it names (`crate::optimize::M`, `super::M`).
+fn sibling_imports(folder: &std::path::Path, parent: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let modules: Vec<String> = std::fs::read_dir(folder)
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.unwrap().path();
+            let stem = p.file_stem()?.to_str()?.to_owned();
+            (p.extension()? == "rs" && stem != "mod").then_some(stem)
+        })
+        .collect();
+    let mut graph = BTreeMap::new();
+    for m in &modules {
+        let text = std::fs::read_to_string(folder.join(format!("{m}.rs"))).unwrap();
+        // Only the module's own code: its unit tests may use anything.
+        let code = text.split("#[cfg(test)]").next().unwrap_or("");
+        let named: BTreeSet<String> = modules
+            .iter()
+            .filter(|other| *other != m)
+            .filter(|other| {
+                code.contains(&format!("crate::{parent}::{other}"))
+                    || code.contains(&format!("super::{other}"))
+            })
+            .cloned()
+            .collect();
+        graph.insert(m.clone(), named);
+    }
+    graph
+}
+
+#[test]
+fn the_optimisers_modules_import_each_other_without_a_cycle() {
+    let folder = crate::common::workspace_root().join("analysis/src/optimize");
+    let graph = sibling_imports(&folder, "optimize");
+    assert!(graph.len() >= 3, "{graph:?}");
+    // Depth-first search for a back edge.
+    fn visit<'a>(
+        m: &'a str,
+        graph: &'a BTreeMap<String, BTreeSet<String>>,
+        path: &mut Vec<&'a str>,
+        done: &mut BTreeSet<&'a str>,
+    ) {
+        if done.contains(m) {
+            return;
+        }
+        if let Some(start) = path.iter().position(|p| *p == m) {
+            panic!(
+                "import cycle in analysis/src/optimize: {}",
+                path[start..].join(" -> ")
+            );
+        }
+        path.push(m);
+        for next in &graph[m] {
+            visit(next, graph, path, done);
+        }
+        path.pop();
+        done.insert(m);
+    }
+    let mut done = BTreeSet::new();
+    for m in graph.keys() {
+        visit(m, &graph, &mut Vec::new(), &mut done);
+    }
 }

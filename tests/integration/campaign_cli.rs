@@ -226,7 +226,7 @@ fn killed_between_and_during_generations_the_campaign_ends_as_an_uninterrupted_r
     assert_eq!(read(&a.join("state.json")), before);
 }
 
-/// Issue 21: the default confirmation is a race. With the paper's population of 13 the mean
+/// The default confirmation is a race. With the paper's population of 13 the mean
 /// and the top 3 candidates get 2 trials each (`confirm/`), the 2 leading 2 more
 /// (`confirm/round-2/`), the leader 1 more (`confirm/round-3/`), leaders by Laplace's rate,
 /// then trials, then mean reward, then the order first planned; every trial id is new, and

@@ -1,4 +1,4 @@
-//! Damaged trial files (issue 22): a corpus of damaged copies of one recorded trial, made here
+//! Damaged trial files: a corpus of damaged copies of one recorded trial, made here
 //! with a fixed seed (cuts in every record kind, bit flips in chunk data, chunk headers and
 //! sizes, summary and footer, 4 KiB overwrites), scored and inspected: no panic, no run over
 //! 30 s, and every copy either scores exactly as the clean file (damage confined to the
@@ -281,7 +281,7 @@ fn corpus(bytes: &[u8], seed: u64) -> Vec<Copy> {
         );
     }
     // Bit flips in every field of chunk headers (random chunks), and in the sizes: a low and
-    // a high bit of each, and the declared uncompressed size made smaller (issue 22's hang).
+    // a high bit of each, and the declared uncompressed size made smaller (the hang it once caused).
     for _ in 0..2 {
         let c = chunks[pick(chunks.len())];
         let (fields, _) = chunk_fields(bytes, c);

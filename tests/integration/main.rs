@@ -9,6 +9,7 @@ mod analysis_cli;
 mod architecture;
 mod arguments_cli;
 mod campaign_cli;
+mod cli_reference;
 mod common;
 mod compressed_trials;
 mod damage;

@@ -75,8 +75,8 @@ fn sagged_pen_crept_down_because_the_tilt_lock_held_only_a_flat_one() {
 
 /// Fixed in 30c3616: the screwdriver's green marker sat inside its end piece and was never
 /// visible, and scoring refused every screwdriver trial for want of two markers. One visible
-/// marker is enough to prompt the segmenter (`markers::tests::one_marker_is_enough_...`); since
-/// issue 21 the screwdriver shows both, and its trial must still score.
+/// marker is enough to prompt the segmenter (`markers::tests::one_marker_is_enough_...`); now
+/// the screwdriver shows both, and its trial must still score.
 #[test]
 fn screwdriver_trial_failed_to_score_with_only_one_marker_visible() {
     let dir = tempfile::tempdir().unwrap();
@@ -92,7 +92,7 @@ fn screwdriver_trial_failed_to_score_with_only_one_marker_visible() {
     assert!(row.ends_with(','), "the error column must be empty: {row}");
 }
 
-/// Fixed for issue 21: the marker detector's red was a channel's excess over the mean of the
+/// Fixed: the marker detector's red was a channel's excess over the mean of the
 /// other two, so the screwdriver's yellow handle (red and green both high) was "redder" than
 /// the red marker and its round end was taken for it, 187 px off. Red is now the excess over
 /// the stronger of the other two.
@@ -111,7 +111,7 @@ fn screwdriver_yellow_handle_was_taken_for_the_red_marker() {
     );
 }
 
-/// Fixed for issue 22: a chunk whose declared `uncompressed_size` is smaller than its data (one
+/// Fixed: a chunk whose declared `uncompressed_size` is smaller than its data (one
 /// flipped bit) made every reader spin at 100% CPU forever inside the `mcap` crate's streaming
 /// zstd decompression: its remaining-size counter wrapped below zero, and with the chunk's
 /// compressed bytes used up it kept asking zstd for output from an empty input, counting the
@@ -176,15 +176,15 @@ fn chunk_declaring_fewer_uncompressed_bytes_than_it_holds_hung_zstd_decompressio
     assert_eq!(o.status.code(), Some(1));
 }
 
-/// Fixed in this change: `XArmClient::wait_until_reached` took any new report in state 4 for
+/// Fixed: `XArmClient::wait_until_reached` took any new report in state 4 for
 /// a stop, so a report still in flight from before `SET_STATE 0` ended a move the arm was
 /// making with "stopped (state 4)" (a full test run on a loaded machine, in
 /// `a_target_not_reached_in_time_is_a_timeout_with_the_last_pose`).
 /// The state asked on the command connection now decides, as the official SDK's `wait_move`.
 #[test]
 fn stale_stopped_report_in_flight_ended_a_move_as_stopped() {
-    use softspin_rig_moe::emulator::xarm::{XArmEmulator, XArmEmulatorConfig};
-    use softspin_rig_moe::xarm::{ClientConfig, Pose, Tolerance, XArmClient};
+    use softspin_emulators::xarm::{XArmEmulator, XArmEmulatorConfig};
+    use softspin_rig::arm::{ClientConfig, Pose, Tolerance, XArmClient};
     use std::time::Duration;
     let emulator = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
     let mut config = ClientConfig::new("127.0.0.1");
@@ -232,7 +232,7 @@ fn stale_stopped_report_in_flight_ended_a_move_as_stopped() {
     assert!(err.to_string().contains("state 4"), "{err}");
 }
 
-/// Fixed for CI run 26: `scripts/slurm/local-cluster.sh` trusted the pid files it left in
+/// Fixed: `scripts/slurm/local-cluster.sh` trusted the pid files it left in
 /// `/tmp/softspin-slurm`. On a machine where the daemons had gone but the files stayed (a CI
 /// run sharing `/tmp`, a reboot), the numbers named other processes, and "stop what is left
 /// of an earlier start" sent SIGTERM to the test binary itself. A pid is now stopped only when
@@ -274,7 +274,7 @@ fn slurm_stop_killed_whatever_process_a_stale_pid_file_named() {
     }
 }
 
-/// Found in session 12: a `softspin table1 --seed 3` beside a `--seeds 3` run on the same
+/// A `softspin table1 --seed 3` beside a `--seeds 3` run on the same
 /// folder recorded the same confirmation trials over each other, and a trial file came out
 /// damaged. A campaign or evaluation folder is now locked (`DIR/.lock`) while a run uses it;
 /// a second run is refused, naming the folder, and writes nothing there.
@@ -322,7 +322,7 @@ fn two_runs_on_one_campaign_folder_at_once_recorded_over_each_others_trials() {
     drop(held_eval);
 }
 
-/// Found in session 13: `table1.md` gave the first success's generation counted from 0
+/// `table1.md` gave the first success's generation counted from 0
 /// ("trial 40 (generation 3)") beside the paper's count from 1 ("generation 4, trials 40 to
 /// 52"), so a table matching the paper read as one generation early; and a `--score seen`
 /// table's header still said its labels came from the camera.
@@ -349,7 +349,7 @@ fn table1_counted_the_first_successs_generation_from_0_against_the_papers_count_
     );
 }
 
-/// Found in session 13: with ONNX Runtime missing, every trial of `softspin table1`'s
+/// With ONNX Runtime missing, every trial of `softspin table1`'s
 /// initialisation evaluations failed to score, yet each evaluation was written as finished
 /// ("0/10", which meets the initialisation's bar) and its trials deleted, so the table run
 /// again after the fix reused three false rows. An evaluation with a trial that failed to

@@ -208,7 +208,7 @@ fn bad_trials_become_rows_with_errors_and_the_batch_goes_on() {
         "good row has no error: {}",
         row("a-good")
     );
-    // A cut recording is damaged: an error row saying where it is cut (issue 22), not a
+    // A cut recording is damaged: an error row saying where it is cut, not a
     // reward from what was flushed before the cut (that takes --allow-damaged).
     assert!(
         row("b-truncated").contains("b-truncated.mcap is damaged")

@@ -1,4 +1,4 @@
-//! `softspin score --shard` and `softspin merge` (issue 19): shards from the command line and
+//! `softspin score --shard` and `softspin merge`: shards from the command line and
 //! from scheduler variables, a finished shard skipped, the merged table equal to one
 //! machine's, every refusal of `merge` naming its files, and the mask cache shared by
 //! processes scoring the same trials at once.

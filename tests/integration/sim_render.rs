@@ -161,7 +161,7 @@ fn depth_of_object_pixels_matches_the_pose_within_the_noise_model() {
     let _ = rig.name();
 }
 
-/// Issue 21: on every object's first frame the scorer's own detector (OpenCV Hough circles)
+/// On every object's first frame the scorer's own detector (OpenCV Hough circles)
 /// finds both markers where the ground truth projects them. The screwdriver's green marker
 /// used to sit inside its end piece, so scoring prompted from one marker only.
 #[test]

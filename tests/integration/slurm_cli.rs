@@ -1,4 +1,4 @@
-//! `scripts/slurm/score-array.sbatch` on a real Slurm (issue 19): Debian's slurmctld, slurmd
+//! `scripts/slurm/score-array.sbatch` on a real Slurm: Debian's slurmctld, slurmd
 //! and munged started on this machine by `scripts/slurm/local-cluster.sh` (one node, this
 //! machine's CPUs). An array of 4 tasks over the 12 shared trials, merged, equals one
 //! machine's tables; a task cancelled mid-shard and resubmitted alone gives the same table.

@@ -59,7 +59,7 @@ fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
     out
 }
 
-/// Issue 21: `softspin table1 --seeds K` runs the table once per seed, each in its own
+/// `softspin table1 --seeds K` runs the table once per seed, each in its own
 /// folder exactly as `--seed S` would, and reports each row's spread over the seeds and how
 /// many seeds meet its bar; run again, it reuses everything and says the same.
 #[test]

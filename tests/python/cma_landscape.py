@@ -5,7 +5,7 @@ the camera's reward modelled from the true poses (`seen_reward`, recorder/sim/sr
 rotation over the frames with enough of the object in the fingertip box, a dropped object's
 last frames in it included, minus the fraction of frames without), which matches the
 camera-scored loop's reward within 0.03 (sd) on 1,521 of its trials; REWARD=held for the
-rotation until the drop minus the fraction of the trial after it (sessions 9 to 11).
+rotation until the drop minus the fraction of the trial after it.
 Development aid: the real loop scores trials from the camera (softspin campaign).
 
 Per run it reports the evaluation (10 fresh trials, rig seeds from 7,000,000) of

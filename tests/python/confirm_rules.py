@@ -1,4 +1,4 @@
-"""Compares confirmation rules offline on the ground-truth mirror (issue 21). Per run: `g3`'s
+"""Compares confirmation rules offline on the ground-truth mirror. Per run: `g3`'s
 9 CMA-ES generations (grasp step x3, population 13), then the confirmation's six sources (the
 CMA-ES mean and the top 5 of the history ranking) get 13 trials each and the 10 evaluation
 trials; every rule then picks from those same trials, so rules compare on equal luck.
@@ -79,7 +79,7 @@ def race(rounds=((4, 2), (2, 2), (1, 1)), members=(0, 1, 2, 3)):
 
 
 RULES = {
-    "3x4 + mean 1 (before issue 21)": fixed(3, 4, 1),
+    "3x4 + mean 1 (fixed)": fixed(3, 4, 1),
     "2x4 + mean 5": fixed(2, 4, 5),
     "1x6 + mean 7": fixed(1, 6, 7),
     "4x2 + mean 5": fixed(4, 2, 5),

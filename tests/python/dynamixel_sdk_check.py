@@ -1,6 +1,6 @@
 """Talks to a Protocol 2.0 bus with the official ROBOTIS Python SDK (`dynamixel-sdk`) and
 prints what the SDK sees as JSON, so softspin's bus emulator is checked against a client it
-did not write (`recorder/rig-moe/tests/emulated_bus/sdk.rs` runs it and compares).
+did not write (`recorder/rig/tests/emulated_bus/sdk.rs` runs it and compares).
 
 Usage: dynamixel_sdk_check.py PORT --baud 57600 --ids 0,1,2,3,4,5 --mode healthy|faults
 

@@ -7,7 +7,7 @@ of the trial after it) and the seen reward (the camera's modelled from the groun
 recorder/sim/src/seen.rs) differ from the camera's, and whether the labels agree.
 
 Usage: .venv/bin/python tests/python/seen_vs_camera.py CAMPAIGN_DIR...
-Development aid (docs/learning-loop.md, session 12)."""
+Development aid (docs/learning-loop.md, "Findings")."""
 
 import glob
 import json

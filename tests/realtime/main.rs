@@ -11,5 +11,5 @@
 #[allow(dead_code)]
 #[path = "../integration/common.rs"]
 mod common;
+mod hand_rig_cli;
 mod real_rig_cli;
-mod rig_moe_cli;

@@ -10,12 +10,12 @@ use std::io::Read;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use softspin_rig_moe::emulator::xarm::{ArmCommand, ArmRecord, XArmEmulator, XArmEmulatorConfig};
+use softspin_emulators::xarm::{ArmCommand, ArmRecord, XArmEmulator, XArmEmulatorConfig};
 use softspin_trial::{Trial, TrialFile};
 
 use crate::common::*;
-use crate::rig_moe_cli::{
-    Bench, SPIN_B, TOLERANT, clear_wire_log_when_quiet, goal_writes, serial,
+use crate::hand_rig_cli::{
+    Bench, SPIN_B, TOLERANT, clear_wire_log_when_quiet, eventually, goal_writes, serial,
     torque_off_write_once_read,
 };
 
@@ -975,4 +975,130 @@ fn real_rig_records_a_realsense_recording_through_librealsense_pipeline_and_alig
     }
     assert_eq!(meta.frame_count as usize, frames.len());
     assert_eq!(meta.fps, 30.0);
+}
+
+/// Reads `child`'s standard error line by line until a line contains `marker`; returns it.
+fn stderr_line_with(child: &mut std::process::Child, marker: &str) -> String {
+    use std::io::BufRead;
+    let stderr = child.stderr.as_mut().unwrap();
+    let mut reader = std::io::BufReader::new(stderr);
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = reader.read_line(&mut line).unwrap();
+        assert!(n > 0, "the process ended before printing {marker:?}");
+        if line.contains(marker) {
+            return line;
+        }
+    }
+}
+
+/// The number after `key = ` in `line`.
+fn number_after(line: &str, key: &str) -> u16 {
+    let at = line.find(&format!("{key} = ")).unwrap() + key.len() + 3;
+    line[at..]
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect::<String>()
+        .parse()
+        .unwrap()
+}
+
+/// The full rig rehearsed with nothing but the binaries, as the guide tells a newcomer:
+/// `emulate-hand` and `emulate-arm` serve the bus and the controller, a replay camera plays a
+/// simulated trial; `doctor` finds all three healthy, `run` records a trial, and both
+/// emulators stop on Ctrl-C.
+#[test]
+fn real_rig_rehearsed_with_emulate_hand_emulate_arm_and_a_replay_camera() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::{Command, Stdio};
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("bus");
+    let mut hand = Command::new(bin("softspin-record"))
+        .args(["emulate-hand", "--baud", "1000000", "--link"])
+        .arg(&link)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut arm = Command::new(bin("softspin-record"))
+        .args(["emulate-arm", "--port", "0", "--report-port", "0"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = stderr_line_with(&mut arm, "Ctrl-C to stop");
+    let (port, report_port) = (
+        number_after(&started, "port"),
+        number_after(&started, "report_port"),
+    );
+    assert_ne!(port, report_port, "{started}");
+    assert!(
+        eventually(Duration::from_secs(5), || link.exists()),
+        "no link"
+    );
+    let rig = dir.path().join("RIG.toml");
+    std::fs::write(
+        &rig,
+        format!(
+            "name = \"rehearsal\"\n[hand]\nport = \"{}\"\nbaud = 1000000\n{TOLERANT}\n[arm]\n\
+             host = \"127.0.0.1\"\nport = {port}\nreport_port = {report_port}\nspeed_mm_s = \
+             {SPEED_MM_S}\nacc_mm_s2 = 20000\nabove_slot = {}\ngrasp = {}\npre_spin = {}\nhome = \
+             {}\nobject_axis_deg = {AXIS_DEG}\n[camera]\nkind = \"replay\"\nfile = \"{}\"\n",
+            link.display(),
+            toml_pose(&ABOVE_SLOT),
+            toml_pose(&GRASP),
+            toml_pose(&PRE_SPIN),
+            toml_pose(&HOME),
+            source.display()
+        ),
+    )
+    .unwrap();
+    let o = TestCommand::new("softspin-record")
+        .args(["doctor", "--rig"])
+        .arg(&rig)
+        .assert_ok();
+    let err = stderr(&o);
+    assert!(
+        err.contains("healthy: the hand (6 servos), the arm, the camera"),
+        "{err}"
+    );
+    let plan = dir.path().join("plan.json");
+    let (s, d, g) = SPIN_B;
+    write_plan(&plan, "pen1", &[("a", s, d, g)]);
+    let out = dir.path().join("trials");
+    TestCommand::new("softspin-record")
+        .args(["run", "--object", "pen1", "--operator", "auto", "--rig"])
+        .arg(&rig)
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--out")
+        .arg(&out)
+        .assert_ok();
+    let trial = Trial::open(&out.join("a.mcap")).unwrap();
+    assert!(trial.complete);
+    assert_eq!(
+        trial.frames().unwrap().len(),
+        Trial::open(&source).unwrap().frames().unwrap().len()
+    );
+    for (child, what) in [(&mut hand, "emulate-hand"), (&mut arm, "emulate-arm")] {
+        let killed = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let status = child.wait().unwrap();
+        assert!(
+            status.success(),
+            "{what}: {status:?} (signal {:?})",
+            status.signal()
+        );
+    }
+    let mut rest = String::new();
+    arm.stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut rest)
+        .unwrap();
+    assert!(rest.contains("stopped by signal 2 after"), "{rest}");
 }

@@ -8,11 +8,11 @@ use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
 use prost::Message;
-use softspin_recorder::image_encoding::{self, ImageFormat};
-use softspin_recorder::trial_writer::{TrialWriter, WriteError};
 use softspin_schemas::foxglove::RawImage;
 use softspin_schemas::softspin::TrialMetadata;
 use softspin_schemas::{timestamp_from_ns, topics};
+use softspin_trial::image_encoding::{self, ImageFormat};
+use softspin_trial::writer::{TrialWriter, WriteError};
 use softspin_trial::{ReadError, Trial, TrialFile};
 
 /// What became of one trial.
@@ -188,7 +188,7 @@ pub fn convert_trial(
 fn raw(time_ns: u64, (w, h): (u32, u32), encoding: &str, bpp: u32, data: Vec<u8>) -> Vec<u8> {
     RawImage {
         timestamp: Some(timestamp_from_ns(time_ns)),
-        frame_id: softspin_recorder::trial_writer::CAMERA_FRAME.into(),
+        frame_id: softspin_trial::writer::CAMERA_FRAME.into(),
         width: w,
         height: h,
         encoding: encoding.into(),

@@ -77,8 +77,9 @@ pub enum ReportInputError {
     Record {
         /// Campaign.
         campaign: String,
-        /// Underlying error.
-        source: RecordError,
+        /// Underlying error (boxed: a recording error is large, and rare here).
+        #[source]
+        source: Box<RecordError>,
     },
     /// A trial could not be scored.
     #[error("scoring {path}: {message}")]
@@ -232,7 +233,7 @@ fn record_traces(
     record_plan_sim(&plan, &trials_dir, options.seed, |_, _| {}).map_err(|source| {
         ReportInputError::Record {
             campaign: settings.name.clone(),
-            source,
+            source: Box::new(source),
         }
     })?;
     let paths: Vec<PathBuf> = plan

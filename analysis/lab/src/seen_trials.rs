@@ -110,6 +110,7 @@ pub fn score_plan(plan: &Plan, seed: u64, jobs: usize) -> Result<Vec<SeenTrial>,
                     reward: Some(seen.reward),
                     success: Some(outcome.success),
                     frame_count: truth.len() as u32,
+                    prompt_frame: Some(0),
                     damaged: None,
                     error: None,
                 };

@@ -10,8 +10,8 @@ use std::path::Path;
 
 use softspin_schemas::action::{Action, SearchSpace};
 
+use softspin_analysis::optimize::campaign::Confirmation;
 use softspin_analysis::optimize::campaign::{CampaignSettings, Scoring, generation_dir};
-use softspin_analysis::optimize::confirm::Confirmation;
 
 use crate::campaign_loop::{self, KeepTrials, LoopError};
 use crate::evaluate::{Evaluation, evaluate_sim, wilson_interval};
@@ -348,8 +348,8 @@ pub fn markdown(
     s + scoring_note(scoring)
 }
 
-/// What a row must show for the table to reproduce the paper (issue 6's bars, and issue 21's
-/// for the screwdriver), on the camera's success labels.
+/// What a row must show for the table to reproduce the paper (the paper's bars, and its
+/// 5/10 for the screwdriver), on the camera's success labels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Bar {
     /// At most this many successes (the initialisation fails).
@@ -389,7 +389,7 @@ pub fn bar(row: &Row) -> Option<Bar> {
     }
 }
 
-/// Issue 6's last bar: on at least one unbalanced pen (2 or 3) the centre grasp is clearly
+/// The table's last bar: on at least one unbalanced pen (2 or 3) the centre grasp is clearly
 /// worse than full optimisation, by at least 3 successes in 10.
 pub fn sd_clearly_worse(rows: &[Row]) -> bool {
     ["pen2", "pen3"].iter().any(|obj| {

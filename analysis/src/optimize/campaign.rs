@@ -75,7 +75,7 @@ pub struct CampaignSettings {
     /// How the confirmation spends its trials; campaigns written before it existed confirm
     /// with [`Confirmation::Fixed`].
     #[serde(default)]
-    pub confirmation: crate::optimize::confirm::Confirmation,
+    pub confirmation: Confirmation,
     /// How the trials get their rewards; campaigns written before it existed were scored
     /// from the camera.
     #[serde(default)]
@@ -97,12 +97,26 @@ pub enum Scoring {
     Seen,
 }
 
-/// The default of [`CampaignSettings::grasp_step`] for the best setting by the study of issue
-/// 21 (`tests/python/cma_landscape.py` over 40 seeds per object).
+/// How the confirmation spends its population of trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Confirmation {
+    /// One round: the top three candidates four trials each and the mean once (13 trials);
+    /// campaigns written before the race existed ran this.
+    #[default]
+    Fixed,
+    /// A race: the mean and the top three twice each, the two leading twice more,
+    /// the leader once more (13 trials). Four trials cannot tell an action that passes 8 in 10
+    /// from one that passes 10; the race gives the leaders more.
+    Race,
+}
+
+/// The default of [`CampaignSettings::grasp_step`] for the best setting found by the landscape
+/// study (`tests/python/cma_landscape.py` over 40 seeds per object; docs/learning-loop.md).
 pub const GRASP_STEP: f64 = 3.0;
 
 /// The command line's default of [`CampaignSettings::restart_after`]: on the real loop scored
-/// from the ground truth (docs/learning-loop.md, sessions 15 and 16), restarting after 5 and
+/// from the ground truth (docs/learning-loop.md, "Restarts"), restarting after 5 and
 /// again after 8 generations without a success, with [`RESTART_GRASP_STEP`] and
 /// [`RESTART_SERVO_STEP`], takes the screwdriver's chosen action to 5/10 in 72% of 160 seeds
 /// (expected from 100-trial evaluations) against 63% with one restart after 6 at the initial
@@ -111,8 +125,8 @@ pub const GRASP_STEP: f64 = 3.0;
 pub const RESTART_AFTER: &[u64] = &[5, 8];
 
 /// The command line's default of [`CampaignSettings::narrow_at_first_success`]: on the real
-/// loop scored from the ground truth over 80 seeds per object (docs/learning-loop.md, session
-/// 14), closing in by 0.8 once something works hands over an action that passes 9/10 in more
+/// loop scored from the ground truth over 80 seeds per object (docs/learning-loop.md,
+/// "Narrowing"), closing in by 0.8 once something works hands over an action that passes 9/10 in more
 /// seeds on pen 1 and the brush (the search otherwise keeps its initial step to the end and
 /// the chosen action often sits at the edge of the success region); 0.6 closes in too far.
 pub const NARROW_AT_FIRST_SUCCESS: f64 = 0.8;
@@ -121,7 +135,7 @@ pub const NARROW_AT_FIRST_SUCCESS: f64 = 0.8;
 /// the first search has climbed to the grasp (the screwdriver's failing searches sit at 20 to
 /// 30 mm, its successes' grasp), so the restart looks there at the servos' scale rather than
 /// 3 times wider; with one restart after 6 it takes the screwdriver from 51 to 56 of 80 seeds
-/// (docs/learning-loop.md, session 15).
+/// (docs/learning-loop.md, "Restarts").
 pub const RESTART_GRASP_STEP: f64 = 1.0;
 
 /// The command line's default of [`CampaignSettings::restart_servo_step`] (see
@@ -314,12 +328,14 @@ pub enum CampaignError {
     #[error("{0} already holds a campaign (state.json); pick another folder, nothing was changed")]
     Exists(PathBuf),
     /// A campaign file is missing or unreadable.
-    #[error("cannot read {path}: {message}")]
+    #[error("cannot read {path}: {source}")]
     Read {
         /// The file.
         path: PathBuf,
-        /// What failed.
-        message: String,
+        /// What failed: the file system's, the JSON parser's, the plan's or the optimiser
+        /// state's own error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
     /// A file could not be written.
     #[error("cannot write {path}: {source}")]
@@ -384,7 +400,7 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), CampaignEr
 pub fn load_plan(path: &Path) -> Result<Plan, CampaignError> {
     Plan::load(path).map_err(|e| CampaignError::Read {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source: e.into(),
     })
 }
 
@@ -392,11 +408,11 @@ pub fn load_plan(path: &Path) -> Result<Plan, CampaignError> {
 pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CampaignError> {
     let text = std::fs::read_to_string(path).map_err(|e| CampaignError::Read {
         path: path.into(),
-        message: e.to_string(),
+        source: e.into(),
     })?;
     serde_json::from_str(&text).map_err(|e| CampaignError::Read {
         path: path.into(),
-        message: e.to_string(),
+        source: e.into(),
     })
 }
 
@@ -429,12 +445,14 @@ fn plan_from(
 /// The CMA-ES state saved in `dir/state.json`.
 pub fn load_state(dir: &Path) -> Result<Cmaes, CampaignError> {
     let path = dir.join("state.json");
-    let read = |message: String| CampaignError::Read {
+    let text = std::fs::read_to_string(&path).map_err(|e| CampaignError::Read {
         path: path.clone(),
-        message,
-    };
-    let text = std::fs::read_to_string(&path).map_err(|e| read(e.to_string()))?;
-    Cmaes::from_json(&text).map_err(|e| read(e.to_string()))
+        source: e.into(),
+    })?;
+    Cmaes::from_json(&text).map_err(|e| CampaignError::Read {
+        path: path.clone(),
+        source: e.into(),
+    })
 }
 
 /// Writes `dir/state.json` atomically.

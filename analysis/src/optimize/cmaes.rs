@@ -885,7 +885,7 @@ mod behaviour {
         assert!(es.should_stop().is_none() || es.sigma() < 1e-6);
     }
 
-    /// Issue 21: a coordinate whose scale differs (the grasp offset) gets its own initial
+    /// A coordinate whose scale differs (the grasp offset) gets its own initial
     /// step. The first generation's spread follows the multipliers, a badly scaled sphere is
     /// solved in fewer generations with them than without, and a state saved before the
     /// setting existed (no `stds` key) still loads.

@@ -20,8 +20,8 @@ use softspin_schemas::action::Action;
 use softspin_schemas::plan::{Candidate, Plan};
 
 use crate::optimize::campaign::{
-    CampaignError, CampaignSettings, Outcome, generation_dir, load_plan, load_state, read_json,
-    read_outcomes, write_json,
+    CampaignError, CampaignSettings, Confirmation, Outcome, generation_dir, load_plan, load_state,
+    read_json, read_outcomes, write_json,
 };
 
 /// Kernel width in the space normalised to the bounds (a tenth of each range).
@@ -145,20 +145,6 @@ pub fn rank(history: &[Evaluated], settings: &CampaignSettings) -> Vec<usize> {
             .then(a.cmp(&b))
     });
     order
-}
-
-/// How the confirmation spends its population of trials.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Confirmation {
-    /// One round: the top three candidates four trials each and the mean once (13 trials);
-    /// campaigns written before issue 21 ran this.
-    #[default]
-    Fixed,
-    /// A race (issue 21): the mean and the top three twice each, the two leading twice more,
-    /// the leader once more (13 trials). Four trials cannot tell an action that passes 8 in 10
-    /// from one that passes 10; the race gives the leaders more.
-    Race,
 }
 
 /// One round of a confirmation: how many sources it re-tries and how many trials each gets.

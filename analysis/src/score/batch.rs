@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::score::cache::{self, CachedHeader, cache_key, sha256_hex};
 use crate::score::config::{FingertipBox, ScoreConfig};
-use crate::score::markers::find_prompts;
+use crate::score::markers::{MarkerError, find_prompts_normalised};
 use crate::score::pipeline::{Accumulator, FrameRow, TrialScore, score_segmented};
 use crate::score::segmented::SegmentedFrame;
 use crate::score::tables::TrialRow;
@@ -266,6 +266,7 @@ fn fill_terms(row: &mut TrialRow, score: TrialScore) -> Vec<FrameRow> {
     row.p_fall = Some(score.terms.p_fall);
     row.reward = Some(score.terms.reward);
     row.success = Some(score.terms.success);
+    row.prompt_frame = score.rows.first().map(|r| r.frame);
     score.rows
 }
 
@@ -287,6 +288,11 @@ impl Scoring<'_> {
         if id.contains(":tip") && self.config.fingertip_box != FingertipBox::default() {
             let b = self.config.fingertip_box;
             id.push_str(&format!(" box {:?}-{:?}", b.min_m, b.max_m));
+        }
+        // Another prompt window, maybe another prompt frame.
+        let window = self.config.markers.prompt_window_frames;
+        if window != crate::score::config::MarkerSettings::default().prompt_window_frames {
+            id.push_str(&format!(" window {window}"));
         }
         let i = &self.config.input;
         Ok(if *i == softspin_trial::InputTopics::default() {
@@ -385,12 +391,29 @@ impl Scoring<'_> {
         let mut segmenter: Option<Box<dyn Segmenter>> = None;
         let mut kept: Vec<SegmentedFrame> = Vec::new();
         let mut any_depth = false;
+        let window = config.markers.prompt_window_frames;
+        let mut looked = 0u32;
         let scan = trial.for_each_frame(&mut |frame| -> Result<(), Failure> {
             any_depth |= frame.depth_mm.iter().any(|d| *d != 0);
             let mask = match segmenter.as_mut() {
                 None => {
-                    let prompts = find_prompts(&frame, k.width, k.height)
-                        .map_err(|e| format!("{}: {e}", path.display()))?;
+                    // The first frame of the window whose markers are found (its exposure
+                    // normalised if it is dark) prompts; the frames before it are not scored.
+                    looked += 1;
+                    let prompts = match find_prompts_normalised(&frame, k.width, k.height) {
+                        Ok((prompts, _gain)) => prompts,
+                        Err(MarkerError::NoneFound) if looked < window => return Ok(()),
+                        Err(MarkerError::NoneFound) => {
+                            return Err(Failure::from(format!(
+                                "{}: no red or green marker found in the first {window} frames \
+                                 (the prompt window, `[markers] prompt_window_frames` of the \
+                                 scoring config; is the object in view and lit, and are its \
+                                 markers on?)",
+                                path.display()
+                            )));
+                        }
+                        Err(e) => return Err(Failure::from(format!("{}: {e}", path.display()))),
+                    };
                     let mut s = segmenters
                         .make(&k, &config.fingertip_box)
                         .map_err(|e| format!("{}: {e}", path.display()))?;

@@ -51,6 +51,27 @@ pub struct ScoreConfig {
     /// `[input]`: a ROS 2 bag's colour, depth and camera info topics, when they are not
     /// realsense-ros's (`color`, `depth`, `camera_info`; softspin's own trials ignore it).
     pub input: InputTopics,
+    /// `[markers]`: where the segmenter's prompts are looked for.
+    pub markers: MarkerSettings,
+}
+
+/// `[markers]`: the red and green markers that prompt the segmenter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MarkerSettings {
+    /// The markers are looked for in the trial's first frames, at most this many: the first
+    /// frame whose markers are found prompts, and scoring starts there (a camera's first
+    /// frames may be too dark while its auto exposure settles). A trial with no marker in
+    /// them is an error row. 15 frames: half a second at 30 fps.
+    pub prompt_window_frames: u32,
+}
+
+impl Default for MarkerSettings {
+    fn default() -> Self {
+        MarkerSettings {
+            prompt_window_frames: 15,
+        }
+    }
 }
 
 impl Default for ScoreConfig {
@@ -61,6 +82,7 @@ impl Default for ScoreConfig {
             success_min_turns: 0.9,
             fingertip_box: FingertipBox::default(),
             input: InputTopics::default(),
+            markers: MarkerSettings::default(),
         }
     }
 }
@@ -77,12 +99,13 @@ pub enum ConfigError {
         source: std::io::Error,
     },
     /// Bad TOML or an unknown key.
-    #[error("config {path} is not valid: {message}")]
+    #[error("config {path} is not valid: {source}")]
     Parse {
         /// Config file.
         path: PathBuf,
-        /// What the parser said.
-        message: String,
+        /// What the parser said (line, column and key).
+        #[source]
+        source: toml::de::Error,
     },
     /// A value out of range.
     #[error("config {path}: {problem}")]
@@ -101,9 +124,9 @@ impl ScoreConfig {
             path: path.into(),
             source,
         })?;
-        let c: ScoreConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        let c: ScoreConfig = toml::from_str(&text).map_err(|source| ConfigError::Parse {
             path: path.into(),
-            message: e.to_string(),
+            source,
         })?;
         let invalid = |problem: String| ConfigError::Invalid {
             path: path.into(),
@@ -124,6 +147,12 @@ impl ScoreConfig {
                 "fingertip_box min {:?} must be below max {:?}",
                 b.min_m, b.max_m
             )));
+        }
+        if c.markers.prompt_window_frames == 0 {
+            return Err(invalid(
+                "[markers] prompt_window_frames = 0: at least the first frame must be looked at"
+                    .into(),
+            ));
         }
         Ok(c)
     }

@@ -157,6 +157,71 @@ pub fn find_prompts(frame: &Frame, width: u32, height: u32) -> Result<Vec<[f64; 
     prompts_from(&detect_markers(frame, width, height)?)
 }
 
+/// The brightness the detector is tuned for: a well-exposed frame's bright end (the 99th
+/// percentile of each pixel's strongest channel) sits at or above it.
+pub const EXPOSED_LEVEL: u8 = 200;
+
+/// The gain that brings an under-exposed frame's bright end up to [`EXPOSED_LEVEL`]: 1 for a
+/// frame already that bright, at most 8 (a frame darker than that holds too few levels to
+/// find a marker in).
+pub fn exposure_gain(rgb: &[u8]) -> f64 {
+    let mut histogram = [0usize; 256];
+    for p in rgb.chunks_exact(3) {
+        histogram[usize::from(p[0].max(p[1]).max(p[2]))] += 1;
+    }
+    let n: usize = histogram.iter().sum();
+    let mut above = 0usize;
+    let mut level = 255usize;
+    for (v, count) in histogram.iter().enumerate().rev() {
+        above += count;
+        level = v;
+        if above * 100 >= n {
+            break;
+        }
+    }
+    if level >= usize::from(EXPOSED_LEVEL) {
+        return 1.0;
+    }
+    (f64::from(EXPOSED_LEVEL) / level.max(1) as f64).min(8.0)
+}
+
+/// `rgb` scaled by `gain`, clamped to 255 (the exposure normalised for the detector).
+pub fn with_gain(rgb: &[u8], gain: f64) -> Vec<u8> {
+    rgb.iter()
+        .map(|v| (f64::from(*v) * gain).round().min(255.0) as u8)
+        .collect()
+}
+
+/// The prompts of `frame`, its exposure normalised first when the markers are not found as
+/// it is and it is under-exposed (a camera's auto exposure still settling); returns the gain
+/// used (1 when none was).
+pub fn find_prompts_normalised(
+    frame: &Frame,
+    width: u32,
+    height: u32,
+) -> Result<(Vec<[f64; 2]>, f64), MarkerError> {
+    match find_prompts(frame, width, height) {
+        Ok(prompts) => Ok((prompts, 1.0)),
+        Err(MarkerError::NoneFound) => {
+            let gain = exposure_gain(&frame.rgb);
+            if gain <= 1.0 {
+                return Err(MarkerError::NoneFound);
+            }
+            let rgb = with_gain(&frame.rgb, gain);
+            let mut found = [None, None];
+            for (channel, colour) in [(0, "red"), (1, "green")] {
+                match detect(&rgb, width, height, channel, colour) {
+                    Ok(m) => found[channel] = Some(m),
+                    Err(MarkerError::NotFound { .. }) => {}
+                    Err(e) => return Err(e),
+                }
+            }
+            Ok((prompts_from(&found)?, gain))
+        }
+        Err(e) => Err(e),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

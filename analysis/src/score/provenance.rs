@@ -4,7 +4,8 @@
 //!
 //! ```text
 //! softspin.table          "trials" or "frames"
-//! softspin.settings       JSON: lambda, n_points, success_min_turns, fingertip_box, allow_damaged
+//! softspin.settings       JSON: lambda, n_points, success_min_turns, fingertip_box, allow_damaged,
+//!                          prompt_window_frames
 //! softspin.model          the segmenter's identity (as in the mask cache's key)
 //! softspin.trial_list     hex SHA-256 of the trial list (see `shard`)
 //! softspin.trial_count    trials in the whole list
@@ -86,6 +87,7 @@ struct Settings<'a> {
     success_min_turns: f64,
     fingertip_box: &'a FingertipBox,
     allow_damaged: bool,
+    prompt_window_frames: u32,
 }
 
 /// The settings that change a table's content, as canonical JSON (keys in a fixed order).
@@ -96,6 +98,7 @@ pub fn settings_json(config: &ScoreConfig, allow_damaged: bool) -> String {
         success_min_turns: config.success_min_turns,
         fingertip_box: &config.fingertip_box,
         allow_damaged,
+        prompt_window_frames: config.markers.prompt_window_frames,
     };
     serde_json::to_string(&s).unwrap_or_default()
 }

@@ -39,6 +39,9 @@ pub struct TrialRow {
     pub success: Option<bool>,
     /// Frames scored.
     pub frame_count: u32,
+    /// The frame the segmenter was prompted on (scoring starts there); `None` for a failed
+    /// trial.
+    pub prompt_frame: Option<u32>,
     /// Where the file is damaged, when it was scored anyway (`--allow-damaged`).
     pub damaged: Option<String>,
     /// Why scoring failed.
@@ -49,12 +52,13 @@ pub struct TrialRow {
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
     /// polars refused the data or the write.
-    #[error("cannot write table {path}: {message}")]
+    #[error("cannot write table {path}: {source}")]
     Write {
         /// Output file.
         path: PathBuf,
-        /// What failed.
-        message: String,
+        /// What failed: polars' encoder or the file system.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
     /// The file cannot be opened.
     #[error("cannot open scores table {path}: {source}; run `softspin score` first")]
@@ -120,6 +124,11 @@ pub fn read_trial_rows(path: &Path) -> Result<Vec<TrialRow>, TableError> {
             Ok(c) => Some(c.str()?.clone()),
             Err(_) => None,
         };
+        // Tables from before the column existed: every scored trial was prompted on frame 0.
+        let prompt_frame = match df.column(scores::PROMPT_FRAME) {
+            Ok(c) => Some(c.u32()?.clone()),
+            Err(_) => None,
+        };
         let owned = |c: &StringChunked, i: usize| c.get(i).unwrap_or("").to_string();
         Ok((0..df.height())
             .map(|i| {
@@ -142,6 +151,10 @@ pub fn read_trial_rows(path: &Path) -> Result<Vec<TrialRow>, TableError> {
                     reward: reward.get(i),
                     success: success.get(i),
                     frame_count: frames.get(i).unwrap_or(0),
+                    prompt_frame: match &prompt_frame {
+                        Some(c) => c.get(i),
+                        None => error.get(i).is_none().then_some(0),
+                    },
                     damaged: damaged.as_ref().and_then(|c| c.get(i)).map(str::to_string),
                     error: error.get(i).map(str::to_string),
                 }
@@ -215,6 +228,10 @@ pub fn trials_frame(rows: &[TrialRow]) -> PolarsResult<DataFrame> {
         Column::new(
             scores::FRAME_COUNT.into(),
             rows.iter().map(|r| r.frame_count).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            scores::PROMPT_FRAME.into(),
+            rows.iter().map(|r| r.prompt_frame).collect::<Vec<_>>(),
         ),
         Column::new(
             scores::DAMAGED.into(),
@@ -296,23 +313,23 @@ pub fn write_table_with_metadata(
     path: &Path,
     metadata: &[(String, String)],
 ) -> Result<(), TableError> {
-    let err = |message: String| TableError::Write {
+    let err = |source: Box<dyn std::error::Error + Send + Sync + 'static>| TableError::Write {
         path: path.into(),
-        message,
+        source,
     };
     let mut bytes = Vec::new();
     if is_csv(path) {
         CsvWriter::new(&mut bytes)
             .finish(df)
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(|e| err(e.into()))?;
     } else {
         let kv = (!metadata.is_empty()).then(|| KeyValueMetadata::from_static(metadata.to_vec()));
         ParquetWriter::new(&mut bytes)
             .with_key_value_metadata(kv)
             .finish(df)
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(|e| err(e.into()))?;
     }
-    softspin_schemas::atomic_file::write_atomically(path, &bytes).map_err(|e| err(e.to_string()))
+    softspin_schemas::atomic_file::write_atomically(path, &bytes).map_err(|e| err(e.into()))
 }
 
 /// True when `path` names a CSV table (else it is Parquet).

@@ -367,12 +367,13 @@ pub enum ManifestError {
         source: std::io::Error,
     },
     /// Not valid TOML or a wrong key.
-    #[error("model manifest {path} is malformed: {message}")]
+    #[error("model manifest {path} is malformed: {source}")]
     Parse {
         /// Manifest.
         path: PathBuf,
-        /// The parser's message (line and key).
-        message: String,
+        /// The parser's error (line and key).
+        #[source]
+        source: toml::de::Error,
     },
     /// A value that cannot be right.
     #[error("model manifest {path}: {problem}")]
@@ -509,9 +510,9 @@ fn resolve(raw: RawManifest, path: &Path) -> Result<Manifest, ManifestError> {
 impl Manifest {
     /// Parses a manifest's text; `path` names it in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Manifest, ManifestError> {
-        let raw: RawManifest = toml::from_str(text).map_err(|e| ManifestError::Parse {
+        let raw: RawManifest = toml::from_str(text).map_err(|source| ManifestError::Parse {
             path: path.into(),
-            message: e.to_string(),
+            source,
         })?;
         let m = resolve(raw, path)?;
         let invalid = |problem: String| ManifestError::Invalid {

@@ -2,6 +2,7 @@
 //! a ray-traced RGB-D camera, implementing the recorder's rig traits. It also reports ground
 //! truth (`/sim/*` topics) that scoring never reads. Model and equations: `SIMULATION.md`.
 
+pub mod exposure;
 pub mod hand;
 pub mod objects;
 pub mod physics;
@@ -67,6 +68,7 @@ pub fn evaluate_traced(
     let outcome = rig.current_outcome().ok_or(RigError::Device {
         device: "sim",
         message: "the trial ended without an outcome (the object was never grasped)".into(),
+        source: None,
     })?;
     let mut frames = rig.take_frame_truth();
     // A recording's camera stops at the trial's end and keeps the frames before it.

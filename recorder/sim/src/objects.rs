@@ -209,7 +209,7 @@ pub fn brush() -> ObjectSpec {
 /// Screwdriver: 216 mm, 38 g, radius 3.8 mm (steel shaft, red end) to 20.5 mm (handle, green
 /// end); centre of mass about 24 mm towards the handle. The red marker is threaded on the shaft
 /// 10 mm from its tip; the green one sits on top of the handle 15 mm from its end, where the
-/// camera above sees it (inside the end piece, as before issue 21, no camera could).
+/// camera above sees it (inside the end piece, where it once sat, no camera could).
 pub fn screwdriver() -> ObjectSpec {
     ObjectSpec {
         name: "screwdriver",

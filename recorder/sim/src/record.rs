@@ -3,11 +3,12 @@
 
 use std::path::Path;
 
-use softspin_recorder::image_encoding::ImageFormat;
 use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_with};
 use softspin_recorder::rig::RigError;
 use softspin_schemas::plan::Plan;
+use softspin_trial::image_encoding::ImageFormat;
 
+use crate::exposure::ExposureWarmup;
 use crate::{SimRig, objects};
 
 /// Records the plan's candidates on the simulated rig into `out_dir`; `on_trial` is called
@@ -19,17 +20,36 @@ pub fn record_plan_sim(
     seed: u64,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
-    record_plan_sim_with(plan, out_dir, seed, ImageFormat::Raw, on_trial)
+    let settings = SimRecording {
+        seed,
+        ..SimRecording::default()
+    };
+    record_plan_sim_with(plan, out_dir, &settings, on_trial)
 }
 
-/// [`record_plan_sim`] storing the frames as `images` says (`--images png|jpeg`).
+/// How the simulated rig records a plan beyond the plan itself.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SimRecording {
+    /// The run's seed: each trial's noise is seeded from it and the candidate.
+    pub seed: u64,
+    /// How frames are stored (`--images raw|png|jpeg`).
+    pub images: ImageFormat,
+    /// The colour camera's first frames under-exposed (`--warmup-gain`), or none.
+    pub warmup: Option<ExposureWarmup>,
+}
+
+/// [`record_plan_sim`] with the frames stored and the camera set as `settings` says.
 pub fn record_plan_sim_with(
     plan: &Plan,
     out_dir: &Path,
-    seed: u64,
-    images: ImageFormat,
+    settings: &SimRecording,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> Result<Vec<TrialStatus>, RecordError> {
+    let SimRecording {
+        seed,
+        images,
+        warmup,
+    } = *settings;
     let object = objects::by_name(&plan.object).ok_or_else(|| RecordError::RigSetup {
         trial: plan.campaign.clone(),
         source: RigError::Device {
@@ -39,6 +59,7 @@ pub fn record_plan_sim_with(
                 plan.object,
                 softspin_schemas::plan::OBJECTS.join(", ")
             ),
+            source: None,
         },
     })?;
     record_plan_with(
@@ -47,7 +68,7 @@ pub fn record_plan_sim_with(
         seed,
         false,
         images,
-        &mut |info| Ok(SimRig::new(object.clone(), info.seed, true)),
+        &mut |info| Ok(SimRig::new(object.clone(), info.seed, true).with_exposure_warmup(warmup)),
         on_trial,
     )
 }

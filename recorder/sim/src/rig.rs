@@ -1,5 +1,6 @@
 //! The simulated rig: implements the rig traits on top of [`Physics`] and the renderer.
 
+use super::exposure::ExposureWarmup;
 use super::hand::HandParams;
 use super::objects::ObjectSpec;
 use super::physics::{ContactParams, Physics, STEP_SECS};
@@ -69,6 +70,10 @@ pub struct SimRig {
     truth: Vec<FrameTruth>,
     yaw0_rad: Option<f64>,
     last_yaw_rad: f64,
+    /// The colour camera's exposure settling at the start, when asked for.
+    warmup: Option<ExposureWarmup>,
+    /// Frames rendered so far (the warm-up counts from the first).
+    rendered: u32,
 }
 
 impl SimRig {
@@ -89,7 +94,15 @@ impl SimRig {
             truth: Vec::new(),
             yaw0_rad: None,
             last_yaw_rad: 0.0,
+            warmup: None,
+            rendered: 0,
         }
+    }
+
+    /// The same rig with its first frames under-exposed as `warmup` says.
+    pub fn with_exposure_warmup(mut self, warmup: Option<ExposureWarmup>) -> SimRig {
+        self.warmup = warmup;
+        self
     }
 
     /// The physics state (after grasping).
@@ -141,10 +154,15 @@ impl SimRig {
             let frame = render(&scene, &INTRINSICS, &self.sensor, self.seed, k);
             truth.mask_runs = encode_mask_runs(&frame.object_mask);
             truth.occluded_pixels = frame.occluded_object_pixels;
+            let mut rgb = frame.rgb;
+            if let Some(w) = &self.warmup {
+                w.apply(&mut rgb, self.rendered);
+            }
+            self.rendered += 1;
             self.frames.push(RgbdFrame {
                 time_ns,
                 sequence: k,
-                rgb: frame.rgb,
+                rgb,
                 depth_mm: frame.depth_mm,
             });
         }
@@ -267,6 +285,7 @@ impl Hand for SimRig {
             None => Err(RigError::Device {
                 device: "hand",
                 message: "commanded before grasp".into(),
+                source: None,
             }),
         }
     }

@@ -20,10 +20,10 @@ use std::time::Instant;
 use softspin_recorder::procedure::{TrialInfo, record_trial};
 use softspin_recorder::rig::RgbdFrame;
 use softspin_recorder::schedule::Timeline;
-use softspin_recorder::trial_writer::TrialWriter;
 use softspin_schemas::action::Action;
 use softspin_sim::search::{Grid, SearchConfig, grid_search, successes};
 use softspin_sim::{SimRig, objects, view::INTRINSICS};
+use softspin_trial::writer::TrialWriter;
 
 fn main() -> anyhow::Result<()> {
     let what = std::env::args().nth(1).unwrap_or_else(|| "all".into());
@@ -152,7 +152,7 @@ fn sim_frames(dir: &std::path::Path) -> anyhow::Result<(std::path::PathBuf, Vec<
 /// Writes the frames of one trial as each `--images` mode on one thread: throughput, size,
 /// and the decoded pixels held against the recorded ones.
 fn images(dir: &std::path::Path) -> anyhow::Result<()> {
-    use softspin_recorder::image_encoding::ImageFormat;
+    use softspin_trial::image_encoding::ImageFormat;
     let (src, frames) = sim_frames(dir)?;
     let raw_bytes: usize = frames
         .iter()

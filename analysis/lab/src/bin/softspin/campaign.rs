@@ -25,7 +25,7 @@ pub struct Args {
     pub steps: crate::StepArgs,
     /// How the confirmation (--confirm, `optimize confirm`) spends its population of trials:
     /// `race` (the mean and the top 3 candidates twice each, the 2 leading twice more, the
-    /// leader once more) or `fixed` (the top 3 four times each, the mean once; before issue 21).
+    /// leader once more) or `fixed` (the top 3 four times each, the mean once, as campaigns made before the race ran).
     #[arg(long, value_enum, default_value = "race")]
     pub confirmation: ConfirmationArg,
     /// `camera` records every trial and scores it from its frames; `seen` (simulated rig

@@ -3,7 +3,7 @@
 
 use super::*;
 use softspin_lab::convert::{Converted, convert_trial};
-use softspin_recorder::image_encoding::{DEFAULT_JPEG_QUALITY, ImageFormat};
+use softspin_trial::image_encoding::{DEFAULT_JPEG_QUALITY, ImageFormat};
 
 /// Re-encode trials' frames into DIR: `--images png` (colour and depth lossless, about half
 /// of raw), `jpeg` (colour JPEG at --jpeg-quality, depth lossless PNG) or `raw`. Every other

@@ -1,4 +1,4 @@
-//! `softspin eval`: Evaluate an action: record TRIALS trials on the simulated rig, score them, and report
+//! `softspin eval`: an action evaluated over fresh trials on a rig, successes with Wilson intervals.
 
 use super::*;
 

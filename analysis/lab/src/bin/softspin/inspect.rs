@@ -1,5 +1,4 @@
-//! `softspin inspect`: Print a trial file's topics, message counts, duration and metadata,
-//! and whether it is intact.
+//! `softspin inspect`: what a trial file holds (topics, counts, duration, metadata) and its damage.
 
 use super::*;
 use softspin_analysis::inspect::{Integrity, inspect};

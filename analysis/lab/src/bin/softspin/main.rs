@@ -22,13 +22,16 @@ use indicatif::{ProgressBar, ProgressStyle};
 use softspin_analysis::optimize::campaign::CampaignSettings;
 use softspin_analysis::score::config::ScoreConfig;
 
+/// Score, optimise and visualise soft-hand pen-spinning trials, and run the learning loop.
+///
 /// Offline analysis of softspin trials: `inspect` a trial, `segment` it with the ONNX model,
 /// `score` trials into tables (or one shard of them per cluster task, and `merge` the shards),
-/// `optimize` the action with CMA-ES one generation at a time or
-/// run the whole `campaign` on the simulated rig, `eval` an action, regenerate the paper's
-/// `table1`, `viz` a trial or campaign in Rerun, and `report` campaigns as plots.
+/// `optimize` the action with CMA-ES one generation at a time or run the whole `campaign` on
+/// a rig (the simulated one, or a real one with --rig RIG.toml), `eval` an action, regenerate
+/// the paper's `table1` on the simulated rig, `viz` a trial or campaign in Rerun, `convert`
+/// trials' frames, and `report` campaigns as plots.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
+#[command(name = "softspin", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -46,11 +49,14 @@ enum Command {
     /// Regenerate the paper's Table I on the simulated rig (runs eight campaigns and fourteen
     /// evaluations; resumable) and write OUT/table1.md.
     Table1(table1::Args),
-    /// Evaluate an action: record TRIALS trials on the simulated rig, score them, and report
-    /// successes (by the analysis label and by ground truth) with 95% Wilson intervals.
+    /// Evaluate an action: record TRIALS trials on a rig (the simulated one, or a real one:
+    /// --rig RIG.toml), score them, and report successes (by the analysis label, by ground
+    /// truth on the simulated rig, by the operator with --confirm-by-operator) with 95% Wilson
+    /// intervals.
     Eval(eval::Args),
-    /// The learning loop on the simulated rig: record, score and step each generation. Killed
-    /// and run again, it continues and ends as an uninterrupted run would.
+    /// The learning loop on a rig (the simulated one, or a real one: --rig RIG.toml): record,
+    /// score and step each generation. Killed and run again, it continues and ends as an
+    /// uninterrupted run would.
     Campaign(campaign::Args),
     /// CMA-ES over the action, one generation at a time.
     Optimize {
@@ -100,6 +106,9 @@ enum Command {
     /// Re-encode trials' frames into another folder (`--images png|jpeg|raw`), every other
     /// message byte for byte; atomic and resumable.
     Convert(convert::Args),
+    /// The command-line reference of this binary as Markdown (what docs/cli.md is made of).
+    #[command(hide = true)]
+    HelpMarkdown,
 }
 
 /// A count given on the command line that must be at least `min` (`--jobs`, `--trials`,
@@ -149,13 +158,13 @@ impl From<KeepTrialsArg> for softspin_lab::campaign_loop::KeepTrials {
 enum ConfirmationArg {
     /// The mean and the top 3 twice each, the 2 leading twice more, the leader once more.
     Race,
-    /// The top 3 four times each and the mean once (campaigns before issue 21).
+    /// The top 3 four times each and the mean once (what campaigns made before the race ran).
     Fixed,
 }
 
-impl From<ConfirmationArg> for softspin_analysis::optimize::confirm::Confirmation {
+impl From<ConfirmationArg> for softspin_analysis::optimize::campaign::Confirmation {
     fn from(c: ConfirmationArg) -> Self {
-        use softspin_analysis::optimize::confirm::Confirmation;
+        use softspin_analysis::optimize::campaign::Confirmation;
         match c {
             ConfirmationArg::Race => Confirmation::Race,
             ConfirmationArg::Fixed => Confirmation::Fixed,
@@ -207,7 +216,7 @@ impl From<DeviceArg> for softspin_analysis::segment::runtime::Device {
 #[derive(Debug, Clone, clap::Args)]
 struct RigArgs {
     /// Rig to record on: `sim` (the built-in simulated rig) or a rig file (`RIG.toml`,
-    /// see README "Running on the real rig"). On a real rig each plan is recorded by
+    /// see docs/real-rig.md). On a real rig each plan is recorded by
     /// `softspin-record run --rig RIG.toml` (found beside this program, or SOFTSPIN_RECORD),
     /// which tells the operator what to do at each reset and stops the arm and the hand on
     /// every way out; the success label is the analysis's (a real rig has no ground truth).
@@ -238,7 +247,7 @@ fn rig_parser(s: &str) -> Result<RigArg, String> {
         Ok(RigArg::File(PathBuf::from(s)))
     } else {
         Err(format!(
-            "{s:?} is neither `sim` nor a rig file (RIG.toml); see README, \"Running on the real rig\""
+            "{s:?} is neither `sim` nor a rig file (RIG.toml); see docs/real-rig.md"
         ))
     }
 }
@@ -263,7 +272,7 @@ impl RigArgs {
             RigArg::File(path) => {
                 if !path.is_file() {
                     anyhow::bail!(
-                        "rig file {} not found; see README, \"Running on the real rig\"",
+                        "rig file {} not found; see docs/real-rig.md",
                         path.display()
                     );
                 }
@@ -391,6 +400,13 @@ fn campaign_settings(
 
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
+        Command::HelpMarkdown => {
+            let options = clap_markdown::MarkdownOptions::new()
+                .title("`softspin`".into())
+                .show_footer(false);
+            print!("{}", clap_markdown::help_markdown_custom::<Cli>(&options));
+            Ok(true)
+        }
         Command::Report(args) => report::run(args),
         Command::Table1(args) => table1::run(args),
         Command::Eval(args) => eval::run(args),

@@ -1,4 +1,4 @@
-//! `softspin report`: Write a report of one or more campaigns to OUT: learning curves, theta_z traces of the
+//! `softspin report`: a report of campaigns as plots (learning curves, theta_z, grasp offset, Table I).
 
 use super::*;
 

@@ -1,4 +1,4 @@
-//! `softspin score`: Score trials: reward (r_rot - lambda p_fall) and success label per trial, and the pen's
+//! `softspin score`: trials scored into per-trial and per-frame tables (reward, label, pen state).
 
 use super::*;
 use indicatif::{ProgressBar, ProgressStyle};

@@ -1,4 +1,4 @@
-//! `softspin table1`: Regenerate the paper's Table I on the simulated rig (runs eight campaigns and fourteen
+//! `softspin table1`: the paper's Table I regenerated on the simulated rig (eight campaigns, fourteen evaluations).
 
 use super::*;
 

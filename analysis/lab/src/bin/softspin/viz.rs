@@ -1,4 +1,4 @@
-//! `softspin viz`: Visualise a trial or a campaign in Rerun: write an .rrd file (or --spawn a viewer).
+//! `softspin viz`: a trial or a campaign in Rerun (an .rrd file, or a spawned viewer).
 
 use super::*;
 

@@ -5,8 +5,9 @@ use std::path::Path;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use softspin_rig_moe::emulator::{Emulator, EmulatorConfig};
-use softspin_rig_moe::{
+use softspin_emulators::dynamixel::{Emulator, EmulatorConfig};
+use softspin_emulators::xarm::{XArmEmulator, XArmEmulatorConfig};
+use softspin_rig::{
     DynamixelHand, RigFile, StopSignals, check, check_targets, install_stop_on_panic,
     install_stop_on_signals, move_and_return,
 };
@@ -29,8 +30,8 @@ pub fn doctor(rig: &Path) -> anyhow::Result<()> {
     }
     let mut problems = report.problems();
     for device in [
-        softspin_rig_moe::rig_doctor::check_arm(&rig_file),
-        softspin_rig_moe::rig_doctor::check_camera(&rig_file),
+        softspin_rig::doctor::check_arm(&rig_file),
+        softspin_rig::doctor::check_camera(&rig_file),
     ] {
         for line in &device.lines {
             println!("{line}");
@@ -138,5 +139,27 @@ pub fn emulate(link: &Path, baud: u32) -> anyhow::Result<()> {
     let signal = signals.wait();
     drop(emulator);
     eprintln!("stopped by signal {signal}; {} removed", link.display());
+    Ok(())
+}
+
+/// `emulate-arm`: an emulated xArm controller on 127.0.0.1 until SIGINT or SIGTERM.
+pub fn emulate_arm(port: u16, report_port: u16) -> anyhow::Result<()> {
+    if port != 0 && port == report_port {
+        bail!("--port and --report-port are both {port}; the controller needs two ports");
+    }
+    let mut signals = StopSignals::listen().context("cannot catch SIGINT/SIGTERM")?;
+    let emulator = XArmEmulator::start_on(XArmEmulatorConfig::default(), port, report_port)?;
+    eprintln!(
+        "emulated xArm controller on 127.0.0.1: commands on port {}, reports on port {}; in the \
+         rig file: [arm] host = \"127.0.0.1\", port = {}, report_port = {}; Ctrl-C to stop",
+        emulator.port(),
+        emulator.report_port(),
+        emulator.port(),
+        emulator.report_port()
+    );
+    let signal = signals.wait();
+    let commands = emulator.log().len();
+    drop(emulator);
+    eprintln!("stopped by signal {signal} after {commands} commands");
     Ok(())
 }

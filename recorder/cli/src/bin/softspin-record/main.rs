@@ -1,5 +1,5 @@
 //! `softspin-record`: runs a plan's trials on the rig and writes one MCAP file per trial; and
-//! the real hand's bring-up commands (`doctor`, `hand`, `emulate-hand`).
+//! the real rig's bring-up commands (`doctor`, `hand`, `emulate-hand`, `emulate-arm`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,21 +11,22 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use rig_choice::RigChoice;
 use softspin_recorder::contact_sheet::{SheetFrame, write_contact_sheet};
-use softspin_recorder::image_encoding::ImageFormat;
 use softspin_recorder::operator::{Operator, OperatorMode};
 use softspin_recorder::record_plan::TrialStatus;
 use softspin_schemas::action::{Action, SearchSpace};
 use softspin_schemas::plan::{Candidate, OBJECTS, Plan};
+use softspin_trial::image_encoding::ImageFormat;
 
 /// Record pen-spinning trials on the soft-hand rig (or the built-in simulated rig), one MCAP
 /// file per trial. Trials already finished in the output folder are skipped, so a killed run
 /// is resumed by running the same command again.
 ///
-/// On the real hand: describe it in a rig file (see recorder/rig-moe/RIG.example.toml), check
-/// it with `doctor`, try it with `hand`, then `run --rig RIG.toml`. `emulate-hand` serves an
-/// emulated bus to try all of this without servos.
+/// On the real rig: describe it in a rig file (see recorder/rig/RIG.example.toml), check it
+/// with `doctor`, try the hand with `hand`, then `run --rig RIG.toml`. `emulate-hand` and
+/// `emulate-arm` serve an emulated bus and xArm controller to rehearse all of this with
+/// nothing attached.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
+#[command(name = "softspin-record", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -33,7 +34,7 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Record every candidate of a plan (on the simulated rig, or the real hand: --rig RIG.toml).
+    /// Record every candidate of a plan (on the simulated rig, or a real one: --rig RIG.toml).
     Run {
         /// Which rig to run on: `sim` (the built-in simulated rig: physics plus a ray-traced
         /// RGB-D camera) or a rig file (`RIG.toml`) describing a real one. A rig file with
@@ -69,7 +70,7 @@ enum Command {
         images: String,
         /// JPEG quality of `--images jpeg`, 1 to 100 (below 90 chroma is subsampled 2x2; 85
         /// keeps the scores of raw trials, see docs/images-benchmark.md).
-        #[arg(long, default_value_t = softspin_recorder::image_encoding::DEFAULT_JPEG_QUALITY,
+        #[arg(long, default_value_t = softspin_trial::image_encoding::DEFAULT_JPEG_QUALITY,
               value_parser = clap::value_parser!(u8).range(1..=100))]
         jpeg_quality: u8,
         /// On a real rig, who resets the object before each trial: `prompt` (a person: the
@@ -87,6 +88,14 @@ enum Command {
         /// counts beside the analysis label).
         #[arg(long)]
         ask_success: bool,
+        /// On the simulated rig, render each trial's first frames under-exposed, as a
+        /// RealSense's auto exposure gives them: frame 0 at this gain (0..1), rising linearly
+        /// to 1 at frame --warmup-frames. Off by default; refused on a real rig.
+        #[arg(long, value_parser = gain_0_to_1)]
+        warmup_gain: Option<f64>,
+        /// Frames the --warmup-gain ramp lasts.
+        #[arg(long, default_value_t = 5, requires = "warmup_gain")]
+        warmup_frames: u32,
     },
     /// Write a plan that repeats one action (the hand-crafted initial action by default).
     InitPlan {
@@ -106,15 +115,19 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Check the real hand without moving it (one line per servo; exit 1 naming each problem).
+    /// Check the real rig's hand, arm and camera without moving anything (exit 1 naming each
+    /// problem).
     ///
-    /// Pings every servo of the rig file's `[hand]` and reads model, firmware, operating
-    /// mode, torque, position (degrees from neutral),
-    /// temperature, input voltage and hardware error status. One line per servo on standard
-    /// output; exits 0 when healthy, 1 with each problem (naming its servo) on standard error.
-    /// Only pings and reads go on the bus.
+    /// The hand (`[hand]`): pings every servo and reads model, firmware, operating mode,
+    /// torque, position (degrees from neutral), temperature, input voltage and hardware error
+    /// status; only pings and reads go on the bus. The arm (`[arm]`, when the rig file has
+    /// one): connects and reads version, state, mode, error and warning codes and the pose,
+    /// without enabling the motors. The camera (`[camera]`, when given): a replayed trial is
+    /// read and checked; a RealSense's library, device and streams are started and stopped.
+    /// One line per reading on standard output; exits 0 when every device is healthy, 1 with
+    /// each problem (naming its device) on standard error.
     Doctor {
-        /// The rig file (`RIG.toml`; see recorder/rig-moe/RIG.example.toml).
+        /// The rig file (`RIG.toml`; see recorder/rig/RIG.example.toml).
         #[arg(long)]
         rig: PathBuf,
     },
@@ -152,6 +165,24 @@ enum Command {
         #[arg(long, default_value_t = 57_600)]
         baud: u32,
     },
+    /// Serve an emulated xArm controller on 127.0.0.1 until Ctrl-C or SIGTERM.
+    ///
+    /// The controller's command protocol and its real report stream (87-byte frames every
+    /// 10 ms), motors off at start, timed linear moves, as `xarm-python-sdk` sees it. Point a
+    /// rig file's `[arm]` at it (`host = "127.0.0.1"`, `port`, `report_port`) and, with
+    /// `emulate-hand` and a `[camera] kind = "replay"`, rehearse `doctor` and `run` of the full
+    /// rig with nothing attached.
+    EmulateArm {
+        /// Command port (the controller's is 502; 0 picks a free one, printed at start).
+        #[arg(long, default_value_t = 5502)]
+        port: u16,
+        /// Real report stream port (the controller's is 30003; 0 picks a free one).
+        #[arg(long, default_value_t = 30_003)]
+        report_port: u16,
+    },
+    /// The command-line reference of this binary as Markdown (what docs/cli.md is made of).
+    #[command(hide = true)]
+    HelpMarkdown,
     /// Write a contact sheet PNG of a trial's colour (top) and depth (bottom) frames.
     ContactSheet {
         /// Trial file.
@@ -204,6 +235,10 @@ fn frame_counts(path: &std::path::Path) -> String {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::HelpMarkdown => {
+            print!("{}", markdown_reference::<Cli>("softspin-record"));
+            Ok(())
+        }
         Command::Run {
             rig,
             object,
@@ -215,6 +250,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             operator,
             operator_timeout_s,
             ask_success,
+            warmup_gain,
+            warmup_frames,
         } => {
             let images = match images.as_str() {
                 "png" => ImageFormat::Png,
@@ -238,28 +275,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 operator.into(),
                 std::time::Duration::from_secs_f64(operator_timeout_s),
             );
-            let statuses = rig_choice::record(
-                &rig,
-                &p,
-                &out,
+            let run = rig_choice::RunSettings {
+                plan: &p,
+                out: &out,
                 seed,
                 images,
-                &mut operator,
                 ask_success,
-                |i, status| {
-                    let (what, path) = match status {
-                        TrialStatus::Recorded(path) => ("recorded", path),
-                        TrialStatus::Skipped(path) => ("skipped (already recorded)", path),
-                    };
-                    eprintln!(
-                        "[{:>3}/{total}] {what}: {}  ({}; {:.1} s)",
-                        i + 1,
-                        path.display(),
-                        frame_counts(path),
-                        started.elapsed().as_secs_f64()
-                    );
-                },
-            )?;
+                warmup: warmup_gain.map(|g| (g, warmup_frames)),
+            };
+            let statuses = rig_choice::record(&rig, &run, &mut operator, |i, status| {
+                let (what, path) = match status {
+                    TrialStatus::Recorded(path) => ("recorded", path),
+                    TrialStatus::Skipped(path) => ("skipped (already recorded)", path),
+                };
+                eprintln!(
+                    "[{:>3}/{total}] {what}: {}  ({}; {:.1} s)",
+                    i + 1,
+                    path.display(),
+                    frame_counts(path),
+                    started.elapsed().as_secs_f64()
+                );
+            })?;
             let recorded = statuses
                 .iter()
                 .filter(|s| matches!(s, TrialStatus::Recorded(_)))
@@ -322,6 +358,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             settle_s,
         } => hand_commands::bring_up(&rig, &deltas_deg, hold_s, settle_s),
         Command::EmulateHand { link, baud } => hand_commands::emulate(&link, baud),
+        Command::EmulateArm { port, report_port } => hand_commands::emulate_arm(port, report_port),
         Command::ContactSheet { trial, out, every } => {
             let t = softspin_trial::Trial::open(&trial)?;
             let (width, height) = (t.calibration.width, t.calibration.height);
@@ -363,5 +400,22 @@ fn main() -> ExitCode {
             eprintln!("error: {}", error_text(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// `help-markdown`: the reference of every subcommand and option, without the generator's
+/// footer, titled with the binary's name.
+fn markdown_reference<C: clap::CommandFactory>(name: &str) -> String {
+    let options = clap_markdown::MarkdownOptions::new()
+        .title(format!("`{name}`"))
+        .show_footer(false);
+    clap_markdown::help_markdown_custom::<C>(&options)
+}
+
+/// `--warmup-gain`: a gain from 0 to 1.
+fn gain_0_to_1(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(g) if (0.0..=1.0).contains(&g) => Ok(g),
+        _ => Err(format!("{s:?} is not a gain from 0 to 1")),
     }
 }

@@ -1,25 +1,23 @@
 //! The rig a run records on, from `--rig`: `sim` (the built-in simulated rig, when this binary
 //! is built with the `sim` feature) or the path of a lab's rig file (`RIG.toml`). A rig file
-//! with only a `[hand]` table gives the hand-only bring-up rig (`softspin_rig_moe::hand_rig`);
-//! one with `[hand]`, `[arm]` and `[camera]` the full rig (`softspin_rig_moe::real_rig`); one
+//! with only a `[hand]` table gives the hand-only bring-up rig (`softspin_rig::hand_rig`);
+//! one with `[hand]`, `[arm]` and `[camera]` the full rig (`softspin_rig::full_rig`); one
 //! of `[arm]` and `[camera]` without the other is refused before anything moves.
 
 use std::path::{Path, PathBuf};
 
-#[cfg(not(feature = "sim"))]
-use anyhow::bail;
-use anyhow::{Context, anyhow};
-use softspin_recorder::image_encoding::ImageFormat;
+use anyhow::{Context, anyhow, bail};
 use softspin_recorder::operator::{Operator, slot_instruction};
 use softspin_recorder::procedure::TrialError;
 use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on_with};
 use softspin_recorder::rig::Rig;
 use softspin_recorder::rig::RigError;
-use softspin_rig_moe::{
+use softspin_rig::{
     EmergencyStop, HandError, HandOnlyRig, RealRig, RigFile, RigKind, check_plan,
     install_stop_on_panic, install_stop_on_signals, refuse_missing_drivers, rig_kind,
 };
 use softspin_schemas::plan::Plan;
+use softspin_trial::image_encoding::ImageFormat;
 
 /// What `--rig` named.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -40,38 +38,50 @@ impl std::str::FromStr for RigChoice {
             Ok(RigChoice::File(PathBuf::from(s)))
         } else {
             Err(format!(
-                "{s:?} is neither `sim` nor a rig file (RIG.toml); see README, \"Running on the real rig\""
+                "{s:?} is neither `sim` nor a rig file (RIG.toml); see docs/real-rig.md"
             ))
         }
     }
 }
 
-/// Records `plan` into `out` on the chosen rig, frames stored as `images` says; `on_trial`
-/// reports each candidate. On a real rig `operator` is told what to do at each reset and
-/// waited for.
-#[allow(clippy::too_many_arguments)] // the run's settings, as for `record_real`
+/// What a run records and how: the plan, where its trials go, the seed, how frames are
+/// stored, and whether the operator labels each trial.
+#[derive(Debug, Clone, Copy)]
+pub struct RunSettings<'a> {
+    /// The generation's plan.
+    pub plan: &'a Plan,
+    /// The trials folder.
+    pub out: &'a Path,
+    /// The run's seed (the simulated rig's noise; recorded in each trial's metadata).
+    pub seed: u64,
+    /// How frames are stored (`--images`).
+    pub images: ImageFormat,
+    /// `--ask-success`: ask the operator after each trial whether it succeeded.
+    pub ask_success: bool,
+    /// `--warmup-gain` and `--warmup-frames`: the simulated camera's first frames
+    /// under-exposed (the gain of the first frame, the frames until it is 1).
+    pub warmup: Option<(f64, u32)>,
+}
+
+/// Records the run's plan on the chosen rig; `on_trial` reports each candidate. On a real rig
+/// `operator` is told what to do at each reset and waited for.
 pub fn record(
     rig: &RigChoice,
-    plan: &Plan,
-    out: &Path,
-    seed: u64,
-    images: ImageFormat,
+    run: &RunSettings<'_>,
     operator: &mut Operator,
-    ask_success: bool,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     match rig {
-        RigChoice::Sim => record_sim(plan, out, seed, images, on_trial),
-        RigChoice::File(path) => record_real(
-            path,
-            plan,
-            out,
-            seed,
-            images,
-            operator,
-            ask_success,
-            on_trial,
-        ),
+        RigChoice::Sim => record_sim(run, on_trial),
+        RigChoice::File(path) => {
+            if run.warmup.is_some() {
+                bail!(
+                    "--warmup-gain sets the simulated camera's exposure; a real camera's first \
+                     frames are its own (see the rig file's [camera] settle keys)"
+                );
+            }
+            record_real(path, run, operator, on_trial)
+        }
     }
 }
 
@@ -113,49 +123,25 @@ fn ask_success_of(operator: &mut Operator, out: &Path, candidate: &str) {
 /// Records on the rig a rig file describes. Everything that can refuse the run does so before
 /// anything moves: the rig file, a RealSense camera (not in this build), and every goal of the plan
 /// against the servo limits. See [`run_on`] for how it stops.
-// The plan, its folder and seed, the frames' storage, the operator and the labels: each a
-// setting of the run (to become one struct when a ninth comes).
-#[allow(clippy::too_many_arguments)]
 fn record_real(
     path: &Path,
-    plan: &Plan,
-    out: &Path,
-    seed: u64,
-    images: ImageFormat,
+    run: &RunSettings<'_>,
     operator: &mut Operator,
-    ask_success: bool,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
+    let plan = run.plan;
     let rig_file = RigFile::load(path)?;
     match rig_kind(&rig_file)? {
         RigKind::HandOnly => {
             refuse_missing_drivers(&rig_file)?;
             check_plan(&rig_file.hand, plan)?;
             let rig = HandOnlyRig::open(&rig_file)?;
-            run_on(
-                rig,
-                plan,
-                out,
-                seed,
-                images,
-                operator,
-                ask_success,
-                on_trial,
-            )
+            run_on(rig, run, operator, on_trial)
         }
         RigKind::Full => {
             check_plan(&rig_file.hand, plan)?;
             let rig = RealRig::open(&rig_file)?;
-            run_on(
-                rig,
-                plan,
-                out,
-                seed,
-                images,
-                operator,
-                ask_success,
-                on_trial,
-            )
+            run_on(rig, run, operator, on_trial)
         }
     }
 }
@@ -216,19 +202,20 @@ impl RealRun for RealRig {
 /// Records the plan on an opened real rig, the operator told and waited for at each reset.
 /// Torque goes off and the arm stops at the end, on an error, on SIGINT/SIGTERM and on a
 /// panic.
-// The plan, its folder and seed, the frames' storage, the operator and the labels: each a
-// setting of the run (to become one struct when a ninth comes).
-#[allow(clippy::too_many_arguments)]
 fn run_on<R: RealRun>(
     mut rig: R,
-    plan: &Plan,
-    out: &Path,
-    seed: u64,
-    images: ImageFormat,
+    run: &RunSettings<'_>,
     operator: &mut Operator,
-    ask_success: bool,
     mut on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
+    let RunSettings {
+        plan,
+        out,
+        seed,
+        images,
+        ask_success,
+        warmup: _,
+    } = *run;
     // From here torque is on: every way out turns it off.
     let signals = match install_stop_on_signals(rig.emergency_stop()) {
         Ok(s) => s,
@@ -256,6 +243,7 @@ fn run_on<R: RealRun>(
             .map_err(|e| RigError::Device {
                 device: "operator",
                 message: format!("{e}; nothing moved for this trial"),
+                source: None,
             })
     };
     let after_trial = |i: usize, status: &TrialStatus| {
@@ -322,22 +310,23 @@ fn run_on<R: RealRun>(
 
 #[cfg(feature = "sim")]
 fn record_sim(
-    plan: &Plan,
-    out: &Path,
-    seed: u64,
-    images: ImageFormat,
+    run: &RunSettings<'_>,
     on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
-    softspin_sim::record::record_plan_sim_with(plan, out, seed, images, on_trial)
+    let settings = softspin_sim::record::SimRecording {
+        seed: run.seed,
+        images: run.images,
+        warmup: run.warmup.map(
+            |(first_gain, frames)| softspin_sim::exposure::ExposureWarmup { first_gain, frames },
+        ),
+    };
+    softspin_sim::record::record_plan_sim_with(run.plan, run.out, &settings, on_trial)
         .map_err(|e: RecordError| e.into())
 }
 
 #[cfg(not(feature = "sim"))]
 fn record_sim(
-    _plan: &Plan,
-    _out: &Path,
-    _seed: u64,
-    _images: ImageFormat,
+    _run: &RunSettings<'_>,
     _on_trial: impl FnMut(usize, &TrialStatus),
 ) -> anyhow::Result<Vec<TrialStatus>> {
     bail!(

@@ -1,0 +1,131 @@
+//! The rig file's `[camera]` table, typed: a replayed trial or a RealSense (a device or a
+//! recording).
+
+use std::path::{Path, PathBuf};
+
+use crate::rig_file::RigFileError;
+
+/// The rig file's `[camera]` table, typed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraConfig {
+    /// `kind = "replay"`: the trial whose frames are played (relative to the rig file's folder).
+    Replay {
+        /// The trial file.
+        file: PathBuf,
+        /// `stop_after_frames`: play only this many frames of each trial, then go silent, as
+        /// a camera that stops does (a rehearsal of the fault path).
+        stop_after_frames: Option<usize>,
+    },
+    /// `kind = "realsense"`.
+    RealSense {
+        /// The serial number; empty = the only one attached.
+        serial: String,
+        /// `library`: the path of `librealsense2.so`, when given.
+        library: Option<PathBuf>,
+        /// `file`: a RealSense recording (`.bag`, `.db3`) played back as the camera, on
+        /// repeat, instead of an attached one.
+        recording: Option<PathBuf>,
+    },
+}
+
+impl CameraConfig {
+    /// Parses a `[camera]` table; errors name the key.
+    pub fn from_table(table: &toml::Table, path: &Path) -> Result<Self, RigFileError> {
+        let invalid = |key: &str, problem: String| RigFileError::Invalid {
+            path: path.to_path_buf(),
+            key: format!("camera.{key}"),
+            problem,
+        };
+        const KEYS: [&str; 5] = ["kind", "serial", "file", "library", "stop_after_frames"];
+        if let Some(key) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
+            return Err(invalid(
+                key,
+                format!("is not a key of [camera] (known: {})", KEYS.join(", ")),
+            ));
+        }
+        let string = |key: &str| -> Result<Option<String>, RigFileError> {
+            match table.get(key) {
+                None => Ok(None),
+                Some(toml::Value::String(s)) => Ok(Some(s.trim().to_owned())),
+                Some(v) => Err(invalid(key, format!("must be a string, not {v}"))),
+            }
+        };
+        let base = path.parent().unwrap_or(Path::new("."));
+        match string("kind")?.as_deref() {
+            Some("replay") => match string("file")? {
+                Some(f) if !f.is_empty() => Ok(CameraConfig::Replay {
+                    file: base.join(f),
+                    stop_after_frames: match table.get("stop_after_frames") {
+                        None => None,
+                        Some(toml::Value::Integer(n)) if *n >= 0 => usize::try_from(*n).ok(),
+                        Some(v) => {
+                            return Err(invalid(
+                                "stop_after_frames",
+                                format!("must be a whole number of frames, not {v}"),
+                            ));
+                        }
+                    },
+                }),
+                _ => Err(invalid(
+                    "file",
+                    "is missing: kind = \"replay\" plays the frames of this trial file".into(),
+                )),
+            },
+            Some("realsense") => Ok(CameraConfig::RealSense {
+                serial: string("serial")?.unwrap_or_default(),
+                library: string("library")?
+                    .filter(|l| !l.is_empty())
+                    .map(|l| base.join(l)),
+                recording: string("file")?
+                    .filter(|f| !f.is_empty())
+                    .map(|f| base.join(f)),
+            }),
+            Some(other) => Err(invalid(
+                "kind",
+                format!("= {other:?} is not a camera kind (\"realsense\" or \"replay\")"),
+            )),
+            None => Err(invalid(
+                "kind",
+                "is missing (\"realsense\" or \"replay\")".into(),
+            )),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_tables_parse_and_errors_name_the_key() {
+        let parse = |text: &str| {
+            let table: toml::Table = toml::from_str(text).unwrap();
+            CameraConfig::from_table(&table, Path::new("/lab/RIG.toml"))
+        };
+        assert_eq!(
+            parse("kind = \"replay\"\nfile = \"t.mcap\"").unwrap(),
+            CameraConfig::Replay {
+                file: PathBuf::from("/lab/t.mcap"),
+                stop_after_frames: None,
+            }
+        );
+        assert_eq!(
+            parse("kind = \"realsense\"\nserial = \"\"").unwrap(),
+            CameraConfig::RealSense {
+                serial: String::new(),
+                library: None,
+                recording: None,
+            }
+        );
+        for (text, key) in [
+            ("serial = \"\"", "camera.kind"),
+            ("kind = \"webcam\"", "camera.kind"),
+            ("kind = \"replay\"", "camera.file"),
+            ("kind = \"replay\"\nfile = 3", "camera.file"),
+            ("kind = \"replay\"\nfps = 3", "camera.fps"),
+        ] {
+            let msg = parse(text).unwrap_err().to_string();
+            assert!(msg.contains(&format!("`{key}`")), "{text}: {msg}");
+        }
+    }
+}

@@ -63,8 +63,7 @@ impl TrialInfo {
         &self,
         rig: &str,
         fps: f64,
-        frames: u32,
-        dropped: u32,
+        counts: &Counts,
         complete: bool,
         fault: &str,
     ) -> TrialMetadata {
@@ -78,11 +77,12 @@ impl TrialInfo {
             seed: self.seed,
             rig: rig.into(),
             software_version: format!("softspin {}", env!("CARGO_PKG_VERSION")),
-            frame_count: frames,
-            dropped_frames: dropped,
+            frame_count: counts.frames,
+            dropped_frames: counts.dropped,
             fps,
             complete,
             fault: fault.into(),
+            warmup_frames_dropped: counts.warmup_dropped,
         }
     }
 }
@@ -117,7 +117,7 @@ pub fn record_trial_with<R: Rig>(
     w.write(
         topics::METADATA,
         0,
-        &info.metadata(&rig_name, fps, 0, 0, false, ""),
+        &info.metadata(&rig_name, fps, &Counts::default(), false, ""),
     )?;
     w.write_calibration(0, &k)?;
     w.write_transform(
@@ -138,7 +138,8 @@ pub fn record_trial_with<R: Rig>(
         Err(Stop::Write(e)) => return Err(e.into()),
         Err(Stop::Rig(source)) => {
             let fault = source.to_string();
-            let meta = info.metadata(&rig_name, fps, counts.frames, counts.dropped, false, &fault);
+            counts.warmup_dropped = rig.warmup_frames_dropped();
+            let meta = info.metadata(&rig_name, fps, &counts, false, &fault);
             let time_ns = rig.now_ns().max(counts.last_tick_ns);
             // When the file cannot be closed either, the rig's failure is still the error to
             // report; the file then holds what its last flush wrote.
@@ -163,7 +164,8 @@ pub fn record_trial_with<R: Rig>(
         };
         w.write(topics::SIM_OUTCOME, end_ns, &msg)?;
     }
-    let meta = info.metadata(&rig_name, fps, counts.frames, counts.dropped, true, "");
+    counts.warmup_dropped = rig.warmup_frames_dropped();
+    let meta = info.metadata(&rig_name, fps, &counts, true, "");
     Ok(w.finish(end_ns, &meta)?)
 }
 
@@ -173,6 +175,8 @@ struct Counts {
     frames: u32,
     dropped: u32,
     last_tick_ns: u64,
+    /// Frames the camera dropped before the trial while its exposure settled.
+    warmup_dropped: u32,
 }
 
 /// Why the timeline stopped early.

@@ -75,6 +75,11 @@ pub trait Camera {
     fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError>;
     /// Nominal frame rate, frames per second.
     fn fps(&self) -> f64;
+    /// Frames dropped before the current trial's first while the camera's auto exposure
+    /// settled (a camera that needs none: 0).
+    fn warmup_frames_dropped(&self) -> u32 {
+        0
+    }
 }
 
 /// The soft hand's six servos.

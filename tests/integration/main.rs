@@ -33,4 +33,5 @@ mod sim_search;
 mod slurm_cli;
 mod table1_cli;
 mod trial_reader;
+mod underexposed_start;
 mod viz_cli;

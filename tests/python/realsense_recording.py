@@ -2,12 +2,15 @@
 recorder) from a softspin trial's colour and depth frames, so the RealSense camera code can be
 tested through librealsense's pipeline and playback without a camera.
 
-usage: realsense_recording.py TRIAL.mcap OUT.db3
+usage: realsense_recording.py TRIAL.mcap OUT.db3 [--dark-start GAIN FRAMES]
 
 The device has a depth sensor (z16, depth units 0.001 m) and a colour sensor (rgb8), both at
 the trial's size and intrinsics, identity extrinsics between them, 30 fps; frame i carries
-frame number i and hardware timestamp i / 30 s. Prints one JSON line: frames written and the
-intrinsics."""
+frame number i and hardware timestamp i / 30 s. Every colour frame carries the metadata a
+RealSense's auto exposure gives it (auto exposure on, its actual exposure in microseconds).
+With --dark-start, the first FRAMES colour frames are under-exposed as auto exposure gives them
+while it settles: frame i at GAIN + (1 - GAIN) * i / FRAMES, its exposure as short. Prints one
+JSON line: frames written and the intrinsics."""
 
 import json
 import sys
@@ -35,7 +38,10 @@ def read_trial(path):
     return colour, depth, k
 
 
-def main(trial, out):
+SETTLED_EXPOSURE_US = 20000
+
+
+def main(trial, out, dark_gain=None, dark_frames=0):
     colour, depth, (w, h, K) = read_trial(trial)
     if not colour or len(colour) != len(depth):
         sys.exit(f"realsense_recording.py: {trial}: {len(colour)} colour, {len(depth)} depth frames")
@@ -76,6 +82,14 @@ def main(trial, out):
     start = time.monotonic()
     for i, (c, d) in enumerate(zip(colour, depth)):
         t_ms = i * 1000.0 / 30.0
+        gain = 1.0
+        if dark_gain is not None and i < dark_frames:
+            gain = dark_gain + (1.0 - dark_gain) * i / dark_frames
+            c = np.round(c.astype(np.float64) * gain).astype(np.uint8)
+        colour_sensor.set_metadata(rs.frame_metadata_value.auto_exposure, 1)
+        colour_sensor.set_metadata(
+            rs.frame_metadata_value.actual_exposure, int(round(SETTLED_EXPOSURE_US * gain))
+        )
         for sensor, profile, pixels, bpp in (
             (depth_sensor, dp, d, 2),
             (colour_sensor, cp, c, 3),
@@ -101,6 +115,10 @@ def main(trial, out):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
-        sys.exit("usage: realsense_recording.py TRIAL.mcap OUT.db3")
-    main(sys.argv[1], sys.argv[2])
+    args = sys.argv[1:]
+    if len(args) == 2:
+        main(args[0], args[1])
+    elif len(args) == 5 and args[2] == "--dark-start":
+        main(args[0], args[1], float(args[3]), int(args[4]))
+    else:
+        sys.exit("usage: realsense_recording.py TRIAL.mcap OUT.db3 [--dark-start GAIN FRAMES]")

@@ -267,7 +267,7 @@ fn wait_for_goal_then_a_read(emulator: &Emulator, n: usize, child: &mut Child) {
     }
 }
 
-// ---- acceptance 1: the goals and states on the wire are the schedule and the MCAP ----------
+// ---- the goals and states on the wire are the schedule and the MCAP ----------
 
 #[test]
 fn hand_rig_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
@@ -421,7 +421,7 @@ fn hand_rig_run_sends_the_schedule_on_time_and_logs_what_the_bus_saw() {
     }
 }
 
-// ---- acceptance 2: safety ------------------------------------------------------------------
+// ---- safety ------------------------------------------------------------------------------
 
 #[test]
 fn hand_rig_a_plan_beyond_a_servo_limit_is_refused_with_nothing_on_the_wire() {
@@ -706,7 +706,7 @@ fn hand_rig_a_hardware_error_alert_stops_the_trial_and_the_rerun_resumes() {
     );
 }
 
-// ---- acceptance 3: doctor ------------------------------------------------------------------
+// ---- doctor ------------------------------------------------------------------------------
 
 fn doctor(bench: &Bench) -> Output {
     TestCommand::new("softspin-record")

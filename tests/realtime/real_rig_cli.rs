@@ -977,6 +977,76 @@ fn real_rig_records_a_realsense_recording_through_librealsense_pipeline_and_alig
     assert_eq!(meta.fps, 30.0);
 }
 
+/// A RealSense's first frames are dark while its auto exposure settles: a recording that
+/// starts so (Intel's SDK writes it, exposure metadata and all) is played through the rig's
+/// camera, and the frames the trial keeps start after the exposure settled; the number
+/// dropped is in the trial's metadata, and `doctor` reports the settled exposure.
+#[test]
+fn real_rig_a_realsense_recording_with_a_dark_start_is_kept_from_after_its_exposure_settled() {
+    let _serial = serial();
+    let (library, libpython) = match realsense_library() {
+        Ok(l) => l,
+        Err(why) => {
+            eprintln!("skipped: {why}");
+            return;
+        }
+    };
+    let (source_dir, source) = source_trial();
+    let recording = source_dir.path().join("dark.db3");
+    let py = std::process::Command::new(venv_python())
+        .arg(workspace_root().join("tests/python/realsense_recording.py"))
+        .arg(&source)
+        .arg(&recording)
+        .args(["--dark-start", "0.35", "5"])
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", stderr(&py));
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!(
+        "kind = \"realsense\"\nlibrary = \"{}\"\nfile = \"{}\"",
+        library.display(),
+        recording.display()
+    );
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
+    let o = TestCommand::new("softspin-record")
+        .args(["doctor", "--rig"])
+        .arg(&bench.rig)
+        .env("LD_PRELOAD", &libpython)
+        .output();
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    assert!(
+        out.contains("camera: auto exposure on, exposure 20000 us; settled after"),
+        "{out}"
+    );
+    let o = bench.run_preloading(&libpython);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let recorded = Trial::open(&bench.trial("a")).unwrap();
+    let meta = recorded.metadata.clone().unwrap();
+    // The five dark frames and the three that show the exposure steady.
+    assert!(
+        (8..=12).contains(&meta.warmup_frames_dropped),
+        "{} frames dropped",
+        meta.warmup_frames_dropped
+    );
+    let source_frames = Trial::open(&source).unwrap().frames().unwrap();
+    let frames = recorded.frames().unwrap();
+    assert!(frames.len() >= 60, "{} frames kept", frames.len());
+    for f in &frames {
+        let Some(at) = source_frames.iter().position(|s| s.rgb == f.rgb) else {
+            panic!(
+                "frame {}: colour is none of the recording's settled frames",
+                f.index
+            );
+        };
+        assert!(
+            at >= 5,
+            "frame {} is the recording's dark frame {at}",
+            f.index
+        );
+    }
+}
+
 /// Reads `child`'s standard error line by line until a line contains `marker`; returns it.
 fn stderr_line_with(child: &mut std::process::Child, marker: &str) -> String {
     use std::io::BufRead;

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::score::cache::{self, CachedHeader, cache_key, sha256_hex};
 use crate::score::config::{FingertipBox, ScoreConfig};
-use crate::score::markers::{MarkerError, find_prompts_normalised};
+use crate::score::markers::{MarkerError, exposure_normalised, find_prompts};
 use crate::score::pipeline::{Accumulator, FrameRow, TrialScore, score_segmented};
 use crate::score::segmented::SegmentedFrame;
 use crate::score::tables::TrialRow;
@@ -395,21 +395,20 @@ impl Scoring<'_> {
         let mut looked = 0u32;
         let scan = trial.for_each_frame(&mut |frame| -> Result<(), Failure> {
             any_depth |= frame.depth_mm.iter().any(|d| *d != 0);
+            let frame = exposure_normalised(frame);
             let mask = match segmenter.as_mut() {
                 None => {
                     // The first frame of the window whose markers are found (its exposure
                     // normalised if it is dark) prompts; the frames before it are not scored.
                     looked += 1;
-                    let prompts = match find_prompts_normalised(&frame, k.width, k.height) {
-                        Ok((prompts, _gain)) => prompts,
+                    let prompts = match find_prompts(&frame, k.width, k.height) {
+                        Ok(prompts) => prompts,
                         Err(MarkerError::NoneFound) if looked < window => return Ok(()),
                         Err(MarkerError::NoneFound) => {
                             return Err(Failure::from(format!(
-                                "{}: no red or green marker found in the first {window} frames \
-                                 (the prompt window, `[markers] prompt_window_frames` of the \
-                                 scoring config; is the object in view and lit, and are its \
-                                 markers on?)",
-                                path.display()
+                                "{}: {}",
+                                path.display(),
+                                MarkerError::NoneInWindow { window }
                             )));
                         }
                         Err(e) => return Err(Failure::from(format!("{}: {e}", path.display()))),

@@ -31,6 +31,16 @@ pub enum MarkerError {
          are its markers on?)"
     )]
     NoneFound,
+    /// Neither marker in any frame of the prompt window.
+    #[error(
+        "no red or green marker found in the first {window} frames (the prompt window, \
+         `[markers] prompt_window_frames` of the scoring config; is the object in view and lit, \
+         and are its markers on?)"
+    )]
+    NoneInWindow {
+        /// The window, frames.
+        window: u32,
+    },
     /// OpenCV failed.
     #[error("OpenCV failed while looking for markers: {0}")]
     OpenCv(String),
@@ -157,13 +167,17 @@ pub fn find_prompts(frame: &Frame, width: u32, height: u32) -> Result<Vec<[f64; 
     prompts_from(&detect_markers(frame, width, height)?)
 }
 
-/// The brightness the detector is tuned for: a well-exposed frame's bright end (the 99th
-/// percentile of each pixel's strongest channel) sits at or above it.
-pub const EXPOSED_LEVEL: u8 = 200;
+/// A frame whose bright end (the 99th percentile of each pixel's strongest channel) is below
+/// this is under-exposed: its colour is brought up before markers are looked for and the
+/// segmenter sees it. A well-exposed frame (the simulated rig's sit at 190) is left alone.
+pub const UNDER_EXPOSED_BELOW: usize = 150;
+
+/// The bright end an under-exposed frame is brought up to: a well-exposed frame's.
+pub const EXPOSED_LEVEL: f64 = 190.0;
 
 /// The gain that brings an under-exposed frame's bright end up to [`EXPOSED_LEVEL`]: 1 for a
-/// frame already that bright, at most 8 (a frame darker than that holds too few levels to
-/// find a marker in).
+/// frame that is not under-exposed, at most 8 (a frame darker than that holds too few levels
+/// to find a marker in).
 pub fn exposure_gain(rgb: &[u8]) -> f64 {
     let mut histogram = [0usize; 256];
     for p in rgb.chunks_exact(3) {
@@ -179,47 +193,64 @@ pub fn exposure_gain(rgb: &[u8]) -> f64 {
             break;
         }
     }
-    if level >= usize::from(EXPOSED_LEVEL) {
+    if level >= UNDER_EXPOSED_BELOW {
         return 1.0;
     }
-    (f64::from(EXPOSED_LEVEL) / level.max(1) as f64).min(8.0)
+    (EXPOSED_LEVEL / level.max(1) as f64).min(8.0)
 }
 
-/// `rgb` scaled by `gain`, clamped to 255 (the exposure normalised for the detector).
-pub fn with_gain(rgb: &[u8], gain: f64) -> Vec<u8> {
-    rgb.iter()
-        .map(|v| (f64::from(*v) * gain).round().min(255.0) as u8)
-        .collect()
+/// Where a trial's scoring starts: the frame whose markers prompt the segmenter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PromptFrame {
+    /// Its position in the trial's frames.
+    pub position: usize,
+    /// The markers found on it (its exposure normalised).
+    pub markers: [Option<Marker>; 2],
+    /// Their centres, the prompts.
+    pub prompts: Vec<[f64; 2]>,
 }
 
-/// The prompts of `frame`, its exposure normalised first when the markers are not found as
-/// it is and it is under-exposed (a camera's auto exposure still settling); returns the gain
-/// used (1 when none was).
-pub fn find_prompts_normalised(
-    frame: &Frame,
+/// The first of `frames`' first `window` frames whose markers are found, each frame's
+/// exposure normalised first ([`exposure_normalised`]); none found is
+/// [`MarkerError::NoneInWindow`].
+pub fn find_prompt_frame(
+    frames: &[Frame],
     width: u32,
     height: u32,
-) -> Result<(Vec<[f64; 2]>, f64), MarkerError> {
-    match find_prompts(frame, width, height) {
-        Ok(prompts) => Ok((prompts, 1.0)),
-        Err(MarkerError::NoneFound) => {
-            let gain = exposure_gain(&frame.rgb);
-            if gain <= 1.0 {
-                return Err(MarkerError::NoneFound);
-            }
-            let rgb = with_gain(&frame.rgb, gain);
-            let mut found = [None, None];
-            for (channel, colour) in [(0, "red"), (1, "green")] {
-                match detect(&rgb, width, height, channel, colour) {
-                    Ok(m) => found[channel] = Some(m),
-                    Err(MarkerError::NotFound { .. }) => {}
-                    Err(e) => return Err(e),
-                }
-            }
-            Ok((prompts_from(&found)?, gain))
+    window: u32,
+) -> Result<PromptFrame, MarkerError> {
+    for (position, frame) in frames.iter().take(window as usize).enumerate() {
+        let gain = exposure_gain(&frame.rgb);
+        let normalised;
+        let frame = if gain > 1.0 {
+            normalised = exposure_normalised(frame.clone());
+            &normalised
+        } else {
+            frame
+        };
+        let markers = detect_markers(frame, width, height)?;
+        if let Ok(prompts) = prompts_from(&markers) {
+            return Ok(PromptFrame {
+                position,
+                markers,
+                prompts,
+            });
         }
-        Err(e) => Err(e),
     }
+    Err(MarkerError::NoneInWindow { window })
+}
+
+/// `frame` with its colour brought up by [`exposure_gain`] when it is under-exposed (a
+/// camera's auto exposure still settling), for the detector, the segmenter and the markers'
+/// colours alike; a well-exposed frame is returned as it is, bit for bit.
+pub fn exposure_normalised(mut frame: Frame) -> Frame {
+    let gain = exposure_gain(&frame.rgb);
+    if gain > 1.0 {
+        for v in &mut frame.rgb {
+            *v = (f64::from(*v) * gain).round().min(255.0) as u8;
+        }
+    }
+    frame
 }
 
 #[cfg(test)]
@@ -238,6 +269,39 @@ mod tests {
             prompts_from(&[None, None]),
             Err(MarkerError::NoneFound)
         ));
+    }
+
+    #[test]
+    fn only_an_under_exposed_frame_is_brought_up_to_the_exposed_level() {
+        // A frame whose brightest percent sits at 190: left alone, bit for bit.
+        let mut rgb = vec![60u8; 3 * 1000];
+        for p in rgb.chunks_exact_mut(3).take(20) {
+            p.copy_from_slice(&[190, 30, 30]);
+        }
+        assert_eq!(exposure_gain(&rgb), 1.0);
+        let frame = Frame {
+            index: 0,
+            time_ns: 0,
+            rgb: rgb.clone(),
+            depth_mm: vec![0; 1000],
+        };
+        assert_eq!(exposure_normalised(frame).rgb, rgb);
+        // The same frame at a third of the light: brought back up.
+        let dark: Vec<u8> = rgb
+            .iter()
+            .map(|v| (f64::from(*v) * 0.35).round() as u8)
+            .collect();
+        let gain = exposure_gain(&dark);
+        assert!((gain - 190.0 / 67.0).abs() < 1e-9, "{gain}");
+        let back = exposure_normalised(Frame {
+            index: 0,
+            time_ns: 0,
+            rgb: dark,
+            depth_mm: vec![0; 1000],
+        });
+        assert_eq!(&back.rgb[..3], &[190, 31, 31]);
+        // Black stays black: at most 8x.
+        assert_eq!(exposure_gain(&[0u8; 30]), 8.0);
     }
 
     #[test]

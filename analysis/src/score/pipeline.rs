@@ -3,6 +3,7 @@
 
 use crate::score::cloud::{Cloud, segmented_cloud};
 use crate::score::config::ScoreConfig;
+use crate::score::markers::{exposure_gain, exposure_normalised};
 use crate::score::orientation::{Axis, euler_angles, marker_centroids, orient, principal_axis};
 use crate::score::reward::{FrameState, RewardTerms, reward};
 use crate::score::segmented::SegmentedFrame;
@@ -147,7 +148,8 @@ pub fn score_segmented(
     acc.finish()
 }
 
-/// Scores frames with a segmenter prompted at `prompts_px` (red and green marker centres).
+/// Scores frames with a segmenter prompted at `prompts_px` (red and green marker centres) on
+/// the first of them (the prompt frame: the caller leaves out the frames before it).
 pub fn score_frames(
     frames: &[Frame],
     k: &Intrinsics,
@@ -169,6 +171,14 @@ pub fn score_frames_observed(
 ) -> Result<TrialScore, SegmentError> {
     let mut acc = Accumulator::new(*k, config);
     for (i, frame) in frames.iter().enumerate() {
+        // An under-exposed frame is scored as `softspin score` scores it: brought up first.
+        let normalised;
+        let frame = if exposure_gain(&frame.rgb) > 1.0 {
+            normalised = exposure_normalised(frame.clone());
+            &normalised
+        } else {
+            frame
+        };
         let mask = if i == 0 {
             segmenter.prompt(frame, prompts_px)?
         } else {

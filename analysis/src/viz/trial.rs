@@ -18,7 +18,7 @@ use crate::score::batch::Segmenters;
 use crate::score::cache;
 use crate::score::cloud::masked_cloud;
 use crate::score::config::{FingertipBox, ScoreConfig};
-use crate::score::markers::{Marker, detect_markers, prompts_from};
+use crate::score::markers::{Marker, find_prompt_frame};
 use crate::score::orientation::marker_pixels;
 use crate::score::pipeline::{FrameDetail, FrameRow, score_frames_observed};
 use crate::score::reward::{FrameState, reward};
@@ -91,7 +91,7 @@ fn cached_masks(
     trial: &Trial,
     frames: usize,
     segmenters: &Segmenters,
-) -> Option<Vec<Vec<bool>>> {
+) -> Option<(usize, Vec<Vec<bool>>)> {
     if !dir.is_dir() {
         return None;
     }
@@ -100,12 +100,14 @@ fn cached_masks(
         cache::known_content_hash(dir, path).unwrap_or_else(|| cache::sha256_hex(trial.bytes()));
     // A damaged entry is not used here; `softspin score` reports and rewrites it.
     let (header, segs) = cache::load(dir, &cache::cache_key(&hash, &id)).ok()??;
-    if header.segmenter != id || header.content_sha256 != hash || segs.len() != frames {
+    // The cached frames start at the prompt frame.
+    let start = segs.first().map_or(0, |s| s.index as usize);
+    if header.segmenter != id || header.content_sha256 != hash || segs.len() + start != frames {
         return None;
     }
     let k = trial.calibration;
     let pixels = (k.width * k.height) as usize;
-    Some(segs.iter().map(|s| s.mask(pixels)).collect())
+    Some((start, segs.iter().map(|s| s.mask(pixels)).collect()))
 }
 
 fn rgb(c: [u8; 3]) -> rerun::Color {
@@ -691,11 +693,11 @@ pub fn log_trial(
     // The reader's messages name the file and the fix already.
     let (trial, frames) = trial.map_err(|e| VizError::Message(e.to_string()))?;
     let topics = topics?;
-    let Some(first) = frames.first() else {
+    if frames.is_empty() {
         return Err(input(
             "no complete colour and depth frame to show; record the trial again".into(),
         ));
-    };
+    }
     let k = trial.calibration;
     let trial_id = trial.metadata.as_ref().map_or_else(
         || {
@@ -721,17 +723,23 @@ pub fn log_trial(
             log_error = Some(e);
         }
     };
-    // Masks as `score::score_trial` gets them: from its segment cache when it holds this
-    // trial, else markers found on the first frame and the segmenter it makes.
+    // Masks as `softspin score` gets them: from its segment cache when it holds this trial,
+    // else markers found on the prompt frame (the first of the window where they are seen, its
+    // exposure normalised) and the segmenter it makes.
     let cached = cache.and_then(|dir| cached_masks(dir, path, &trial, frames.len(), segmenters));
     let masks_from_cache = cached.is_some();
-    let markers = detect_markers(first, k.width, k.height);
-    if let Ok(found) = &markers {
-        log_markers(rec, first, found);
+    let prompt = find_prompt_frame(
+        &frames,
+        k.width,
+        k.height,
+        config.markers.prompt_window_frames,
+    );
+    if let Ok(p) = &prompt {
+        log_markers(rec, &frames[p.position], &p.markers);
     }
     let scored = match cached {
-        Some(masks) => score_frames_observed(
-            &frames,
+        Some((start, masks)) => score_frames_observed(
+            &frames[start..],
             &k,
             &[],
             &mut Replay(masks.into_iter()),
@@ -740,16 +748,20 @@ pub fn log_trial(
         )
         .map_err(|e| e.to_string()),
         // One visible marker is enough to prompt, as in `softspin score`.
-        None => markers
-            .and_then(|found| prompts_from(&found))
+        None => prompt.map_err(|e| e.to_string()).and_then(|p| {
+            let mut seg = segmenters
+                .make(&k, &config.fingertip_box)
+                .map_err(|e| e.to_string())?;
+            score_frames_observed(
+                &frames[p.position..],
+                &k,
+                &p.prompts,
+                seg.as_mut(),
+                config,
+                &mut on_frame,
+            )
             .map_err(|e| e.to_string())
-            .and_then(|prompts| {
-                let mut seg = segmenters
-                    .make(&k, &config.fingertip_box)
-                    .map_err(|e| e.to_string())?;
-                score_frames_observed(&frames, &k, &prompts, seg.as_mut(), config, &mut on_frame)
-                    .map_err(|e| e.to_string())
-            }),
+        }),
     };
     if let Some(e) = log_error {
         return Err(e);

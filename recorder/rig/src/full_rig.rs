@@ -339,6 +339,13 @@ impl Camera for RealRig {
         Ok(frames)
     }
 
+    fn warmup_frames_dropped(&self) -> u32 {
+        match &self.camera {
+            CameraSource::Replay(_) => 0,
+            CameraSource::RealSense(c) => c.settled().dropped,
+        }
+    }
+
     fn fps(&self) -> f64 {
         self.camera.fps()
     }

@@ -1,6 +1,7 @@
 //! `RIG.toml`, the one place a lab describes its rig. This module reads its `[hand]` table; the
 //! `[arm]` and `[camera]` tables are kept as they are here and typed by the arm's and the
-//! camera's code (`xarm::config`, `real_rig`), so a whole rig file parses here. The commented example is `RIG.example.toml` beside this
+//! camera's code (`arm::config`, `camera::config`), so a whole rig file parses here. The commented
+//! example is `RIG.example.toml` beside this
 //! crate's `Cargo.toml`; every key, its unit and its default are documented there.
 
 use std::path::{Path, PathBuf};
@@ -429,7 +430,7 @@ mod tests {
     }
 
     #[test]
-    fn the_minimal_file_of_the_issue_takes_the_defaults() {
+    fn the_minimal_file_takes_the_defaults() {
         let rig = parse(
             "name = \"moe-lab\"\n[hand]\nport = \"/dev/ttyUSB0\"\nbaud = 57600\nids = [0, 1, 2, 3, 4, 5]\n",
         )

@@ -489,6 +489,12 @@ pub fn metadata_map(m: &TrialMetadata) -> BTreeMap<String, String> {
     map.insert("frame_count".into(), m.frame_count.to_string());
     map.insert("dropped_frames".into(), m.dropped_frames.to_string());
     map.insert("fps".into(), m.fps.to_string());
+    if m.warmup_frames_dropped > 0 {
+        map.insert(
+            "warmup_frames_dropped".into(),
+            m.warmup_frames_dropped.to_string(),
+        );
+    }
     if let Some(a) = &m.action {
         let s: Vec<String> = a.servo_deltas_deg.iter().map(|v| v.to_string()).collect();
         map.insert("servo_deltas_deg".into(), s.join(","));

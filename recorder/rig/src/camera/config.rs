@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::camera::realsense_stream::SettleSettings;
 use crate::rig_file::RigFileError;
 
 /// The rig file's `[camera]` table, typed.
@@ -25,6 +26,9 @@ pub enum CameraConfig {
         /// `file`: a RealSense recording (`.bag`, `.db3`) played back as the camera, on
         /// repeat, instead of an attached one.
         recording: Option<PathBuf>,
+        /// `settle_min_frames`, `settle_max_frames`: the frames dropped while the auto
+        /// exposure settles, before anything is kept.
+        settle: SettleSettings,
     },
 }
 
@@ -36,7 +40,15 @@ impl CameraConfig {
             key: format!("camera.{key}"),
             problem,
         };
-        const KEYS: [&str; 5] = ["kind", "serial", "file", "library", "stop_after_frames"];
+        const KEYS: [&str; 7] = [
+            "kind",
+            "serial",
+            "file",
+            "library",
+            "stop_after_frames",
+            "settle_min_frames",
+            "settle_max_frames",
+        ];
         if let Some(key) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
             return Err(invalid(
                 key,
@@ -72,6 +84,33 @@ impl CameraConfig {
                 )),
             },
             Some("realsense") => Ok(CameraConfig::RealSense {
+                settle: {
+                    let frames = |key: &str, default: u32| match table.get(key) {
+                        None => Ok(default),
+                        Some(toml::Value::Integer(n)) if (0..=600).contains(n) => {
+                            Ok(u32::try_from(*n).unwrap_or(default))
+                        }
+                        Some(v) => Err(invalid(
+                            key,
+                            format!("must be a whole number of frames from 0 to 600, not {v}"),
+                        )),
+                    };
+                    let d = SettleSettings::default();
+                    let settle = SettleSettings {
+                        min_frames: frames("settle_min_frames", d.min_frames)?,
+                        max_frames: frames("settle_max_frames", d.max_frames)?,
+                    };
+                    if settle.min_frames > settle.max_frames {
+                        return Err(invalid(
+                            "settle_min_frames",
+                            format!(
+                                "= {} is above settle_max_frames = {}",
+                                settle.min_frames, settle.max_frames
+                            ),
+                        ));
+                    }
+                    settle
+                },
                 serial: string("serial")?.unwrap_or_default(),
                 library: string("library")?
                     .filter(|l| !l.is_empty())
@@ -115,6 +154,7 @@ mod tests {
                 serial: String::new(),
                 library: None,
                 recording: None,
+                settle: SettleSettings::default(),
             }
         );
         for (text, key) in [
@@ -123,6 +163,14 @@ mod tests {
             ("kind = \"replay\"", "camera.file"),
             ("kind = \"replay\"\nfile = 3", "camera.file"),
             ("kind = \"replay\"\nfps = 3", "camera.fps"),
+            (
+                "kind = \"realsense\"\nsettle_min_frames = 9\nsettle_max_frames = 4",
+                "camera.settle_min_frames",
+            ),
+            (
+                "kind = \"realsense\"\nsettle_max_frames = -1",
+                "camera.settle_max_frames",
+            ),
         ] {
             let msg = parse(text).unwrap_err().to_string();
             assert!(msg.contains(&format!("`{key}`")), "{text}: {msg}");

@@ -29,12 +29,75 @@ pub const FPS: u32 = 30;
 /// How long opening waits for the first frameset (its intrinsics), ms.
 pub const FIRST_FRAME_TIMEOUT_MS: u32 = 5000;
 
+/// How a run waits for the camera's auto exposure to settle before any frame is kept
+/// (the rig file's `[camera] settle_min_frames` and `settle_max_frames`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SettleSettings {
+    /// Frames always dropped first (0: only as many as the exposure needs).
+    pub min_frames: u32,
+    /// The most frames dropped waiting (the bound on the wait: 30 is a second at 30 fps, what
+    /// Intel's own examples drop); the frames after are kept whether or not it settled.
+    pub max_frames: u32,
+}
+
+impl Default for SettleSettings {
+    fn default() -> Self {
+        SettleSettings {
+            min_frames: 0,
+            max_frames: 30,
+        }
+    }
+}
+
+/// Consecutive frames that must agree for the exposure to count as settled.
+pub const STEADY_FRAMES: usize = 3;
+/// How far the steady frames' exposure (or, without exposure metadata, mean brightness) may
+/// differ from their mean, as a fraction of it.
+pub const STEADY_TOLERANCE: f64 = 0.03;
+
+/// What the last settling found.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Settled {
+    /// Frames dropped.
+    pub dropped: u32,
+    /// Whether it settled within the bound (false: the bound was reached first).
+    pub steady: bool,
+    /// The device's auto exposure setting as its frames report it (`None`: no metadata).
+    pub auto_exposure: Option<bool>,
+    /// The last dropped frame's exposure, microseconds, when the frames carry it.
+    pub exposure_us: Option<i64>,
+}
+
+/// Whether `values` (the last [`STEADY_FRAMES`]) agree within [`STEADY_TOLERANCE`].
+fn steady(values: &[f64]) -> bool {
+    if values.len() < STEADY_FRAMES {
+        return false;
+    }
+    let last = &values[values.len() - STEADY_FRAMES..];
+    let mean = last.iter().sum::<f64>() / last.len() as f64;
+    mean > 0.0
+        && last
+            .iter()
+            .all(|v| (v - mean).abs() <= STEADY_TOLERANCE * mean)
+}
+
+/// A colour frame's mean brightness, 0..255.
+fn mean_brightness(rgb: &[u8]) -> f64 {
+    if rgb.is_empty() {
+        return 0.0;
+    }
+    rgb.iter().map(|v| f64::from(*v)).sum::<f64>() / rgb.len() as f64
+}
+
 // rs_sensor.h / rs_frame.h / rs_types.h enum values (checked against pyrealsense2 2.59's).
 const STREAM_DEPTH: c_int = 1;
 const STREAM_COLOR: c_int = 2;
 const FORMAT_Z16: c_int = 1;
 const FORMAT_RGB8: c_int = 5;
 const EXTENSION_DEPTH_SENSOR: c_int = 7;
+// rs2_frame_metadata_value.
+const METADATA_ACTUAL_EXPOSURE: c_int = 3;
+const METADATA_AUTO_EXPOSURE: c_int = 5;
 
 /// `rs2_intrinsics`.
 #[repr(C)]
@@ -78,6 +141,8 @@ type Extendable = unsafe extern "C" fn(Ptr, c_int, *mut Err) -> c_int;
 type DepthScale = unsafe extern "C" fn(Ptr, *mut Err) -> f32;
 type CreateAt = unsafe extern "C" fn(Ptr, c_int, *mut Err) -> Ptr;
 type Duration = unsafe extern "C" fn(Ptr, *mut Err) -> u64;
+type SupportsMetadata = unsafe extern "C" fn(Ptr, c_int, *mut Err) -> c_int;
+type GetMetadata = unsafe extern "C" fn(Ptr, c_int, *mut Err) -> i64;
 
 /// The C functions the stream uses, resolved once.
 #[derive(Clone, Copy)]
@@ -107,11 +172,17 @@ struct Api {
     size: Count,
     number: FrameNumber,
     timestamp: Timestamp,
+    supports_metadata: SupportsMetadata,
+    metadata: GetMetadata,
 }
 
 /// One aligned frameset.
 #[derive(Debug, Clone)]
 pub struct CapturedFrame {
+    /// The colour frame's exposure, microseconds, when its metadata holds it.
+    pub exposure_us: Option<i64>,
+    /// The colour frame's auto-exposure flag, when its metadata holds it.
+    pub auto_exposure: Option<bool>,
     /// The colour frame's number from the device (gaps are dropped frames).
     pub frame_number: u64,
     /// The colour frame's timestamp, milliseconds, in the device's clock domain.
@@ -153,6 +224,8 @@ pub struct RealSenseCamera {
     /// A recording's length, ns; `None` for a camera (it streams until stopped).
     recording_ns: Option<u64>,
     describe: String,
+    settle: SettleSettings,
+    settled: Settled,
 }
 
 impl std::fmt::Debug for RealSenseCamera {
@@ -224,6 +297,8 @@ impl RealSenseCamera {
             size: rs.symbol("rs2_get_frame_data_size\0")?,
             number: rs.symbol("rs2_get_frame_number\0")?,
             timestamp: rs.symbol("rs2_get_frame_timestamp\0")?,
+            supports_metadata: rs.symbol("rs2_supports_frame_metadata\0")?,
+            metadata: rs.symbol("rs2_get_frame_metadata\0")?,
         };
         let api_version: unsafe extern "C" fn(*mut Err) -> c_int =
             rs.symbol("rs2_get_api_version\0")?;
@@ -366,6 +441,8 @@ impl RealSenseCamera {
                 depth_scale_m: scale,
                 recording_ns,
                 describe,
+                settle: SettleSettings::default(),
+                settled: Settled::default(),
             };
             let first = (api.wait)(pipeline.ptr, FIRST_FRAME_TIMEOUT_MS, &mut error);
             camera.rs.check("rs2_pipeline_wait_for_frames", error)?;
@@ -386,6 +463,56 @@ impl RealSenseCamera {
             camera.queue = queue.keep();
             Ok(camera)
         }
+    }
+
+    /// Sets how frames are dropped while the exposure settles and settles now: before a
+    /// run's first trial, frames are dropped until the colour frames' exposure metadata (or,
+    /// without it, their mean brightness) holds steady over [`STEADY_FRAMES`] frames, at least
+    /// `min_frames` and at most `max_frames` of them.
+    pub fn settle_with(&mut self, settle: SettleSettings) -> Result<Settled, RealSenseError> {
+        self.settle = settle;
+        self.settle_now()
+    }
+
+    /// What the last settling found (dropped frames, exposure).
+    pub fn settled(&self) -> Settled {
+        self.settled
+    }
+
+    /// Drops frames until the exposure is steady (see [`RealSenseCamera::settle_with`]).
+    fn settle_now(&mut self) -> Result<Settled, RealSenseError> {
+        let mut found = Settled::default();
+        let mut values: Vec<f64> = Vec::new();
+        while found.dropped < self.settle.max_frames {
+            let mut error: Err = std::ptr::null_mut();
+            // SAFETY: the pipeline is running; the frameset received is owned and handed to
+            // the align block, which releases it.
+            let frameset =
+                unsafe { (self.api.wait)(self.pipeline, FIRST_FRAME_TIMEOUT_MS, &mut error) };
+            self.rs.check("rs2_pipeline_wait_for_frames", error)?;
+            // SAFETY: as above.
+            let Some(f) =
+                (unsafe { self.align_frameset(frameset, self.queue, self.align, false)? })
+            else {
+                continue;
+            };
+            found.dropped += 1;
+            found.auto_exposure = f.auto_exposure;
+            found.exposure_us = f.exposure_us;
+            values.push(match f.exposure_us {
+                Some(us) => us as f64,
+                None => mean_brightness(&f.rgb),
+            });
+            if found.dropped >= self.settle.min_frames && steady(&values) {
+                found.steady = true;
+                break;
+            }
+        }
+        if found.dropped >= self.settle.max_frames && !found.steady {
+            found.steady = steady(&values);
+        }
+        self.settled = found;
+        Ok(found)
     }
 
     /// What it streams from, for messages.
@@ -445,13 +572,19 @@ impl RealSenseCamera {
             self.rs.check("rs2_pipeline_start_with_config", error)?;
             self.profile = profile;
         }
+        // A replayed recording starts dark again: its exposure settles again.
+        self.settle_now()?;
         Ok(())
     }
 
     /// Whether frames are still to come `since_start_ns` after the trial's start: always for
     /// a camera; for a recording, until its end.
     pub fn streaming_at(&self, since_start_ns: u64) -> bool {
-        self.recording_ns.is_none_or(|d| since_start_ns < d)
+        // A recording's frames dropped while its exposure settled are played before the
+        // trial starts: its end comes that much sooner.
+        let settled_ns = (f64::from(self.settled.dropped) * 1e9 / self.fps.max(1.0)) as u64;
+        self.recording_ns
+            .is_none_or(|d| since_start_ns.saturating_add(settled_ns) < d)
     }
 
     /// Aligns an owned frameset and copies its colour and depth; with `read_intrinsics`,
@@ -477,6 +610,7 @@ impl RealSenseCamera {
             let n = (api.count)(aligned.ptr, &mut error);
             self.rs.check("rs2_embedded_frames_count", error)?;
             let mut rgb: Option<(Vec<u8>, u64, f64)> = None;
+            let (mut exposure_us, mut auto_exposure) = (None, None);
             let mut depth: Option<Vec<u16>> = None;
             for i in 0..n.max(0) {
                 let f = Owned::new((api.extract)(aligned.ptr, i, &mut error), api.release_frame);
@@ -509,6 +643,18 @@ impl RealSenseCamera {
                         self.rs.check("rs2_get_frame_number", error)?;
                         let ts = (api.timestamp)(f.ptr, &mut error);
                         self.rs.check("rs2_get_frame_timestamp", error)?;
+                        let mut read = |kind: c_int| -> Result<Option<i64>, RealSenseError> {
+                            let supported = (api.supports_metadata)(f.ptr, kind, &mut error);
+                            self.rs.check("rs2_supports_frame_metadata", error)?;
+                            if supported == 0 {
+                                return Ok(None);
+                            }
+                            let v = (api.metadata)(f.ptr, kind, &mut error);
+                            self.rs.check("rs2_get_frame_metadata", error)?;
+                            Ok(Some(v))
+                        };
+                        exposure_us = read(METADATA_ACTUAL_EXPOSURE)?;
+                        auto_exposure = read(METADATA_AUTO_EXPOSURE)?.map(|v| v != 0);
                         if read_intrinsics {
                             let mut k = Rs2Intrinsics::default();
                             (api.intrinsics)(profile, &mut k, &mut error);
@@ -549,6 +695,8 @@ impl RealSenseCamera {
             }
             Ok(match (rgb, depth) {
                 (Some((rgb, frame_number, timestamp_ms)), Some(depth_mm)) => Some(CapturedFrame {
+                    exposure_us,
+                    auto_exposure,
                     frame_number,
                     timestamp_ms,
                     rgb,

@@ -39,6 +39,7 @@ impl CameraSource {
                 serial,
                 library,
                 recording,
+                settle,
             } => {
                 let camera = match &recording {
                     Some(file) => {
@@ -52,6 +53,10 @@ impl CameraSource {
                     }
                 }
                 .map_err(|e| fail(e.to_string()))?;
+                let mut camera = camera;
+                camera
+                    .settle_with(settle)
+                    .map_err(|e| fail(e.to_string()))?;
                 Ok(CameraSource::RealSense(Box::new(camera)))
             }
         }

@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use crate::arm::FIRST_REPORT_TIMEOUT;
 use crate::arm::{ArmConfig, XArmClient, XArmError};
+use crate::camera::realsense_stream::Settled;
 use crate::camera::{CameraConfig, CameraSource};
 use crate::rig_file::RigFile;
 
@@ -131,6 +132,7 @@ pub fn check_camera(rig: &RigFile) -> DeviceReport {
         serial,
         library,
         recording: None,
+        ..
     } = &config
     {
         // The library and the cameras attached, before trying to stream.
@@ -140,8 +142,33 @@ pub fn check_camera(rig: &RigFile) -> DeviceReport {
         }
     }
     match CameraSource::open(config, &rig.path) {
-        Ok(camera) => report.lines.push(format!("camera: {}", camera.describe())),
+        Ok(camera) => {
+            report.lines.push(format!("camera: {}", camera.describe()));
+            if let CameraSource::RealSense(c) = &camera {
+                report
+                    .lines
+                    .push(format!("camera: {}", describe_settling(&c.settled())));
+            }
+        }
         Err(e) => report.problems.push(format!("camera: {e}")),
     }
     report
+}
+
+/// The doctor's line on the camera's exposure once it settled.
+fn describe_settling(s: &Settled) -> String {
+    let auto = match s.auto_exposure {
+        Some(true) => "auto exposure on",
+        Some(false) => "auto exposure off",
+        None => "auto exposure not reported (no frame metadata)",
+    };
+    let exposure = s
+        .exposure_us
+        .map_or(String::new(), |us| format!(", exposure {us} us"));
+    let settled = if s.steady {
+        format!("settled after {} frames", s.dropped)
+    } else {
+        format!("not steady after {} frames (settle_max_frames)", s.dropped)
+    };
+    format!("{auto}{exposure}; {settled}")
 }

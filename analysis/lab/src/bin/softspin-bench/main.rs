@@ -14,7 +14,8 @@
 //! `off`, whole frames.
 //! `accuracy [TRIALS]`: the whole pipeline with the shipped model against the ground truth on
 //! TRIALS simulated trials (default 100) of all five objects with varied actions: theta_z
-//! error median and 95th percentile over held frames, r_rot error per trial, success labels.
+//! error median and 95th percentile over held frames, r_rot error per trial, success labels;
+//! `--warmup-gain G` renders every trial's first 5 frames under-exposed (gain G rising to 1).
 //! `sam2 [TRIALS] [DIR]`: a full-size SAM 2 export (stand-in graphs) in `softspin score` with
 //! and without the region of interest, against the plain Python pipeline (`sam2.rs`).
 //! `viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`
@@ -224,12 +225,13 @@ fn record_varied(
     dir: &std::path::Path,
     n: usize,
     seed: u64,
+    warmup: Option<softspin_sim::exposure::ExposureWarmup>,
 ) -> anyhow::Result<Vec<std::path::PathBuf>> {
     use softspin_schemas::action::{Action, SearchSpace};
     use softspin_schemas::plan::trial_path;
     use softspin_schemas::plan::{Candidate, Plan};
     use softspin_schemas::rng::SplitMix64;
-    use softspin_sim::record_plan_sim;
+    use softspin_sim::record::{SimRecording, record_plan_sim_with};
     let objects = ["pen1", "pen2", "pen3", "brush", "screwdriver"];
     // Spins found by the simulator's search (recorder/sim/SIMULATION.md), per object.
     let spins: [([f64; 6], f64, f64); 5] = [
@@ -293,7 +295,12 @@ fn record_varied(
             candidates,
         };
         let out = dir.join(object);
-        record_plan_sim(&plan, &out, seed, |_, _| {})?;
+        let settings = SimRecording {
+            seed,
+            warmup,
+            ..SimRecording::default()
+        };
+        record_plan_sim_with(&plan, &out, &settings, |_, _| {})?;
         paths.extend(plan.candidates.iter().map(|c| trial_path(&out, &c.id)));
     }
     Ok(paths)
@@ -315,7 +322,7 @@ fn segment_bench() -> anyhow::Result<()> {
     };
     let dir = std::env::temp_dir().join(format!("softspin-segment-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<()> {
-        let paths = record_varied(&dir, n, 7_100_000)?;
+        let paths = record_varied(&dir, n, 7_100_000, None)?;
         let segmenters = Segmenters::new(
             SegmenterSpec::Shipped,
             softspin_analysis::segment::sam::RuntimeOptions {
@@ -428,11 +435,36 @@ fn accuracy_bench() -> anyhow::Result<()> {
     use softspin_analysis::score::batch::{default_segmenters, score_all};
     use softspin_analysis::score::config::ScoreConfig;
     use softspin_analysis::truth::scoring_accuracy::{compare, summarise};
-    let n: usize = std::env::args()
-        .nth(2)
-        .map(|s| s.parse())
-        .transpose()?
-        .unwrap_or(100);
+    let args: Vec<String> = std::env::args().skip(2).collect();
+    // `--warmup-gain G`: every trial's first 5 frames under-exposed, from gain G up to 1.
+    let mut warmup = None;
+    let mut rest = Vec::new();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        if a == "--warmup-gain" {
+            let g: f64 = it
+                .next()
+                .ok_or_else(|| anyhow::anyhow!("--warmup-gain needs a gain from 0 to 1"))?
+                .parse()?;
+            anyhow::ensure!(
+                (0.0..=1.0).contains(&g),
+                "--warmup-gain {g}: not from 0 to 1"
+            );
+            warmup = Some(softspin_sim::exposure::ExposureWarmup {
+                first_gain: g,
+                frames: 5,
+            });
+        } else {
+            rest.push(a.clone());
+        }
+    }
+    let n: usize = rest.first().map(|s| s.parse()).transpose()?.unwrap_or(100);
+    if let Some(w) = warmup {
+        println!(
+            "accuracy: first {} frames of every trial under-exposed, gain {} rising to 1",
+            w.frames, w.first_gain
+        );
+    }
     let dir = std::env::temp_dir().join(format!("softspin-accuracy-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<()> {
         let mut acc = Vec::new();
@@ -445,7 +477,7 @@ fn accuracy_bench() -> anyhow::Result<()> {
         for b in 0..batches {
             let m = (n - 20 * b).min(20);
             let bdir = dir.join(format!("b{b:02}"));
-            let paths = record_varied(&bdir, m, 7_200_000 + b as u64)?;
+            let paths = record_varied(&bdir, m, 7_200_000 + b as u64, warmup)?;
             let results = score_all(&paths, &config, None, &segmenters, 2, &|_| {})?;
             for (p, r) in paths.iter().zip(&results) {
                 match compare(p, r, &config) {

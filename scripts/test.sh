@@ -10,7 +10,17 @@ scripts/setup.sh
 # twice.
 cargo build --release --workspace --bins --tests
 log=$(mktemp)
-trap 'rm -f "$log"' EXIT
+# The tests' own Slurm daemons and device locks, in folders of this run: stopped and removed
+# at the end, whatever the end, so nothing this script started is left running.
+scratch=$(mktemp -d)
+export SOFTSPIN_SLURM_DIR="$scratch/slurm" SOFTSPIN_LOCK_DIR="$scratch/locks"
+cleanup() {
+  if [ -d "$SOFTSPIN_SLURM_DIR" ]; then
+    scripts/slurm/local-cluster.sh stop >/dev/null 2>&1 || true
+  fi
+  rm -rf "$log" "$scratch"
+}
+trap cleanup EXIT
 status=0
 cargo test --release --workspace --lib --bins --tests 2>&1 | tee "$log" || status=$?
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }

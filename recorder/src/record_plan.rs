@@ -44,6 +44,17 @@ pub enum RecordError {
         #[source]
         source: std::io::Error,
     },
+    /// Another live process is writing the trial's partial file: it is neither reopened nor
+    /// moved aside.
+    #[error(
+        "{} is being written by another live process (a recorder still running on this \
+         folder); nothing was changed. Wait for it to end, or stop it, then run this again",
+        partial.display()
+    )]
+    PartialInUse {
+        /// The partial file.
+        partial: PathBuf,
+    },
     /// A trial failed.
     #[error(transparent)]
     Trial(#[from] TrialError),
@@ -244,6 +255,12 @@ fn move_aside_earlier_attempt(final_path: &Path) -> Result<(), RecordError> {
     let partial = partial_path(final_path);
     if std::fs::symlink_metadata(&partial).is_err() {
         return Ok(());
+    }
+    // A trial file has one writer: a partial file a live recorder holds stays where it is.
+    if let Ok(file) = std::fs::File::open(&partial)
+        && let Err(std::fs::TryLockError::WouldBlock) = file.try_lock()
+    {
+        return Err(RecordError::PartialInUse { partial });
     }
     let mut attempt = 1;
     let mut aside = attempt_path(final_path, attempt);

@@ -29,6 +29,7 @@ pub mod action;
 pub mod atomic_file;
 pub mod camera;
 pub mod error_chain;
+pub mod held_lock;
 pub mod mask_runs;
 pub mod plan;
 pub mod rng;

@@ -67,6 +67,7 @@ fn every_subcommand_is_in_the_reference_and_help_markdown_is_not() {
                 "run",
                 "init-plan",
                 "doctor",
+                "stop",
                 "hand",
                 "emulate-hand",
                 "emulate-arm",

@@ -402,3 +402,40 @@ fn evaluation_whose_trials_failed_to_score_was_kept_as_finished_and_its_trials_d
         "--keep-trials none kept trials of a finished evaluation"
     );
 }
+
+/// Fixed: the markers were looked for in frame 0 only, by a detector with a brightness cliff,
+/// so trials whose first frames were under-exposed (a camera's auto exposure settling, a gain
+/// of 0.35 on frame 0 rising to 1 at frame 5) all failed with "no red or green marker found in
+/// the first frame". The scorer now searches a prompt window, under-exposed frames brought up.
+#[test]
+fn dark_first_frame_failed_every_trial_for_want_of_markers() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    write_plan(
+        &plan,
+        "pen2",
+        &[("spin", [-17.0, 0.0, 18.0, 0.0, 0.0, 0.0], 0.5, 24.0)],
+    );
+    let trials = dir.path().join("trials");
+    TestCommand::new("softspin-record")
+        .args([
+            "run",
+            "--object",
+            "pen2",
+            "--seed",
+            "4",
+            "--warmup-gain",
+            "0.35",
+        ])
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--out")
+        .arg(&trials)
+        .assert_ok();
+    let out = dir.path().join("scores.csv");
+    let o = score(&[&trials], &out, &["--no-cache"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows = crate::damage::read_csv(&out);
+    assert_eq!(rows[0]["error"], "", "{:?}", rows[0]);
+    assert_eq!(rows[0]["prompt_frame"], "0");
+}

@@ -224,7 +224,7 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
-fn metadata(path: &Path) -> TrialMetadata {
+pub(crate) fn metadata(path: &Path) -> TrialMetadata {
     TrialFile::open(path)
         .unwrap()
         .read_last::<TrialMetadata>(topics::METADATA)

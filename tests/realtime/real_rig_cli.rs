@@ -1172,3 +1172,245 @@ fn real_rig_rehearsed_with_emulate_hand_emulate_arm_and_a_replay_camera() {
         .unwrap();
     assert!(rest.contains("stopped by signal 2 after"), "{rest}");
 }
+
+/// Whether process `pid` is alive (a zombie counts as gone).
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| {
+        !s.rsplit(')')
+            .next()
+            .unwrap_or("")
+            .trim_start()
+            .starts_with('Z')
+    })
+}
+
+/// SIGKILL to one process.
+fn kill_9(pid: u32) {
+    let status = std::process::Command::new("kill")
+        .args(["-s", "KILL", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success(), "kill -9 {pid}");
+}
+
+/// A campaign killed with SIGKILL (a crash, the OOM killer) mid-trial: its recorder stops the
+/// arm and turns torque off within 200 ms and ends; no recorder is left driving the rig, and
+/// the campaign run again records each candidate once.
+#[test]
+fn real_rig_sigkill_of_the_campaign_mid_trial_stops_the_rig_within_200_ms_and_the_rerun_records_each_candidate_once()
+ {
+    sigkill_mid_trial(true);
+}
+
+/// The recorder killed with SIGKILL mid-trial cannot stop the rig itself: the campaign that
+/// started it does (`softspin-record stop`) within 200 ms, and the rerun records each
+/// candidate once.
+#[test]
+fn real_rig_sigkill_of_the_recorder_mid_trial_has_the_campaign_stop_the_rig_within_200_ms() {
+    sigkill_mid_trial(false);
+}
+
+/// SIGKILL mid-trial of the campaign (`campaign`) or of its recorder, then the checks.
+fn sigkill_mid_trial(campaign_killed: bool) {
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("unused", SPIN_B)]);
+    let campaign = bench.out.with_file_name("lab-pen1");
+    let args: Vec<std::ffi::OsString> = vec![
+        "campaign".into(),
+        "--rig".into(),
+        bench.rig.clone().into(),
+        "--object".into(),
+        "pen1".into(),
+        "--generations".into(),
+        "1".into(),
+        "--popsize".into(),
+        "3".into(),
+        "--jobs".into(),
+        "1".into(),
+        "--operator".into(),
+        "auto".into(),
+        "--out".into(),
+        campaign.clone().into(),
+    ];
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let trials = campaign.join("gen000").join("trials");
+    let mut child = spawn_softspin(&args, std::process::Stdio::null());
+    // Killed while it records its second trial, mid-spin.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !trials.join("g000-c01.mcap.partial").exists() {
+        assert!(Instant::now() < deadline, "the second trial never started");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the campaign ended early"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let from = bench.emulator.wire_log().len();
+    std::thread::sleep(Duration::from_millis(1500));
+    let recorders = children(child.id());
+    assert_eq!(recorders.len(), 1, "one softspin-record running");
+    let killed = Instant::now();
+    if campaign_killed {
+        kill_9(child.id());
+        let _ = child.wait();
+    } else {
+        kill_9(recorders[0]);
+        // The campaign stops the rig, then ends saying the recording stopped.
+        let (status, err) = finish(&mut child, Duration::from_secs(20));
+        assert!(!status.success());
+        assert!(err.contains("softspin-record stop"), "{err}");
+    }
+    // The recorder stops the rig, then ends; the emulators' logs say when.
+    assert!(
+        eventually(Duration::from_secs(2), || !alive(recorders[0])),
+        "the recorder outlived its campaign"
+    );
+    let stop = arm
+        .log()
+        .into_iter()
+        .find(|r| r.at > killed && r.command == ArmCommand::SetState(4))
+        .unwrap_or_else(|| {
+            let tail: Vec<_> = arm.log().into_iter().rev().take(6).collect();
+            panic!(
+                "the arm did not stop after the kill; recorder alive {}; its last commands {tail:?}",
+                alive(recorders[0])
+            )
+        });
+    assert!(
+        stop.at - killed < Duration::from_millis(200),
+        "the arm stopped {:?} after the kill",
+        stop.at - killed
+    );
+    let off = torque_off_write_once_read(&bench.emulator, from).expect("torque off");
+    assert!(
+        off.at.saturating_duration_since(killed) < Duration::from_millis(200),
+        "torque off {:?} after the kill",
+        off.at.saturating_duration_since(killed)
+    );
+    let partial = trials.join("g000-c01.mcap.partial");
+    assert!(partial.exists(), "the fault's trial is kept");
+    // Unfinished: its last metadata says so (a signal ends the recorder as SIGTERM does, so
+    // the fault is not written into the file).
+    assert!(!crate::hand_rig_cli::metadata(&partial).complete);
+
+    // Run again: every candidate ends up recorded exactly once.
+    let mut child = spawn_softspin(&args, std::process::Stdio::null());
+    let (status, err) = finish(&mut child, Duration::from_secs(120));
+    assert!(status.success(), "{err}");
+    for c in ["g000-c00", "g000-c01", "g000-c02"] {
+        assert!(
+            trials.join(format!("{c}.mcap")).is_file(),
+            "{c} not recorded"
+        );
+    }
+    let finished = std::fs::read_dir(&trials)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".mcap"))
+        .count();
+    assert_eq!(finished, 3, "each candidate once");
+    assert!(trials.join("g000-c01.mcap.attempt-1.partial").exists());
+    let rows = softspin_analysis::score::tables::read_trial_rows(
+        &campaign.join("gen000").join("scores.parquet"),
+    )
+    .unwrap();
+    assert_eq!(rows.len(), 3);
+}
+
+/// One driver per device: while a recorder drives the rig, a second recorder, a `doctor` and
+/// a second campaign on it are refused at once, naming the device and the holder, and nothing
+/// of theirs reaches the bus or the arm; once the first is gone (ended, or killed with
+/// SIGKILL), the same command works.
+#[test]
+fn real_rig_a_second_driver_on_a_held_rig_is_refused_naming_the_holder_until_the_first_is_gone() {
+    let _serial = serial();
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B), ("b", SPIN_B)]);
+    let mut first = bench.spawn();
+    wait_for_goals(&bench, &mut first, 2);
+    let (wire_from, arm_from) = (bench.emulator.wire_log().len(), arm.log().len());
+    let second_out = bench.out.with_file_name("second");
+    let second = |out: &Path| {
+        TestCommand::new("softspin-record")
+            .args(["run", "--object", "pen1", "--operator", "auto", "--rig"])
+            .arg(&bench.rig)
+            .arg("--plan")
+            .arg(&bench.plan)
+            .arg("--out")
+            .arg(out)
+            .output()
+    };
+    let refused = |o: &std::process::Output, what: &str| {
+        let e = stderr(o);
+        assert_eq!(o.status.code(), Some(1), "{what}: {e}");
+        assert!(
+            e.contains("the hand's bus")
+                && e.contains(&format!("is in use by process {}", first.id()))
+                && e.contains("softspin-record run"),
+            "{what}: {e}"
+        );
+    };
+    let started = Instant::now();
+    let o = second(&second_out);
+    refused(&o, "a second run");
+    assert!(
+        started.elapsed() < Duration::from_secs(2),
+        "not refused at once"
+    );
+    let o = TestCommand::new("softspin-record")
+        .args(["doctor", "--rig"])
+        .arg(&bench.rig)
+        .output();
+    refused(&o, "doctor");
+    let o = TestCommand::new("softspin")
+        .args([
+            "campaign",
+            "--object",
+            "pen1",
+            "--generations",
+            "1",
+            "--popsize",
+            "2",
+        ])
+        .args(["--operator", "auto", "--jobs", "1", "--rig"])
+        .arg(&bench.rig)
+        .arg("--out")
+        .arg(bench.out.with_file_name("second-campaign"))
+        .output();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("is in use by process {}", first.id())),
+        "a second campaign: {}",
+        stderr(&o)
+    );
+    // Nothing of theirs on the wire: no ping (only a start-up pings) and no new connection
+    // asking the arm's version (only a start-up asks it).
+    let pings = bench.emulator.wire_log()[wire_from..]
+        .iter()
+        .filter(|r| r.instruction == softspin_emulators::dynamixel::Instruction::Ping)
+        .count();
+    assert_eq!(pings, 0, "a refused program pinged the bus");
+    let versions = arm.log()[arm_from..]
+        .iter()
+        .filter(|r| r.command == ArmCommand::Get(softspin_rig::arm::frame::reg::GET_VERSION))
+        .count();
+    assert_eq!(versions, 0, "a refused program talked to the arm");
+    // The first killed with SIGKILL: its locks go with it, and the same command works.
+    kill_9(first.id());
+    let _ = first.wait();
+    clear_wire_log_when_quiet(&bench.emulator);
+    let o = second(&second_out);
+    assert!(
+        o.status.success(),
+        "after the holder's death: {}",
+        stderr(&o)
+    );
+    // And after a run that ended normally, too.
+    let o = second(&bench.out.with_file_name("third"));
+    assert!(o.status.success(), "after the holder's end: {}", stderr(&o));
+}

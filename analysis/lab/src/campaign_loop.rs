@@ -9,6 +9,7 @@ use softspin_analysis::optimize::campaign::{
 };
 use softspin_analysis::optimize::confirm::{self, Chosen};
 use softspin_recorder::record_plan::RecordError;
+use softspin_schemas::held_lock::{HeldLock, LockError, try_hold};
 use softspin_schemas::plan::{Plan, trial_path};
 
 /// What failed while scoring a generation.
@@ -126,12 +127,14 @@ pub enum LoopError {
         trials: usize,
     },
     /// Another run holds the folder.
-    #[error("{} is in use by another softspin run (it holds {}); wait for it to end, or use another folder", path.display(), lock.display())]
+    #[error("{} is in use by another softspin run, {holder} (it holds {}); wait for it to end, or use another folder", path.display(), lock.display())]
     Busy {
         /// The campaign or evaluation folder.
         path: PathBuf,
         /// Its lock file.
         lock: PathBuf,
+        /// Who holds it (pid and command line, as it wrote them).
+        holder: softspin_schemas::held_lock::Holder,
     },
     /// The folder or its lock file could not be made.
     #[error("cannot lock {}: {source}", path.display())]
@@ -162,27 +165,23 @@ pub enum LoopError {
 
 /// Holds `dir/.lock` (an advisory lock, released when the file is dropped or the process
 /// ends): two runs on one folder at once would record the same trials over each other.
-pub fn lock_folder(dir: &Path) -> Result<std::fs::File, LoopError> {
+pub fn lock_folder(dir: &Path) -> Result<HeldLock, LoopError> {
     let lock = dir.join(".lock");
-    let io = |source| LoopError::Lock {
+    std::fs::create_dir_all(dir).map_err(|source| LoopError::Lock {
         path: lock.clone(),
         source,
-    };
-    std::fs::create_dir_all(dir).map_err(io)?;
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&lock)
-        .map_err(io)?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => Err(LoopError::Busy {
+    })?;
+    try_hold(&lock, &dir.display().to_string()).map_err(|e| match e {
+        LockError::Held { holder, .. } => LoopError::Busy {
             path: dir.into(),
-            lock,
-        }),
-        Err(std::fs::TryLockError::Error(source)) => Err(io(source)),
-    }
+            lock: lock.clone(),
+            holder,
+        },
+        LockError::Io { source, .. } => LoopError::Lock {
+            path: lock.clone(),
+            source,
+        },
+    })
 }
 
 /// Which trial files a loop keeps once they are scored (the tables keep every score). A

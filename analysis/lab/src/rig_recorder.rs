@@ -1,12 +1,20 @@
 //! Recording a plan on a real rig from the offline side: `softspin-record run --rig RIG.toml`
 //! as a child process. The real-time path (drivers, the trial clock, the emergency stop) stays
 //! in its own small process, so the learning loop never links a driver and a crash of the
-//! analysis cannot leave the arm moving; the child's stop rules hold on every exit.
+//! analysis cannot leave the arm moving; the child's stop rules hold on every exit, and the
+//! child stops the arm and turns torque off when this process dies (`SOFTSPIN_PARENT_PID`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use softspin_schemas::held_lock::holder_of;
 use softspin_schemas::plan::Plan;
+
+/// The lock `softspin-record run` holds in its trials folder on a real rig.
+pub const RECORDER_LOCK: &str = ".recorder.lock";
+
+/// How long a new recording waits for a recorder still running in its folder to end.
+pub const RECORDER_GONE_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
 
 /// Why recording on the real rig failed.
 #[derive(Debug, thiserror::Error)]
@@ -29,6 +37,19 @@ pub enum RigRecordError {
         /// What failed.
         #[source]
         source: std::io::Error,
+    },
+    /// A recorder is still running in the trials folder (started by another loop, or one
+    /// that outlived its loop and did not stop).
+    #[error(
+        "a recorder is still running in {}: {holder}; stop it (its arm stops and its torque \
+         goes off on SIGTERM), then run this again",
+        out.display()
+    )]
+    StillRecording {
+        /// The trials folder.
+        out: PathBuf,
+        /// Who holds the folder's lock.
+        holder: String,
     },
     /// The plan could not be handed over.
     #[error("cannot write the plan for the recorder: {source}")]
@@ -107,6 +128,31 @@ impl RigRecorder {
         &self.rig_file
     }
 
+    /// `softspin-record stop --rig RIG.toml`: torque off and the arm stopped, after a recorder
+    /// died without doing it. What it says goes to this process's standard error.
+    pub fn stop_rig(&self) {
+        eprintln!(
+            "the recorder was killed before it could stop the rig: stopping it (softspin-record \
+             stop --rig {})",
+            self.rig_file.display()
+        );
+        match Command::new(&self.program)
+            .arg("stop")
+            .arg("--rig")
+            .arg(&self.rig_file)
+            .status()
+        {
+            Ok(s) if s.success() => {}
+            Ok(s) => eprintln!(
+                "warning: softspin-record stop ended with {s}: check the rig (torque, arm)"
+            ),
+            Err(e) => eprintln!(
+                "warning: cannot run {} stop: {e}: check the rig (torque, arm)",
+                self.program.display()
+            ),
+        }
+    }
+
     /// Records `plan` into `out` (finished trials there are skipped by the recorder). The
     /// plan is handed over as `out/.plan.json`; the child shares this terminal, so the
     /// operator's prompts and answers go straight to it. `extra` are further arguments of
@@ -116,6 +162,19 @@ impl RigRecorder {
             path: out.to_path_buf(),
             source,
         })?;
+        // A recorder an earlier run of this loop started may still be stopping (it stops the
+        // arm and turns torque off within 200 ms of its parent's death): wait for it, briefly.
+        let folder_lock = out.join(RECORDER_LOCK);
+        let deadline = std::time::Instant::now() + RECORDER_GONE_WAIT;
+        while let Some(holder) = holder_of(&folder_lock) {
+            if std::time::Instant::now() >= deadline {
+                return Err(RigRecordError::StillRecording {
+                    out: out.to_path_buf(),
+                    holder: holder.to_string(),
+                });
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
         let plan_path = out.join(".plan.json");
         plan.save(&plan_path)
             .map_err(|source| RigRecordError::Plan { source })?;
@@ -136,6 +195,9 @@ impl RigRecorder {
             .arg("--operator-timeout-s")
             .arg(self.operator_timeout_s.to_string())
             .args(extra)
+            // The recorder dies with this process, however it dies (it watches this pid and
+            // stops the arm and turns torque off when it is gone).
+            .env("SOFTSPIN_PARENT_PID", std::process::id().to_string())
             .status()
             .map_err(|source| RigRecordError::Spawn {
                 program: self.program.clone(),
@@ -144,6 +206,11 @@ impl RigRecorder {
         if status.success() {
             Ok(())
         } else {
+            // Killed by a signal it could not catch (SIGKILL, the OOM killer): it could not
+            // stop the rig itself, so this process has it stopped.
+            if std::os::unix::process::ExitStatusExt::signal(&status).is_some() {
+                self.stop_rig();
+            }
             Err(RigRecordError::Failed {
                 rig: self.rig_file.clone(),
                 out: out.to_path_buf(),

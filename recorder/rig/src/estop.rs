@@ -125,3 +125,50 @@ impl StopSignals {
             .unwrap_or(signal_hook::consts::SIGTERM)
     }
 }
+
+/// How often [`stop_when_parent_dies`] looks at its parent.
+pub const PARENT_POLL: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// The process that started this one is gone already.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the process that started this recorder (pid {expected}) is gone (the parent is now pid \
+     {now}); nothing was moved"
+)]
+pub struct ParentGone {
+    /// The parent it was started by.
+    pub expected: u32,
+    /// Its parent now (1 or a subreaper: it was reparented).
+    pub now: u32,
+}
+
+/// The recorder dies with whoever started it: from a thread, every [`PARENT_POLL`], this
+/// process's parent is checked, and when it is no longer `parent_pid` (the parent died, however
+/// it died: SIGKILL, a crash, the OOM killer; the process was reparented) this process gets
+/// SIGTERM, whose handler ([`install_stop_on_signals`]) stops the arm and turns torque off.
+/// Refused when the parent is gone already.
+pub fn stop_when_parent_dies(parent_pid: u32) -> Result<(), ParentGone> {
+    let now = std::os::unix::process::parent_id();
+    if now != parent_pid {
+        return Err(ParentGone {
+            expected: parent_pid,
+            now,
+        });
+    }
+    std::thread::Builder::new()
+        .name("parent-watch".into())
+        .spawn(move || {
+            loop {
+                std::thread::sleep(PARENT_POLL);
+                if std::os::unix::process::parent_id() != parent_pid {
+                    let _ = signal_hook::low_level::raise(signal_hook::consts::SIGTERM);
+                    return;
+                }
+            }
+        })
+        .map(drop)
+        .map_err(|_| ParentGone {
+            expected: parent_pid,
+            now,
+        })
+}

@@ -10,6 +10,8 @@
 //! - [`estop`]: [`EmergencyStop`] (the arm, then torque off) on every way out: end, error,
 //!   SIGINT/SIGTERM, panic.
 //! - [`doctor`]: checks of hand, arm and camera that move nothing.
+//! - [`device_lock`]: one driver per device ([`RigLocks`]): a second program on a held bus or
+//!   arm is refused, naming the holder, before it sends a byte.
 //! - [`hand_rig`]: [`HandOnlyRig`], the hand alone (bring-up), and the whole-plan limit check;
 //!   [`full_rig`]: [`RealRig`], hand, arm, camera and a real-time clock.
 //!
@@ -18,6 +20,7 @@
 
 pub mod arm;
 pub mod camera;
+pub mod device_lock;
 pub mod doctor;
 pub mod estop;
 pub mod full_rig;
@@ -28,9 +31,11 @@ mod trial_clock;
 
 pub use arm::XArm;
 pub use camera::{CameraConfig, CameraSource, ReplayCamera};
+pub use device_lock::{DeviceLockError, RigLocks};
 pub use doctor::{HandReport, ServoHealth, check};
 pub use estop::{
-    EmergencyStop, SignalStop, StopSignals, install_stop_on_panic, install_stop_on_signals,
+    EmergencyStop, ParentGone, SignalStop, StopSignals, install_stop_on_panic,
+    install_stop_on_signals, stop_when_parent_dies,
 };
 pub use full_rig::{RealRig, RealRigError, RigKind, rig_kind};
 pub use hand::{

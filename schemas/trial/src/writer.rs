@@ -34,6 +34,12 @@ pub enum WriteError {
         /// Existing file.
         path: PathBuf,
     },
+    /// Another live process is writing this trial's partial file.
+    #[error("{path} is being written by another live process; refusing to write it too")]
+    InUse {
+        /// The partial file.
+        path: PathBuf,
+    },
     /// A file-system operation failed (unwritable folder, disk full...).
     #[error("cannot write {path}: {source}")]
     Io {
@@ -127,7 +133,23 @@ impl TrialWriter {
             path: partial.clone(),
             source,
         };
-        let file = File::create(&partial).map_err(io)?;
+        // One writer per trial file: the partial file is locked while it is written (released
+        // when it is closed, or when the process ends however it ends), and one that another
+        // live process holds is neither truncated nor written.
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&partial)
+            .map_err(io)?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(WriteError::InUse { path: partial });
+            }
+            Err(std::fs::TryLockError::Error(source)) => return Err(io(source)),
+        }
+        file.set_len(0).map_err(io)?;
         let mcap_err = |source| WriteError::Mcap {
             path: partial.clone(),
             source,

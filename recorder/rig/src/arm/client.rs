@@ -826,6 +826,25 @@ impl ArmStop {
     }
 }
 
+/// Sends `SET_STATE` 4 (stop) to the controller at `host:port` on a connection of its own,
+/// without bringing a client up: the stop a program that did not drive the arm sends after
+/// the one that did died without stopping it (`softspin-record stop`).
+pub fn stop_arm_at(host: &str, port: u16) -> Result<(), XArmError> {
+    let arm = format!("{host}:{port}");
+    let request =
+        frame::encode_request(STOP_TRANS_ID, frame::PROTOCOL_PRIVATE, reg::SET_STATE, &[4]);
+    let mut fresh = connect(host, port, STOP_WAIT, &arm, "command")?;
+    fresh.write_all(&request).map_err(|source| XArmError::Io {
+        arm: arm.clone(),
+        register: reg::SET_STATE,
+        source,
+    })?;
+    let _ = fresh.set_read_timeout(Some(STOP_WAIT));
+    let mut reply = [0u8; 16];
+    let _ = fresh.read(&mut reply);
+    Ok(())
+}
+
 impl Drop for XArmClient {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::SeqCst);

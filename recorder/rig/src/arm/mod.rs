@@ -22,7 +22,7 @@ pub mod rig_arm;
 
 pub use client::{
     ArmReport, ArmStop, ClientConfig, ControllerCode, ErrorWarning, Pose, StopRoute, Tolerance,
-    XArmClient, XArmError, error_message, warning_message,
+    XArmClient, XArmError, error_message, stop_arm_at, warning_message,
 };
 pub use config::ArmConfig;
 pub use rig_arm::{ARRIVAL, FIRST_REPORT_TIMEOUT, MOVE_MARGIN, XArm, transform_from_pose};

@@ -8,7 +8,7 @@ use anyhow::{Context, bail};
 use softspin_emulators::dynamixel::{Emulator, EmulatorConfig};
 use softspin_emulators::xarm::{XArmEmulator, XArmEmulatorConfig};
 use softspin_rig::{
-    DynamixelHand, RigFile, StopSignals, check, check_targets, install_stop_on_panic,
+    DynamixelHand, RigFile, RigLocks, StopSignals, check, check_targets, install_stop_on_panic,
     install_stop_on_signals, move_and_return,
 };
 use softspin_schemas::action::SERVO_COUNT;
@@ -19,6 +19,8 @@ const MAX_HOLD_S: f64 = 600.0;
 /// `softspin-record doctor --rig RIG.toml`.
 pub fn doctor(rig: &Path) -> anyhow::Result<()> {
     let rig_file = RigFile::load(rig)?;
+    // A doctor's pings on a bus another program drives would garble both: refused at once.
+    let _locks = RigLocks::take(&rig_file)?;
     let report = check(&rig_file.hand);
     println!(
         "hand bus {} at {} baud:",
@@ -88,6 +90,7 @@ fn seconds(name: &str, value_s: f64) -> anyhow::Result<Duration> {
 /// `softspin-record hand --rig RIG.toml --deltas-deg a,b,c,d,e,f [--hold-s T]`.
 pub fn bring_up(rig: &Path, deltas_deg: &str, hold_s: f64, settle_s: f64) -> anyhow::Result<()> {
     let rig_file = RigFile::load(rig)?;
+    let _bus = softspin_rig::device_lock::hold_bus(&rig_file.hand.port)?;
     let deltas = parse_deltas(deltas_deg)?;
     let hold = seconds("--hold-s", hold_s)?;
     let settle = seconds("--settle-s", settle_s)?;
@@ -128,6 +131,8 @@ pub fn emulate(link: &Path, baud: u32) -> anyhow::Result<()> {
     if baud == 0 {
         bail!("--baud must be positive");
     }
+    // Replacing the link of a bus a driver is using would pull it from under the driver.
+    drop(softspin_rig::device_lock::hold_bus(link)?);
     // Listen first, so a Ctrl-C right after the link appears still removes it.
     let mut signals = StopSignals::listen().context("cannot catch SIGINT/SIGTERM")?;
     let emulator = Emulator::serve_on_link(EmulatorConfig::moe_hand(baud), link)?;
@@ -147,6 +152,10 @@ pub fn emulate_arm(port: u16, report_port: u16) -> anyhow::Result<()> {
     if port != 0 && port == report_port {
         bail!("--port and --report-port are both {port}; the controller needs two ports");
     }
+    // An arm address a driver holds is refused (its port is in use, or about to be).
+    if port != 0 {
+        drop(softspin_rig::device_lock::hold_arm("127.0.0.1", port)?);
+    }
     let mut signals = StopSignals::listen().context("cannot catch SIGINT/SIGTERM")?;
     let emulator = XArmEmulator::start_on(XArmEmulatorConfig::default(), port, report_port)?;
     eprintln!(
@@ -162,4 +171,36 @@ pub fn emulate_arm(port: u16, report_port: u16) -> anyhow::Result<()> {
     drop(emulator);
     eprintln!("stopped by signal {signal} after {commands} commands");
     Ok(())
+}
+
+/// `stop`: torque off on every servo of the rig's hand and the arm stopped (state 4), sent
+/// directly (no start-up, no checks that could refuse): what `softspin campaign` runs after
+/// its recorder died without stopping the rig itself (SIGKILL). Both are tried whatever the
+/// first gives; the rig's devices are locked first, as for any driver.
+pub fn stop(rig: &Path) -> anyhow::Result<()> {
+    let rig_file = RigFile::load(rig)?;
+    let _locks = RigLocks::take(&rig_file)?;
+    let mut failed = Vec::new();
+    let ids = rig_file.hand.ids();
+    let packet = softspin_rig::hand::torque_off::torque_off_packet(&ids);
+    let port = &rig_file.hand.port;
+    match serial2::SerialPort::open(port, rig_file.hand.baud).and_then(|p| p.write_all(&packet)) {
+        Ok(_) => eprintln!(
+            "torque off sent to servos {ids:?} on {} at {} baud",
+            port.display(),
+            rig_file.hand.baud
+        ),
+        Err(e) => failed.push(format!("hand bus {}: {e}", port.display())),
+    }
+    if let Some(arm) = softspin_rig::arm::ArmConfig::from_rig_file(&rig_file)? {
+        match softspin_rig::arm::stop_arm_at(&arm.host, arm.port) {
+            Ok(()) => eprintln!("xArm {}:{}: stop sent (state 4)", arm.host, arm.port),
+            Err(e) => failed.push(e.to_string()),
+        }
+    }
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        bail!("could not stop everything: {}", failed.join("; "))
+    }
 }

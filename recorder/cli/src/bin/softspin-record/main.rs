@@ -131,6 +131,17 @@ enum Command {
         #[arg(long)]
         rig: PathBuf,
     },
+    /// Stop the real rig now: torque off on every servo and the arm stopped (state 4).
+    ///
+    /// Sent directly, with no start-up and no check that could refuse, to the devices the rig
+    /// file names (their locks taken first, as for any driver). `softspin campaign`, `eval`
+    /// and `table1` run it when the recorder they started died without stopping the rig
+    /// itself (killed with SIGKILL); run it by hand after such a death too.
+    Stop {
+        /// The rig file (`RIG.toml`).
+        #[arg(long)]
+        rig: PathBuf,
+    },
     /// Bring-up move: every servo by its delta from neutral and back, then torque off.
     ///
     /// Torque on, move every servo by its delta from neutral, hold, move back to neutral,
@@ -358,6 +369,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             settle_s,
         } => hand_commands::bring_up(&rig, &deltas_deg, hold_s, settle_s),
         Command::EmulateHand { link, baud } => hand_commands::emulate(&link, baud),
+        Command::Stop { rig } => hand_commands::stop(&rig),
         Command::EmulateArm { port, report_port } => hand_commands::emulate_arm(port, report_port),
         Command::ContactSheet { trial, out, every } => {
             let t = softspin_trial::Trial::open(&trial)?;

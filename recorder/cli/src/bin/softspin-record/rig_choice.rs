@@ -13,9 +13,17 @@ use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on_wi
 use softspin_recorder::rig::Rig;
 use softspin_recorder::rig::RigError;
 use softspin_rig::{
-    EmergencyStop, HandError, HandOnlyRig, RealRig, RigFile, RigKind, check_plan,
+    EmergencyStop, HandError, HandOnlyRig, RealRig, RigFile, RigKind, RigLocks, check_plan,
     install_stop_on_panic, install_stop_on_signals, refuse_missing_drivers, rig_kind,
+    stop_when_parent_dies,
 };
+
+/// The environment variable through which `softspin campaign`, `eval` and `table1` tell the
+/// recorder they start which process to die with (their own pid).
+pub const PARENT_PID_ENV: &str = "SOFTSPIN_PARENT_PID";
+
+/// The lock a real rig's recorder holds in its trials folder while it runs.
+pub const RECORDER_LOCK: &str = ".recorder.lock";
 use softspin_schemas::plan::Plan;
 use softspin_trial::image_encoding::ImageFormat;
 
@@ -131,6 +139,23 @@ fn record_real(
 ) -> anyhow::Result<Vec<TrialStatus>> {
     let plan = run.plan;
     let rig_file = RigFile::load(path)?;
+    // One driver per device: refused here, naming the holder, before a byte is sent.
+    let _locks = RigLocks::take(&rig_file)?;
+    // And one recorder per trials folder (what `softspin campaign` waits on before it starts
+    // another after a crash).
+    std::fs::create_dir_all(run.out)
+        .with_context(|| format!("cannot create the trials folder {}", run.out.display()))?;
+    let _folder = softspin_schemas::held_lock::try_hold(
+        &run.out.join(RECORDER_LOCK),
+        &format!("the trials folder {}", run.out.display()),
+    )?;
+    // Started by `softspin campaign`, `eval` or `table1`: the run dies with its parent.
+    if let Some(parent) = std::env::var(PARENT_PID_ENV)
+        .ok()
+        .and_then(|p| p.trim().parse::<u32>().ok())
+    {
+        stop_when_parent_dies(parent)?;
+    }
     match rig_kind(&rig_file)? {
         RigKind::HandOnly => {
             refuse_missing_drivers(&rig_file)?;

@@ -7,8 +7,9 @@
 //! campaign runs uninterrupted on a second emulated rig. Then it checks, and prints:
 //!
 //! - every candidate of every generation is exactly one finished trial;
-//! - every fault left its `.partial` with the fault named (a recorder killed with SIGKILL
-//!   cannot name it: its file is cut, and that is counted apart);
+//! - every fault left its `.partial`: with the fault named, or unfinished without it when a
+//!   signal ended the recorder (SIGTERM, its parent's death), or cut (SIGKILL of the
+//!   recorder), each counted;
 //! - the arm's stop and the hand's torque-off followed every fault within 200 ms (from the
 //!   emulators' logs; a stopped camera's fault is only seen 150 ms after its last frame, so it
 //!   is not timed here);
@@ -222,13 +223,33 @@ fn partials(campaign: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// The fault a partial file's last metadata names (`None`: the file is cut, no metadata).
-fn fault_named(path: &Path) -> Option<String> {
-    let mut f = softspin_trial::TrialFile::open(path).ok()?;
-    let (_, m) = f
-        .read_last::<softspin_schemas::softspin::TrialMetadata>(softspin_schemas::topics::METADATA)
-        .ok()??;
-    (!m.complete && !m.fault.is_empty()).then_some(m.fault)
+/// What a partial file's last metadata says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Unfinished {
+    /// `complete = false` with the fault named.
+    FaultNamed,
+    /// `complete = false`, no fault: the recorder was ended by a signal (SIGTERM, or its
+    /// parent's death) after stopping the rig.
+    EndedBySignal,
+    /// No readable metadata: the file is cut (the recorder killed with SIGKILL).
+    Cut,
+}
+
+fn unfinished(path: &Path) -> Unfinished {
+    let last = softspin_trial::TrialFile::open(path)
+        .ok()
+        .and_then(|mut f| {
+            f.read_last::<softspin_schemas::softspin::TrialMetadata>(
+                softspin_schemas::topics::METADATA,
+            )
+            .ok()
+            .flatten()
+        });
+    match last {
+        Some((_, m)) if !m.complete && !m.fault.is_empty() => Unfinished::FaultNamed,
+        Some(_) => Unfinished::EndedBySignal,
+        None => Unfinished::Cut,
+    }
 }
 
 /// Every `gen*/plan.json`, `state.json` of a campaign, with their bytes.
@@ -424,12 +445,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
-    let mut named = 0;
-    let mut cut = 0;
+    let (mut named, mut by_signal, mut cut) = (0, 0, 0);
     for p in partials(&soak_out) {
-        match fault_named(&p) {
-            Some(_) => named += 1,
-            None => cut += 1,
+        match unfinished(&p) {
+            Unfinished::FaultNamed => named += 1,
+            Unfinished::EndedBySignal => by_signal += 1,
+            Unfinished::Cut => cut += 1,
         }
     }
     let same = campaign_files(&soak_out) == campaign_files(&ref_out)
@@ -456,8 +477,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("soak: fault {k:?}: {n}");
     }
     println!(
-        "soak: every candidate one finished trial: {finished_ok}; partial files {} ({named} naming their fault, {cut} cut by SIGKILL of the recorder)",
-        named + cut
+        "soak: every candidate one finished trial: {finished_ok}; partial files {}: {named} naming \
+         their fault, {by_signal} unfinished without a fault (the recorder ended by a signal), \
+         {cut} cut (no readable metadata)",
+        named + by_signal + cut
     );
     println!(
         "soak: torque off after a fault: max {:?}; arm stop: max {:?} (over {} timed faults; bound {STOP_BOUND:?})",

@@ -141,14 +141,6 @@ fn record_real(
     let rig_file = RigFile::load(path)?;
     // One driver per device: refused here, naming the holder, before a byte is sent.
     let _locks = RigLocks::take(&rig_file)?;
-    // And one recorder per trials folder (what `softspin campaign` waits on before it starts
-    // another after a crash).
-    std::fs::create_dir_all(run.out)
-        .with_context(|| format!("cannot create the trials folder {}", run.out.display()))?;
-    let _folder = softspin_schemas::held_lock::try_hold(
-        &run.out.join(RECORDER_LOCK),
-        &format!("the trials folder {}", run.out.display()),
-    )?;
     // Started by `softspin campaign`, `eval` or `table1`: the run dies with its parent.
     if let Some(parent) = std::env::var(PARENT_PID_ENV)
         .ok()
@@ -161,14 +153,27 @@ fn record_real(
             refuse_missing_drivers(&rig_file)?;
             check_plan(&rig_file.hand, plan)?;
             let rig = HandOnlyRig::open(&rig_file)?;
+            let _folder = hold_trials_folder(run.out)?;
             run_on(rig, run, operator, on_trial)
         }
         RigKind::Full => {
             check_plan(&rig_file.hand, plan)?;
             let rig = RealRig::open(&rig_file)?;
+            let _folder = hold_trials_folder(run.out)?;
             run_on(rig, run, operator, on_trial)
         }
     }
+}
+
+/// One recorder per trials folder (what `softspin campaign` waits on before it starts another
+/// after a crash); taken once the rig is up, so a refused run writes nothing there.
+fn hold_trials_folder(out: &Path) -> anyhow::Result<softspin_schemas::held_lock::HeldLock> {
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("cannot create the trials folder {}", out.display()))?;
+    Ok(softspin_schemas::held_lock::try_hold(
+        &out.join(RECORDER_LOCK),
+        &format!("the trials folder {}", out.display()),
+    )?)
 }
 
 /// What [`run_on`] needs of a real rig beyond [`Rig`]: its safety handles.

@@ -179,8 +179,10 @@ pub const EXPOSED_LEVEL: f64 = 190.0;
 /// frame that is not under-exposed, at most 8 (a frame darker than that holds too few levels
 /// to find a marker in).
 pub fn exposure_gain(rgb: &[u8]) -> f64 {
+    // Every fourth pixel: the percentile is the same to a level, at a quarter of the cost (it
+    // runs on every frame scored).
     let mut histogram = [0usize; 256];
-    for p in rgb.chunks_exact(3) {
+    for p in rgb.chunks_exact(3).step_by(4) {
         histogram[usize::from(p[0].max(p[1]).max(p[2]))] += 1;
     }
     let n: usize = histogram.iter().sum();

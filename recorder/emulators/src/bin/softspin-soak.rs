@@ -314,8 +314,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let source = dir.join("source").join("t000.mcap");
     let soak = rig(&dir, "soak", &source)?;
     let reference = rig(&dir, "reference", &source)?;
-    let soak_out = dir.join("soak-campaign");
-    let ref_out = dir.join("reference-campaign");
+    // The same folder name for both: a plan names its campaign by its folder.
+    let soak_out = dir.join("soak").join("campaign");
+    let ref_out = dir.join("reference").join("campaign");
     let started = Instant::now();
     let mut reference_run = campaign(&reference.file, &ref_out, generations, popsize, seed)?;
 
@@ -326,9 +327,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut restarts = 0u32;
     let mut two_at_once = 0u32;
     let mut completed = false;
-    for run in 0..400u32 {
-        // Every fault kind before any repeats, in a seeded order.
-        let kind = KINDS[((run as u64 + rng.below(9)) % 9) as usize];
+    let mut order: Vec<Kind> = Vec::new();
+    for _run in 0..400u32 {
+        // Every fault kind once before any repeats, in a seeded order.
+        if order.is_empty() {
+            order = KINDS.to_vec();
+            for i in (1..order.len()).rev() {
+                order.swap(i, rng.below(i as u64 + 1) as usize);
+            }
+        }
+        let kind = order.pop().unwrap_or(Kind::SigtermRecorder);
         let rig_file = if kind == Kind::CameraStops {
             &soak.file_camera_stops
         } else {

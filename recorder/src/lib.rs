@@ -5,6 +5,7 @@
 //! `softspin-rig`) and writes one crash-safe MCAP file per trial with `softspin-trial`'s writer. It holds no simulator
 //! and never depends on polars, OpenCV, Rerun or an ONNX runtime: heavy work is offline.
 
+pub mod child_recorder;
 pub mod contact_sheet;
 pub mod operator;
 pub mod procedure;

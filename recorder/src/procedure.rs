@@ -138,7 +138,6 @@ pub fn record_trial_with<R: Rig>(
         Err(Stop::Write(e)) => return Err(e.into()),
         Err(Stop::Rig(source)) => {
             let fault = source.to_string();
-            counts.warmup_dropped = rig.warmup_frames_dropped();
             let meta = info.metadata(&rig_name, fps, &counts, false, &fault);
             let time_ns = rig.now_ns().max(counts.last_tick_ns);
             // When the file cannot be closed either, the rig's failure is still the error to
@@ -164,7 +163,6 @@ pub fn record_trial_with<R: Rig>(
         };
         w.write(topics::SIM_OUTCOME, end_ns, &msg)?;
     }
-    counts.warmup_dropped = rig.warmup_frames_dropped();
     let meta = info.metadata(&rig_name, fps, &counts, true, "");
     Ok(w.finish(end_ns, &meta)?)
 }
@@ -205,6 +203,8 @@ fn run_timeline<R: Rig>(
     let end_ns = ns(timeline.duration_secs);
     let period_ns = ns(timeline.control_period_secs).max(1);
     rig.prepare_trial(steps).map_err(Stop::Rig)?;
+    // The camera's warm-up happens as the trial is prepared.
+    counts.warmup_dropped = rig.warmup_frames_dropped();
     let mut next_step = 0;
     let mut last_seq: Option<u32> = None;
     let mut theta0: Option<f64> = None;

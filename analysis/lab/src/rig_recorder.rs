@@ -7,11 +7,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use softspin_recorder::child_recorder::{PARENT_PID_ENV, RECORDER_LOCK};
 use softspin_schemas::held_lock::holder_of;
 use softspin_schemas::plan::Plan;
-
-/// The lock `softspin-record run` holds in its trials folder on a real rig.
-pub const RECORDER_LOCK: &str = ".recorder.lock";
 
 /// How long a new recording waits for a recorder still running in its folder to end.
 pub const RECORDER_GONE_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
@@ -197,7 +195,7 @@ impl RigRecorder {
             .args(extra)
             // The recorder dies with this process, however it dies (it watches this pid and
             // stops the arm and turns torque off when it is gone).
-            .env("SOFTSPIN_PARENT_PID", std::process::id().to_string())
+            .env(PARENT_PID_ENV, std::process::id().to_string())
             .status()
             .map_err(|source| RigRecordError::Spawn {
                 program: self.program.clone(),

@@ -222,15 +222,8 @@ pub fn find_prompt_frame(
     window: u32,
 ) -> Result<PromptFrame, MarkerError> {
     for (position, frame) in frames.iter().take(window as usize).enumerate() {
-        let gain = exposure_gain(&frame.rgb);
-        let normalised;
-        let frame = if gain > 1.0 {
-            normalised = exposure_normalised(frame.clone());
-            &normalised
-        } else {
-            frame
-        };
-        let markers = detect_markers(frame, width, height)?;
+        let frame = exposure_normalised_view(frame);
+        let markers = detect_markers(&frame, width, height)?;
         if let Ok(prompts) = prompts_from(&markers) {
             return Ok(PromptFrame {
                 position,
@@ -248,11 +241,28 @@ pub fn find_prompt_frame(
 pub fn exposure_normalised(mut frame: Frame) -> Frame {
     let gain = exposure_gain(&frame.rgb);
     if gain > 1.0 {
-        for v in &mut frame.rgb {
-            *v = (f64::from(*v) * gain).round().min(255.0) as u8;
-        }
+        apply_gain(&mut frame.rgb, gain);
     }
     frame
+}
+
+/// [`exposure_normalised`] of a borrowed frame: borrowed back as it is when well exposed, a
+/// brought-up copy only when under-exposed.
+pub fn exposure_normalised_view(frame: &Frame) -> std::borrow::Cow<'_, Frame> {
+    let gain = exposure_gain(&frame.rgb);
+    if gain > 1.0 {
+        let mut copy = frame.clone();
+        apply_gain(&mut copy.rgb, gain);
+        std::borrow::Cow::Owned(copy)
+    } else {
+        std::borrow::Cow::Borrowed(frame)
+    }
+}
+
+fn apply_gain(rgb: &mut [u8], gain: f64) {
+    for v in rgb {
+        *v = (f64::from(*v) * gain).round().min(255.0) as u8;
+    }
 }
 
 #[cfg(test)]

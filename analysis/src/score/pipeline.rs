@@ -3,7 +3,7 @@
 
 use crate::score::cloud::{Cloud, segmented_cloud};
 use crate::score::config::ScoreConfig;
-use crate::score::markers::{exposure_gain, exposure_normalised};
+use crate::score::markers::exposure_normalised_view;
 use crate::score::orientation::{Axis, euler_angles, marker_centroids, orient, principal_axis};
 use crate::score::reward::{FrameState, RewardTerms, reward};
 use crate::score::segmented::SegmentedFrame;
@@ -172,13 +172,7 @@ pub fn score_frames_observed(
     let mut acc = Accumulator::new(*k, config);
     for (i, frame) in frames.iter().enumerate() {
         // An under-exposed frame is scored as `softspin score` scores it: brought up first.
-        let normalised;
-        let frame = if exposure_gain(&frame.rgb) > 1.0 {
-            normalised = exposure_normalised(frame.clone());
-            &normalised
-        } else {
-            frame
-        };
+        let frame = &*exposure_normalised_view(frame);
         let mask = if i == 0 {
             segmenter.prompt(frame, prompts_px)?
         } else {

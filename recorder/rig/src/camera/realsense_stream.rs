@@ -508,9 +508,6 @@ impl RealSenseCamera {
                 break;
             }
         }
-        if found.dropped >= self.settle.max_frames && !found.steady {
-            found.steady = steady(&values);
-        }
         self.settled = found;
         Ok(found)
     }

@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow, bail};
+use softspin_recorder::child_recorder::{PARENT_PID_ENV, RECORDER_LOCK};
 use softspin_recorder::operator::{Operator, slot_instruction};
 use softspin_recorder::procedure::TrialError;
 use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on_with};
@@ -17,13 +18,6 @@ use softspin_rig::{
     install_stop_on_panic, install_stop_on_signals, refuse_missing_drivers, rig_kind,
     stop_when_parent_dies,
 };
-
-/// The environment variable through which `softspin campaign`, `eval` and `table1` tell the
-/// recorder they start which process to die with (their own pid).
-pub const PARENT_PID_ENV: &str = "SOFTSPIN_PARENT_PID";
-
-/// The lock a real rig's recorder holds in its trials folder while it runs.
-pub const RECORDER_LOCK: &str = ".recorder.lock";
 use softspin_schemas::plan::Plan;
 use softspin_trial::image_encoding::ImageFormat;
 

@@ -479,8 +479,9 @@ fn hand_rig_a_rig_file_with_an_arm_or_a_camera_alone_is_refused_before_anything_
 }
 
 /// A signal mid-trial (once the spin goal is on the wire): torque off on every servo, read
-/// back from the emulator; the process ends by the signal, the trial stays `.partial`.
-fn signal_mid_trial(signal: &str, number: i32) {
+/// back from the emulator; the process ends by the signal, the trial stays `.partial` with the
+/// signal named as its fault.
+fn signal_mid_trial(signal: &str, number: i32, name: &str) {
     use std::os::unix::process::ExitStatusExt;
     let _serial = serial();
     let bench = Bench::new(TOLERANT, &[("a", SPIN)]);
@@ -516,16 +517,20 @@ fn signal_mid_trial(signal: &str, number: i32) {
         ms(off.at.duration_since(sent_at))
     );
     assert!(bench.partial("a").exists() && !bench.trial("a").exists());
+    let meta = metadata(&bench.partial("a"));
+    let want = format!("stopped by {name} (signal {number})");
+    assert!(!meta.complete && meta.fault.contains(&want), "{meta:?}");
+    assert!(stderr(&o).contains(&want), "{}", stderr(&o));
 }
 
 #[test]
 fn hand_rig_sigterm_mid_trial_leaves_torque_off() {
-    signal_mid_trial("-TERM", 15);
+    signal_mid_trial("-TERM", 15, "SIGTERM");
 }
 
 #[test]
 fn hand_rig_sigint_mid_trial_leaves_torque_off() {
-    signal_mid_trial("-INT", 2);
+    signal_mid_trial("-INT", 2, "SIGINT");
 }
 
 /// What a fault test runs and expects.

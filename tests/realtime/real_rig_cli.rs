@@ -565,10 +565,15 @@ fn real_rig_sigterm_mid_trial_stops_the_arm_and_the_hand_and_keeps_finished_tria
     );
     let off = torque_off_write_once_read(&bench.emulator, spin_index).expect("torque off");
     assert!(off.at.saturating_duration_since(sent) < Duration::from_millis(200));
-    // Trial a is untouched; b is left unfinished.
+    // Trial a is untouched; b is left unfinished, naming the signal.
     assert_eq!(std::fs::read(bench.trial("a")).unwrap(), a_bytes);
     assert!(bench.partial("b").exists());
     assert!(!bench.trial("b").exists());
+    let meta = crate::hand_rig_cli::metadata(&bench.partial("b"));
+    assert!(
+        !meta.complete && meta.fault.contains("stopped by SIGTERM (signal 15)"),
+        "{meta:?}"
+    );
 }
 
 /// `softspin` with `args`, standard output and error piped.
@@ -1292,9 +1297,31 @@ fn sigkill_mid_trial(campaign_killed: bool) {
     );
     let partial = trials.join("g000-c01.mcap.partial");
     assert!(partial.exists(), "the fault's trial is kept");
-    // Unfinished: its last metadata says so (a signal ends the recorder as SIGTERM does, so
-    // the fault is not written into the file).
-    assert!(!crate::hand_rig_cli::metadata(&partial).complete);
+    let meta = crate::hand_rig_cli::metadata(&partial);
+    assert!(!meta.complete);
+    let journal = trials.join(softspin_recorder::child_recorder::FAULT_JOURNAL);
+    if campaign_killed {
+        // The recorder closed the trial itself, naming its parent's death.
+        let want = format!(
+            "the process that started this recorder (pid {})",
+            child.id()
+        );
+        assert!(meta.fault.contains(&want), "{meta:?}");
+        assert!(!journal.exists());
+    } else {
+        // The recorder could write nothing: the campaign named the fault in the folder's
+        // journal.
+        let text = std::fs::read_to_string(&journal).expect("the faults journal");
+        let lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(lines.len(), 1, "{text}");
+        assert_eq!(lines[0]["trial"], "g000-c01");
+        assert_eq!(lines[0]["file"], "g000-c01.mcap.partial");
+        let fault = lines[0]["fault"].as_str().unwrap();
+        assert!(fault.contains("killed by signal 9"), "{fault}");
+    }
 
     // Run again: every candidate ends up recorded exactly once.
     let mut child = spawn_softspin(&args, std::process::Stdio::null());

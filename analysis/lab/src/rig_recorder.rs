@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use softspin_recorder::child_recorder::{PARENT_PID_ENV, RECORDER_LOCK};
+use softspin_recorder::child_recorder::{FAULT_JOURNAL, PARENT_PID_ENV, RECORDER_LOCK};
 use softspin_schemas::held_lock::holder_of;
 use softspin_schemas::plan::Plan;
 
@@ -204,10 +204,15 @@ impl RigRecorder {
         if status.success() {
             Ok(())
         } else {
-            // Killed by a signal it could not catch (SIGKILL, the OOM killer): it could not
-            // stop the rig itself, so this process has it stopped.
-            if std::os::unix::process::ExitStatusExt::signal(&status).is_some() {
+            // Killed by a signal it could not catch (SIGKILL, the OOM killer): it could neither
+            // stop the rig nor name the fault in its trial, so this process does both. (On
+            // SIGINT and SIGTERM it did both itself, then ended by the signal.)
+            if let Some(signal) = std::os::unix::process::ExitStatusExt::signal(&status)
+                && signal != libc_signal::SIGINT
+                && signal != libc_signal::SIGTERM
+            {
                 self.stop_rig();
+                note_killed_recorder(out, signal);
             }
             Err(RigRecordError::Failed {
                 rig: self.rig_file.clone(),
@@ -215,6 +220,60 @@ impl RigRecorder {
                 status,
             })
         }
+    }
+}
+
+/// Signal numbers on Linux (no libc crate for two constants).
+mod libc_signal {
+    pub const SIGINT: i32 = 2;
+    pub const SIGTERM: i32 = 15;
+}
+
+/// Names, in `out`'s [`FAULT_JOURNAL`], the fault of the trial a recorder killed by `signal`
+/// was writing (the newest `NAME.mcap.partial` there): its file is cut and says nothing itself.
+fn note_killed_recorder(out: &Path, signal: i32) {
+    let newest = std::fs::read_dir(out)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let trial = name.strip_suffix(".mcap.partial")?.to_owned();
+            let modified = e.metadata().and_then(|m| m.modified()).ok()?;
+            Some((modified, trial, name))
+        })
+        .max();
+    let Some((_, trial, file)) = newest else {
+        return;
+    };
+    let unix_time_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let line = serde_json::json!({
+        "trial": trial,
+        "file": file,
+        "fault": format!(
+            "softspin-record was killed by signal {signal} while recording this trial (it could \
+             not stop the rig or close its file); the loop stopped the rig with softspin-record stop"
+        ),
+        "unix_time_s": unix_time_s,
+    });
+    let path = out.join(FAULT_JOURNAL);
+    let appended = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .and_then(|mut f| {
+            use std::io::Write;
+            // One write of one line: appends from different runs never interleave.
+            f.write_all(format!("{line}\n").as_bytes())?;
+            f.sync_all()
+        });
+    if let Err(e) = appended {
+        eprintln!(
+            "warning: cannot note the fault of trial {trial} in {}: {e}",
+            path.display()
+        );
     }
 }
 

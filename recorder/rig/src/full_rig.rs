@@ -267,25 +267,16 @@ impl Clock for RealRig {
         self.clock.now_ns()
     }
 
+    /// Sleeps, then fails once a signal has stopped the rig (the trial closes naming it).
     fn sleep_until_ns(&mut self, time_ns: u64) -> Result<(), RigError> {
         self.clock.sleep_until_ns(time_ns);
-        Ok(())
+        crate::estop::check_stop_request()
     }
 }
 
-impl Camera for RealRig {
-    fn intrinsics(&self) -> Intrinsics {
-        self.camera.intrinsics()
-    }
-
-    /// Not measured yet (no camera-to-world calibration in the rig file): the world origin.
-    fn world_from_camera(&self) -> Transform {
-        FIXED_POSE
-    }
-
-    /// The frames due; none for [`CAMERA_SILENCE`] while the camera should be streaming ends
-    /// the trial (the camera stopped).
-    fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError> {
+impl RealRig {
+    /// What [`Camera::poll_frames`] returns, before a stop is blamed.
+    fn frames_due(&mut self) -> Result<Vec<RgbdFrame>, RigError> {
         let now_ns = self.now_ns();
         let (frames, streaming, what) = match &mut self.camera {
             CameraSource::Replay(c) => (
@@ -338,6 +329,23 @@ impl Camera for RealRig {
         }
         Ok(frames)
     }
+}
+
+impl Camera for RealRig {
+    fn intrinsics(&self) -> Intrinsics {
+        self.camera.intrinsics()
+    }
+
+    /// Not measured yet (no camera-to-world calibration in the rig file): the world origin.
+    fn world_from_camera(&self) -> Transform {
+        FIXED_POSE
+    }
+
+    /// The frames due; none for [`CAMERA_SILENCE`] while the camera should be streaming ends
+    /// the trial (the camera stopped).
+    fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError> {
+        crate::estop::blame_stop(self.frames_due())
+    }
 
     fn warmup_frames_dropped(&self) -> u32 {
         match &self.camera {
@@ -353,34 +361,38 @@ impl Camera for RealRig {
 
 impl Hand for RealRig {
     fn command(&mut self, targets_deg: &[f64; SERVO_COUNT]) -> Result<(), RigError> {
-        self.hand.command(targets_deg)
+        crate::estop::check_stop_request()?;
+        crate::estop::blame_stop(self.hand.command(targets_deg))
     }
 
     fn read_state(&mut self) -> Result<[ServoSample; SERVO_COUNT], RigError> {
-        self.hand.read_state()
+        crate::estop::blame_stop(self.hand.read_state())
     }
 
     /// As [`crate::HandOnlyRig`]: a bus read when one is due, stamped when it was sent.
     fn poll_state(&mut self, _tick_ns: u64) -> Result<Option<HandState>, RigError> {
-        self.clock.poll_hand(&mut self.hand)
+        crate::estop::blame_stop(self.clock.poll_hand(&mut self.hand))
     }
 }
 
 impl Arm for RealRig {
     fn grasp(&mut self, grasp_offset_mm: f64) -> Result<(), RigError> {
-        self.arm.grasp(grasp_offset_mm)
+        crate::estop::check_stop_request()?;
+        crate::estop::blame_stop(self.arm.grasp(grasp_offset_mm))
     }
 
     fn move_to_pre_spin(&mut self) -> Result<(), RigError> {
-        self.arm.move_to_pre_spin()
+        crate::estop::check_stop_request()?;
+        crate::estop::blame_stop(self.arm.move_to_pre_spin())
     }
 
     fn release(&mut self) -> Result<(), RigError> {
-        self.arm.release()
+        crate::estop::check_stop_request()?;
+        crate::estop::blame_stop(self.arm.release())
     }
 
     fn world_from_hand(&mut self) -> Result<Transform, RigError> {
-        self.arm.world_from_hand()
+        crate::estop::blame_stop(self.arm.world_from_hand())
     }
 }
 
@@ -392,6 +404,7 @@ impl Rig for RealRig {
     /// Checks the trial's goals, starts the trial clock at 0 now, keeps the bus free for the
     /// goals' times and plays the replayed frames from the first.
     fn prepare_trial(&mut self, steps: &[Step]) -> Result<(), RigError> {
+        crate::estop::check_stop_request()?;
         // The camera first: restarting a recording's playback takes a moment, which must not
         // come out of the trial's time.
         match &mut self.camera {

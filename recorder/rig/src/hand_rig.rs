@@ -189,9 +189,10 @@ impl Clock for HandOnlyRig {
         self.clock.now_ns()
     }
 
+    /// Sleeps, then fails once a signal has stopped the rig (the trial closes naming it).
     fn sleep_until_ns(&mut self, time_ns: u64) -> Result<(), RigError> {
         self.clock.sleep_until_ns(time_ns);
-        Ok(())
+        crate::estop::check_stop_request()
     }
 }
 
@@ -224,17 +225,18 @@ impl Camera for HandOnlyRig {
 
 impl Hand for HandOnlyRig {
     fn command(&mut self, targets_deg: &[f64; SERVO_COUNT]) -> Result<(), RigError> {
-        self.hand.command(targets_deg)
+        crate::estop::check_stop_request()?;
+        crate::estop::blame_stop(self.hand.command(targets_deg))
     }
 
     fn read_state(&mut self) -> Result<[ServoSample; SERVO_COUNT], RigError> {
-        self.hand.read_state()
+        crate::estop::blame_stop(self.hand.read_state())
     }
 
     /// A bus read when one is due at the servo-state rate and fits before the next goal,
     /// stamped when its instruction was sent; only the servos that answered it.
     fn poll_state(&mut self, _tick_ns: u64) -> Result<Option<HandState>, RigError> {
-        self.clock.poll_hand(&mut self.hand)
+        crate::estop::blame_stop(self.clock.poll_hand(&mut self.hand))
     }
 }
 
@@ -265,6 +267,7 @@ impl Rig for HandOnlyRig {
     /// Checks the trial's goals, starts the trial clock at 0 now, and keeps the bus free for
     /// the goals' times.
     fn prepare_trial(&mut self, steps: &[Step]) -> Result<(), RigError> {
+        crate::estop::check_stop_request()?;
         self.clock.start_trial(&mut self.hand, steps)?;
         Ok(())
     }

@@ -34,8 +34,9 @@ pub use camera::{CameraConfig, CameraSource, ReplayCamera};
 pub use device_lock::{DeviceLockError, RigLocks};
 pub use doctor::{HandReport, ServoHealth, check};
 pub use estop::{
-    EmergencyStop, ParentGone, SignalStop, StopSignals, install_stop_on_panic,
-    install_stop_on_signals, stop_when_parent_dies,
+    AfterStop, EmergencyStop, ParentGone, SignalStop, StopRequest, StopSignals, blame_stop,
+    check_stop_request, end_by_stop_signal, install_stop_on_panic, install_stop_on_signals,
+    stop_request, stop_when_parent_dies,
 };
 pub use full_rig::{RealRig, RealRigError, RigKind, rig_kind};
 pub use hand::{

@@ -7,9 +7,9 @@
 //! campaign runs uninterrupted on a second emulated rig. Then it checks, and prints:
 //!
 //! - every candidate of every generation is exactly one finished trial;
-//! - every fault left its `.partial`: with the fault named, or unfinished without it when a
-//!   signal ended the recorder (SIGTERM, its parent's death), or cut (SIGKILL of the
-//!   recorder), each counted;
+//! - every fault left its `.partial` with the fault named: in the file's last metadata (a rig
+//!   fault, SIGTERM, the campaign's death), or, for a file cut by the recorder's SIGKILL, in
+//!   the trials folder's faults journal the loop writes;
 //! - the arm's stop and the hand's torque-off followed every fault within 200 ms (from the
 //!   emulators' logs; a stopped camera's fault is only seen 150 ms after its last frame, so it
 //!   is not timed here);
@@ -228,11 +228,30 @@ fn partials(campaign: &Path) -> Vec<PathBuf> {
 enum Unfinished {
     /// `complete = false` with the fault named.
     FaultNamed,
-    /// `complete = false`, no fault: the recorder was ended by a signal (SIGTERM, or its
-    /// parent's death) after stopping the rig.
-    EndedBySignal,
-    /// No readable metadata: the file is cut (the recorder killed with SIGKILL).
+    /// `complete = false`, no fault: the metadata of the trial's start, the file cut after it.
+    NoFault,
+    /// No readable metadata: the file is cut before it.
     Cut,
+}
+
+/// How many faults the trials folder's journal names for each trial.
+fn journaled_faults(trials: &Path) -> std::collections::BTreeMap<String, usize> {
+    let mut out = std::collections::BTreeMap::new();
+    let path = trials.join(softspin_recorder::child_recorder::FAULT_JOURNAL);
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    for line in text.lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
+            continue;
+        };
+        let named = v
+            .get("fault")
+            .and_then(|f| f.as_str())
+            .is_some_and(|f| !f.is_empty());
+        if let (Some(trial), true) = (v.get("trial").and_then(|t| t.as_str()), named) {
+            *out.entry(trial.to_owned()).or_default() += 1;
+        }
+    }
+    out
 }
 
 fn unfinished(path: &Path) -> Unfinished {
@@ -247,7 +266,7 @@ fn unfinished(path: &Path) -> Unfinished {
         });
     match last {
         Some((_, m)) if !m.complete && !m.fault.is_empty() => Unfinished::FaultNamed,
-        Some(_) => Unfinished::EndedBySignal,
+        Some(_) => Unfinished::NoFault,
         None => Unfinished::Cut,
     }
 }
@@ -453,12 +472,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
-    let (mut named, mut by_signal, mut cut) = (0, 0, 0);
+    let (mut named, mut journaled, mut unnamed) = (0, 0, 0);
+    let mut cut_of: std::collections::BTreeMap<(PathBuf, String), usize> = Default::default();
     for p in partials(&soak_out) {
         match unfinished(&p) {
             Unfinished::FaultNamed => named += 1,
-            Unfinished::EndedBySignal => by_signal += 1,
-            Unfinished::Cut => cut += 1,
+            // Without a fault in the file (a cut file, or the metadata of the trial's start):
+            // a SIGKILL of the recorder, which the folder's journal must name.
+            Unfinished::NoFault | Unfinished::Cut => {
+                let dir = p.parent().map(Path::to_path_buf).unwrap_or_default();
+                let file = p.file_name().map(|f| f.to_string_lossy().into_owned());
+                let trial = file
+                    .as_deref()
+                    .and_then(|f| f.split(".mcap").next())
+                    .unwrap_or_default()
+                    .to_owned();
+                *cut_of.entry((dir, trial)).or_default() += 1;
+            }
+        }
+    }
+    for ((dir, trial), n) in cut_of {
+        let noted = journaled_faults(&dir).get(&trial).copied().unwrap_or(0);
+        journaled += n.min(noted);
+        if noted < n {
+            unnamed += n - noted;
+            failures.push(format!(
+                "{}: {n} partial files of trial {trial} without a fault, {noted} in its journal",
+                dir.display()
+            ));
         }
     }
     let same = campaign_files(&soak_out) == campaign_files(&ref_out)
@@ -486,9 +527,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     println!(
         "soak: every candidate one finished trial: {finished_ok}; partial files {}: {named} naming \
-         their fault, {by_signal} unfinished without a fault (the recorder ended by a signal), \
-         {cut} cut (no readable metadata)",
-        named + by_signal + cut
+         their fault in their metadata, {journaled} cut by a SIGKILL with the fault in the \
+         folder's journal, {unnamed} without a fault named",
+        named + journaled + unnamed
     );
     println!(
         "soak: torque off after a fault: max {:?}; arm stop: max {:?} (over {} timed faults; bound {STOP_BOUND:?})",

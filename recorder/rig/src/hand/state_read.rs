@@ -151,6 +151,8 @@ where
                 bytes: packet.parameters().to_vec(),
             }),
             Err(ReadError::Io(e)) if e.kind() == std::io::ErrorKind::TimedOut => break,
+            // A signal (the emergency stop's) interrupted the wait: the bus is fine.
+            Err(ReadError::Io(e)) if e.kind() == std::io::ErrorKind::Interrupted => continue,
             Err(ReadError::Io(e)) => return Err(StateReadError::Io(e)),
             Err(ReadError::MotorError(e)) => replies.push(RawReply::StatusError { raw: e.raw }),
             Err(ReadError::InvalidMessage(InvalidMessage::InvalidChecksum(_)))
@@ -184,7 +186,14 @@ where
     )
     .map_err(StateReadError::Write)?;
     let deadline = Instant::now() + deadline_after_send;
-    let raw = match bus.read_status_response_deadline(deadline) {
+    let response = loop {
+        match bus.read_status_response_deadline(deadline) {
+            // A signal interrupted the wait: the bus is fine.
+            Err(ReadError::Io(e)) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            other => break other,
+        }
+    };
+    let raw = match response {
         Ok(packet) => RawReply::Data {
             id: packet.packet_id(),
             alert: packet.alert(),

@@ -9,7 +9,9 @@ use std::time::{Duration, Instant};
 
 use softspin_recorder::rig::Hand;
 use softspin_rig::hand::control_table as ct;
-use softspin_rig::{DynamixelHand, HandConfig, install_stop_on_panic, install_stop_on_signals};
+use softspin_rig::{
+    AfterStop, DynamixelHand, HandConfig, install_stop_on_panic, install_stop_on_signals,
+};
 
 use crate::common::{eventually, hand_bus, torque_off_on, writes_of};
 
@@ -25,7 +27,7 @@ fn child_holds_the_hand() {
     };
     let config = HandConfig::with_defaults(port, 57_600);
     let mut hand = DynamixelHand::open(&config).unwrap();
-    let _signals = install_stop_on_signals(hand.torque_off_handle()).unwrap();
+    let _signals = install_stop_on_signals(hand.torque_off_handle(), AfterStop::EndNow).unwrap();
     install_stop_on_panic(hand.torque_off_handle());
     println!("READY");
     let panic_after = std::env::var("SOFTSPIN_CHILD_PANIC").is_ok();

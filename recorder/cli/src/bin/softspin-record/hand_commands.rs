@@ -8,8 +8,8 @@ use anyhow::{Context, bail};
 use softspin_emulators::dynamixel::{Emulator, EmulatorConfig};
 use softspin_emulators::xarm::{XArmEmulator, XArmEmulatorConfig};
 use softspin_rig::{
-    DynamixelHand, RigFile, RigLocks, StopSignals, check, check_targets, install_stop_on_panic,
-    install_stop_on_signals, move_and_return,
+    AfterStop, DynamixelHand, RigFile, RigLocks, StopSignals, check, check_targets,
+    install_stop_on_panic, install_stop_on_signals, move_and_return,
 };
 use softspin_schemas::action::SERVO_COUNT;
 
@@ -98,7 +98,7 @@ pub fn bring_up(rig: &Path, deltas_deg: &str, hold_s: f64, settle_s: f64) -> any
     check_targets(&rig_file.hand, &deltas)?;
     check_targets(&rig_file.hand, &[0.0; SERVO_COUNT])?;
     let mut hand = DynamixelHand::open(&rig_file.hand)?;
-    let signals = match install_stop_on_signals(hand.torque_off_handle()) {
+    let signals = match install_stop_on_signals(hand.torque_off_handle(), AfterStop::EndNow) {
         Ok(s) => s,
         Err(e) => {
             let _ = hand.torque_off();

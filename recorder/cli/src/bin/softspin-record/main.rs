@@ -405,13 +405,17 @@ pub fn error_text(e: &anyhow::Error) -> String {
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    let result = run(Cli::parse());
+    if let Err(e) = &result {
+        // Each cause once: many errors already include their source in their message.
+        eprintln!("error: {}", error_text(e));
+    }
+    // A run a signal stopped (the rig stopped, its trial closed naming the signal) ends by that
+    // signal, as it would have without the handler, so whoever started it sees how it ended.
+    softspin_rig::end_by_stop_signal();
+    match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            // Each cause once: many errors already include their source in their message.
-            eprintln!("error: {}", error_text(&e));
-            ExitCode::FAILURE
-        }
+        Err(_) => ExitCode::FAILURE,
     }
 }
 

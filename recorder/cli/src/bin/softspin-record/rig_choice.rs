@@ -14,12 +14,16 @@ use softspin_recorder::record_plan::{RecordError, TrialStatus, record_plan_on_wi
 use softspin_recorder::rig::Rig;
 use softspin_recorder::rig::RigError;
 use softspin_rig::{
-    EmergencyStop, HandError, HandOnlyRig, RealRig, RigFile, RigKind, RigLocks, check_plan,
-    install_stop_on_panic, install_stop_on_signals, refuse_missing_drivers, rig_kind,
+    AfterStop, EmergencyStop, HandError, HandOnlyRig, RealRig, RigFile, RigKind, RigLocks,
+    check_plan, install_stop_on_panic, install_stop_on_signals, refuse_missing_drivers, rig_kind,
     stop_when_parent_dies,
 };
 use softspin_schemas::plan::Plan;
 use softspin_trial::image_encoding::ImageFormat;
+
+/// How long a run stopped by SIGINT, SIGTERM or its parent's death gets to close its trial as
+/// `.partial` naming the stop (the rig is stopped at once; this is only the file).
+const STOP_GRACE: std::time::Duration = std::time::Duration::from_millis(1500);
 
 /// What `--rig` named.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -241,7 +245,10 @@ fn run_on<R: RealRun>(
         warmup: _,
     } = *run;
     // From here torque is on: every way out turns it off.
-    let signals = match install_stop_on_signals(rig.emergency_stop()) {
+    let signals = match install_stop_on_signals(
+        rig.emergency_stop(),
+        AfterStop::LetTrialClose { grace: STOP_GRACE },
+    ) {
         Ok(s) => s,
         Err(e) => {
             let _ = rig.torque_off();

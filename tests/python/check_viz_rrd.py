@@ -8,6 +8,11 @@ tables; prints what it found as JSON and exits non-zero on the first mismatch.
     check_viz_rrd.py campaign RRD CAMPAIGN_DIR
         candidate rewards per generation against genNNN/scores.parquet, the CMA-ES history,
         and the best trial's recording.
+    check_viz_rrd.py live RRD CAMPAIGN_DIR
+        a live view's file (CAMPAIGN/live.rrd): one trial recording per scored trial, whose
+        unwrapped theta_z equals genNNN/frames.parquet and whose running reward, r_rot and
+        p_fall end at genNNN/scores.parquet's values; the campaign recording's candidate
+        rewards per generation.
 """
 
 import json
@@ -236,7 +241,75 @@ def series_at(rows, entity, generation):
     return None
 
 
+def check_live(rrd, camp):
+    reader = RrdReader(rrd)
+    camp = Path(camp)
+    trials = recordings(reader, "softspin_trial")
+    by_candidate = {}
+    for store in trials:
+        # Recording ids end with the trial's file name (CANDIDATE.mcap).
+        by_candidate[str(store.recording_id)] = store
+    compared = 0
+    generations = sorted(camp.glob("gen*/scores.parquet"))
+    if not generations:
+        fail(f"{camp}: no scored generation")
+    expected = 0
+    for scores_path in generations:
+        scores = pl.read_parquet(scores_path)
+        frames = pl.read_parquet(scores_path.with_name("frames.parquet"))
+        for row in scores.iter_rows(named=True):
+            if row["error"] is not None:
+                continue
+            expected += 1
+            name = f"{row['candidate']}.mcap"
+            stores = [s for rid, s in by_candidate.items() if rid.endswith("--" + name)]
+            if len(stores) != 1:
+                fail(f"{rrd}: {len(stores)} recordings of trial {name}, expected 1")
+            rows = rows_by_entity(reader, stores[0])
+            table = frames.filter(pl.col("trial_id") == row["trial_id"]).sort("frame")
+            want = {
+                f: float(v)
+                for f, v in zip(table["frame"], table["theta_z_unwrapped_rad"])
+                if v is not None
+            }
+            equal_series(
+                f"{name} theta_z_unwrapped_rad",
+                series(rows, "/plots/theta_z_unwrapped_rad/estimate"),
+                want,
+            )
+            for entity, col in [
+                ("/plots/reward/running", "reward"),
+                ("/plots/reward/r_rot_turns", "r_rot_turns"),
+                ("/plots/reward/p_fall", "p_fall"),
+            ]:
+                got = series(rows, entity)
+                if not got:
+                    fail(f"{name}: {entity} missing")
+                last = got[max(got)]
+                if not math.isclose(last, row[col], rel_tol=0, abs_tol=0):
+                    fail(f"{name}: {entity} ends at {last!r}, {scores_path} {col} {row[col]!r}")
+            compared += 1
+    camps = recordings(reader, "softspin_campaign")
+    if not camps:
+        fail(f"{rrd}: no softspin_campaign recording")
+    sent = 0
+    for store in camps:
+        rows = rows_by_entity(reader, store)
+        sent += len(rows.get("/campaign/reward/candidates", []))
+    return {
+        "trial_recordings": len(trials),
+        "trials_compared": compared,
+        "trials_scored": expected,
+        "campaign_recordings": len(camps),
+        "generations_sent": sent,
+    }
+
+
 def main():
+    if len(sys.argv) == 4 and sys.argv[1] == "live":
+        out = check_live(*sys.argv[2:])
+        print(json.dumps(out))
+        return
     if len(sys.argv) == 5 and sys.argv[1] == "trial":
         out = check_trial(*sys.argv[2:])
     elif len(sys.argv) == 4 and sys.argv[1] == "campaign":

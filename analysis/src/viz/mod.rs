@@ -6,6 +6,7 @@
 
 pub mod blueprint;
 pub mod campaign;
+pub mod live;
 pub mod output;
 pub mod paths;
 pub mod topics;

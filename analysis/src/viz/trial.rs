@@ -674,6 +674,20 @@ pub fn log_trial(
     segmenters: &Segmenters,
     cache: Option<&Path>,
 ) -> Result<TrialView, VizError> {
+    log_trial_every(rec, path, config, segmenters, cache, 1)
+}
+
+/// [`log_trial`] with the images, masks and clouds of every `frame_every`-th frame only (the
+/// plots keep every frame): a live view sent at a lower rate than the camera's.
+pub fn log_trial_every(
+    rec: &RecordingStream,
+    path: &Path,
+    config: &ScoreConfig,
+    segmenters: &Segmenters,
+    cache: Option<&Path>,
+    frame_every: u32,
+) -> Result<TrialView, VizError> {
+    let frame_every = frame_every.max(1);
     let input = |message: String| VizError::Input {
         path: path.into(),
         message,
@@ -718,6 +732,7 @@ pub fn log_trial(
     let mut log_error: Option<VizError> = None;
     let mut on_frame = |d: &FrameDetail| {
         if log_error.is_none()
+            && d.frame.index % frame_every == 0
             && let Err(e) = log_frame(rec, &k, d, &unbounded)
         {
             log_error = Some(e);
@@ -776,7 +791,14 @@ pub fn log_trial(
     }
     let frame_of_time: HashMap<u64, u32> = frames.iter().map(|f| (f.time_ns, f.index)).collect();
     let frame_count = frames.len();
-    log_images(rec, &k, frames)?;
+    log_images(
+        rec,
+        &k,
+        frames
+            .into_iter()
+            .filter(|f| f.index % frame_every == 0)
+            .collect(),
+    )?;
     log_topics(rec, &topics, &k, &frame_of_time)?;
     let view = TrialView {
         trial_id,

@@ -21,7 +21,10 @@
 //! `viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`
 //! (reading, masks, logging, encoding and the atomic write; goal <= 2 s) with the masks from
 //! the segment cache and segmenting with the shipped model, scoring alone, and the file size.
+//! `live [GENERATIONS] [POPSIZE]`: peak memory and time of a campaign with `--live` against
+//! one without (`live.rs`).
 
+mod live;
 mod sam2;
 mod score;
 
@@ -105,6 +108,9 @@ fn main() -> anyhow::Result<()> {
     }
     if what == "viz" {
         return viz_bench();
+    }
+    if what == "live" {
+        return live::live_bench();
     }
     if what != "cmaes" {
         anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]`, `score [TRIALS]` or `viz`");

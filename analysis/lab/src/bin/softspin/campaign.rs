@@ -52,6 +52,8 @@ pub struct Args {
     /// trial's reward is noisy; the best-rewarded trial is often a lucky one).
     #[arg(long)]
     pub confirm: bool,
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
 }
 
 /// Runs the subcommand; `Ok(false)` is a run that finished with failures to report.
@@ -70,6 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         out,
         keep_trials,
         confirm,
+        live,
     } = args;
 
     let mut settings = campaign_settings(object, space, popsize, &steps, confirmation, seed, &out)?;
@@ -109,6 +112,8 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             label, s.best_reward, s.mean_reward, s.successes, s.trials, s.sigma
         );
     };
+    // On a thread of this process (never the recorder's): the loop never waits on it.
+    let live_view = live.start(&out)?;
     let chosen = match real {
         None => softspin_lab::campaign_loop::run_sim(
             &out,
@@ -119,7 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             keep_trials.into(),
             confirm,
             &mut on_generation,
-        )?,
+        ),
         Some(recorder) => softspin_lab::campaign_loop::run(
             &out,
             &settings,
@@ -131,8 +136,10 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
             keep_trials.into(),
             confirm,
             &mut on_generation,
-        )?,
+        ),
     };
+    crate::live::finish(live_view);
+    let chosen = chosen?;
     match chosen {
         Some(c) => eprintln!(
             "campaign {} done; chosen action ({}, {}/{} confirmation trials successful) in {}",

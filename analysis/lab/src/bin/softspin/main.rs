@@ -5,6 +5,7 @@ mod campaign;
 mod convert;
 mod eval;
 mod inspect;
+mod live;
 mod merge;
 mod optimize;
 mod report;
@@ -99,6 +100,9 @@ enum Command {
     /// (TRIAL.rrd, CAMPAIGN/campaign.rrd), atomically; an existing file that softspin did not
     /// write is never replaced without --force.
     Viz(viz::Args),
+    /// Show a campaign another process runs in a Rerun viewer as it runs (reads its folder,
+    /// never writes there).
+    Watch(live::WatchArgs),
     /// Print a trial file's topics, message counts, duration and metadata, and check all of it
     /// (every chunk's CRC and declared size, the data section's CRC, the summary's and the
     /// metadata's counts); a damaged file exits 1.
@@ -416,6 +420,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Score(args) => score::run(args),
         Command::Merge(args) => merge::run(args),
         Command::Viz(args) => viz::run(args),
+        Command::Watch(args) => live::watch(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Convert(args) => convert::run(args),
     }

@@ -5,6 +5,7 @@
 //! campaign's plots, and the view of its best trial.
 
 pub mod blueprint;
+pub mod calibration;
 pub mod campaign;
 pub mod output;
 pub mod paths;

@@ -9,6 +9,7 @@ use softspin_schemas::plan::Plan;
 use softspin_trial::image_encoding::ImageFormat;
 
 use crate::exposure::ExposureWarmup;
+use crate::view::SimCamera;
 use crate::{SimRig, objects};
 
 /// Records the plan's candidates on the simulated rig into `out_dir`; `on_trial` is called
@@ -36,6 +37,9 @@ pub struct SimRecording {
     pub images: ImageFormat,
     /// The colour camera's first frames under-exposed (`--warmup-gain`), or none.
     pub warmup: Option<ExposureWarmup>,
+    /// The camera's placement and image size (`--camera-shift-mm`, `--camera-tilt-deg`,
+    /// `--camera-size`).
+    pub camera: SimCamera,
 }
 
 /// [`record_plan_sim`] with the frames stored and the camera set as `settings` says.
@@ -49,6 +53,7 @@ pub fn record_plan_sim_with(
         seed,
         images,
         warmup,
+        camera,
     } = *settings;
     let object = objects::by_name(&plan.object).ok_or_else(|| RecordError::RigSetup {
         trial: plan.campaign.clone(),
@@ -68,7 +73,9 @@ pub fn record_plan_sim_with(
         seed,
         false,
         images,
-        &mut |info| Ok(SimRig::new(object.clone(), info.seed, true).with_exposure_warmup(warmup)),
+        &mut |info| Ok(SimRig::new(object.clone(), info.seed, true)
+                .with_exposure_warmup(warmup)
+                .with_camera(camera)),
         on_trial,
     )
 }

@@ -5,7 +5,7 @@ use super::hand::HandParams;
 use super::objects::ObjectSpec;
 use super::physics::{ContactParams, Physics, STEP_SECS};
 use super::render::{SensorNoise, render};
-use super::view::{INTRINSICS, camera_from_hand, camera_from_hand_dir, marker_centres, project};
+use super::view::{SimCamera, marker_centres, project};
 use softspin_recorder::rig::{
     Arm, Camera, Clock, FrameTruth, Hand, Intrinsics, Outcome, RgbdFrame, Rig, RigError,
     ServoSample, Transform,
@@ -74,6 +74,8 @@ pub struct SimRig {
     warmup: Option<ExposureWarmup>,
     /// Frames rendered so far (the warm-up counts from the first).
     rendered: u32,
+    /// Where the camera sits and what it sees.
+    camera: SimCamera,
 }
 
 impl SimRig {
@@ -96,7 +98,14 @@ impl SimRig {
             last_yaw_rad: 0.0,
             warmup: None,
             rendered: 0,
+            camera: SimCamera::default(),
         }
+    }
+
+    /// The same rig seen by `camera` (another placement or image size).
+    pub fn with_camera(mut self, camera: SimCamera) -> SimRig {
+        self.camera = camera;
+        self
     }
 
     /// The same rig with its first frames under-exposed as `warmup` says.
@@ -126,8 +135,10 @@ impl SimRig {
         self.last_yaw_rad = yaw;
         let time_ns = Self::frame_time_ns(k);
         let (origin, ax, up) = p.object_frame();
-        let x = camera_from_hand_dir(ax);
-        let z = camera_from_hand_dir(up);
+        let cam = self.camera;
+        let intr = cam.intrinsics;
+        let x = cam.camera_from_hand_dir(ax);
+        let z = cam.camera_from_hand_dir(up);
         let y = [
             z[1] * x[2] - z[2] * x[1],
             z[2] * x[0] - z[0] * x[2],
@@ -138,20 +149,20 @@ impl SimRig {
             time_ns,
             sequence: k,
             camera_from_object: Transform {
-                translation_m: camera_from_hand(origin),
+                translation_m: cam.camera_from_hand(origin),
                 rotation_xyzw: quat_from_axes(x, y, z),
             },
             // The camera's y axis is the hand's -y, so hand yaw turns the other way in the image.
             theta_z_unwrapped_rad: -(yaw - yaw0),
             supported: p.body.supported,
-            red_px: project(camera_from_hand(markers[0]), &INTRINSICS),
-            green_px: project(camera_from_hand(markers[1]), &INTRINSICS),
+            red_px: project(cam.camera_from_hand(markers[0]), &intr),
+            green_px: project(cam.camera_from_hand(markers[1]), &intr),
             mask_runs: Vec::new(),
             occluded_pixels: 0,
         };
         if self.render_frames {
-            let scene = super::view::scene(p);
-            let frame = render(&scene, &INTRINSICS, &self.sensor, self.seed, k);
+            let scene = super::view::scene_from(p, &cam);
+            let frame = render(&scene, &cam.intrinsics, &self.sensor, self.seed, k);
             truth.mask_runs = encode_mask_runs(&frame.object_mask);
             truth.occluded_pixels = frame.occluded_object_pixels;
             let mut rgb = frame.rgb;
@@ -258,11 +269,11 @@ impl Clock for SimRig {
 
 impl Camera for SimRig {
     fn intrinsics(&self) -> Intrinsics {
-        INTRINSICS
+        self.camera.intrinsics
     }
 
     fn world_from_camera(&self) -> Transform {
-        super::view::world_from_camera()
+        self.camera.world_from_camera()
     }
 
     fn poll_frames(&mut self) -> Result<Vec<RgbdFrame>, RigError> {

@@ -1,6 +1,7 @@
 //! `softspin`: offline analysis of recorded trials and the learning loop; one module per
 //! subcommand, the options they share (segmenter, trial retention, device) here.
 
+mod calibrate;
 mod campaign;
 mod convert;
 mod eval;
@@ -99,6 +100,10 @@ enum Command {
     /// (TRIAL.rrd, CAMPAIGN/campaign.rrd), atomically; an existing file that softspin did not
     /// write is never replaced without --force.
     Viz(viz::Args),
+    /// Find the fingertip box and n_points for this rig's camera from a few bring-up trials
+    /// (held still, then spun or dropped) and write them as a scoring config (run it before
+    /// the first campaign on a real rig).
+    Calibrate(calibrate::Args),
     /// Print a trial file's topics, message counts, duration and metadata, and check all of it
     /// (every chunk's CRC and declared size, the data section's CRC, the summary's and the
     /// metadata's counts); a damaged file exits 1.
@@ -417,6 +422,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Merge(args) => merge::run(args),
         Command::Viz(args) => viz::run(args),
         Command::Inspect(args) => inspect::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
         Command::Convert(args) => convert::run(args),
     }
 }

@@ -96,6 +96,20 @@ enum Command {
         /// Frames the --warmup-gain ramp lasts.
         #[arg(long, default_value_t = 5, requires = "warmup_gain")]
         warmup_frames: u32,
+        /// On the simulated rig, move the camera from its default place (0.42 m above m3,
+        /// looking straight down it) by X,Y,Z millimetres along its own axes (x right, y down,
+        /// z forward: `0,0,-60` is 6 cm further away), as a lab's mount might. Refused on a
+        /// real rig (its pose is the rig file's `[camera] camera_from_base`).
+        #[arg(long, value_parser = three_numbers, allow_hyphen_values = true)]
+        camera_shift_mm: Option<[f64; 3]>,
+        /// On the simulated rig, turn the camera about its own x, y and z axes by these
+        /// degrees, after --camera-shift-mm (`10,0,0` tilts it by 10 degrees).
+        #[arg(long, value_parser = three_numbers, allow_hyphen_values = true)]
+        camera_tilt_deg: Option<[f64; 3]>,
+        /// On the simulated rig, the image size WIDTHxHEIGHT (default 640x480; `848x480` is
+        /// the D435's default depth mode), with a D435's focal length for that height.
+        #[arg(long, value_parser = image_size)]
+        camera_size: Option<(u32, u32)>,
     },
     /// Write a plan that repeats one action (the hand-crafted initial action by default).
     InitPlan {
@@ -263,6 +277,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             ask_success,
             warmup_gain,
             warmup_frames,
+            camera_shift_mm,
+            camera_tilt_deg,
+            camera_size,
         } => {
             let images = match images.as_str() {
                 "png" => ImageFormat::Png,
@@ -293,6 +310,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 images,
                 ask_success,
                 warmup: warmup_gain.map(|g| (g, warmup_frames)),
+                sim_camera: rig_choice::SimCameraFlags {
+                    shift_mm: camera_shift_mm.unwrap_or_default(),
+                    tilt_deg: camera_tilt_deg.unwrap_or_default(),
+                    size: camera_size.filter(|s| *s != (640, 480)),
+                },
             };
             let statuses = rig_choice::record(&rig, &run, &mut operator, |i, status| {
                 let (what, path) = match status {
@@ -430,4 +452,31 @@ fn gain_0_to_1(s: &str) -> Result<f64, String> {
         Ok(g) if (0.0..=1.0).contains(&g) => Ok(g),
         _ => Err(format!("{s:?} is not a gain from 0 to 1")),
     }
+}
+
+/// `--camera-shift-mm`, `--camera-tilt-deg`: three finite numbers, comma-separated.
+fn three_numbers(s: &str) -> Result<[f64; 3], String> {
+    let values: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("{s:?}: {e} (want three numbers, e.g. 0,0,-60)"))?;
+    match values[..] {
+        [x, y, z] if values.iter().all(|v| v.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("{s:?} is not three finite numbers (e.g. 0,0,-60)")),
+    }
+}
+
+/// `--camera-size`: WIDTHxHEIGHT, each from 16 to 4096 pixels.
+fn image_size(s: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("{s:?} is not an image size WIDTHxHEIGHT (e.g. 848x480)");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h) = (
+        w.trim().parse::<u32>().map_err(|_| bad())?,
+        h.trim().parse::<u32>().map_err(|_| bad())?,
+    );
+    if !(16..=4096).contains(&w) || !(16..=4096).contains(&h) {
+        return Err(format!("{s:?}: width and height must be 16 to 4096 pixels"));
+    }
+    Ok((w, h))
 }

@@ -63,6 +63,20 @@ pub struct RunSettings<'a> {
     /// `--warmup-gain` and `--warmup-frames`: the simulated camera's first frames
     /// under-exposed (the gain of the first frame, the frames until it is 1).
     pub warmup: Option<(f64, u32)>,
+    /// `--camera-shift-mm`, `--camera-tilt-deg`, `--camera-size`: the simulated camera moved
+    /// or at another resolution.
+    pub sim_camera: SimCameraFlags,
+}
+
+/// The simulated camera's placement and image size as the command line gives them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SimCameraFlags {
+    /// Shift from the default placement along the camera's own axes, millimetres.
+    pub shift_mm: [f64; 3],
+    /// Rotation about the camera's own x, y, z axes, degrees.
+    pub tilt_deg: [f64; 3],
+    /// Image size, when not 640x480.
+    pub size: Option<(u32, u32)>,
 }
 
 /// Records the run's plan on the chosen rig; `on_trial` reports each candidate. On a real rig
@@ -76,6 +90,13 @@ pub fn record(
     match rig {
         RigChoice::Sim => record_sim(run, on_trial),
         RigChoice::File(path) => {
+            if run.sim_camera != SimCameraFlags::default() {
+                bail!(
+                    "--camera-shift-mm, --camera-tilt-deg and --camera-size move the simulated \
+                     camera; a real camera's stream and pose are the rig file's [camera] \
+                     width, height, fps and camera_from_base"
+                );
+            }
             if run.warmup.is_some() {
                 bail!(
                     "--warmup-gain sets the simulated camera's exposure; a real camera's first \
@@ -239,6 +260,7 @@ fn run_on<R: RealRun>(
         images,
         ask_success,
         warmup: _,
+        sim_camera: _,
     } = *run;
     // From here torque is on: every way out turns it off.
     let signals = match install_stop_on_signals(rig.emergency_stop()) {
@@ -343,9 +365,24 @@ fn record_sim(
         warmup: run.warmup.map(
             |(first_gain, frames)| softspin_sim::exposure::ExposureWarmup { first_gain, frames },
         ),
+        camera: sim_camera(&run.sim_camera),
     };
     softspin_sim::record::record_plan_sim_with(run.plan, run.out, &settings, on_trial)
         .map_err(|e: RecordError| e.into())
+}
+
+/// The simulated camera the flags describe (the default one when none is given).
+#[cfg(feature = "sim")]
+fn sim_camera(flags: &SimCameraFlags) -> softspin_sim::view::SimCamera {
+    use softspin_sim::view::SimCamera;
+    let default = SimCamera::default();
+    SimCamera {
+        intrinsics: flags.size.map_or(default.intrinsics, |(w, h)| {
+            SimCamera::d435_intrinsics(w, h)
+        }),
+        shift_m: flags.shift_mm.map(|v| v * 1e-3),
+        tilt_deg: flags.tilt_deg,
+    }
 }
 
 #[cfg(not(feature = "sim"))]

@@ -18,10 +18,17 @@
 //! `--warmup-gain G` renders every trial's first 5 frames under-exposed (gain G rising to 1).
 //! `sam2 [TRIALS] [DIR]`: a full-size SAM 2 export (stand-in graphs) in `softspin score` with
 //! and without the region of interest, against the plain Python pipeline (`sam2.rs`).
+//! `calibrate [TRIALS]`: for each moved simulated camera (6 cm further, 3 cm to the side, 10
+//! degrees of tilt, 848x480, all of them at once; and the default), `softspin calibrate` on 5
+//! bring-up trials, then TRIALS mixed trials (default 40) scored with the default config and
+//! with the calibrated one: label agreement with the truth and the r_rot error on the trials
+//! the object stayed in; and the scoring's time per pixel at 848x480 against 640x480
+//! (`calibrate.rs`).
 //! `viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`
 //! (reading, masks, logging, encoding and the atomic write; goal <= 2 s) with the masks from
 //! the segment cache and segmenting with the shipped model, scoring alone, and the file size.
 
+mod calibrate;
 mod sam2;
 mod score;
 
@@ -105,6 +112,9 @@ fn main() -> anyhow::Result<()> {
     }
     if what == "viz" {
         return viz_bench();
+    }
+    if what == "calibrate" {
+        return calibrate::calibrate_bench();
     }
     if what != "cmaes" {
         anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]`, `score [TRIALS]` or `viz`");
@@ -227,6 +237,17 @@ fn record_varied(
     seed: u64,
     warmup: Option<softspin_sim::exposure::ExposureWarmup>,
 ) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    record_varied_on(dir, n, seed, warmup, Default::default())
+}
+
+/// [`record_varied`] seen by `camera`.
+fn record_varied_on(
+    dir: &std::path::Path,
+    n: usize,
+    seed: u64,
+    warmup: Option<softspin_sim::exposure::ExposureWarmup>,
+    camera: softspin_sim::view::SimCamera,
+) -> anyhow::Result<Vec<std::path::PathBuf>> {
     use softspin_schemas::action::{Action, SearchSpace};
     use softspin_schemas::plan::trial_path;
     use softspin_schemas::plan::{Candidate, Plan};
@@ -298,6 +319,7 @@ fn record_varied(
         let settings = SimRecording {
             seed,
             warmup,
+            camera,
             ..SimRecording::default()
         };
         record_plan_sim_with(&plan, &out, &settings, |_, _| {})?;

@@ -8,6 +8,7 @@
 mod analysis_cli;
 mod architecture;
 mod arguments_cli;
+mod calibrate_cli;
 mod campaign_cli;
 mod cli_reference;
 mod common;

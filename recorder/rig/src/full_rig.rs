@@ -163,6 +163,8 @@ pub struct RealRig {
     /// The last frame's time and number in this trial (`None`: none yet; the trial's start
     /// counts as the time of the last frame).
     last_frame: Option<(u64, u32)>,
+    /// The rig file's `[camera] camera_from_base` (the base's origin when not given).
+    world_from_camera: Transform,
 }
 
 impl RealRig {
@@ -185,6 +187,10 @@ impl RealRig {
         let config = |source| RealRigError::Config { source };
         let arm_config = ArmConfig::from_table(arm_table, &rig.path).map_err(config)?;
         let camera_config = CameraConfig::from_table(camera_table, &rig.path).map_err(config)?;
+        let world_from_camera =
+            crate::camera::config::camera_from_base(camera_table, &rig.path)
+                .map_err(config)?
+                .unwrap_or(FIXED_POSE);
         if arm_config.poses.is_none() {
             return Err(RealRigError::Config {
                 source: RigFileError::Invalid {
@@ -224,6 +230,7 @@ impl RealRig {
             clock: TrialClock::new(),
             hardware_offset_ns: None,
             last_frame: None,
+            world_from_camera,
         })
     }
 
@@ -278,9 +285,10 @@ impl Camera for RealRig {
         self.camera.intrinsics()
     }
 
-    /// Not measured yet (no camera-to-world calibration in the rig file): the world origin.
+    /// The rig file's `[camera] camera_from_base`: the camera's pose in the arm's base frame
+    /// (the trial's world); the base's origin when the rig file does not give it.
     fn world_from_camera(&self) -> Transform {
-        FIXED_POSE
+        self.world_from_camera
     }
 
     /// The frames due; none for [`CAMERA_SILENCE`] while the camera should be streaming ends

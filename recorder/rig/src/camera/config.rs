@@ -3,8 +3,15 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::camera::realsense_stream::SettleSettings;
+use softspin_recorder::rig::Transform;
+
+use crate::arm::Pose;
+use crate::arm::rig_arm::transform_from_pose;
+use crate::camera::realsense_stream::{SettleSettings, StreamSettings};
 use crate::rig_file::RigFileError;
+
+/// Frame rates a RealSense D400 streams colour and depth at (`[camera] fps`).
+pub const FRAME_RATES: [u32; 5] = [6, 15, 30, 60, 90];
 
 /// The rig file's `[camera]` table, typed.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,7 +36,58 @@ pub enum CameraConfig {
         /// `settle_min_frames`, `settle_max_frames`: the frames dropped while the auto
         /// exposure settles, before anything is kept.
         settle: SettleSettings,
+        /// `width`, `height`, `fps`: the colour and depth streams' mode (default 640x480 at
+        /// 30 fps).
+        stream: StreamSettings,
     },
+}
+
+/// `[camera] camera_from_base`: the camera's pose in the arm's base frame,
+/// `[x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg]` as the arm's poses are given (the
+/// optical frame: x right, y down, z forward), as the trial's `world_from_camera` (`/tf`);
+/// `None` when the table does not give it (the camera is then logged at the base's origin).
+pub fn camera_from_base(
+    table: &toml::Table,
+    path: &Path,
+) -> Result<Option<Transform>, RigFileError> {
+    let invalid = |problem: String| RigFileError::Invalid {
+        path: path.to_path_buf(),
+        key: "camera.camera_from_base".into(),
+        problem,
+    };
+    let Some(value) = table.get("camera_from_base") else {
+        return Ok(None);
+    };
+    let toml::Value::Array(a) = value else {
+        return Err(invalid(format!(
+            "must be an array of 6 numbers [x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg], \
+             not {value}"
+        )));
+    };
+    let numbers: Vec<f64> = a
+        .iter()
+        .filter_map(|v| match v {
+            toml::Value::Float(f) if f.is_finite() => Some(*f),
+            toml::Value::Integer(i) => Some(*i as f64),
+            _ => None,
+        })
+        .collect();
+    let [x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg] = numbers[..] else {
+        return Err(invalid(format!(
+            "must be 6 finite numbers [x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg], not {value}"
+        )));
+    };
+    if a.len() != 6 {
+        return Err(invalid(format!("must be 6 numbers, not {}", a.len())));
+    }
+    Ok(Some(transform_from_pose(&Pose {
+        x_mm,
+        y_mm,
+        z_mm,
+        roll_deg,
+        pitch_deg,
+        yaw_deg,
+    })))
 }
 
 impl CameraConfig {
@@ -40,7 +98,7 @@ impl CameraConfig {
             key: format!("camera.{key}"),
             problem,
         };
-        const KEYS: [&str; 7] = [
+        const KEYS: [&str; 11] = [
             "kind",
             "serial",
             "file",
@@ -48,6 +106,10 @@ impl CameraConfig {
             "stop_after_frames",
             "settle_min_frames",
             "settle_max_frames",
+            "width",
+            "height",
+            "fps",
+            "camera_from_base",
         ];
         if let Some(key) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
             return Err(invalid(
@@ -63,7 +125,54 @@ impl CameraConfig {
             }
         };
         let base = path.parent().unwrap_or(Path::new("."));
-        match string("kind")?.as_deref() {
+        // Checked here so a bad pose is refused with the rest of the table.
+        camera_from_base(table, path)?;
+        let whole = |key: &str, default: u32, range: std::ops::RangeInclusive<i64>| match table
+            .get(key)
+        {
+            None => Ok(default),
+            Some(toml::Value::Integer(n)) if range.contains(n) => {
+                Ok(u32::try_from(*n).unwrap_or(default))
+            }
+            Some(v) => Err(invalid(
+                key,
+                format!(
+                    "must be a whole number from {} to {}, not {v}",
+                    range.start(),
+                    range.end()
+                ),
+            )),
+        };
+        let d = StreamSettings::default();
+        let stream = StreamSettings {
+            width: whole("width", d.width, 16..=4096)?,
+            height: whole("height", d.height, 16..=4096)?,
+            fps: whole("fps", d.fps, 1..=300)?,
+        };
+        if !FRAME_RATES.contains(&stream.fps) {
+            return Err(invalid(
+                "fps",
+                format!(
+                    "= {} is not a RealSense frame rate ({})",
+                    stream.fps,
+                    FRAME_RATES.map(|f| f.to_string()).join(", ")
+                ),
+            ));
+        }
+        let kind = string("kind")?;
+        if kind.as_deref() == Some("replay")
+            && let Some(key) = ["width", "height", "fps"]
+                .into_iter()
+                .find(|k| table.contains_key(*k))
+        {
+            return Err(invalid(
+                key,
+                "is a RealSense stream setting: a replay camera plays its trial's own size and \
+                 rate"
+                    .into(),
+            ));
+        }
+        match kind.as_deref() {
             Some("replay") => match string("file")? {
                 Some(f) if !f.is_empty() => Ok(CameraConfig::Replay {
                     file: base.join(f),
@@ -111,6 +220,7 @@ impl CameraConfig {
                     }
                     settle
                 },
+                stream,
                 serial: string("serial")?.unwrap_or_default(),
                 library: string("library")?
                     .filter(|l| !l.is_empty())
@@ -155,8 +265,30 @@ mod tests {
                 library: None,
                 recording: None,
                 settle: SettleSettings::default(),
+                stream: StreamSettings::default(),
             }
         );
+        assert_eq!(
+            parse("kind = \"realsense\"\nwidth = 848\nheight = 480\nfps = 30").unwrap(),
+            CameraConfig::RealSense {
+                serial: String::new(),
+                library: None,
+                recording: None,
+                settle: SettleSettings::default(),
+                stream: StreamSettings {
+                    width: 848,
+                    height: 480,
+                    fps: 30,
+                },
+            }
+        );
+        let table: toml::Table =
+            toml::from_str("kind = \"replay\"\nfile = \"t.mcap\"\ncamera_from_base = [100, 0, 500, 180, 0, 90]")
+                .unwrap();
+        let t = camera_from_base(&table, Path::new("/lab/RIG.toml"))
+            .unwrap()
+            .unwrap();
+        assert_eq!(t.translation_m, [0.1, 0.0, 0.5]);
         for (text, key) in [
             ("serial = \"\"", "camera.kind"),
             ("kind = \"webcam\"", "camera.kind"),
@@ -170,6 +302,17 @@ mod tests {
             (
                 "kind = \"realsense\"\nsettle_max_frames = -1",
                 "camera.settle_max_frames",
+            ),
+            ("kind = \"realsense\"\nfps = 25", "camera.fps"),
+            ("kind = \"realsense\"\nwidth = 0", "camera.width"),
+            ("kind = \"replay\"\nfile = \"t.mcap\"\nwidth = 848", "camera.width"),
+            (
+                "kind = \"replay\"\nfile = \"t.mcap\"\ncamera_from_base = [1, 2, 3]",
+                "camera.camera_from_base",
+            ),
+            (
+                "kind = \"replay\"\nfile = \"t.mcap\"\ncamera_from_base = \"up\"",
+                "camera.camera_from_base",
             ),
         ] {
             let msg = parse(text).unwrap_err().to_string();

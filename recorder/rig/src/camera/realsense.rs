@@ -90,6 +90,64 @@ pub struct RealSenseDevice {
     pub firmware: String,
 }
 
+/// The RealSense models the doctor tells apart by the device's name: their depth ranges and
+/// depth units differ (a D405 sees close up, in units of 0.1 mm), which the scoring's box and
+/// threshold must be calibrated to (`softspin calibrate`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RealSenseModel {
+    /// D405: short range (about 7 to 50 cm), no projector, depth unit 0.1 mm.
+    D405,
+    /// D415: rolling-shutter stereo, narrow field of view, depth unit 1 mm.
+    D415,
+    /// D435 or D435i: global-shutter stereo, wide field of view, depth unit 1 mm.
+    D435,
+    /// D455: long baseline, depth unit 1 mm.
+    D455,
+    /// Another device (a recording's software device, a model not listed).
+    Other,
+}
+
+impl RealSenseModel {
+    /// The model a device's name (`RS2_CAMERA_INFO_NAME`, e.g. "Intel RealSense D435I")
+    /// names.
+    pub fn from_name(name: &str) -> RealSenseModel {
+        let upper = name.to_ascii_uppercase();
+        let has = |m: &str| {
+            upper
+                .split(|c: char| !c.is_ascii_alphanumeric())
+                .any(|w| w == m || (w.starts_with(m) && w.len() == m.len() + 1))
+        };
+        if has("D405") {
+            RealSenseModel::D405
+        } else if has("D415") {
+            RealSenseModel::D415
+        } else if has("D435") {
+            RealSenseModel::D435
+        } else if has("D455") {
+            RealSenseModel::D455
+        } else {
+            RealSenseModel::Other
+        }
+    }
+
+    /// What it means for the rig, one line.
+    pub fn describe(self) -> &'static str {
+        match self {
+            RealSenseModel::D405 => {
+                "a D405 (close range, about 7 to 50 cm; depth unit 0.1 mm, read from the \
+                 device): run `softspin calibrate` on its trials"
+            }
+            RealSenseModel::D415 => {
+                "a D415 (narrow view, rolling shutter; depth unit 1 mm): run `softspin \
+                 calibrate` on its trials"
+            }
+            RealSenseModel::D435 => "a D435 (wide view, global-shutter depth; depth unit 1 mm)",
+            RealSenseModel::D455 => "a D455 (long range; depth unit 1 mm)",
+            RealSenseModel::Other => "not a model softspin knows: its intrinsics and depth scale are read from it",
+        }
+    }
+}
+
 /// librealsense2, loaded.
 pub struct RealSense {
     library: libloading::Library,
@@ -321,8 +379,11 @@ pub fn doctor(serial: &str, library: Option<&Path>, rig: &Path, report: &mut Dev
                 Ok(devices) => {
                     for d in &devices {
                         report.lines.push(format!(
-                            "camera: {} serial {} firmware {}",
-                            d.name, d.serial, d.firmware
+                            "camera: {} serial {} firmware {}: {}",
+                            d.name,
+                            d.serial,
+                            d.firmware,
+                            RealSenseModel::from_name(&d.name).describe()
                         ));
                     }
                     if let Err(why) = find_device(serial, library) {
@@ -330,6 +391,26 @@ pub fn doctor(serial: &str, library: Option<&Path>, rig: &Path, report: &mut Dev
                     }
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod model_tests {
+    use super::RealSenseModel;
+
+    #[test]
+    fn models_are_told_apart_by_the_devices_name() {
+        for (name, model) in [
+            ("Intel RealSense D405", RealSenseModel::D405),
+            ("Intel RealSense D415", RealSenseModel::D415),
+            ("Intel RealSense D435", RealSenseModel::D435),
+            ("Intel RealSense D435I", RealSenseModel::D435),
+            ("Intel RealSense D455", RealSenseModel::D455),
+            ("softspin software camera", RealSenseModel::Other),
+            ("Intel RealSense D4050", RealSenseModel::Other),
+        ] {
+            assert_eq!(RealSenseModel::from_name(name), model, "{name}");
         }
     }
 }

@@ -19,12 +19,35 @@ use softspin_recorder::rig::Intrinsics;
 
 use crate::camera::realsense::{Err, RealSense, RealSenseError};
 
-/// Frame size and rate asked of the camera.
+/// Frame size and rate asked of the camera when the rig file names none.
 pub const WIDTH: u32 = 640;
 /// Frame height, pixels.
 pub const HEIGHT: u32 = 480;
 /// Frames per second.
 pub const FPS: u32 = 30;
+
+/// The colour and depth streams asked of the camera (the rig file's `[camera] width`,
+/// `height`, `fps`): both streams at this size and rate, depth aligned to colour. 848x480 is
+/// librealsense's default depth mode for the D435; its colour stream has the mode too.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StreamSettings {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Frames per second.
+    pub fps: u32,
+}
+
+impl Default for StreamSettings {
+    fn default() -> Self {
+        StreamSettings {
+            width: WIDTH,
+            height: HEIGHT,
+            fps: FPS,
+        }
+    }
+}
 
 /// How long opening waits for the first frameset (its intrinsics), ms.
 pub const FIRST_FRAME_TIMEOUT_MS: u32 = 5000;
@@ -271,6 +294,16 @@ impl RealSenseCamera {
     /// Starts colour and depth streams at 640x480 and 30 fps from `source` and waits for the
     /// first frameset (for the colour stream's intrinsics).
     pub fn open(rs: RealSense, source: Source<'_>) -> Result<RealSenseCamera, RealSenseError> {
+        Self::open_with(rs, source, StreamSettings::default())
+    }
+
+    /// [`RealSenseCamera::open`] with the streams at `stream`'s size and rate; the
+    /// intrinsics and the depth scale are the device's own for that mode.
+    pub fn open_with(
+        rs: RealSense,
+        source: Source<'_>,
+        stream: StreamSettings,
+    ) -> Result<RealSenseCamera, RealSenseError> {
         let api = Api {
             delete_config: rs.symbol("rs2_delete_config\0")?,
             delete_pipeline: rs.symbol("rs2_delete_pipeline\0")?,
@@ -336,15 +369,15 @@ impl RealSenseCamera {
             rs.check("rs2_create_context", error)?;
             let config = Owned::new(create_config(&mut error), api.delete_config);
             rs.check("rs2_create_config", error)?;
-            for (stream, format) in [(STREAM_COLOR, FORMAT_RGB8), (STREAM_DEPTH, FORMAT_Z16)] {
+            for (kind, format) in [(STREAM_COLOR, FORMAT_RGB8), (STREAM_DEPTH, FORMAT_Z16)] {
                 enable_stream(
                     config.ptr,
-                    stream,
+                    kind,
                     0,
-                    WIDTH as c_int,
-                    HEIGHT as c_int,
+                    stream.width as c_int,
+                    stream.height as c_int,
                     format,
-                    FPS as c_int,
+                    stream.fps as c_int,
                     &mut error,
                 );
                 rs.check("rs2_config_enable_stream", error)?;
@@ -430,14 +463,14 @@ impl RealSenseCamera {
                 align: std::ptr::null_mut(),
                 queue: std::ptr::null_mut(),
                 intrinsics: Intrinsics {
-                    width: WIDTH,
-                    height: HEIGHT,
+                    width: stream.width,
+                    height: stream.height,
                     fx: 0.0,
                     fy: 0.0,
                     cx: 0.0,
                     cy: 0.0,
                 },
-                fps: f64::from(FPS),
+                fps: f64::from(stream.fps),
                 depth_scale_m: scale,
                 recording_ns,
                 describe,
@@ -520,6 +553,12 @@ impl RealSenseCamera {
     /// The colour stream's intrinsics (depth is aligned to it).
     pub fn intrinsics(&self) -> Intrinsics {
         self.intrinsics
+    }
+
+    /// The depth sensor's scale as the device gives it, metres per unit (D400: 0.001 by
+    /// default; a D405: 0.0001).
+    pub fn depth_scale_m(&self) -> f32 {
+        self.depth_scale_m
     }
 
     /// The stream's frame rate.
@@ -629,7 +668,7 @@ impl RealSenseCamera {
                 self.rs.check("rs2_get_frame_data_size", error)?;
                 let data = (api.data)(f.ptr, &mut error);
                 self.rs.check("rs2_get_frame_data", error)?;
-                let pixels = (WIDTH * HEIGHT) as usize;
+                let pixels = (self.intrinsics.width * self.intrinsics.height) as usize;
                 if data.is_null() || size < 0 {
                     continue;
                 }
@@ -657,8 +696,9 @@ impl RealSenseCamera {
                             (api.intrinsics)(profile, &mut k, &mut error);
                             self.rs.check("rs2_get_video_stream_intrinsics", error)?;
                             self.intrinsics = Intrinsics {
-                                width: u32::try_from(k.width).unwrap_or(WIDTH),
-                                height: u32::try_from(k.height).unwrap_or(HEIGHT),
+                                width: u32::try_from(k.width).unwrap_or(self.intrinsics.width),
+                                height: u32::try_from(k.height)
+                                    .unwrap_or(self.intrinsics.height),
                                 fx: f64::from(k.fx),
                                 fy: f64::from(k.fy),
                                 cx: f64::from(k.ppx),

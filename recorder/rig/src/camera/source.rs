@@ -40,16 +40,17 @@ impl CameraSource {
                 library,
                 recording,
                 settle,
+                stream,
             } => {
                 let camera = match &recording {
                     Some(file) => {
                         let rs =
                             RealSense::load(library.as_deref()).map_err(|e| fail(e.to_string()))?;
-                        RealSenseCamera::open(rs, Source::Recording { file })
+                        RealSenseCamera::open_with(rs, Source::Recording { file }, stream)
                     }
                     None => {
                         let (rs, _) = find_device(&serial, library.as_deref()).map_err(fail)?;
-                        RealSenseCamera::open(rs, Source::Device { serial: &serial })
+                        RealSenseCamera::open_with(rs, Source::Device { serial: &serial }, stream)
                     }
                 }
                 .map_err(|e| fail(e.to_string()))?;
@@ -74,13 +75,17 @@ impl CameraSource {
             CameraSource::RealSense(c) => {
                 let k = c.intrinsics();
                 format!(
-                    "{}: colour and aligned depth at {}x{}, {} fps (fx {:.1}, fy {:.1})",
+                    "{}: colour and aligned depth at {}x{}, {} fps (fx {:.1}, fy {:.1}, cx \
+                     {:.1}, cy {:.1}; depth scale {} m per unit, from the device)",
                     c.describe(),
                     k.width,
                     k.height,
                     c.fps(),
                     k.fx,
-                    k.fy
+                    k.fy,
+                    k.cx,
+                    k.cy,
+                    c.depth_scale_m()
                 )
             }
         }

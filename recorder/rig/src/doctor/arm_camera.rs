@@ -141,6 +141,27 @@ pub fn check_camera(rig: &RigFile) -> DeviceReport {
             return report;
         }
     }
+    match crate::camera::config::camera_from_base(table, &rig.path) {
+        Ok(Some(t)) => report.lines.push(format!(
+            "camera: camera_from_base places the camera at ({:.3}, {:.3}, {:.3}) m in the arm's \
+             base frame, rotation (x, y, z, w) ({:.3}, {:.3}, {:.3}, {:.3}): each trial's \
+             /tf holds it",
+            t.translation_m[0],
+            t.translation_m[1],
+            t.translation_m[2],
+            t.rotation_xyzw[0],
+            t.rotation_xyzw[1],
+            t.rotation_xyzw[2],
+            t.rotation_xyzw[3]
+        )),
+        Ok(None) => report.lines.push(
+            "camera: no camera_from_base in [camera]: trials log the camera at the arm base's \
+             origin (identity), so Rerun and Foxglove show it there; give its pose in the base \
+             frame, [x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg]"
+                .into(),
+        ),
+        Err(e) => report.problems.push(format!("camera: {e}")),
+    }
     match CameraSource::open(config, &rig.path) {
         Ok(camera) => {
             report.lines.push(format!("camera: {}", camera.describe()));

@@ -1414,3 +1414,137 @@ fn real_rig_a_second_driver_on_a_held_rig_is_refused_naming_the_holder_until_the
     let o = second(&bench.out.with_file_name("third"));
     assert!(o.status.success(), "after the holder's end: {}", stderr(&o));
 }
+
+/// A D435's default depth mode: a trial at 848x480 through the emulated arm and hand and a
+/// RealSense recording of that size (written by Intel's SDK) played through librealsense,
+/// the rig file's `[camera]` asking for 848x480 at 30 fps and giving `camera_from_base`. The
+/// trial is recorded at 848x480 with the recording's intrinsics, `softspin score` scores it,
+/// its `/tf` holds the camera's pose from the rig file, and `softspin viz` places the camera
+/// there.
+#[test]
+fn real_rig_records_an_848x480_realsense_recording_at_its_pose_and_scores_it() {
+    use softspin_schemas::foxglove::FrameTransform;
+    let _serial = serial();
+    let (library, libpython) = match realsense_library() {
+        Ok(l) => l,
+        Err(why) => {
+            eprintln!("skipped: {why}");
+            return;
+        }
+    };
+    // The source frames: the simulated rig's camera at 848x480.
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    let (s, d, g) = SPIN_B;
+    write_plan(&plan, "pen1", &[("src", s, d, g)]);
+    TestCommand::new("softspin-record")
+        .args(["run", "--object", "pen1", "--seed", "7", "--camera-size", "848x480"])
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--out")
+        .arg(dir.path().join("trials"))
+        .assert_ok();
+    let source = dir.path().join("trials/src.mcap");
+    let recording = dir.path().join("camera848.db3");
+    let py = std::process::Command::new(venv_python())
+        .arg(workspace_root().join("tests/python/realsense_recording.py"))
+        .arg(&source)
+        .arg(&recording)
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", stderr(&py));
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!(
+        "kind = \"realsense\"\nlibrary = \"{}\"\nfile = \"{}\"\nwidth = 848\nheight = 480\n\
+         fps = 30\ncamera_from_base = [250.0, -40.0, 650.0, 180.0, 0.0, 90.0]",
+        library.display(),
+        recording.display()
+    );
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("a", SPIN_B)]);
+    let o = bench.run_preloading(&libpython);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let trial = bench.trial("a");
+    let recorded = Trial::open(&trial).unwrap();
+    let k0 = Trial::open(&source).unwrap().calibration;
+    let k = recorded.calibration;
+    assert_eq!((k.width, k.height), (848, 480));
+    for (a, b) in [(k.fx, k0.fx), (k.fy, k0.fy), (k.cx, k0.cx), (k.cy, k0.cy)] {
+        assert!((a - b).abs() < 1e-3, "{k:?} against {k0:?}");
+    }
+    let frames = recorded.frames().unwrap();
+    assert!(frames.len() >= 60, "{} frames in a 4 s trial", frames.len());
+    assert!(frames.iter().all(|f| f.depth_mm.len() == 848 * 480));
+
+    // The camera's transform is the rig file's camera_from_base (mm and degrees as the
+    // arm's poses: here 180 degrees of roll, then 90 of yaw).
+    let tf: Vec<FrameTransform> = TrialFile::open(&trial)
+        .unwrap()
+        .read_all::<FrameTransform>(softspin_schemas::topics::TF)
+        .unwrap()
+        .into_iter()
+        .map(|(_, m)| m)
+        .filter(|m| m.child_frame_id.contains("camera"))
+        .collect();
+    assert!(!tf.is_empty(), "no camera transform on /tf");
+    let t = tf[0].translation.clone().unwrap();
+    let q = tf[0].rotation.clone().unwrap();
+    assert!(
+        (t.x - 0.25).abs() < 1e-9 && (t.y + 0.04).abs() < 1e-9 && (t.z - 0.65).abs() < 1e-9,
+        "{t:?}"
+    );
+    // Rz(90) Rx(180) as a quaternion: (x, y, z, w) = (sqrt(1/2), sqrt(1/2), 0, 0).
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    assert!(
+        (q.x - h).abs() < 1e-9 && (q.y - h).abs() < 1e-9 && q.z.abs() < 1e-9 && q.w.abs() < 1e-9,
+        "{q:?}"
+    );
+
+    // Scored at 848x480 (the box and intrinsics from the trial).
+    let scores = bench.out.join("scores.parquet");
+    let o = TestCommand::new("softspin")
+        .arg("score")
+        .arg(&trial)
+        .arg("--out")
+        .arg(&scores)
+        .arg("--no-cache")
+        .output();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let printed = stderr(&o) + &String::from_utf8_lossy(&o.stdout);
+    assert!(printed.contains("scored 1 trial(s)") && printed.contains("0 failed"), "{printed}");
+
+    // `softspin viz` puts the camera where /tf says.
+    let rrd = bench.out.join("a.rrd");
+    TestCommand::new("softspin")
+        .arg("viz")
+        .arg(&trial)
+        .arg("--out")
+        .arg(&rrd)
+        .arg("--no-cache")
+        .assert_ok();
+    let py = std::process::Command::new(venv_python())
+        .args([
+            "-c",
+            "import sys, json; from rerun.experimental import RrdReader; \
+             r = RrdReader(sys.argv[1]); out = {}; \
+             [out.update({n: c.to_record_batch().column(n).to_pylist()[0]}) \
+              for c in r.stream().to_chunks() if c.entity_path == '/world/camera' \
+              for n in c.to_record_batch().schema.names if n.startswith('Transform3D:')]; \
+             print(json.dumps(out, default=str))",
+        ])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", stderr(&py));
+    let shown: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let number = |v: &serde_json::Value| v.as_f64().unwrap();
+    let tr = shown
+        .as_object()
+        .and_then(|o| o.iter().find(|(k, _)| k.contains("translation")))
+        .map(|(_, v)| v.clone())
+        .unwrap_or_else(|| panic!("no camera translation in {shown}"));
+    let tr: Vec<f64> = tr.as_array().unwrap().iter().map(number).collect();
+    assert!(
+        (tr[0] - 0.25).abs() < 1e-6 && (tr[1] + 0.04).abs() < 1e-6 && (tr[2] - 0.65).abs() < 1e-6,
+        "{shown}"
+    );
+}

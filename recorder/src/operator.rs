@@ -129,6 +129,15 @@ impl Operator {
     }
 }
 
+/// The campaign name of bring-up trials (`softspin-record init-plan --campaign bring-up`):
+/// their operator is told what `softspin calibrate` needs of them.
+pub const BRING_UP_CAMPAIGN: &str = "bring-up";
+
+/// What a bring-up trial's operator must do for `softspin calibrate`, after the reset.
+pub const BRING_UP_INSTRUCTION: &str = "bring-up trial for `softspin calibrate`: after the \
+     grasp do not touch the object while it is held still (half a second, until the spin); if \
+     the spin neither turns it nor drops it, spin it once by hand or let it drop";
+
 /// What the operator does before a trial on a rig whose arm takes the object from the slot.
 pub fn slot_instruction(object: &str, trial: &str) -> String {
     format!("trial {trial}: place {object} in the slot with the red marker to the left")

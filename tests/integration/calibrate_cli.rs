@@ -124,7 +124,10 @@ fn calibration_on_a_moved_camera_gives_the_labels_the_default_box_gets_wrong() {
 
     // The default box is in the wrong place for this camera: successes scored as failures.
     let (agree, _, lines) = against_truth(&trials, &ScoreConfig::default());
-    assert!(agree < trials.len(), "the default config got them right:\n{lines:#?}");
+    assert!(
+        agree < trials.len(),
+        "the default config got them right:\n{lines:#?}"
+    );
 
     let config = dir.path().join("score.toml");
     let rrd = dir.path().join("calibration.rrd");
@@ -140,7 +143,10 @@ fn calibration_on_a_moved_camera_gives_the_labels_the_default_box_gets_wrong() {
     assert!(printed.contains("848x480, held still for"), "{printed}");
     assert!(printed.contains("fingertip_box: min"), "{printed}");
     let calibrated = ScoreConfig::load(&config).unwrap();
-    assert_ne!(calibrated.fingertip_box, ScoreConfig::default().fingertip_box);
+    assert_ne!(
+        calibrated.fingertip_box,
+        ScoreConfig::default().fingertip_box
+    );
     // The rest of the config is the default's.
     assert_eq!(calibrated.lambda, ScoreConfig::default().lambda);
     let (agree, worst, lines) = against_truth(&trials, &calibrated);

@@ -1438,7 +1438,15 @@ fn real_rig_records_an_848x480_realsense_recording_at_its_pose_and_scores_it() {
     let (s, d, g) = SPIN_B;
     write_plan(&plan, "pen1", &[("src", s, d, g)]);
     TestCommand::new("softspin-record")
-        .args(["run", "--object", "pen1", "--seed", "7", "--camera-size", "848x480"])
+        .args([
+            "run",
+            "--object",
+            "pen1",
+            "--seed",
+            "7",
+            "--camera-size",
+            "848x480",
+        ])
         .arg("--plan")
         .arg(&plan)
         .arg("--out")
@@ -1510,7 +1518,10 @@ fn real_rig_records_an_848x480_realsense_recording_at_its_pose_and_scores_it() {
         .output();
     assert!(o.status.success(), "{}", stderr(&o));
     let printed = stderr(&o) + &String::from_utf8_lossy(&o.stdout);
-    assert!(printed.contains("scored 1 trial(s)") && printed.contains("0 failed"), "{printed}");
+    assert!(
+        printed.contains("scored 1 trial(s)") && printed.contains("0 failed"),
+        "{printed}"
+    );
 
     // `softspin viz` puts the camera where /tf says.
     let rrd = bench.out.join("a.rrd");

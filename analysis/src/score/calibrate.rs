@@ -409,7 +409,11 @@ fn spin_plane(scatter: &Matrix3<f64>, axes: usize, held_axis: [f64; 3]) -> ([f64
     let a = held_axis;
     let z = [0.0, 0.0, 1.0];
     let along = a[2];
-    let n = [z[0] - along * a[0], z[1] - along * a[1], z[2] - along * a[2]];
+    let n = [
+        z[0] - along * a[0],
+        z[1] - along * a[1],
+        z[2] - along * a[2],
+    ];
     let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
     if len > 1e-9 {
         ([n[0] / len, n[1] / len, n[2] / len], false)
@@ -479,46 +483,47 @@ fn read_trial(
     let mut frames = Vec::new();
     let mut markers_px: Vec<[f64; 2]> = Vec::new();
     let mut first_depth: Option<Vec<u16>> = None;
-    trial.for_each_frame(&mut |frame| -> Result<(), Refused> {
-        let frame = exposure_normalised(frame);
-        let mask = match segmenter.as_mut() {
-            None => {
-                looked += 1;
-                let prompts = match find_prompts(&frame, k.width, k.height) {
-                    Ok(p) => p,
-                    Err(MarkerError::NoneFound) if looked < window => return Ok(()),
-                    Err(MarkerError::NoneFound) => {
-                        return Err(Refused(format!(
-                            "no red and green marker in its first {window} frames: no object \
+    trial
+        .for_each_frame(&mut |frame| -> Result<(), Refused> {
+            let frame = exposure_normalised(frame);
+            let mask = match segmenter.as_mut() {
+                None => {
+                    looked += 1;
+                    let prompts = match find_prompts(&frame, k.width, k.height) {
+                        Ok(p) => p,
+                        Err(MarkerError::NoneFound) if looked < window => return Ok(()),
+                        Err(MarkerError::NoneFound) => {
+                            return Err(Refused(format!(
+                                "no red and green marker in its first {window} frames: no object \
                              in view (is the camera pointed at the fingertips?)"
-                        )));
-                    }
-                    Err(e) => return Err(Refused(e.to_string())),
-                };
-                let mut s = segmenters
-                    .make(&k, &base.fingertip_box)
-                    .map_err(|e| Refused(e.to_string()))?;
-                let m = s
-                    .prompt(&frame, &prompts)
-                    .map_err(|e| Refused(e.to_string()))?;
-                segmenter = Some(s);
-                prompt_frame = Some(frame.index);
-                markers_px = prompts;
-                first_depth = Some(frame.depth_mm.clone());
-                m
-            }
-            Some(s) => s.propagate(&frame).map_err(|e| Refused(e.to_string()))?,
-        };
-        let seg = SegmentedFrame::new(&frame, &mask);
-        let cloud = segmented_cloud(&seg, &k, &EVERYWHERE);
-        frames.push(FramePoints {
-            index: frame.index,
-            time_ns: frame.time_ns,
-            points_m: cloud.kept_m.iter().map(|p| p.map(|v| v as f32)).collect(),
-        });
-        Ok(())
-    })
-    .map_err(|e| e.0)?;
+                            )));
+                        }
+                        Err(e) => return Err(Refused(e.to_string())),
+                    };
+                    let mut s = segmenters
+                        .make(&k, &base.fingertip_box)
+                        .map_err(|e| Refused(e.to_string()))?;
+                    let m = s
+                        .prompt(&frame, &prompts)
+                        .map_err(|e| Refused(e.to_string()))?;
+                    segmenter = Some(s);
+                    prompt_frame = Some(frame.index);
+                    markers_px = prompts;
+                    first_depth = Some(frame.depth_mm.clone());
+                    m
+                }
+                Some(s) => s.propagate(&frame).map_err(|e| Refused(e.to_string()))?,
+            };
+            let seg = SegmentedFrame::new(&frame, &mask);
+            let cloud = segmented_cloud(&seg, &k, &EVERYWHERE);
+            frames.push(FramePoints {
+                index: frame.index,
+                time_ns: frame.time_ns,
+                points_m: cloud.kept_m.iter().map(|p| p.map(|v| v as f32)).collect(),
+            });
+            Ok(())
+        })
+        .map_err(|e| e.0)?;
     let prompt_frame = prompt_frame.ok_or_else(|| {
         format!("no red and green marker in its first {window} frames: no object in view")
     })?;
@@ -575,10 +580,7 @@ fn read_trial(
         ));
     }
     let axis = principal_axis(&held).unwrap_or(first);
-    let mut dists: Vec<f64> = held
-        .iter()
-        .map(|p| dist(*p, axis.centroid_m))
-        .collect();
+    let mut dists: Vec<f64> = held.iter().map(|p| dist(*p, axis.centroid_m)).collect();
     dists.sort_by(f64::total_cmp);
     let reach_m = dists[(dists.len() * 99 / 100).min(dists.len() - 1)];
     let markers_m = marker_points(&markers_px, first_depth.as_deref().unwrap_or(&[]), &k);

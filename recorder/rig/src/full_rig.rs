@@ -187,10 +187,9 @@ impl RealRig {
         let config = |source| RealRigError::Config { source };
         let arm_config = ArmConfig::from_table(arm_table, &rig.path).map_err(config)?;
         let camera_config = CameraConfig::from_table(camera_table, &rig.path).map_err(config)?;
-        let world_from_camera =
-            crate::camera::config::camera_from_base(camera_table, &rig.path)
-                .map_err(config)?
-                .unwrap_or(FIXED_POSE);
+        let world_from_camera = crate::camera::config::camera_from_base(camera_table, &rig.path)
+            .map_err(config)?
+            .unwrap_or(FIXED_POSE);
         if arm_config.poses.is_none() {
             return Err(RealRigError::Config {
                 source: RigFileError::Invalid {

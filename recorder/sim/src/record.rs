@@ -73,9 +73,11 @@ pub fn record_plan_sim_with(
         seed,
         false,
         images,
-        &mut |info| Ok(SimRig::new(object.clone(), info.seed, true)
+        &mut |info| {
+            Ok(SimRig::new(object.clone(), info.seed, true)
                 .with_exposure_warmup(warmup)
-                .with_camera(camera)),
+                .with_camera(camera))
+        },
         on_trial,
     )
 }

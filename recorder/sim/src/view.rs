@@ -93,9 +93,21 @@ fn transpose(a: &Rotation) -> Rotation {
 /// Rotation about the x, then y, then z axis of the rotated frame, degrees.
 fn rotation_xyz_deg(deg: [f64; 3]) -> Rotation {
     let [a, b, c] = deg.map(f64::to_radians);
-    let rx = [[1.0, 0.0, 0.0], [0.0, a.cos(), -a.sin()], [0.0, a.sin(), a.cos()]];
-    let ry = [[b.cos(), 0.0, b.sin()], [0.0, 1.0, 0.0], [-b.sin(), 0.0, b.cos()]];
-    let rz = [[c.cos(), -c.sin(), 0.0], [c.sin(), c.cos(), 0.0], [0.0, 0.0, 1.0]];
+    let rx = [
+        [1.0, 0.0, 0.0],
+        [0.0, a.cos(), -a.sin()],
+        [0.0, a.sin(), a.cos()],
+    ];
+    let ry = [
+        [b.cos(), 0.0, b.sin()],
+        [0.0, 1.0, 0.0],
+        [-b.sin(), 0.0, b.cos()],
+    ];
+    let rz = [
+        [c.cos(), -c.sin(), 0.0],
+        [c.sin(), c.cos(), 0.0],
+        [0.0, 0.0, 1.0],
+    ];
     mat_mul(&mat_mul(&rx, &ry), &rz)
 }
 
@@ -127,10 +139,7 @@ impl SimCamera {
     fn hand_from_camera(&self) -> (Rotation, [f64; 3]) {
         let r = mat_mul(&HAND_FROM_DEFAULT_CAMERA, &rotation_xyz_deg(self.tilt_deg));
         let shift = mat_vec(&HAND_FROM_DEFAULT_CAMERA, self.shift_m);
-        (
-            r,
-            [shift[0], shift[1], CAMERA_HEIGHT_M + shift[2]],
-        )
+        (r, [shift[0], shift[1], CAMERA_HEIGHT_M + shift[2]])
     }
 
     /// Hand frame point to this camera's optical frame.

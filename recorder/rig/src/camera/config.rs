@@ -127,22 +127,21 @@ impl CameraConfig {
         let base = path.parent().unwrap_or(Path::new("."));
         // Checked here so a bad pose is refused with the rest of the table.
         camera_from_base(table, path)?;
-        let whole = |key: &str, default: u32, range: std::ops::RangeInclusive<i64>| match table
-            .get(key)
-        {
-            None => Ok(default),
-            Some(toml::Value::Integer(n)) if range.contains(n) => {
-                Ok(u32::try_from(*n).unwrap_or(default))
-            }
-            Some(v) => Err(invalid(
-                key,
-                format!(
-                    "must be a whole number from {} to {}, not {v}",
-                    range.start(),
-                    range.end()
-                ),
-            )),
-        };
+        let whole =
+            |key: &str, default: u32, range: std::ops::RangeInclusive<i64>| match table.get(key) {
+                None => Ok(default),
+                Some(toml::Value::Integer(n)) if range.contains(n) => {
+                    Ok(u32::try_from(*n).unwrap_or(default))
+                }
+                Some(v) => Err(invalid(
+                    key,
+                    format!(
+                        "must be a whole number from {} to {}, not {v}",
+                        range.start(),
+                        range.end()
+                    ),
+                )),
+            };
         let d = StreamSettings::default();
         let stream = StreamSettings {
             width: whole("width", d.width, 16..=4096)?,
@@ -282,9 +281,10 @@ mod tests {
                 },
             }
         );
-        let table: toml::Table =
-            toml::from_str("kind = \"replay\"\nfile = \"t.mcap\"\ncamera_from_base = [100, 0, 500, 180, 0, 90]")
-                .unwrap();
+        let table: toml::Table = toml::from_str(
+            "kind = \"replay\"\nfile = \"t.mcap\"\ncamera_from_base = [100, 0, 500, 180, 0, 90]",
+        )
+        .unwrap();
         let t = camera_from_base(&table, Path::new("/lab/RIG.toml"))
             .unwrap()
             .unwrap();
@@ -305,7 +305,10 @@ mod tests {
             ),
             ("kind = \"realsense\"\nfps = 25", "camera.fps"),
             ("kind = \"realsense\"\nwidth = 0", "camera.width"),
-            ("kind = \"replay\"\nfile = \"t.mcap\"\nwidth = 848", "camera.width"),
+            (
+                "kind = \"replay\"\nfile = \"t.mcap\"\nwidth = 848",
+                "camera.width",
+            ),
             (
                 "kind = \"replay\"\nfile = \"t.mcap\"\ncamera_from_base = [1, 2, 3]",
                 "camera.camera_from_base",

@@ -143,7 +143,9 @@ impl RealSenseModel {
             }
             RealSenseModel::D435 => "a D435 (wide view, global-shutter depth; depth unit 1 mm)",
             RealSenseModel::D455 => "a D455 (long range; depth unit 1 mm)",
-            RealSenseModel::Other => "not a model softspin knows: its intrinsics and depth scale are read from it",
+            RealSenseModel::Other => {
+                "not a model softspin knows: its intrinsics and depth scale are read from it"
+            }
         }
     }
 }

@@ -697,8 +697,7 @@ impl RealSenseCamera {
                             self.rs.check("rs2_get_video_stream_intrinsics", error)?;
                             self.intrinsics = Intrinsics {
                                 width: u32::try_from(k.width).unwrap_or(self.intrinsics.width),
-                                height: u32::try_from(k.height)
-                                    .unwrap_or(self.intrinsics.height),
+                                height: u32::try_from(k.height).unwrap_or(self.intrinsics.height),
                                 fx: f64::from(k.fx),
                                 fy: f64::from(k.fy),
                                 cx: f64::from(k.ppx),

@@ -166,7 +166,10 @@ pub fn calibrate_bench() -> anyhow::Result<()> {
                 2,
             )?;
             let paths = super::record_varied_on(&sdir.join("trials"), n, 7_300_000, None, *camera)?;
-            let before = agreement(&paths, &score_all(&paths, &default, None, &segmenters, 2, &|_| {})?)?;
+            let before = agreement(
+                &paths,
+                &score_all(&paths, &default, None, &segmenters, 2, &|_| {})?,
+            )?;
             let after = agreement(
                 &paths,
                 &score_all(&paths, &cal.config, None, &segmenters, 2, &|_| {})?,
@@ -197,7 +200,9 @@ pub fn calibrate_bench() -> anyhow::Result<()> {
             let best = runs
                 .iter()
                 .copied()
-                .fold((f64::INFINITY, f64::INFINITY), |a, b| (a.0.min(b.0), a.1.min(b.1)));
+                .fold((f64::INFINITY, f64::INFINITY), |a, b| {
+                    (a.0.min(b.0), a.1.min(b.1))
+                });
             println!(
                 "calibrate: speed at {name}: {:.2} ns per pixel, {:.2} ms per frame (best of 2, one job)",
                 best.0, best.1

@@ -67,10 +67,19 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
     let text = to_toml(&cal).context("cannot write the calibrated config as TOML")?;
     softspin_schemas::atomic_file::write_atomically(&args.out, text.as_bytes())
         .with_context(|| format!("cannot write {}", args.out.display()))?;
-    println!("wrote {} (use it with `softspin score --config {}`)", args.out.display(), args.out.display());
+    println!(
+        "wrote {} (use it with `softspin score --config {}`)",
+        args.out.display(),
+        args.out.display()
+    );
     if let Some(path) = &args.viz {
-        let written = softspin_analysis::viz::calibration::write_calibration(&cal, path, args.force)?;
-        println!("wrote {} (open it with `rerun {}`)", written.display(), written.display());
+        let written =
+            softspin_analysis::viz::calibration::write_calibration(&cal, path, args.force)?;
+        println!(
+            "wrote {} (open it with `rerun {}`)",
+            written.display(),
+            written.display()
+        );
     }
     Ok(true)
 }

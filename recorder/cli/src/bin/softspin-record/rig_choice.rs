@@ -278,7 +278,18 @@ fn run_on<R: RealRun>(
         .candidates
         .iter()
         .enumerate()
-        .map(|(i, c)| rig.reset_instruction(&plan.object, &format!("{} ({}/{total})", c.id, i + 1)))
+        .map(|(i, c)| {
+            let reset =
+                rig.reset_instruction(&plan.object, &format!("{} ({}/{total})", c.id, i + 1));
+            if plan.campaign == softspin_recorder::operator::BRING_UP_CAMPAIGN {
+                format!(
+                    "{reset}; {}",
+                    softspin_recorder::operator::BRING_UP_INSTRUCTION
+                )
+            } else {
+                reset
+            }
+        })
         .collect();
     let operator = std::cell::RefCell::new(operator);
     let mut before_trial = |i: usize, _: &softspin_recorder::procedure::TrialInfo| {

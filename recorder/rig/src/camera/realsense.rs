@@ -113,9 +113,11 @@ impl RealSenseModel {
     pub fn from_name(name: &str) -> RealSenseModel {
         let upper = name.to_ascii_uppercase();
         let has = |m: &str| {
-            upper
-                .split(|c: char| !c.is_ascii_alphanumeric())
-                .any(|w| w == m || (w.starts_with(m) && w.len() == m.len() + 1))
+            upper.split(|c: char| !c.is_ascii_alphanumeric()).any(|w| {
+                w.strip_prefix(m).is_some_and(|rest| {
+                    rest.is_empty() || rest.chars().all(|c| c.is_ascii_alphabetic())
+                })
+            })
         };
         if has("D405") {
             RealSenseModel::D405

@@ -1494,8 +1494,8 @@ fn real_rig_records_an_848x480_realsense_recording_at_its_pose_and_scores_it() {
         .filter(|m| m.child_frame_id.contains("camera"))
         .collect();
     assert!(!tf.is_empty(), "no camera transform on /tf");
-    let t = tf[0].translation.clone().unwrap();
-    let q = tf[0].rotation.clone().unwrap();
+    let t = tf[0].translation.unwrap();
+    let q = tf[0].rotation.unwrap();
     assert!(
         (t.x - 0.25).abs() < 1e-9 && (t.y + 0.04).abs() < 1e-9 && (t.z - 0.65).abs() < 1e-9,
         "{t:?}"

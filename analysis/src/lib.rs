@@ -6,6 +6,7 @@
 //! on disk), [`viz`] (Rerun), [`inspect`], and [`truth`] (ground truth read back from
 //! simulated trials, accuracy against it). Trial files are read through `softspin-trial`.
 
+pub mod export;
 pub mod inspect;
 pub mod optimize;
 pub mod score;

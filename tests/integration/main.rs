@@ -15,6 +15,7 @@ mod compressed_trials;
 mod damage;
 mod eval_cli;
 mod golden;
+mod lerobot_export;
 mod optimize_cli;
 mod recorder_cli;
 mod regression;

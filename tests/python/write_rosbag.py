@@ -4,11 +4,16 @@
     write_rosbag.py TRIAL.mcap OUT_BAG_DIR [--colour bgr8|rgb8|jpeg|png]
                     [--depth 16UC1|32FC1|compressedDepth|ENCODING] [--namespace single|double]
                     [--no-camera-info] [--depth-offset-ms MS] [--drop-depth N,...]
+                    [--joints] [--jitter-frame N --jitter-ms MS]
 
 Colour and depth are stamped at the trial's frame times (plus 1.7e9 s, as a driver stamps
 from the epoch); depth is stamped `--depth-offset-ms` later (3 ms by default) so pairing has to
 find the nearest stamp. `--depth` with another encoding writes the 16-bit depth labelled so
-(to test that it is refused naming it). Prints a JSON line: topics and counts.
+(to test that it is refused naming it). `--joints` also writes the trial's servo positions
+and goals as `sensor_msgs/msg/JointState` on `/joint_states` and `/joint_goals` (names
+m1a_deg..m3b_deg, degrees, at the trial's times). `--jitter-frame N` stamps frame N's colour
+and depth `--jitter-ms` later (frames off the 1/fps grid). Prints a JSON line: topics and
+counts.
 """
 
 import argparse
@@ -45,6 +50,25 @@ def read_trial(path):
     return times, color, depth, calib
 
 
+def read_servos(path):
+    """The trial's servo positions and its goals (each command's targets held until the next
+    sets them), as (time, six values) lists."""
+    states, goals, current = [], [], {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _s, channel, message, msg in reader.iter_decoded_messages(
+            topics=["/hand/servo_state", "/hand/servo_command"]
+        ):
+            if channel.topic == "/hand/servo_state":
+                pos = {s.servo_id: s.position_deg for s in msg.servos}
+                states.append((message.log_time, [pos[i] for i in range(6)]))
+            else:
+                current.update({g.servo_id: g.target_deg for g in msg.targets})
+                if len(current) == 6:
+                    goals.append((message.log_time, [current[i] for i in range(6)]))
+    return states, goals
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("trial")
@@ -56,6 +80,9 @@ def main():
     ap.add_argument("--depth-offset-ms", type=float, default=3.0)
     ap.add_argument("--jpeg-quality", type=int, default=90)
     ap.add_argument("--drop-depth", default="", help="frame indices whose depth is left out")
+    ap.add_argument("--joints", action="store_true")
+    ap.add_argument("--jitter-frame", type=int, default=-1)
+    ap.add_argument("--jitter-ms", type=float, default=0.0)
     a = ap.parse_args()
 
     times, color, depth, calib = read_trial(a.trial)
@@ -93,8 +120,22 @@ def main():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
 
         drop = {int(i) for i in a.drop_depth.split(",") if i}
+        if a.joints:
+            JointState = T["sensor_msgs/msg/JointState"]
+            names = ["m1a_deg", "m1b_deg", "m2a_deg", "m2b_deg", "m3a_deg", "m3b_deg"]
+            s_conn = bag.add_connection("/joint_states", JointState.__msgtype__, typestore=ts)
+            g_conn = bag.add_connection("/joint_goals", JointState.__msgtype__, typestore=ts)
+            states, goals = read_servos(a.trial)
+            for conn, samples in ((s_conn, states), (g_conn, goals)):
+                for t, values in samples:
+                    tj = EPOCH_NS + t
+                    write(conn, tj, JointState(header=header(tj, "hand"), name=names,
+                                               position=np.array(values, dtype=np.float64),
+                                               velocity=np.zeros(0), effort=np.zeros(0)))
         for index, t in enumerate(times):
             tc = EPOCH_NS + t
+            if index == a.jitter_frame:
+                tc += int(a.jitter_ms * 1e6)
             td = tc + int(a.depth_offset_ms * 1e6)
             rgb = np.frombuffer(color[t].data, dtype=np.uint8).reshape(h, w, 3)
             mm = np.frombuffer(depth[t].data, dtype="<u2").reshape(h, w)

@@ -414,8 +414,57 @@ pub(crate) fn for_each_frame<E: From<ReadError>>(
         damage,
         unpaired_color: color_stamps.len() as u32 - paired,
         unpaired_depth: depth_stamps.len() as u32 - paired,
+        time_origin_ns: Some(t0),
     })
 }
+
+/// One `sensor_msgs/msg/JointState` message of a bag: its header stamp (nanoseconds since
+/// the epoch) and each joint's name and position (radians or metres, as the bag has them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointStates {
+    /// Header stamp, nanoseconds since the epoch.
+    pub stamp_ns: i64,
+    /// Joint names, in the message's order.
+    pub names: Vec<String>,
+    /// Positions, one per name.
+    pub positions: Vec<f64>,
+}
+
+/// Every `sensor_msgs/msg/JointState` message on `topic` of the bag at `path`, in file order;
+/// an empty list when the bag has no such topic. A message that does not decode, or has
+/// another number of positions than names, is an error naming the file and the topic.
+pub fn read_joint_states(path: &Path, topic: &str) -> Result<Vec<JointStates>, ReadError> {
+    let mut file = crate::file::TrialFile::open(path)?;
+    let mut out = Vec::new();
+    file.for_each_message(Some(&[topic]), &mut |m| {
+        let bad = |problem: String| ReadError::BadMessage {
+            path: path.into(),
+            topic: topic.to_string(),
+            problem,
+        };
+        if m.schema != JOINT_STATE {
+            return Err(bad(format!("schema {}, expected {JOINT_STATE}", m.schema)));
+        }
+        let js: ros2_msgs::JointState = ros2_msgs::decode(m.data).map_err(&bad)?;
+        if js.position.len() != js.name.len() {
+            return Err(bad(format!(
+                "{} positions for {} joint names",
+                js.position.len(),
+                js.name.len()
+            )));
+        }
+        out.push(JointStates {
+            stamp_ns: js.header.stamp.ns(),
+            names: js.name,
+            positions: js.position,
+        });
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// `sensor_msgs/msg/JointState`'s schema name.
+pub const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
 
 #[cfg(test)]
 mod tests {

@@ -60,6 +60,10 @@ pub struct FrameScan {
     pub unpaired_color: u32,
     /// Depth frames without a colour frame to pair with, not yielded.
     pub unpaired_depth: u32,
+    /// A ROS 2 bag's frame times count from this header stamp (nanoseconds since the
+    /// epoch, the first paired colour frame's): what other topics' stamps are put on the
+    /// frames' time base with. `None` for softspin's trials (times from the trial start).
+    pub time_origin_ns: Option<i64>,
 }
 
 /// A trial file's bytes: a finished trial (`.mcap`) mapped read-only, anything else (a
@@ -559,6 +563,7 @@ impl Trial {
                 .into())
             }
             damage => Ok(FrameScan {
+                time_origin_ns: None,
                 frames: count,
                 damage,
                 unpaired_color: color_messages - count,

@@ -45,6 +45,7 @@ mod scan;
 mod summary;
 pub mod writer;
 
+pub use bag::{JOINT_STATE, JointStates, read_joint_states};
 pub use error::{Damage, ReadError};
 pub use file::{RawMessage, TopicInfo, TrialFile, Verification};
 pub use frames::{

@@ -70,6 +70,14 @@ pub(crate) struct CameraInfo {
     pub(crate) k: [f64; 9],
 }
 
+/// `sensor_msgs/msg/JointState` up to `position` (the joints' names and positions).
+#[derive(Debug, Clone, Deserialize)]
+pub(crate) struct JointState {
+    pub(crate) header: Header,
+    pub(crate) name: Vec<String>,
+    pub(crate) position: Vec<f64>,
+}
+
 /// Decodes a CDR payload (its 4-byte encapsulation header, then the message): plain CDR in
 /// either byte order. XCDR2 and parameter lists (what a ROS 2 `sensor_msgs` message never
 /// uses) are refused naming their representation.

@@ -21,7 +21,10 @@
 //! `viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`
 //! (reading, masks, logging, encoding and the atomic write; goal <= 2 s) with the masks from
 //! the segment cache and segmenting with the shipped model, scoring alone, and the file size.
+//! `export [TRIALS] [JOBS]`: `softspin export lerobot`'s frames per second and MB per trial,
+//! with and without depth (`export.rs`).
 
+mod export;
 mod sam2;
 mod score;
 
@@ -105,6 +108,9 @@ fn main() -> anyhow::Result<()> {
     }
     if what == "viz" {
         return viz_bench();
+    }
+    if what == "export" {
+        return export::export_bench();
     }
     if what != "cmaes" {
         anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]`, `score [TRIALS]` or `viz`");

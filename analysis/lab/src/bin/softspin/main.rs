@@ -4,6 +4,7 @@
 mod campaign;
 mod convert;
 mod eval;
+mod export;
 mod inspect;
 mod merge;
 mod optimize;
@@ -29,7 +30,7 @@ use softspin_analysis::score::config::ScoreConfig;
 /// `optimize` the action with CMA-ES one generation at a time or run the whole `campaign` on
 /// a rig (the simulated one, or a real one with --rig RIG.toml), `eval` an action, regenerate
 /// the paper's `table1` on the simulated rig, `viz` a trial or campaign in Rerun, `convert`
-/// trials' frames, and `report` campaigns as plots.
+/// trials' frames, `export` them as a LeRobot dataset, and `report` campaigns as plots.
 #[derive(Parser, Debug)]
 #[command(name = "softspin", version)]
 struct Cli {
@@ -106,6 +107,12 @@ enum Command {
     /// Re-encode trials' frames into another folder (`--images png|jpeg|raw`), every other
     /// message byte for byte; atomic and resumable.
     Convert(convert::Args),
+    /// Export trials, campaigns or ROS 2 bags as a dataset for other tools (`lerobot`: a
+    /// LeRobot v3.0 dataset, RGB-D included).
+    Export {
+        #[command(subcommand)]
+        command: export::ExportCommand,
+    },
     /// The command-line reference of this binary as Markdown (what docs/cli.md is made of).
     #[command(hide = true)]
     HelpMarkdown,
@@ -418,6 +425,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Viz(args) => viz::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Export { command } => export::run(command),
     }
 }
 

@@ -231,22 +231,30 @@ fn bad_trials_are_refused_naming_the_file_and_a_second_run_reuses_the_finished_e
         "{text}"
     );
     assert!(
-        text.contains(&format!("{} has no /joint_states messages", no_joints.display())),
+        text.contains(&format!(
+            "{} has no /joint_states messages",
+            no_joints.display()
+        )),
         "{text}"
     );
     assert!(!out.exists(), "no dataset when trials failed");
     assert!(!dir.path().join("dataset.partial/dataset").exists());
     // The good trial's episode was finished and is reused; --skip-failed makes the dataset
-    // of it alone.
-    let o = export(&[&good, &inputs], &out, &["--robot-type", "softspin_sim", "--skip-failed"]);
+    // of it alone (the run still exits 1: trials failed).
+    let o = export(
+        &[&good, &inputs],
+        &out,
+        &["--robot-type", "softspin_sim", "--skip-failed"],
+    );
     let text = stderr(&o);
-    assert!(o.status.success(), "{text}");
+    assert_eq!(o.status.code(), Some(1), "{text}");
     assert!(
         text.contains("1 reused from an earlier run") && text.contains("3 trial(s) failed"),
         "{text}"
     );
     let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("meta/info.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("meta/info.json")).unwrap())
+            .unwrap();
     assert_eq!(info["total_episodes"], 1);
     assert!(!dir.path().join("dataset.partial").exists());
 }

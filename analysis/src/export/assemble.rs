@@ -58,6 +58,9 @@ pub struct Assembled {
     pub frames: usize,
 }
 
+/// Where an episode's video is: its file, and its start and end in it (seconds).
+type VideoPlace = (FileSlot, f64, f64);
+
 /// One episode's row of extras: identity, action and scores.
 #[derive(Debug, Clone, Default, PartialEq)]
 struct Extras {
@@ -220,7 +223,10 @@ pub fn assemble(
             what,
         };
         if e.fps != first.fps {
-            return Err(mismatch(format!("{} against {} frames a second", e.fps, first.fps)));
+            return Err(mismatch(format!(
+                "{} against {} frames a second",
+                e.fps, first.fps
+            )));
         }
         if (e.width, e.height) != (first.width, first.height) {
             return Err(mismatch(format!(
@@ -309,12 +315,20 @@ pub fn assemble(
         let end = (start..episodes.len())
             .find(|&k| data_slot[k] != s)
             .unwrap_or(episodes.len());
-        write_data(root, s, &episodes[start..end], start, &from[start..end], &task_index[start..end], fps)?;
+        write_data(
+            root,
+            s,
+            &episodes[start..end],
+            start,
+            &from[start..end],
+            &task_index[start..end],
+            fps,
+        )?;
         start = end;
     }
 
     // Videos: per key, episodes appended to a file until it would pass the size limit.
-    let mut video_meta: Vec<(&str, Vec<(FileSlot, f64, f64)>)> = Vec::new();
+    let mut video_meta: Vec<(&str, Vec<VideoPlace>)> = Vec::new();
     for key in layout.video_keys() {
         let name = if key == layout::COLOUR_KEY {
             COLOUR_VIDEO
@@ -368,7 +382,8 @@ pub fn assemble(
             .map(|r| r.iter().map(|&x| f64::from(x)).collect())
             .collect()
     };
-    let scalar_rows = |values: Vec<f64>| -> Vec<Vec<f64>> { values.into_iter().map(|v| vec![v]).collect() };
+    let scalar_rows =
+        |values: Vec<f64>| -> Vec<Vec<f64>> { values.into_iter().map(|v| vec![v]).collect() };
     let mut per_episode_stats: Vec<Vec<(String, FeatureStats, bool)>> = Vec::new();
     let mut all: BTreeMap<&str, Vec<Vec<f64>>> = BTreeMap::new();
     let mut colour_all = ChannelHistograms::new(3, 256);
@@ -378,10 +393,19 @@ pub fn assemble(
         let columns: Vec<(&str, Vec<Vec<f64>>)> = vec![
             (layout::STATE_KEY, numeric(&e.state)),
             (layout::ACTION_KEY, numeric(&e.action)),
-            ("timestamp", scalar_rows((0..n).map(|i| f64::from((i as f64 / fps) as f32)).collect())),
-            ("frame_index", scalar_rows((0..n).map(|i| i as f64).collect())),
+            (
+                "timestamp",
+                scalar_rows((0..n).map(|i| f64::from((i as f64 / fps) as f32)).collect()),
+            ),
+            (
+                "frame_index",
+                scalar_rows((0..n).map(|i| i as f64).collect()),
+            ),
             ("episode_index", scalar_rows(vec![k as f64; n])),
-            ("index", scalar_rows((from[k]..from[k] + n).map(|i| i as f64).collect())),
+            (
+                "index",
+                scalar_rows((from[k]..from[k] + n).map(|i| i as f64).collect()),
+            ),
             ("task_index", scalar_rows(vec![task_index[k] as f64; n])),
         ];
         let mut s = Vec::new();
@@ -403,14 +427,30 @@ pub fn assemble(
     for (name, rows) in &all {
         dataset_stats.insert((*name).into(), stats::of_rows(rows).to_json(false));
     }
-    dataset_stats.insert(layout::COLOUR_KEY.into(), colour_all.stats(255.0).to_json(true));
+    dataset_stats.insert(
+        layout::COLOUR_KEY.into(),
+        colour_all.stats(255.0).to_json(true),
+    );
     if layout.depth.is_some() {
         dataset_stats.insert(layout::DEPTH_KEY.into(), depth_all.stats(1.0).to_json(true));
     }
 
-    write_episodes(root, episodes, &extras, &tasks, &task_index, &from, &data_slot, &video_meta, &per_episode_stats)?;
+    write_episodes(
+        root,
+        episodes,
+        &extras,
+        &tasks,
+        &task_index,
+        &from,
+        &data_slot,
+        &video_meta,
+        &per_episode_stats,
+    )?;
     layout::write_tasks(root, &tasks)?;
-    write_json(&root.join("meta/stats.json"), &serde_json::Value::Object(dataset_stats))?;
+    write_json(
+        &root.join("meta/stats.json"),
+        &serde_json::Value::Object(dataset_stats),
+    )?;
     let info = layout::info_json(
         &layout,
         Totals {
@@ -496,7 +536,7 @@ fn write_episodes(
     task_index: &[usize],
     from: &[usize],
     data_slot: &[FileSlot],
-    video_meta: &[(&str, Vec<(FileSlot, f64, f64)>)],
+    video_meta: &[(&str, Vec<VideoPlace>)],
     stats: &[Vec<(String, FeatureStats, bool)>],
 ) -> Result<(), AssembleError> {
     let path = layout::episodes_file(root);
@@ -511,10 +551,22 @@ fn write_episodes(
                 .map(|&t| Series::new(PlSmallStr::EMPTY, &[tasks[t].as_str()]))
                 .collect::<Vec<Series>>(),
         ),
-        ints("length", episodes.iter().map(|(_, e)| e.length() as i64).collect()),
-        ints("data/chunk_index", data_slot.iter().map(|s| i64::from(s.chunk)).collect()),
-        ints("data/file_index", data_slot.iter().map(|s| i64::from(s.file)).collect()),
-        ints("dataset_from_index", from.iter().map(|&f| f as i64).collect()),
+        ints(
+            "length",
+            episodes.iter().map(|(_, e)| e.length() as i64).collect(),
+        ),
+        ints(
+            "data/chunk_index",
+            data_slot.iter().map(|s| i64::from(s.chunk)).collect(),
+        ),
+        ints(
+            "data/file_index",
+            data_slot.iter().map(|s| i64::from(s.file)).collect(),
+        ),
+        ints(
+            "dataset_from_index",
+            from.iter().map(|&f| f as i64).collect(),
+        ),
         ints(
             "dataset_to_index",
             from.iter()
@@ -524,10 +576,22 @@ fn write_episodes(
         ),
     ];
     for (key, per) in video_meta {
-        cols.push(ints(&format!("videos/{key}/chunk_index"), per.iter().map(|p| i64::from(p.0.chunk)).collect()));
-        cols.push(ints(&format!("videos/{key}/file_index"), per.iter().map(|p| i64::from(p.0.file)).collect()));
-        cols.push(Column::new(format!("videos/{key}/from_timestamp").into(), per.iter().map(|p| p.1).collect::<Vec<f64>>()));
-        cols.push(Column::new(format!("videos/{key}/to_timestamp").into(), per.iter().map(|p| p.2).collect::<Vec<f64>>()));
+        cols.push(ints(
+            &format!("videos/{key}/chunk_index"),
+            per.iter().map(|p| i64::from(p.0.chunk)).collect(),
+        ));
+        cols.push(ints(
+            &format!("videos/{key}/file_index"),
+            per.iter().map(|p| i64::from(p.0.file)).collect(),
+        ));
+        cols.push(Column::new(
+            format!("videos/{key}/from_timestamp").into(),
+            per.iter().map(|p| p.1).collect::<Vec<f64>>(),
+        ));
+        cols.push(Column::new(
+            format!("videos/{key}/to_timestamp").into(),
+            per.iter().map(|p| p.2).collect::<Vec<f64>>(),
+        ));
     }
     cols.push(ints("meta/episodes/chunk_index", vec![0; n]));
     cols.push(ints("meta/episodes/file_index", vec![0; n]));
@@ -536,22 +600,33 @@ fn write_episodes(
         Column::new(name.into(), extras.iter().map(f).collect::<Vec<String>>())
     };
     let opt = |name: &str, f: &dyn Fn(&Extras) -> Option<f64>| {
-        Column::new(name.into(), extras.iter().map(f).collect::<Vec<Option<f64>>>())
+        Column::new(
+            name.into(),
+            extras.iter().map(f).collect::<Vec<Option<f64>>>(),
+        )
     };
     cols.push(Column::new(
         "source_file".into(),
-        episodes.iter().map(|(_, e)| e.source.display().to_string()).collect::<Vec<_>>(),
+        episodes
+            .iter()
+            .map(|(_, e)| e.source.display().to_string())
+            .collect::<Vec<_>>(),
     ));
     cols.push(text("trial_id", &|x| x.identity.trial_id.clone()));
     cols.push(text("object", &|x| x.identity.object.clone()));
     cols.push(text("campaign", &|x| x.identity.campaign.clone()));
     cols.push(Column::new(
         "generation".into(),
-        extras.iter().map(|x| x.identity.generation.map(i64::from)).collect::<Vec<Option<i64>>>(),
+        extras
+            .iter()
+            .map(|x| x.identity.generation.map(i64::from))
+            .collect::<Vec<Option<i64>>>(),
     ));
     cols.push(text("candidate", &|x| x.identity.candidate.clone()));
     for k in 0..6 {
-        cols.push(opt(&format!("s{k}_deg"), &|x| x.identity.servo_deltas_deg.map(|s| s[k])));
+        cols.push(opt(&format!("s{k}_deg"), &|x| {
+            x.identity.servo_deltas_deg.map(|s| s[k])
+        }));
     }
     cols.push(opt("catch_delay_secs", &|x| x.identity.catch_delay_secs));
     cols.push(opt("grasp_offset_mm", &|x| x.identity.grasp_offset_mm));
@@ -560,7 +635,10 @@ fn write_episodes(
     cols.push(opt("p_fall", &|x| x.p_fall));
     cols.push(Column::new(
         "success".into(),
-        extras.iter().map(|x| x.success).collect::<Vec<Option<bool>>>(),
+        extras
+            .iter()
+            .map(|x| x.success)
+            .collect::<Vec<Option<bool>>>(),
     ));
     // Flattened statistics: stats/FEATURE/STAT.
     if let Some(first) = stats.first() {

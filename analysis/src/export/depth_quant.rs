@@ -77,7 +77,10 @@ mod tests {
             let c = q.code(mm);
             let back = q.depth_mm(c);
             let step = q.depth_mm(c.saturating_add(1).min(QMAX)) - q.depth_mm(c.saturating_sub(1));
-            assert!((back - f64::from(mm)).abs() <= step / 2.0, "{mm} -> {c} -> {back}");
+            assert!(
+                (back - f64::from(mm)).abs() <= step / 2.0,
+                "{mm} -> {c} -> {back}"
+            );
         }
         assert_eq!(q.code(0), 0);
         assert_eq!(q.code(u16::MAX), QMAX);

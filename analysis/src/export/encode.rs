@@ -79,7 +79,9 @@ pub enum EncodeError {
         source: std::io::Error,
     },
     /// ffmpeg lacks an encoder.
-    #[error("{program} has no {encoder} encoder (Debian's ffmpeg has libsvtav1, libx264 and libx265)")]
+    #[error(
+        "{program} has no {encoder} encoder (Debian's ffmpeg has libsvtav1, libx264 and libx265)"
+    )]
     MissingEncoder {
         /// The program.
         program: String,
@@ -203,11 +205,19 @@ impl Encoder {
             .map(String::from),
         );
         match enc.codec {
-            Codec::Av1 => args.extend(["-preset", "12", "-svtav1-params", "fast-decode=0"].map(String::from)),
+            Codec::Av1 => {
+                args.extend(["-preset", "12", "-svtav1-params", "fast-decode=0"].map(String::from))
+            }
             // No B-frames: presentation order is decoding order.
             Codec::H264 => args.extend(["-preset", "medium", "-bf", "0"].map(String::from)),
             Codec::Hevc => args.extend(
-                ["-preset", "medium", "-x265-params", "bframes=0:log-level=error"].map(String::from),
+                [
+                    "-preset",
+                    "medium",
+                    "-x265-params",
+                    "bframes=0:log-level=error",
+                ]
+                .map(String::from),
             ),
         }
         args.extend(container(fps, out));
@@ -330,10 +340,12 @@ fn log_tail(log: &Path) -> String {
 /// the earlier ones' frame counts over `fps`.
 pub fn concatenate(inputs: &[PathBuf], out: &Path, fps: u32) -> Result<(), EncodeError> {
     if let [one] = inputs {
-        return std::fs::copy(one, out).map(|_| ()).map_err(|source| EncodeError::Io {
-            path: out.into(),
-            source,
-        });
+        return std::fs::copy(one, out)
+            .map(|_| ())
+            .map_err(|source| EncodeError::Io {
+                path: out.into(),
+                source,
+            });
     }
     let list = out.with_extension("ffconcat");
     let mut text = String::from("ffconcat version 1.0\n");

@@ -223,9 +223,18 @@ pub fn make_episode(
 
     let start_videos = |fps: u32| -> Result<Videos, EpisodeError> {
         Ok(Videos {
-            colour: Encoder::colour(&dir.join(COLOUR_VIDEO), (width, height), fps, settings.colour)?,
+            colour: Encoder::colour(
+                &dir.join(COLOUR_VIDEO),
+                (width, height),
+                fps,
+                settings.colour,
+            )?,
             depth: match settings.depth {
-                Some(_) => Some(Encoder::depth(&dir.join(DEPTH_VIDEO), (width, height), fps)?),
+                Some(_) => Some(Encoder::depth(
+                    &dir.join(DEPTH_VIDEO),
+                    (width, height),
+                    fps,
+                )?),
                 None => None,
             },
         })
@@ -245,9 +254,11 @@ pub fn make_episode(
         times.push(f.time_ns);
         colour_hist.add_u8(&f.rgb);
         videos.colour.write(&f.rgb)?;
-        if let (Some(enc), Some(table), Some(h)) =
-            (videos.depth.as_mut(), quant_table.as_ref(), depth_hist.as_mut())
-        {
+        if let (Some(enc), Some(table), Some(h)) = (
+            videos.depth.as_mut(),
+            quant_table.as_ref(),
+            depth_hist.as_mut(),
+        ) {
             h.add_u16(&f.depth_mm);
             depth_bytes.clear();
             for &mm in &f.depth_mm {
@@ -353,7 +364,11 @@ fn identity_of(trial: &Trial) -> Identity {
 }
 
 /// A finished episode in `dir` made from `path` with `settings`, if there is one.
-pub fn finished_episode(dir: &Path, path: &Path, settings: &EpisodeSettings) -> Option<EpisodeRecord> {
+pub fn finished_episode(
+    dir: &Path,
+    path: &Path,
+    settings: &EpisodeSettings,
+) -> Option<EpisodeRecord> {
     let bytes = std::fs::read(dir.join(RECORD)).ok()?;
     let record: EpisodeRecord = serde_json::from_slice(&bytes).ok()?;
     let size = std::fs::metadata(path).ok()?.len();

@@ -114,7 +114,9 @@ mod tests {
 
     #[test]
     fn frames_on_the_grid_pass_and_a_dropped_frame_is_refused() {
-        let times: Vec<u64> = (0..10).map(|i| (i as f64 * 1e9 / 30.0).round() as u64).collect();
+        let times: Vec<u64> = (0..10)
+            .map(|i| (i as f64 * 1e9 / 30.0).round() as u64)
+            .collect();
         for (i, &t) in times.iter().enumerate() {
             check_on_grid(i, t, times[0], 30).unwrap();
         }

@@ -74,7 +74,8 @@ pub fn video_file(root: &Path, key: &str, slot: FileSlot) -> PathBuf {
 
 /// `meta/episodes/chunk-000/file-000.parquet`.
 pub fn episodes_file(root: &Path) -> PathBuf {
-    root.join("meta/episodes").join(FileSlot::default().relative("parquet"))
+    root.join("meta/episodes")
+        .join(FileSlot::default().relative("parquet"))
 }
 
 /// What the features of a dataset are.
@@ -295,7 +296,13 @@ fn arrow_schema_of(df: &DataFrame, metadata: &[(String, String)]) -> Result<Stri
     let fields: Vec<arrow_schema::Field> = df
         .columns()
         .iter()
-        .map(|c| Ok(arrow_schema::Field::new(c.name().as_str(), arrow_type(c.dtype())?, true)))
+        .map(|c| {
+            Ok(arrow_schema::Field::new(
+                c.name().as_str(),
+                arrow_type(c.dtype())?,
+                true,
+            ))
+        })
         .collect::<Result<_, String>>()?;
     let schema =
         arrow_schema::Schema::new_with_metadata(fields, metadata.iter().cloned().collect());
@@ -315,7 +322,11 @@ fn base64(bytes: &[u8]) -> String {
     const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
     for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
         let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
         for k in 0..4 {
             if k <= chunk.len() {
@@ -334,15 +345,22 @@ pub fn write_tasks(root: &Path, tasks: &[String]) -> Result<(), LayoutError> {
     let mut df = DataFrame::new(
         tasks.len(),
         vec![
-        Column::new("task_index".into(), (0..tasks.len() as i64).collect::<Vec<i64>>()),
-        Column::new("task".into(), tasks.to_vec()),
+            Column::new(
+                "task_index".into(),
+                (0..tasks.len() as i64).collect::<Vec<i64>>(),
+            ),
+            Column::new("task".into(), tasks.to_vec()),
         ],
     )
     .map_err(|e| LayoutError::Table {
         path: path.clone(),
         source: e.into(),
     })?;
-    write_parquet(&mut df, &path, &[("pandas".into(), tasks_pandas_metadata())])
+    write_parquet(
+        &mut df,
+        &path,
+        &[("pandas".into(), tasks_pandas_metadata())],
+    )
 }
 
 /// A `List(Float32)` column of one vector per row.

@@ -205,7 +205,10 @@ pub fn export_lerobot(
             })
             .collect()
     });
-    let reused = results.iter().filter(|(r, reused)| r.is_ok() && *reused).count();
+    let reused = results
+        .iter()
+        .filter(|(r, reused)| r.is_ok() && *reused)
+        .count();
     let mut failed = Vec::new();
     let mut episodes = Vec::new();
     for (trial, (r, _)) in trials.iter().zip(results) {

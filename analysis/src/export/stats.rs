@@ -69,7 +69,10 @@ pub fn of_rows(rows: &[Vec<f64>]) -> FeatureStats {
         quantiles: vec![Vec::with_capacity(width); QUANTILES.len()],
     };
     for k in 0..width {
-        let mut column: Vec<f64> = rows.iter().map(|r| r.get(k).copied().unwrap_or(0.0)).collect();
+        let mut column: Vec<f64> = rows
+            .iter()
+            .map(|r| r.get(k).copied().unwrap_or(0.0))
+            .collect();
         column.sort_by(f64::total_cmp);
         let mean = column.iter().sum::<f64>() / n.max(1) as f64;
         let var = column.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n.max(1) as f64;
@@ -159,7 +162,7 @@ impl ChannelHistograms {
             let n: u64 = h.iter().sum();
             let nz = || h.iter().enumerate().filter(|(_, c)| **c > 0);
             let min = nz().next().map_or(0, |(v, _)| v) as f64;
-            let max = nz().last().map_or(0, |(v, _)| v) as f64;
+            let max = nz().next_back().map_or(0, |(v, _)| v) as f64;
             let total = n.max(1) as f64;
             let mean = nz().map(|(v, &c)| v as f64 * c as f64).sum::<f64>() / total;
             let var = nz()

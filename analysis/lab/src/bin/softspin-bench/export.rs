@@ -55,10 +55,15 @@ pub fn export_bench() -> anyhow::Result<()> {
                 anyhow::bail!("the benchmark export failed: {:?}", report.failed);
             }
             let bytes = folder_bytes(&out);
-            let video = |key: &str| folder_bytes(&out.join("videos").join(key)) as f64 / 1e6 / n as f64;
+            let video =
+                |key: &str| folder_bytes(&out.join("videos").join(key)) as f64 / 1e6 / n as f64;
             println!(
                 "  {}: {:.1} frames/s ({} frames in {secs:.1} s); {:.2} MB per trial (colour video {:.2} MB{})",
-                if depth { "with depth   " } else { "without depth" },
+                if depth {
+                    "with depth   "
+                } else {
+                    "without depth"
+                },
                 report.frames as f64 / secs,
                 report.frames,
                 bytes as f64 / 1e6 / n as f64,

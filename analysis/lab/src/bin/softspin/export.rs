@@ -81,7 +81,8 @@ pub struct LerobotArgs {
     /// Trials encoded at once (at least 1); each runs two ffmpeg processes.
     #[arg(long, default_value_t = 2, value_parser = jobs_parser())]
     pub jobs: usize,
-    /// Make the dataset of the trials that succeeded even when some failed.
+    /// Make the dataset of the trials that succeeded even when some failed (the exit code is
+    /// still 1).
     #[arg(long)]
     pub skip_failed: bool,
 }
@@ -132,7 +133,9 @@ pub fn run(command: ExportCommand) -> anyhow::Result<bool> {
         bar.inc(1);
         match event {
             TrialEvent::Made(_) => {}
-            TrialEvent::Reused(p) => bar.println(format!("reused (finished earlier): {}", p.display())),
+            TrialEvent::Reused(p) => {
+                bar.println(format!("reused (finished earlier): {}", p.display()))
+            }
             TrialEvent::Failed(e) => bar.println(format!("failed: {e}")),
         }
     })?;
@@ -149,7 +152,10 @@ pub fn run(command: ExportCommand) -> anyhow::Result<bool> {
             if report.failed.is_empty() {
                 String::new()
             } else {
-                format!("; {} trial(s) failed and were left out", report.failed.len())
+                format!(
+                    "; {} trial(s) failed and were left out",
+                    report.failed.len()
+                )
             },
             report.bytes as f64 / 1e6,
             out.display()

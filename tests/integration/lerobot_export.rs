@@ -4,7 +4,8 @@
 //! metadata, tasks (with pandas), the episodes table against `scores.parquet`, state and
 //! action per frame, statistics, and the colour and depth frames decoded with PyAV where
 //! LeRobot looks them up. Bad trials are refused naming the file, no dataset is left half
-//! made, and a second run reuses the finished episodes.
+//! made (a killed export leaves none), and a second run reuses the finished episodes and
+//! ends with the same bytes as an uninterrupted export.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -101,18 +102,49 @@ fn check(dataset: &Path, trials: &[PathBuf], extra: &[&str]) -> serde_json::Valu
     serde_json::from_str(out.trim()).unwrap()
 }
 
+/// The campaign exported with the default settings, uninterrupted.
+fn campaign_export() -> &'static Path {
+    static EXPORT: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    &EXPORT
+        .get_or_init(|| {
+            let dir = tempfile::tempdir().unwrap();
+            let out = dir.path().join("dataset");
+            let o = export(&[campaign()], &out, &[]);
+            assert!(o.status.success(), "{}", stderr(&o));
+            assert!(
+                !dir.path().join("dataset.partial").exists(),
+                "the staging folder is removed once the dataset is whole"
+            );
+            (dir, out)
+        })
+        .1
+}
+
+/// Every file under `dir` by its path relative to it, with its bytes.
+fn files(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(
+                    p.strip_prefix(dir).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
 #[test]
 fn a_campaign_of_two_generations_exports_and_passes_lerobot_doctor_and_the_trials_checks() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("dataset");
-    let o = export(&[campaign()], &out, &[]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let out = campaign_export();
     assert!(out.join("meta/info.json").is_file());
-    assert!(
-        !dir.path().join("dataset.partial").exists(),
-        "the staging folder is removed once the dataset is whole"
-    );
-    doctor_passes(&out);
+    doctor_passes(out);
     let trials = campaign_trials();
     assert_eq!(trials.len(), 4);
     let scores: Vec<String> = (0..2)
@@ -125,10 +157,10 @@ fn a_campaign_of_two_generations_exports_and_passes_lerobot_doctor_and_the_trial
         .collect();
     let mut extra = vec!["--scores"];
     extra.extend(scores.iter().map(String::as_str));
-    let summary = check(&out, &trials, &extra);
+    let summary = check(out, &trials, &extra);
     assert!(summary["min_psnr_db"].as_f64().unwrap() >= 35.0);
     // A second export to the same folder is refused: nothing is replaced.
-    let again = export(&[campaign()], &out, &[]);
+    let again = export(&[campaign()], out, &[]);
     assert_eq!(again.status.code(), Some(1));
     assert!(stderr(&again).contains("exists"), "{}", stderr(&again));
 }
@@ -274,4 +306,54 @@ fn no_depth_leaves_the_depth_video_out() {
         &["--no-depth", "--scores", scores.to_str().unwrap()],
     );
     doctor_passes(&out);
+}
+
+#[test]
+fn a_killed_export_leaves_no_dataset_and_run_again_ends_as_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("dataset");
+    let staging = dir.path().join("dataset.partial");
+    let mut child = Command::new(bin("softspin"))
+        .args(["export", "lerobot"])
+        .arg(campaign())
+        .arg("--out")
+        .arg(&out)
+        .args(["--jobs", "1"])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Killed once its first episode is finished.
+    let finished = || {
+        std::fs::read_dir(staging.join("episodes"))
+            .map(|d| d.flatten().any(|e| e.path().join("episode.json").is_file()))
+            .unwrap_or(false)
+    };
+    let start = std::time::Instant::now();
+    while !finished() {
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(300),
+            "no episode finished"
+        );
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the export ended ({status}) before it could be killed");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!out.exists(), "a killed export leaves no dataset");
+    let o = export(&[campaign()], &out, &["--jobs", "1"]);
+    let text = stderr(&o);
+    assert!(o.status.success(), "{text}");
+    assert!(!text.contains("(0 reused"), "{text}");
+    assert!(!staging.exists());
+    // Byte for byte the uninterrupted export (episode files, tables, statistics, info).
+    let (resumed, whole) = (files(&out), files(campaign_export()));
+    assert_eq!(
+        resumed.keys().collect::<Vec<_>>(),
+        whole.keys().collect::<Vec<_>>()
+    );
+    for (path, bytes) in &whole {
+        assert!(resumed[path] == *bytes, "{} differs", path.display());
+    }
 }

@@ -16,6 +16,7 @@ mod compressed_trials;
 mod damage;
 mod eval_cli;
 mod golden;
+mod lerobot_export;
 mod live_cli;
 mod optimize_cli;
 mod recorder_cli;

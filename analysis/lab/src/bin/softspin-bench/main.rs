@@ -29,8 +29,11 @@
 //! the segment cache and segmenting with the shipped model, scoring alone, and the file size.
 //! `live [GENERATIONS] [POPSIZE]`: peak memory and time of a campaign with `--live` against
 //! one without (`live.rs`).
+//! `export [TRIALS] [JOBS]`: `softspin export lerobot`'s frames per second and MB per trial,
+//! with and without depth (`export.rs`).
 
 mod calibrate;
+mod export;
 mod live;
 mod sam2;
 mod score;
@@ -121,6 +124,9 @@ fn main() -> anyhow::Result<()> {
     }
     if what == "calibrate" {
         return calibrate::calibrate_bench();
+    }
+    if what == "export" {
+        return export::export_bench();
     }
     if what != "cmaes" {
         anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]`, `score [TRIALS]` or `viz`");

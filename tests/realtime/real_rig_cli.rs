@@ -1580,9 +1580,88 @@ fn real_rig_records_an_848x480_realsense_recording_at_its_pose_and_scores_it() {
         .and_then(|o| o.iter().find(|(k, _)| k.contains("translation")))
         .map(|(_, v)| v.clone())
         .unwrap_or_else(|| panic!("no camera translation in {shown}"));
-    let tr: Vec<f64> = tr.as_array().unwrap().iter().map(number).collect();
+    // A component column holds a batch per row: the translation is its one instance.
+    let tr = match tr.as_array().and_then(|a| a.first()) {
+        Some(first) if first.is_array() => first.clone(),
+        _ => tr,
+    };
+    let tr: Vec<f64> = tr
+        .as_array()
+        .unwrap_or_else(|| panic!("translation {tr} in {shown}"))
+        .iter()
+        .map(number)
+        .collect();
     assert!(
         (tr[0] - 0.25).abs() < 1e-6 && (tr[1] + 0.04).abs() < 1e-6 && (tr[2] - 0.65).abs() < 1e-6,
         "{shown}"
     );
+}
+
+/// `softspin campaign --rig RIG.toml --live` streams as on the simulated rig: a headless
+/// `rerun --test-receive` gets the stream, and `live.rrd` holds each trial's scores. The view
+/// runs in `softspin campaign`, never in the recorder (whose crates have no Rerun: the
+/// architecture test).
+#[test]
+fn real_rig_campaign_with_live_streams_to_the_viewer_and_tees_its_file() {
+    let _serial = serial();
+    let rerun = workspace_root().join(".venv/bin/rerun");
+    assert!(rerun.exists(), "{} missing: run scripts/setup.sh", rerun.display());
+    let (_source_dir, source) = source_trial();
+    let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
+    let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
+    let bench = Bench::new(&rig_tables(&arm, &camera), &[("unused", SPIN_B)]);
+    let campaign = bench.out.with_file_name("lab-pen1");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut receiver = std::process::Command::new(&rerun)
+        .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--test-receive"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < deadline, "rerun never listened");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let args: Vec<std::ffi::OsString> = vec![
+        "campaign".into(),
+        "--rig".into(),
+        bench.rig.clone().into(),
+        "--object".into(),
+        "pen1".into(),
+        "--generations".into(),
+        "1".into(),
+        "--popsize".into(),
+        "2".into(),
+        "--jobs".into(),
+        "1".into(),
+        "--operator".into(),
+        "auto".into(),
+        "--out".into(),
+        campaign.clone().into(),
+        "--live".into(),
+        url.into(),
+    ];
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let mut child = spawn_softspin(&args, std::process::Stdio::null());
+    let (status, err) = finish(&mut child, Duration::from_secs(180));
+    assert!(status.success(), "{err}");
+    assert!(!err.contains("warning: live view"), "{err}");
+    let (status, rerr) = finish(&mut receiver, Duration::from_secs(60));
+    assert!(status.success(), "rerun --test-receive: {rerr}");
+    let py = std::process::Command::new(workspace_root().join(".venv/bin/python"))
+        .arg(workspace_root().join("tests/python/check_viz_rrd.py"))
+        .arg("live")
+        .arg(campaign.join("live.rrd"))
+        .arg(&campaign)
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", String::from_utf8_lossy(&py.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(v["trials_compared"], 2, "{v}");
 }

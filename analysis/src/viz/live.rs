@@ -292,11 +292,11 @@ impl LiveView {
 /// Watches a campaign another process runs (it writes nothing into the folder) until that
 /// process has ended (the folder's lock is free) and everything that landed was sent.
 pub fn watch(campaign: &Path, opts: LiveOptions) -> Result<LiveReport, VizError> {
-    if !campaign.join("campaign.json").is_file() {
+    if !campaign.join("campaign.json").is_file() && !campaign.join(".lock").is_file() {
         return Err(VizError::Input {
             path: campaign.into(),
-            message: "is not a campaign folder (no campaign.json); give the --out of a \
-                      `softspin campaign`"
+            message: "is neither a campaign's folder (campaign.json) nor an evaluation's; give \
+                      the --out of a `softspin campaign` or `softspin eval`"
                 .into(),
         });
     }
@@ -572,6 +572,11 @@ fn run_id(dir: &Path) -> String {
 /// generation), scores table, trials folder)`.
 fn scored_steps(dir: &Path) -> Vec<(u64, usize, PathBuf, PathBuf)> {
     let mut out = Vec::new();
+    // An evaluation's folder: its trials and table at the top.
+    let scores = dir.join("scores.parquet");
+    if scores.is_file() {
+        out.push((0, 0, scores, dir.join("trials")));
+    }
     let mut last = 0;
     for g in 0.. {
         let gen_dir = generation_dir(dir, g);
@@ -617,6 +622,19 @@ pub fn phase_of(dir: &Path) -> String {
             format!("scoring {what}")
         })
     };
+    if !generation_dir(dir, 0).is_dir() && !dir.join("campaign.json").is_file() {
+        // An evaluation: its trials at the top.
+        if dir.join("scores.parquet").is_file() {
+            return "the evaluation scored".into();
+        }
+        let n = std::fs::read_dir(dir.join("trials"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".mcap"))
+            .count();
+        return format!("the evaluation: {n} trial(s) recorded");
+    }
     let mut g = 0;
     while generation_dir(dir, g + 1).is_dir() {
         g += 1;

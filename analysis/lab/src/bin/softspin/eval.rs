@@ -43,6 +43,8 @@ pub struct Args {
     /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
     #[arg(long, value_enum, default_value = "all")]
     pub keep_trials: KeepTrialsArg,
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
 }
 
 /// Runs the subcommand; `Ok(false)` is a run that finished with failures to report.
@@ -58,6 +60,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         seed,
         out,
         keep_trials,
+        live,
     } = args;
 
     let act: softspin_schemas::action::Action = if action == "chosen" {
@@ -89,7 +92,10 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         Some(d) => d.join(&name),
         None => PathBuf::from(&name),
     });
-    let e = match rig.real(seed)? {
+    let real = rig.real(seed)?;
+    // On a thread of this process (never the recorder's): the evaluation never waits on it.
+    let live_view = live.start(&out)?;
+    let e = match real {
         None => {
             if confirm_by_operator {
                 anyhow::bail!(
@@ -107,7 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
                 score.into(),
                 2,
                 keep_trials.into(),
-            )?
+            )
         }
         Some(recorder) => {
             let extra: &[&str] = if confirm_by_operator {
@@ -126,9 +132,11 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
                 }),
                 2,
                 keep_trials.into(),
-            )?
+            )
         }
     };
+    crate::live::finish(live_view);
+    let e = e?;
     let (l0, l1) = softspin_lab::evaluate::wilson_interval(e.label_successes, e.trials);
     let (t0, t1) = softspin_lab::evaluate::wilson_interval(e.truth_successes, e.trials);
     println!(

@@ -1605,7 +1605,11 @@ fn real_rig_records_an_848x480_realsense_recording_at_its_pose_and_scores_it() {
 fn real_rig_campaign_with_live_streams_to_the_viewer_and_tees_its_file() {
     let _serial = serial();
     let rerun = workspace_root().join(".venv/bin/rerun");
-    assert!(rerun.exists(), "{} missing: run scripts/setup.sh", rerun.display());
+    assert!(
+        rerun.exists(),
+        "{} missing: run scripts/setup.sh",
+        rerun.display()
+    );
     let (_source_dir, source) = source_trial();
     let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
     let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
@@ -1617,7 +1621,13 @@ fn real_rig_campaign_with_live_streams_to_the_viewer_and_tees_its_file() {
         .unwrap()
         .port();
     let mut receiver = std::process::Command::new(&rerun)
-        .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--test-receive"])
+        .args([
+            "--bind",
+            "127.0.0.1",
+            "--port",
+            &port.to_string(),
+            "--test-receive",
+        ])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -1661,7 +1671,11 @@ fn real_rig_campaign_with_live_streams_to_the_viewer_and_tees_its_file() {
         .arg(&campaign)
         .output()
         .unwrap();
-    assert!(py.status.success(), "{}", String::from_utf8_lossy(&py.stderr));
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
     assert_eq!(v["trials_compared"], 2, "{v}");
 }

@@ -732,7 +732,7 @@ pub fn log_trial_every(
     let mut log_error: Option<VizError> = None;
     let mut on_frame = |d: &FrameDetail| {
         if log_error.is_none()
-            && d.frame.index % frame_every == 0
+            && d.frame.index.is_multiple_of(frame_every)
             && let Err(e) = log_frame(rec, &k, d, &unbounded)
         {
             log_error = Some(e);
@@ -796,7 +796,7 @@ pub fn log_trial_every(
         &k,
         frames
             .into_iter()
-            .filter(|f| f.index % frame_every == 0)
+            .filter(|f| f.index.is_multiple_of(frame_every))
             .collect(),
     )?;
     log_topics(rec, &topics, &k, &frame_of_time)?;

@@ -34,7 +34,7 @@ pub const DEFAULT_FPS: f64 = 10.0;
 const POLL: Duration = Duration::from_millis(500);
 /// Messages waiting for the viewer at most; past that, live messages are dropped (a
 /// message is a chunk of at most a few frames: this bounds the sender's memory).
-const VIEWER_QUEUE: usize = 16;
+const VIEWER_QUEUE: usize = 64;
 /// Where the loop's phase is shown.
 pub const LIVE_PHASE: &str = "campaign/phase";
 /// The best reward so far, per generation.
@@ -144,9 +144,6 @@ fn forward(
             };
             for msg in queue {
                 rerun::sink::LogSink::send(&sink, msg);
-                // One message in the gRPC client at a time (its own queue holds 100 of any
-                // size): the sender's memory stays bounded by ours.
-                let _ = rerun::sink::LogSink::flush_blocking(&sink, Duration::from_secs(5));
                 connected(&sink);
             }
             let _ = rerun::sink::LogSink::flush_blocking(&sink, Duration::from_secs(2));
@@ -254,7 +251,6 @@ impl LiveView {
                     }
                 }
                 // What landed last.
-                poller.finishing = true;
                 poller.poll();
                 poller.finish()
             })
@@ -308,7 +304,6 @@ pub fn watch(campaign: &Path, opts: LiveOptions) -> Result<LiveReport, VizError>
     let lock = campaign.join(".lock");
     loop {
         let running = softspin_schemas::held_lock::holder_of(&lock).is_some();
-        poller.finishing = !running;
         poller.poll();
         if !running {
             break;
@@ -335,8 +330,6 @@ struct Poller {
     frame_every: u32,
     url: String,
     seen: Arc<ViewerSeen>,
-    /// The last look: send everything, whatever the loop is doing.
-    finishing: bool,
 }
 
 impl Poller {
@@ -378,7 +371,6 @@ impl Poller {
             frame_every,
             url,
             seen,
-            finishing: false,
         })
     }
 
@@ -406,11 +398,6 @@ impl Poller {
             };
             for row in &rows {
                 let trial = softspin_schemas::plan::trial_path(&trials, &row.candidate);
-                // A trial's view holds its frames in memory: never while the loop scores (and
-                // holds its own), so the live view adds little to the run's peak memory.
-                if !self.finishing && phase_of(&self.dir).starts_with("scoring") {
-                    return;
-                }
                 let name = trial
                     .file_name()
                     .map(|n| n.to_string_lossy().into_owned())

@@ -147,27 +147,27 @@ pub struct Encoder {
     log: PathBuf,
 }
 
+/// The options every ffmpeg run here starts with: no terminal input, errors only, overwrite
+/// (the output is always a temporary file of ours).
+const QUIET: [&str; 5] = ["-nostdin", "-hide_banner", "-loglevel", "error", "-y"];
+
 fn raw_input(pix_fmt: &str, (width, height): (u32, u32), fps: u32) -> Vec<String> {
-    [
-        "-nostdin",
-        "-hide_banner",
-        "-loglevel",
-        "error",
-        "-y",
-        "-f",
-        "rawvideo",
-        "-pix_fmt",
-        pix_fmt,
-        "-s",
-        &format!("{width}x{height}"),
-        "-framerate",
-        &fps.to_string(),
-        "-i",
-        "-",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect()
+    QUIET
+        .iter()
+        .chain(&[
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            pix_fmt,
+            "-s",
+            &format!("{width}x{height}"),
+            "-framerate",
+            &fps.to_string(),
+            "-i",
+            "-",
+        ])
+        .map(|s| s.to_string())
+        .collect()
 }
 
 fn container(fps: u32, out: &Path) -> Vec<String> {
@@ -366,20 +366,11 @@ pub fn concatenate(inputs: &[PathBuf], out: &Path, fps: u32) -> Result<(), Encod
         source,
     })?;
     let program = ffmpeg_program();
-    let mut args: Vec<String> = [
-        "-nostdin",
-        "-hide_banner",
-        "-loglevel",
-        "error",
-        "-y",
-        "-f",
-        "concat",
-        "-safe",
-        "0",
-        "-i",
-    ]
-    .map(String::from)
-    .to_vec();
+    let mut args: Vec<String> = QUIET
+        .iter()
+        .chain(&["-f", "concat", "-safe", "0", "-i"])
+        .map(|s| s.to_string())
+        .collect();
     args.push(list.display().to_string());
     args.extend(["-c", "copy"].map(String::from));
     args.extend(container(fps, out));

@@ -35,8 +35,12 @@ fn url(port: u16) -> String {
 
 /// `rerun --test-receive` on `port`: exits 0 once it received a stream and the sender went
 /// quiet, 1 if nothing came.
+/// A receiving viewer on `port`, in its own process group: `.venv/bin/rerun` is a Python
+/// launcher whose child is the viewer, so the two are stopped together ([`kill_group`]).
 fn receiver(port: u16) -> Child {
+    use std::os::unix::process::CommandExt as _;
     let child = Command::new(rerun_cli())
+        .process_group(0)
         .args([
             "--bind",
             "127.0.0.1",
@@ -55,6 +59,16 @@ fn receiver(port: u16) -> Child {
         std::thread::sleep(Duration::from_millis(100));
     }
     child
+}
+
+/// SIGKILL to the process group `child` leads (the launcher and the viewer it started).
+fn kill_group(child: &mut Child) {
+    let status = Command::new("kill")
+        .args(["-KILL", "--", &format!("-{}", child.id())])
+        .status()
+        .unwrap();
+    assert!(status.success(), "kill of the viewer's group failed");
+    let _ = child.wait();
 }
 
 fn wait_ok(mut child: Child, limit: Duration, what: &str) -> Output {
@@ -259,8 +273,16 @@ fn a_viewer_killed_mid_campaign_costs_a_warning_never_a_trial() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    viewer.kill().unwrap();
-    let _ = viewer.wait();
+    kill_group(&mut viewer);
+    // The viewer is gone: nothing listens on its port any more.
+    let gone_by = Instant::now() + Duration::from_secs(10);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+        assert!(
+            Instant::now() < gone_by,
+            "the viewer still listens after its kill"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let deadline = Instant::now() + Duration::from_secs(600);
     while run.try_wait().unwrap().is_none() {
         assert!(Instant::now() < deadline, "the campaign never ended");

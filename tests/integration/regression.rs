@@ -439,3 +439,65 @@ fn dark_first_frame_failed_every_trial_for_want_of_markers() {
     assert_eq!(rows[0]["error"], "", "{:?}", rows[0]);
     assert_eq!(rows[0]["prompt_frame"], "0");
 }
+
+/// Fixed: `softspin viz` plotted a trial whose scoring starts after frame 0 (its first frames
+/// too dark for the markers) with each value at the time of the frame before: the rows from
+/// the prompt frame on were paired with the frames' times from frame 0.
+#[test]
+fn late_prompt_trial_was_plotted_a_frame_early_on_the_time_timeline() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    let (s, d, g) = GOOD_PEN1;
+    write_plan(&plan, "pen1", &[("spin", s, d, g)]);
+    let trials = dir.path().join("trials");
+    TestCommand::new("softspin-record")
+        .args(["run", "--object", "pen1", "--seed", "3"])
+        .args(["--warmup-gain", "0", "--warmup-frames", "5"])
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--out")
+        .arg(&trials)
+        .assert_ok();
+    let trial = trials.join("spin.mcap");
+    let rrd = dir.path().join("spin.rrd");
+    let o = run(
+        "softspin",
+        &[
+            "viz",
+            trial.to_str().unwrap(),
+            "--out",
+            rrd.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (scores, frames) = (dir.path().join("s.parquet"), dir.path().join("f.parquet"));
+    let o = run(
+        "softspin",
+        &[
+            "score",
+            trial.to_str().unwrap(),
+            "--out",
+            scores.to_str().unwrap(),
+            "--frames",
+            frames.to_str().unwrap(),
+            "--no-cache",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let py = std::process::Command::new(venv_python())
+        .arg(workspace_root().join("tests/python/check_viz_rrd.py"))
+        .arg("trial")
+        .args([&rrd, &scores, &frames])
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", stderr(&py));
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    // Frame 0 is black: scoring starts at frame 1, and the plots are at each frame's time.
+    assert_eq!(v["frames"], 120, "{v}");
+    assert_eq!(v["prompt_frame"], 1, "{v}");
+    assert_eq!(
+        v["theta_z_compared"].as_u64().map(|n| n > 100),
+        Some(true),
+        "{v}"
+    );
+}

@@ -61,6 +61,14 @@ def fail(message):
 
 
 TIMELINES = ["frame", "time", "generation"]
+# Series plotted per scored frame, on both the frame and the time timelines.
+PLOTS_AT_FRAMES = [
+    "/plots/theta_z_rad/estimate",
+    "/plots/theta_z_unwrapped_rad/estimate",
+    "/plots/points/kept",
+    "/plots/held/estimate",
+    "/plots/reward/running",
+]
 # Components whose values are read; the others are only checked for presence.
 VALUES = ["Scalars:scalars"]
 
@@ -127,6 +135,19 @@ def check_trial_rows(rows, name):
     return rgb, frames
 
 
+def check_plot_times(rows, times, name):
+    """Every plotted value sits at its own frame's time (`times`: frame -> ns, of the frames
+    whose images were logged)."""
+    for entity in PLOTS_AT_FRAMES:
+        for t, _ in rows.get(entity, []):
+            f = t.get("frame")
+            if f in times and t.get("time") != times[f]:
+                fail(
+                    f"{name} {entity}: frame {f} plotted at {t.get('time')} ns, the frame's "
+                    f"time is {times[f]} ns"
+                )
+
+
 def check_trial(rrd, scores_path, frames_path):
     reader = RrdReader(rrd)
     stores = recordings(reader, "softspin_trial")
@@ -140,13 +161,16 @@ def check_trial(rrd, scores_path, frames_path):
     table = pl.read_parquet(frames_path).sort("frame")
     if scores.height != 1 or scores["error"][0] is not None:
         fail(f"{scores_path}: expected one scored trial")
-    if table.height != len(frames):
-        fail(f"{rrd}: {len(frames)} frames, {frames_path} has {table.height}")
+    # Scoring starts at the prompt frame (the first whose markers are seen).
+    prompt = int(scores["prompt_frame"][0])
+    if table.height != len(frames) - prompt:
+        fail(f"{rrd}: {len(frames)} frames from prompt frame {prompt}, {frames_path} has {table.height}")
     # Frame times: the rrd's `time` timeline is the table's time_secs.
     times = {t["frame"]: t["time"] for t in rgb}
     for f, secs in zip(table["frame"], table["time_secs"]):
         if abs(times[f] * 1e-9 - secs) > 1e-9:
             fail(f"frame {f}: time {times[f]} ns in the rrd, {secs} s in the table")
+    check_plot_times(rows, times, rrd)
 
     def column(name, cast=float):
         return {
@@ -174,8 +198,8 @@ def check_trial(rrd, scores_path, frames_path):
         ("/plots/reward/p_fall", "p_fall"),
     ]:
         got = series(rows, entity)
-        if len(got) != len(frames):
-            fail(f"{entity}: {len(got)} values for {len(frames)} frames")
+        if len(got) != table.height:
+            fail(f"{entity}: {len(got)} values for {table.height} scored frames")
         if not math.isclose(got[last], scores[col][0], rel_tol=0, abs_tol=0):
             fail(f"{entity}: last value {got[last]!r}, {scores_path} {col} {scores[col][0]!r}")
     blueprints = [b for b in reader.blueprints() if b.application_id == "softspin_trial"]
@@ -187,6 +211,7 @@ def check_trial(rrd, scores_path, frames_path):
         "success": bool(scores["success"][0]),
         "has_truth": has_truth,
         "has_blueprint": bool(blueprints),
+        "prompt_frame": prompt,
         "entities": len(rows),
     }
 
@@ -266,6 +291,11 @@ def check_live(rrd, camp):
             if len(stores) != 1:
                 fail(f"{rrd}: {len(stores)} recordings of trial {name}, expected 1")
             rows = rows_by_entity(reader, stores[0])
+            missing = [e for e in TRIAL_ENTITIES if e not in rows]
+            if missing:
+                fail(f"{name}: entities missing: {missing}")
+            rgb = [t for t, c in rows["/world/camera/image/rgb"] if "EncodedImage:blob" in c]
+            check_plot_times(rows, {t["frame"]: t["time"] for t in rgb}, name)
             table = frames.filter(pl.col("trial_id") == row["trial_id"]).sort("frame")
             want = {
                 f: float(v)

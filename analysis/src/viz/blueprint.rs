@@ -84,6 +84,16 @@ pub fn trial(has_truth: bool) -> Blueprint {
 
 /// The campaign layout: rewards and step size on top, the mean below, the summary beside.
 pub fn campaign(parameters: &[String]) -> Blueprint {
+    campaign_layout(parameters, false)
+}
+
+/// The live campaign layout: [`campaign`]'s, with the best reward so far beside each
+/// generation's and the loop's phase in place of the summary (written only at the end).
+pub fn live_campaign(parameters: &[String]) -> Blueprint {
+    campaign_layout(parameters, true)
+}
+
+fn campaign_layout(parameters: &[String], live: bool) -> Blueprint {
     let servo: Vec<String> = parameters
         .iter()
         .filter(|p| p.ends_with("_deg"))
@@ -99,16 +109,25 @@ pub fn campaign(parameters: &[String]) -> Blueprint {
     if parameters.iter().any(|p| p == "grasp_offset_mm") {
         mean_views.push(plot("CMA-ES mean: grasp offset (mm)", &[&grasp]));
     }
-    let top = Horizontal::new([
-        plot(
-            "reward per candidate",
-            &[CANDIDATE_REWARDS, BEST_REWARD, MEAN_REWARD],
-        ),
-        plot("successes per generation", &[SUCCESSES]),
-        plot("CMA-ES step size", &[SIGMA]),
+    let side: ContainerLike = if live {
+        TextLogView::new("phase")
+            .with_origin(format!("/{LIVE_PHASE}"))
+            .into()
+    } else {
         TextDocumentView::new("campaign")
             .with_origin(format!("/{CAMPAIGN_SUMMARY}"))
-            .into(),
+            .into()
+    };
+    let rewards: &[&str] = if live {
+        &[CANDIDATE_REWARDS, BEST_REWARD, MEAN_REWARD, BEST_SO_FAR]
+    } else {
+        &[CANDIDATE_REWARDS, BEST_REWARD, MEAN_REWARD]
+    };
+    let top = Horizontal::new([
+        plot("reward per candidate", rewards),
+        plot("successes per generation", &[SUCCESSES]),
+        plot("CMA-ES step size", &[SIGMA]),
+        side,
     ]);
     Blueprint::new(Vertical::new([
         top.into(),

@@ -247,6 +247,19 @@ pub fn parameter_names(settings: &CampaignSettings) -> Vec<String> {
     names
 }
 
+/// [`parameter_names`] of the campaign in `dir`; the seven of the action without a grasp
+/// offset when its `campaign.json` is not there (an evaluation's folder, or not yet written).
+pub fn parameter_names_in(dir: &Path) -> Vec<String> {
+    match read_json::<CampaignSettings>(&dir.join("campaign.json")) {
+        Ok(settings) => parameter_names(&settings),
+        Err(_) => {
+            let mut names: Vec<String> = (0..6).map(scores::servo_delta_deg).collect();
+            names.push(scores::CATCH_DELAY_SECS.into());
+            names
+        }
+    }
+}
+
 fn series(
     rec: &RecordingStream,
     entity: &str,

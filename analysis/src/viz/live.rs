@@ -8,7 +8,7 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::time::{Duration, Instant};
 
@@ -32,13 +32,21 @@ pub const LIVE_FILE: &str = "live.rrd";
 pub const DEFAULT_FPS: f64 = 10.0;
 /// How often the folder is looked at.
 const POLL: Duration = Duration::from_millis(500);
-/// Messages waiting for the viewer at most; past that, live messages are dropped (a
-/// message is a chunk of at most a few frames: this bounds the sender's memory).
+/// Messages waiting for the viewer at most, and their bytes at most; past either, live
+/// messages are dropped (counted, and kept in the file): this bounds the sender's memory.
 const VIEWER_QUEUE: usize = 64;
-/// Where the loop's phase is shown.
-pub const LIVE_PHASE: &str = "campaign/phase";
-/// The best reward so far, per generation.
-pub const BEST_SO_FAR: &str = "campaign/reward/best_so_far";
+const VIEWER_QUEUE_BYTES: usize = 8 << 20;
+/// Bytes handed to the gRPC client and not yet known to be sent; past that, the forwarding
+/// thread waits for the viewer ([`FLUSH_WAIT`] at most) and drops what it cannot send (the
+/// client's own queue is a hundred messages of any size).
+const CLIENT_BYTES: usize = 4 << 20;
+/// Bytes a recording's batcher holds at most before logging waits for the sink (the SDK's
+/// default is 100 MB, more than the rest of the live view together).
+const BATCHER_BYTES: usize = 8 << 20;
+/// How long the live view's logging waits for room in the queue before dropping.
+const QUEUE_WAIT: Duration = Duration::from_secs(1);
+/// How long the forwarding thread waits for a slow viewer before dropping.
+const FLUSH_WAIT: Duration = Duration::from_secs(2);
 
 /// Which viewer to stream to.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -86,8 +94,20 @@ pub struct LiveReport {
 #[derive(Clone)]
 struct LiveSink {
     file: Option<RrdWriter>,
-    viewer: SyncSender<rerun::log::LogMsg>,
+    viewer: SyncSender<(rerun::log::LogMsg, usize)>,
+    /// Bytes of the messages in the queue.
+    queued_bytes: Arc<AtomicUsize>,
+    /// The last message found the queue full for [`QUEUE_WAIT`]: the next ones do not wait.
+    stalled: Arc<AtomicBool>,
     dropped: Arc<AtomicU64>,
+}
+
+/// The memory a message holds (its Arrow data; the others are small).
+fn message_bytes(msg: &rerun::log::LogMsg) -> usize {
+    match msg {
+        rerun::log::LogMsg::ArrowMsg(_, m) => m.batch.get_array_memory_size(),
+        _ => 1024,
+    }
 }
 
 impl rerun::sink::LogSink for LiveSink {
@@ -95,9 +115,24 @@ impl rerun::sink::LogSink for LiveSink {
         if let Some(f) = &self.file {
             f.send(msg.clone());
         }
-        match self.viewer.try_send(msg) {
+        let bytes = message_bytes(&msg);
+        // A full queue is waited on a moment (this is the live view's own logging, never the
+        // campaign's loop), then, while the viewer stays behind, not waited on at all.
+        let until = Instant::now() + QUEUE_WAIT;
+        while self.queued_bytes.load(Ordering::Relaxed) + bytes > VIEWER_QUEUE_BYTES {
+            if self.stalled.load(Ordering::Relaxed) || Instant::now() > until {
+                self.stalled.store(true, Ordering::Relaxed);
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        self.stalled.store(false, Ordering::Relaxed);
+        self.queued_bytes.fetch_add(bytes, Ordering::Relaxed);
+        match self.viewer.try_send((msg, bytes)) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                self.queued_bytes.fetch_sub(bytes, Ordering::Relaxed);
                 self.dropped.fetch_add(1, Ordering::Relaxed);
             }
         }
@@ -121,12 +156,16 @@ struct ViewerSeen {
 }
 
 /// Forwards the queue to the viewer on its own thread (the gRPC client blocks when the
-/// viewer is slow; only this thread waits).
+/// viewer is slow; only this thread waits), with at most [`CLIENT_BYTES`] in the client:
+/// past that it waits for the viewer to take them, and drops what comes meanwhile.
 fn forward(
     url: String,
-    queue: Receiver<rerun::log::LogMsg>,
+    queue: Receiver<(rerun::log::LogMsg, usize)>,
+    sink_state: &LiveSink,
     seen: Arc<ViewerSeen>,
 ) -> Result<(), VizError> {
+    let queued_bytes = sink_state.queued_bytes.clone();
+    let dropped = sink_state.dropped.clone();
     use std::str::FromStr as _;
     let uri = rerun::external::re_uri::ProxyUri::from_str(&url).map_err(|e| {
         VizError::Rerun(format!(
@@ -142,8 +181,22 @@ fn forward(
                     seen.connected.store(true, Ordering::SeqCst);
                 }
             };
-            for msg in queue {
+            let mut unsent_bytes = 0_usize;
+            for (msg, bytes) in queue {
+                queued_bytes.fetch_sub(bytes, Ordering::Relaxed);
+                if unsent_bytes >= CLIENT_BYTES
+                    && sink.status() == rerun::sink::GrpcSinkConnectionState::Connected
+                    && rerun::sink::LogSink::flush_blocking(&sink, FLUSH_WAIT).is_ok()
+                {
+                    unsent_bytes = 0;
+                }
+                if unsent_bytes >= CLIENT_BYTES {
+                    // The viewer is slow, absent or gone.
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                    continue;
+                }
                 rerun::sink::LogSink::send(&sink, msg);
+                unsent_bytes += bytes;
                 connected(&sink);
             }
             let _ = rerun::sink::LogSink::flush_blocking(&sink, Duration::from_secs(2));
@@ -325,6 +378,7 @@ struct Poller {
     /// File names of trials whose views an earlier run's file holds.
     trials_in_file: BTreeSet<String>,
     best_so_far: f64,
+    layout_sent: bool,
     phase: String,
     report: LiveReport,
     frame_every: u32,
@@ -347,13 +401,24 @@ impl Poller {
         let url = viewer_url(&opts.viewer)?;
         let (tx, rx) = std::sync::mpsc::sync_channel(VIEWER_QUEUE);
         let seen = Arc::new(ViewerSeen::default());
-        forward(url.clone(), rx, seen.clone())?;
         let sink = LiveSink {
             file: writer.clone(),
             viewer: tx,
+            queued_bytes: Arc::new(AtomicUsize::new(0)),
+            stalled: Arc::new(AtomicBool::new(false)),
             dropped: Arc::new(AtomicU64::new(0)),
         };
-        let campaign = open(&sink, CAMPAIGN_APP_ID, &format!("live-{}", run_id(dir)))?;
+        forward(url.clone(), rx, &sink, seen.clone())?;
+        let name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let campaign = open(
+            &sink,
+            CAMPAIGN_APP_ID,
+            &format!("live-{}", run_id(dir)),
+            &format!("campaign {name}"),
+        )?;
         // A trial at 30 fps sent at `fps`.
         let frame_every = (30.0 / opts.fps.max(0.1)).round().max(1.0) as u32;
         Ok(Poller {
@@ -366,6 +431,7 @@ impl Poller {
             trials_sent: BTreeSet::new(),
             trials_in_file,
             best_so_far: f64::NEG_INFINITY,
+            layout_sent: false,
             phase: String::new(),
             report,
             frame_every,
@@ -376,6 +442,16 @@ impl Poller {
 
     /// Sends what landed since the last look; a failure is a warning, once per cause.
     fn poll(&mut self) {
+        if !self.layout_sent {
+            // The layout first: the viewer takes a blueprint that precedes the data.
+            let names = super::campaign::parameter_names_in(&self.dir);
+            if let Err(e) =
+                super::send_blueprint(&self.campaign, &super::blueprint::live_campaign(&names))
+            {
+                self.warn(format!("the campaign's layout: {e}"));
+            }
+            self.layout_sent = true;
+        }
         let phase = phase_of(&self.dir);
         if phase != self.phase {
             self.phase = phase.clone();
@@ -436,6 +512,7 @@ impl Poller {
             &self.sink,
             TRIAL_APP_ID,
             &format!("live-{}{TRIAL_SEP}{id}", run_id(&self.dir)),
+            id.strip_suffix(".mcap").unwrap_or(&id),
         )?;
         super::trial::log_trial_every(
             &rec,
@@ -446,6 +523,8 @@ impl Poller {
             self.frame_every,
         )?;
         rec.flush_blocking().map_err(rerun_err)?;
+        drop(rec);
+        give_back_freed_memory();
         self.report.trials += 1;
         Ok(())
     }
@@ -542,10 +621,36 @@ impl Poller {
     }
 }
 
-/// A recording of `app` logging to `sink`.
-fn open(sink: &LiveSink, app: &'static str, id: &str) -> Result<RecordingStream, VizError> {
+/// Returns the memory a trial's view freed to the system (its frames and chunks were freed
+/// on the batcher's, the encoder's and the gRPC client's threads too), so that the campaign's
+/// own scoring does not find it still resident beside its frames.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[allow(unsafe_code)]
+fn give_back_freed_memory() {
+    // SAFETY: malloc_trim only returns free memory of the allocator's arenas to the system;
+    // it takes the arenas' locks and touches no memory in use.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn give_back_freed_memory() {}
+
+/// A recording of `app` logging to `sink`, named `name` in the viewer's list.
+fn open(
+    sink: &LiveSink,
+    app: &'static str,
+    id: &str,
+    name: &str,
+) -> Result<RecordingStream, VizError> {
     let rec = RecordingStreamBuilder::new(app)
         .recording_id(id)
+        .recording_name(name)
+        .batcher_config(rerun::log::ChunkBatcherConfig {
+            max_bytes_in_flight: BATCHER_BYTES as u64,
+            ..rerun::log::ChunkBatcherConfig::DEFAULT
+        })
         .buffered()
         .map_err(rerun_err)?;
     rec.set_sink(Box::new(sink.clone()));

@@ -10,6 +10,7 @@ pub mod campaign;
 pub mod live;
 pub mod output;
 pub mod paths;
+mod streamed;
 pub mod topics;
 pub mod trial;
 

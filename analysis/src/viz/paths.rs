@@ -84,3 +84,7 @@ pub const SIGMA: &str = "campaign/cmaes/sigma";
 pub const MEAN: &str = "campaign/cmaes/mean";
 /// The campaign's settings and best action (Markdown).
 pub const CAMPAIGN_SUMMARY: &str = "campaign/summary";
+/// Where a live view shows the loop's phase (recording trial 4/13 of generation 3, ...).
+pub const LIVE_PHASE: &str = "campaign/phase";
+/// The best reward so far, per generation (live view).
+pub const BEST_SO_FAR: &str = "campaign/reward/best_so_far";

@@ -16,13 +16,13 @@ use super::topics::{Pose, ServoSample, TrialTopics, read_topics};
 use super::{VizError, rerun_err};
 use crate::score::batch::Segmenters;
 use crate::score::cache;
-use crate::score::cloud::masked_cloud;
+use crate::score::cloud::segmented_cloud;
 use crate::score::config::{FingertipBox, ScoreConfig};
 use crate::score::markers::{Marker, find_prompt_frame};
-use crate::score::orientation::marker_pixels;
-use crate::score::pipeline::{FrameDetail, FrameRow, score_frames_observed};
+use crate::score::orientation::marker_centroids;
+use crate::score::pipeline::{FrameDetail, FrameGeometry, FrameRow, score_frames_observed};
 use crate::score::reward::{FrameState, reward};
-use crate::segment::{SegmentError, Segmenter};
+use crate::score::segmented::SegmentedFrame;
 use softspin_schemas::camera::Intrinsics;
 use softspin_trial::{Frame, Trial};
 
@@ -68,30 +68,14 @@ fn drawn(points: &[[f64; 3]]) -> impl Iterator<Item = [f32; 3]> + '_ {
     points.iter().step_by(step).map(|p| f32x3(*p))
 }
 
-/// Replays masks from the segment cache.
-struct Replay(std::vec::IntoIter<Vec<bool>>);
-
-impl Segmenter for Replay {
-    fn prompt(&mut self, frame: &Frame, _: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
-        self.propagate(frame)
-    }
-    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
-        self.0.next().ok_or(SegmentError {
-            frame: frame.index,
-            message: "the segment cache ran out of masks".into(),
-        })
-    }
-}
-
-/// The trial's masks from `softspin score`'s segment cache in `dir`, when it holds this
-/// file's frames for this segmenter (read only: viz never writes the cache).
-fn cached_masks(
+/// The trial's segmented frames from `softspin score`'s segment cache in `dir`, when it holds
+/// this file's frames for this segmenter (read only: viz never writes the cache).
+fn cached_segments(
     dir: &Path,
     path: &Path,
     trial: &Trial,
-    frames: usize,
     segmenters: &Segmenters,
-) -> Option<(usize, Vec<Vec<bool>>)> {
+) -> Option<Vec<SegmentedFrame>> {
     if !dir.is_dir() {
         return None;
     }
@@ -100,14 +84,7 @@ fn cached_masks(
         cache::known_content_hash(dir, path).unwrap_or_else(|| cache::sha256_hex(trial.bytes()));
     // A damaged entry is not used here; `softspin score` reports and rewrites it.
     let (header, segs) = cache::load(dir, &cache::cache_key(&hash, &id)).ok()??;
-    // The cached frames start at the prompt frame.
-    let start = segs.first().map_or(0, |s| s.index as usize);
-    if header.segmenter != id || header.content_sha256 != hash || segs.len() + start != frames {
-        return None;
-    }
-    let k = trial.calibration;
-    let pixels = (k.width * k.height) as usize;
-    Some((start, segs.iter().map(|s| s.mask(pixels)).collect()))
+    (header.segmenter == id && header.content_sha256 == hash && !segs.is_empty()).then_some(segs)
 }
 
 fn rgb(c: [u8; 3]) -> rerun::Color {
@@ -262,21 +239,22 @@ fn log_static(
     Ok(())
 }
 
-/// Everything of one frame the pipeline computed.
-fn log_frame(
+/// Everything of one frame the pipeline computed: its mask, the marker pixels seen in it,
+/// the segmented and kept clouds and the axis (`seg` is the frame reduced to its mask).
+pub(super) fn log_segmented(
     rec: &RecordingStream,
     k: &Intrinsics,
-    d: &FrameDetail,
-    unbounded: &FingertipBox,
+    seg: &SegmentedFrame,
+    geometry: &FrameGeometry,
 ) -> Result<(), VizError> {
-    let f = d.frame;
-    set_frame_time(rec, f.index, f.time_ns);
+    set_frame_time(rec, seg.index, seg.time_ns);
     let res = [k.width, k.height];
-    let mask: Vec<u8> = d
-        .mask
-        .iter()
-        .map(|m| if *m { CLASS_ESTIMATE } else { 0 })
-        .collect();
+    let mut mask = vec![0_u8; (k.width * k.height) as usize];
+    for &i in &seg.pixels {
+        if let Some(m) = mask.get_mut(i as usize) {
+            *m = CLASS_ESTIMATE;
+        }
+    }
     rec.log(
         MASK,
         &rerun::SegmentationImage::new(
@@ -287,7 +265,7 @@ fn log_frame(
         .with_draw_order(2.0),
     )
     .map_err(rerun_err)?;
-    let (red, green) = marker_pixels(f, d.mask, k.width);
+    let (red, green) = marker_centroids(seg, k.width);
     let seen: Vec<([f32; 2], [u8; 3], &str)> = [(red, RED, "red"), (green, GREEN, "green")]
         .into_iter()
         .filter_map(|(p, c, l)| p.map(|p| ([p[0] as f32, p[1] as f32], c, l)))
@@ -302,7 +280,11 @@ fn log_frame(
     )
     .map_err(rerun_err)?;
     // The segmented cloud: the same back-projection with a box that keeps everything.
-    let segmented = masked_cloud(f, d.mask, k, unbounded);
+    let unbounded = FingertipBox {
+        min_m: [f64::NEG_INFINITY; 3],
+        max_m: [f64::INFINITY; 3],
+    };
+    let segmented = segmented_cloud(seg, k, &unbounded);
     rec.log(
         SEGMENTED,
         &rerun::Points3D::new(drawn(&segmented.kept_m))
@@ -312,12 +294,12 @@ fn log_frame(
     .map_err(rerun_err)?;
     rec.log(
         KEPT,
-        &rerun::Points3D::new(drawn(&d.cloud.kept_m))
+        &rerun::Points3D::new(drawn(&geometry.cloud.kept_m))
             .with_colors([rgb(ORANGE)])
             .with_radii([0.001]),
     )
     .map_err(rerun_err)?;
-    match (d.axis, d.dir) {
+    match (geometry.axis, geometry.dir) {
         (Some(axis), Some(dir)) => {
             let v = f32x3(dir).map(|x| x * 2.0 * AXIS_HALF_M);
             let c = f32x3(axis.centroid_m);
@@ -340,30 +322,26 @@ fn log_frame(
 /// JPEG quality of the colour frames in a trial's `.rrd` (4:4:4 chroma at 90 and above).
 pub const RRD_JPEG_QUALITY: u8 = 90;
 
-/// The colour frames as JPEG (Rerun's `EncodedImage`: the `.rrd` holds a tenth of the raw
-/// pixels) and the depth frames as `DepthImage` (16-bit millimetres, moved into the recording
-/// with no copy).
-fn log_images(rec: &RecordingStream, k: &Intrinsics, frames: Vec<Frame>) -> Result<(), VizError> {
-    let res = [k.width, k.height];
-    for f in frames {
-        set_frame_time(rec, f.index, f.time_ns);
-        let jpeg = encode_jpeg(&f.rgb, k.width, k.height)?;
-        rec.log(
-            RGB,
-            &rerun::EncodedImage::from_file_contents(jpeg)
-                .with_media_type(rerun::components::MediaType::JPEG),
-        )
-        .map_err(rerun_err)?;
-        // 16-bit depth in native (little-endian) order, as Rerun reads it.
-        let depth = rerun::external::arrow::buffer::Buffer::from_vec(f.depth_mm);
-        rec.log(
-            DEPTH,
-            &rerun::DepthImage::from_gray16(rerun::datatypes::Blob::from(depth), res)
-                .with_meter(1000.0),
-        )
-        .map_err(rerun_err)?;
-    }
-    Ok(())
+/// One frame's colour as JPEG (Rerun's `EncodedImage`: the `.rrd` holds a tenth of the raw
+/// pixels) and depth as `DepthImage` (16-bit millimetres, moved into the recording with no
+/// copy).
+pub(super) fn log_image(rec: &RecordingStream, k: &Intrinsics, f: Frame) -> Result<(), VizError> {
+    set_frame_time(rec, f.index, f.time_ns);
+    let jpeg = encode_jpeg(&f.rgb, k.width, k.height)?;
+    rec.log(
+        RGB,
+        &rerun::EncodedImage::from_file_contents(jpeg)
+            .with_media_type(rerun::components::MediaType::JPEG),
+    )
+    .map_err(rerun_err)?;
+    // 16-bit depth in native (little-endian) order, as Rerun reads it.
+    let depth = rerun::external::arrow::buffer::Buffer::from_vec(f.depth_mm);
+    rec.log(
+        DEPTH,
+        &rerun::DepthImage::from_gray16(rerun::datatypes::Blob::from(depth), [k.width, k.height])
+            .with_meter(1000.0),
+    )
+    .map_err(rerun_err)
 }
 
 /// An `rgb8` frame as a baseline JPEG of [`RRD_JPEG_QUALITY`].
@@ -381,7 +359,7 @@ fn encode_jpeg(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, VizError>
     Ok(out)
 }
 
-fn log_markers(rec: &RecordingStream, first: &Frame, found: &[Option<Marker>; 2]) {
+pub(super) fn log_markers(rec: &RecordingStream, first: &Frame, found: &[Option<Marker>; 2]) {
     set_frame_time(rec, first.index, first.time_ns);
     let m: Vec<(&Marker, _, &str)> = [
         (&found[0], RED, "red prompt (frame 0)"),
@@ -405,7 +383,7 @@ fn log_markers(rec: &RecordingStream, first: &Frame, found: &[Option<Marker>; 2]
 }
 
 /// The per-frame scalars, from the scoring rows.
-fn log_scalars(
+pub(super) fn log_scalars(
     rec: &RecordingStream,
     rows: &[FrameRow],
     times_ns: &[u64],
@@ -484,7 +462,7 @@ fn log_servos(
 }
 
 /// Arm pose, phases and the ground truth.
-fn log_topics(
+pub(super) fn log_topics(
     rec: &RecordingStream,
     topics: &TrialTopics,
     k: &Intrinsics,
@@ -678,7 +656,9 @@ pub fn log_trial(
 }
 
 /// [`log_trial`] with the images, masks and clouds of every `frame_every`-th frame only (the
-/// plots keep every frame): a live view sent at a lower rate than the camera's.
+/// plots keep every frame): a live view sent at a lower rate than the camera's. A trial in
+/// `cache` is drawn from its cached segmentation with its frames streamed one at a time
+/// ([`super::streamed`]); another is decoded whole and scored here.
 pub fn log_trial_every(
     rec: &RecordingStream,
     path: &Path,
@@ -688,61 +668,64 @@ pub fn log_trial_every(
     frame_every: u32,
 ) -> Result<TrialView, VizError> {
     let frame_every = frame_every.max(1);
-    let input = |message: String| VizError::Input {
-        path: path.into(),
-        message,
-    };
-    // The other topics are decoded on a second thread while the frames are scored.
+    // The other topics are decoded on a second thread while the file is opened.
     let (trial, topics) = std::thread::scope(|s| {
         let topics = s.spawn(|| read_topics(path));
-        let trial = Trial::open(path).and_then(|t| {
-            let frames = t.frames()?;
-            Ok((t, frames))
+        let trial = Trial::open(path);
+        let topics = topics.join().unwrap_or_else(|_| {
+            Err(VizError::Input {
+                path: path.into(),
+                message: "reading the topics failed".into(),
+            })
         });
-        let topics = topics
-            .join()
-            .unwrap_or_else(|_| Err(input("reading the topics failed".into())));
         (trial, topics)
     });
     // The reader's messages name the file and the fix already.
-    let (trial, frames) = trial.map_err(|e| VizError::Message(e.to_string()))?;
+    let trial = trial.map_err(|e| VizError::Message(e.to_string()))?;
     let topics = topics?;
+    // Masks as `softspin score` got them: from its segment cache when it holds this trial.
+    if let Some(segs) = cache.and_then(|dir| cached_segments(dir, path, &trial, segmenters)) {
+        return super::streamed::log_cached(
+            rec,
+            &super::streamed::Cached {
+                path,
+                trial: &trial,
+                topics: &topics,
+                config,
+                frame_every,
+            },
+            segs,
+        );
+    }
+    let frames = trial
+        .frames()
+        .map_err(|e| VizError::Message(e.to_string()))?;
     if frames.is_empty() {
-        return Err(input(
-            "no complete colour and depth frame to show; record the trial again".into(),
-        ));
+        return Err(VizError::Input {
+            path: path.into(),
+            message: "no complete colour and depth frame to show; record the trial again".into(),
+        });
     }
     let k = trial.calibration;
-    let trial_id = trial.metadata.as_ref().map_or_else(
-        || {
-            path.file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default()
-        },
-        |m| m.trial_id.clone(),
-    );
-    // The layout first: the viewer takes a blueprint that precedes the data.
-    super::send_blueprint(rec, &super::blueprint::trial(topics.has_truth()))?;
-    log_static(rec, &k, &topics, config)?;
+    log_layout(rec, &k, &topics, config)?;
 
-    let unbounded = FingertipBox {
-        min_m: [f64::NEG_INFINITY; 3],
-        max_m: [f64::INFINITY; 3],
-    };
     let mut log_error: Option<VizError> = None;
     let mut on_frame = |d: &FrameDetail| {
-        if log_error.is_none()
-            && d.frame.index.is_multiple_of(frame_every)
-            && let Err(e) = log_frame(rec, &k, d, &unbounded)
-        {
-            log_error = Some(e);
+        if log_error.is_none() && d.frame.index.is_multiple_of(frame_every) {
+            let geometry = FrameGeometry {
+                cloud: d.cloud.clone(),
+                axis: d.axis,
+                dir: d.dir,
+            };
+            if let Err(e) = log_segmented(rec, &k, &SegmentedFrame::new(d.frame, d.mask), &geometry)
+            {
+                log_error = Some(e);
+            }
         }
     };
-    // Masks as `softspin score` gets them: from its segment cache when it holds this trial,
-    // else markers found on the prompt frame (the first of the window where they are seen, its
-    // exposure normalised) and the segmenter it makes.
-    let cached = cache.and_then(|dir| cached_masks(dir, path, &trial, frames.len(), segmenters));
-    let masks_from_cache = cached.is_some();
+    // Markers found on the prompt frame (the first of the window where they are seen, its
+    // exposure normalised) and the segmenter it makes, as in `softspin score`; one visible
+    // marker is enough to prompt.
     let prompt = find_prompt_frame(
         &frames,
         k.width,
@@ -752,72 +735,105 @@ pub fn log_trial_every(
     if let Ok(p) = &prompt {
         log_markers(rec, &frames[p.position], &p.markers);
     }
-    let scored = match cached {
-        Some((start, masks)) => score_frames_observed(
-            &frames[start..],
+    let scored = prompt.map_err(|e| e.to_string()).and_then(|p| {
+        let mut seg = segmenters
+            .make(&k, &config.fingertip_box)
+            .map_err(|e| e.to_string())?;
+        score_frames_observed(
+            &frames[p.position..],
             &k,
-            &[],
-            &mut Replay(masks.into_iter()),
+            &p.prompts,
+            seg.as_mut(),
             config,
             &mut on_frame,
         )
-        .map_err(|e| e.to_string()),
-        // One visible marker is enough to prompt, as in `softspin score`.
-        None => prompt.map_err(|e| e.to_string()).and_then(|p| {
-            let mut seg = segmenters
-                .make(&k, &config.fingertip_box)
-                .map_err(|e| e.to_string())?;
-            score_frames_observed(
-                &frames[p.position..],
-                &k,
-                &p.prompts,
-                seg.as_mut(),
-                config,
-                &mut on_frame,
-            )
-            .map_err(|e| e.to_string())
-        }),
-    };
+        .map_err(|e| e.to_string())
+    });
     if let Some(e) = log_error {
         return Err(e);
     }
-    let times_ns: Vec<u64> = frames.iter().map(|f| f.time_ns).collect();
     let (score, score_error) = match scored {
         Ok(s) => (Some(s), None),
         Err(e) => (None, Some(e)),
     };
+    let frame_of_time: HashMap<u64, u32> = frames.iter().map(|f| (f.time_ns, f.index)).collect();
     if let Some(s) = &score {
+        // Each row at its own frame's time (the scoring starts at the prompt frame).
+        let time_of: HashMap<u32, u64> = frames.iter().map(|f| (f.index, f.time_ns)).collect();
+        let times_ns: Vec<u64> = s
+            .rows
+            .iter()
+            .map(|r| {
+                time_of
+                    .get(&r.frame)
+                    .copied()
+                    .unwrap_or((r.time_secs * 1e9).round() as u64)
+            })
+            .collect();
         log_scalars(rec, &s.rows, &times_ns, config)?;
     }
-    let frame_of_time: HashMap<u64, u32> = frames.iter().map(|f| (f.time_ns, f.index)).collect();
     let frame_count = frames.len();
-    log_images(
-        rec,
-        &k,
-        frames
-            .into_iter()
-            .filter(|f| f.index.is_multiple_of(frame_every))
-            .collect(),
-    )?;
+    for f in frames {
+        if f.index.is_multiple_of(frame_every) {
+            log_image(rec, &k, f)?;
+        }
+    }
     log_topics(rec, &topics, &k, &frame_of_time)?;
     let view = TrialView {
-        trial_id,
+        trial_id: trial_id(path, &trial),
         frames: frame_count,
         reward: score.as_ref().map(|s| s.terms.reward),
         success: score.as_ref().map(|s| s.terms.success),
         score_error,
         has_truth: topics.has_truth(),
-        masks_from_cache,
+        masks_from_cache: false,
     };
-    let md = summary_markdown(
+    log_summary(
+        rec,
         path,
         &trial,
         &view,
         score.as_ref().map(|s| &s.terms),
         &topics,
         config,
-    );
-    rec.log_static(SUMMARY, &rerun::TextDocument::from_markdown(md))
-        .map_err(rerun_err)?;
+    )?;
     Ok(view)
+}
+
+/// The blueprint (the viewer takes one that precedes the data), then the static entities.
+pub(super) fn log_layout(
+    rec: &RecordingStream,
+    k: &Intrinsics,
+    topics: &TrialTopics,
+    config: &ScoreConfig,
+) -> Result<(), VizError> {
+    super::send_blueprint(rec, &super::blueprint::trial(topics.has_truth()))?;
+    log_static(rec, k, topics, config)
+}
+
+/// The trial's id: its metadata's, or the file stem.
+pub(super) fn trial_id(path: &Path, trial: &Trial) -> String {
+    trial.metadata.as_ref().map_or_else(
+        || {
+            path.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        },
+        |m| m.trial_id.clone(),
+    )
+}
+
+/// The summary panel.
+pub(super) fn log_summary(
+    rec: &RecordingStream,
+    path: &Path,
+    trial: &Trial,
+    view: &TrialView,
+    terms: Option<&crate::score::reward::RewardTerms>,
+    topics: &TrialTopics,
+    config: &ScoreConfig,
+) -> Result<(), VizError> {
+    let md = summary_markdown(path, trial, view, terms, topics, config);
+    rec.log_static(SUMMARY, &rerun::TextDocument::from_markdown(md))
+        .map_err(rerun_err)
 }

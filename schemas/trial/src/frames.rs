@@ -436,6 +436,19 @@ impl Trial {
         &self.bytes
     }
 
+    /// Drops the pages of a mapped file that were read from this process's memory (they stay
+    /// in the page cache and are read again if touched): a reader that goes through the file
+    /// once, beside other work, then holds a few chunks of it rather than all of it.
+    pub fn release_read_pages(&self) {
+        if let FileBytes::Mapped(map) = &self.bytes {
+            // SAFETY: the map is private, read-only and of a file that is never changed in
+            // place (see `FileBytes::open`): dropped pages read back with the same bytes, so
+            // slices borrowed from the map stay valid. Failure only keeps the pages.
+            #[allow(unsafe_code)]
+            let _ = unsafe { map.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
+        }
+    }
+
     /// The trial's file.
     pub fn path(&self) -> &Path {
         &self.path

@@ -2,6 +2,7 @@
 //! campaign` on the simulated rig with `--live` (streaming to a Rerun gRPC server from the
 //! venv, `rerun --serve-grpc`) against the same campaign without, side by side in one run.
 
+use std::os::unix::process::CommandExt as _;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -67,7 +68,10 @@ pub fn live_bench() -> anyhow::Result<()> {
     let port = std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port();
+    // Its own process group: `.venv/bin/rerun` is a Python launcher whose child is the server,
+    // and both are stopped at the end.
     let mut server = Command::new(".venv/bin/rerun")
+        .process_group(0)
         .args([
             "--bind",
             "127.0.0.1",
@@ -105,7 +109,9 @@ pub fn live_bench() -> anyhow::Result<()> {
         );
         Ok(())
     })();
-    let _ = server.kill();
+    let _ = Command::new("kill")
+        .args(["-TERM", "--", &format!("-{}", server.id())])
+        .status();
     let _ = server.wait();
     let _ = std::fs::remove_dir_all(&dir);
     result

@@ -536,7 +536,25 @@ impl SegmenterArgs {
     }
 }
 
+/// At most two glibc arenas: the scoring, live-view, logging and gRPC threads allocate frames
+/// and chunks and free them on one another's threads, and an arena per thread keeps hundreds
+/// of megabytes of freed frames resident.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[allow(unsafe_code)]
+fn bound_the_allocators_arenas() {
+    const ARENAS: libc::c_int = 2;
+    // SAFETY: mallopt only sets an allocator parameter; it is called before any other thread
+    // exists, and a value it does not take is refused by returning 0, which changes nothing.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, ARENAS);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn bound_the_allocators_arenas() {}
+
 fn main() -> ExitCode {
+    bound_the_allocators_arenas();
     match run(Cli::parse()) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::FAILURE,

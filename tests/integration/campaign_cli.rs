@@ -345,3 +345,99 @@ fn the_confirmation_race_gives_its_later_rounds_to_the_leaders() {
     );
     assert_eq!(tally.iter().map(|t| t.2).sum::<usize>(), 13);
 }
+
+/// The rewards of a scores table by candidate.
+fn rewards_by_candidate(
+    rows: &[std::collections::BTreeMap<String, String>],
+) -> Vec<(String, String)> {
+    let mut v: Vec<(String, String)> = rows
+        .iter()
+        .map(|r| (r["candidate"].clone(), r["reward"].clone()))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn a_campaign_scores_with_its_config_keeps_it_and_refuses_another_on_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pen1");
+    // A held threshold no frame reaches: every trial is a fall, unlike with the defaults.
+    let config = dir.path().join("lab.toml");
+    std::fs::write(&config, "n_points = 1000000\n").unwrap();
+    let campaign = |config: &Path| {
+        TestCommand::new("softspin")
+            .args([
+                "campaign",
+                "--object",
+                "pen1",
+                "--generations",
+                "1",
+                "--popsize",
+                "2",
+            ])
+            .arg("--config")
+            .arg(config)
+            .arg("--out")
+            .arg(&out)
+            .output()
+    };
+    let o = campaign(&config);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(out.join("score.toml")).unwrap(),
+        std::fs::read(&config).unwrap(),
+        "the config is kept in the campaign"
+    );
+    // The campaign's table equals `softspin score --config` of its trials, not the defaults'.
+    let trials = out.join("gen000").join("trials");
+    let table = |name: &str, extra: &[&str]| {
+        let csv = dir.path().join(name);
+        let o = score(&[&trials], &csv, extra);
+        assert!(o.status.success(), "{}", stderr(&o));
+        rewards_by_candidate(&crate::damage::read_csv(&csv))
+    };
+    let with_config = table(
+        "config.csv",
+        &["--no-cache", "--config", config.to_str().unwrap()],
+    );
+    let with_defaults = table("defaults.csv", &["--no-cache"]);
+    let scores = out.join("gen000").join("scores.parquet");
+    let df = crate::shared_trials::read_parquet(&scores);
+    let (cand, reward) = (
+        df.column("candidate").unwrap().str().unwrap().clone(),
+        df.column("reward").unwrap().f64().unwrap().clone(),
+    );
+    let mut campaign_rewards: Vec<(String, String)> = (0..df.height())
+        .map(|i| {
+            (
+                cand.get(i).unwrap().to_string(),
+                reward.get(i).unwrap().to_string(),
+            )
+        })
+        .collect();
+    campaign_rewards.sort();
+    let parse = |v: &[(String, String)]| -> Vec<(String, f64)> {
+        v.iter()
+            .map(|(c, r)| (c.clone(), r.parse().unwrap()))
+            .collect()
+    };
+    assert_eq!(parse(&campaign_rewards), parse(&with_config));
+    assert_ne!(
+        parse(&with_config),
+        parse(&with_defaults),
+        "the config changes nothing"
+    );
+    // Resumed with other settings: refused, naming both files; with the same: it goes on.
+    let other = dir.path().join("other.toml");
+    std::fs::write(&other, "n_points = 300\n").unwrap();
+    let o = campaign(&other);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("score.toml") && err.contains("other.toml"),
+        "{err}"
+    );
+    let o = campaign(&config);
+    assert!(o.status.success(), "{}", stderr(&o));
+}

@@ -295,3 +295,51 @@ fn a_viewer_killed_mid_campaign_costs_a_warning_never_a_trial() {
     let v = check_live(&rrd, &camp);
     assert_eq!(v["trials_compared"], 6, "{v}");
 }
+
+#[test]
+fn table1_with_live_follows_each_run_to_the_viewer_and_tees_each_runs_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("t1");
+    let port = free_port();
+    let rx = receiver(port);
+    // Scored from the simulator's truth (nothing recorded): the runs' curves, quickly.
+    let o = Command::new(bin("softspin"))
+        .args([
+            "table1",
+            "--score",
+            "seen",
+            "--generations",
+            "2",
+            "--popsize",
+            "3",
+        ])
+        .args(["--trials", "2", "--live", &url(port), "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(!err.contains("warning: live view"), "{err}");
+    wait_ok(rx, Duration::from_secs(60), "rerun --test-receive");
+    // Every campaign and evaluation of the table was followed, each into its own file.
+    let runs: Vec<PathBuf> = std::fs::read_dir(&out)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    assert_eq!(runs.len(), 22, "{runs:?}");
+    for run in &runs {
+        assert!(
+            run.join("live.rrd").is_file(),
+            "{} has no live.rrd",
+            run.display()
+        );
+    }
+    for obj in ["pen1", "screwdriver"] {
+        let camp = out.join(format!("full-{obj}"));
+        let v = check_live(&camp.join("live.rrd"), &camp);
+        assert_eq!(v["generations_sent"], 2, "{obj}: {v}");
+        assert_eq!(v["campaign_recordings"], 1, "{obj}: {v}");
+    }
+}

@@ -285,9 +285,12 @@ def check_live(rrd, camp):
         for row in scores.iter_rows(named=True):
             if row["error"] is not None:
                 continue
-            expected += 1
             name = f"{row['candidate']}.mcap"
             stores = [s for rid, s in by_candidate.items() if rid.endswith("--" + name)]
+            if not stores and not (scores_path.parent / "trials" / name).exists():
+                # No file to show: never recorded (--score seen), or pruned before it was sent.
+                continue
+            expected += 1
             if len(stores) != 1:
                 fail(f"{rrd}: {len(stores)} recordings of trial {name}, expected 1")
             rows = rows_by_entity(reader, stores[0])

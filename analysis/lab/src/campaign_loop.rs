@@ -8,6 +8,7 @@ use softspin_analysis::optimize::campaign::{
     read_json, step,
 };
 use softspin_analysis::optimize::confirm::{self, Chosen};
+use softspin_analysis::score::config::ScoreConfig;
 use softspin_recorder::record_plan::RecordError;
 use softspin_schemas::held_lock::{HeldLock, LockError, try_hold};
 use softspin_schemas::plan::{Plan, trial_path};
@@ -84,6 +85,31 @@ pub enum LoopError {
     /// The campaign refused.
     #[error(transparent)]
     Campaign(#[from] CampaignError),
+    /// The run's scoring settings cannot be read or are not valid.
+    #[error(transparent)]
+    ScoreConfig(#[from] softspin_analysis::score::config::ConfigError),
+    /// Other scoring settings for a run already begun with its own.
+    #[error(
+        "{dir}: this run was begun scoring with {kept}, and keeps it to the end; give --config \
+         the same settings (or none), or start a new folder to score with {given}"
+    )]
+    ScoreConfigChanged {
+        /// The run's folder.
+        dir: PathBuf,
+        /// The settings it keeps.
+        kept: PathBuf,
+        /// The file given.
+        given: PathBuf,
+    },
+    /// The run's scoring settings cannot be kept in its folder.
+    #[error("cannot write {path}: {source}")]
+    ScoreConfigWrite {
+        /// The copy in the run's folder.
+        path: PathBuf,
+        /// What the filesystem said.
+        #[source]
+        source: std::io::Error,
+    },
     /// Recording failed.
     #[error(transparent)]
     Record(#[from] RecordError),
@@ -161,6 +187,54 @@ pub enum LoopError {
         /// What was asked for.
         wanted: String,
     },
+}
+
+/// The file in a campaign's or an evaluation's folder holding the scoring settings its trials
+/// are scored with (`--config`, a `softspin calibrate` output say); without it, the defaults.
+pub const SCORE_CONFIG_FILE: &str = "score.toml";
+
+/// The scoring settings of the run in `dir`: its [`SCORE_CONFIG_FILE`], or the defaults.
+pub fn score_config(dir: &Path) -> Result<ScoreConfig, LoopError> {
+    let path = dir.join(SCORE_CONFIG_FILE);
+    if !path.is_file() {
+        return Ok(ScoreConfig::default());
+    }
+    Ok(ScoreConfig::load(&path)?)
+}
+
+/// Makes `given` the scoring settings of the run in `dir`: checked, then copied there before
+/// its first trial (atomically). A run already begun keeps the settings it began with: the
+/// same settings are accepted, others refused, naming both files.
+pub fn keep_score_config(dir: &Path, given: &Path) -> Result<(), LoopError> {
+    let config = ScoreConfig::load(given)?;
+    let kept = dir.join(SCORE_CONFIG_FILE);
+    let begun = ["state.json", "gen000", "trials", "scores.parquet"]
+        .iter()
+        .any(|f| dir.join(f).exists());
+    if kept.is_file() || begun {
+        if score_config(dir)? == config {
+            return Ok(());
+        }
+        return Err(LoopError::ScoreConfigChanged {
+            dir: dir.into(),
+            kept: if kept.is_file() {
+                kept
+            } else {
+                PathBuf::from("the default settings")
+            },
+            given: given.into(),
+        });
+    }
+    std::fs::create_dir_all(dir).map_err(|source| LoopError::ScoreConfigWrite {
+        path: kept.clone(),
+        source,
+    })?;
+    let text = std::fs::read(given).map_err(|source| LoopError::ScoreConfigWrite {
+        path: kept.clone(),
+        source,
+    })?;
+    softspin_schemas::atomic_file::write_atomically(&kept, &text)
+        .map_err(|source| LoopError::ScoreConfigWrite { path: kept, source })
 }
 
 /// Holds `dir/.lock` (an advisory lock, released when the file is dropped or the process
@@ -251,7 +325,7 @@ fn record_and_score(
             (Vec::new(), rows, per)
         }
         Trials::Recorded(record) => {
-            let config = softspin_analysis::score::config::ScoreConfig::default();
+            let config = score_config(dir)?;
             let trials_dir = gen_dir.join("trials");
             record(plan, &trials_dir)?;
             let trials: Vec<PathBuf> = plan

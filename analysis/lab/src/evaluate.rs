@@ -13,7 +13,6 @@ pub use softspin_schemas::stats::wilson_interval;
 
 use crate::campaign_loop::{LoopError, Trials};
 use softspin_analysis::score::batch::score_all;
-use softspin_analysis::score::config::ScoreConfig;
 
 /// An evaluation's counts.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -149,7 +148,7 @@ pub fn evaluate(
         .collect();
     let results = score_all(
         &paths,
-        &ScoreConfig::default(),
+        &crate::campaign_loop::score_config(dir)?,
         Some(&dir.join("cache")),
         &softspin_analysis::score::batch::default_segmenters(jobs),
         jobs,

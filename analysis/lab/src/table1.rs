@@ -86,7 +86,8 @@ pub struct Search {
 }
 
 /// Runs everything and returns the rows and, per object of the full optimisation, the trial
-/// of its first success.
+/// of its first success. `started` is told each campaign's or evaluation's folder as it
+/// starts (the live view follows them).
 #[allow(clippy::too_many_arguments)] // each is one of the table's plain settings
 pub fn run(
     dir: &Path,
@@ -97,12 +98,14 @@ pub fn run(
     search: Search,
     keep: KeepTrials,
     progress: &mut dyn FnMut(&str),
+    started: &mut dyn FnMut(&Path),
 ) -> Result<(Vec<Row>, FirstSuccesses), LoopError> {
     let pens = ["pen1", "pen2", "pen3"];
     let all = ["pen1", "pen2", "pen3", "brush", "screwdriver"];
     let eval_seed = seed + 10_000;
     let mut rows = Vec::new();
     for (i, obj) in pens.iter().enumerate() {
+        started(&dir.join(format!("init-{obj}")));
         let e = evaluate_complete(
             &dir.join(format!("init-{obj}")),
             &format!("init-{obj}"),
@@ -166,8 +169,10 @@ pub fn run(
         })
     };
     for (i, obj) in pens.iter().enumerate() {
+        started(&dir.join(format!("sd-{obj}")));
         let a = run_campaign(format!("sd-{obj}"), obj, SearchSpace::Sd, progress)?;
         let name = format!("sd-{obj}-eval");
+        started(&dir.join(&name));
         let e = evaluate_complete(
             &dir.join(&name),
             &name,
@@ -193,6 +198,7 @@ pub fn run(
     }
     let mut full_best = Vec::new();
     for obj in all {
+        started(&dir.join(format!("full-{obj}")));
         full_best.push((
             obj,
             run_campaign(format!("full-{obj}"), obj, SearchSpace::Full, progress)?,
@@ -200,6 +206,7 @@ pub fn run(
     }
     for (i, obj) in pens.iter().enumerate() {
         let name = format!("pen1opt-{obj}");
+        started(&dir.join(&name));
         let e = evaluate_complete(
             &dir.join(&name),
             &name,
@@ -226,6 +233,7 @@ pub fn run(
     let mut firsts = Vec::new();
     for (i, (obj, a)) in full_best.iter().enumerate() {
         let name = format!("full-{obj}-eval");
+        started(&dir.join(&name));
         let e = evaluate_complete(
             &dir.join(&name),
             &name,

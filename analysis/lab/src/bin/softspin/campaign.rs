@@ -52,6 +52,11 @@ pub struct Args {
     /// trial's reward is noisy; the best-rewarded trial is often a lucky one).
     #[arg(long)]
     pub confirm: bool,
+    /// Scoring settings for the campaign's trials, as for `softspin score --config` (the
+    /// `softspin calibrate` output for this rig's camera). Kept as CAMPAIGN/score.toml, which
+    /// a resumed run scores with; a campaign begun with other settings refuses it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }
@@ -72,6 +77,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         out,
         keep_trials,
         confirm,
+        config,
         live,
     } = args;
 
@@ -96,6 +102,9 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         (Some(recorder), _) => softspin_lab::rig_recorder::mark_campaign(&out, recorder.rig_file())
             .with_context(|| format!("cannot write {}", out.join("recorded_on.json").display()))?,
         (None, None) => {}
+    }
+    if let Some(config) = &config {
+        softspin_lab::campaign_loop::keep_score_config(&out, config)?;
     }
     eprintln!(
         "{:>4} {:>8} {:>8} {:>9} {:>8}",

@@ -43,6 +43,11 @@ pub struct Args {
     /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
     #[arg(long, value_enum, default_value = "all")]
     pub keep_trials: KeepTrialsArg,
+    /// Scoring settings for the trials, as for `softspin score --config` (the `softspin
+    /// calibrate` output for this rig's camera); by default the campaign's (--campaign DIR
+    /// with a DIR/score.toml), else the defaults. Kept as OUT/score.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }
@@ -60,6 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         seed,
         out,
         keep_trials,
+        config,
         live,
     } = args;
 
@@ -92,6 +98,15 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         Some(d) => d.join(&name),
         None => PathBuf::from(&name),
     });
+    let config = config.or_else(|| {
+        campaign_dir
+            .as_ref()
+            .map(|d| d.join(softspin_lab::campaign_loop::SCORE_CONFIG_FILE))
+            .filter(|f| f.is_file())
+    });
+    if let Some(config) = &config {
+        softspin_lab::campaign_loop::keep_score_config(&out, config)?;
+    }
     let real = rig.real(seed)?;
     // On a thread of this process (never the recorder's): the evaluation never waits on it.
     let live_view = live.start(&out)?;

@@ -52,7 +52,7 @@ impl LiveArgs {
                 viewer: viewer_of(url),
                 fps: self.live_fps,
                 save: Some(campaign.join(live::LIVE_FILE)),
-                config: ScoreConfig::default(),
+                config: softspin_lab::campaign_loop::score_config(campaign)?,
                 segmenters: softspin_analysis::score::batch::default_segmenters(1),
             },
         )?;
@@ -61,6 +61,57 @@ impl LiveArgs {
             campaign.join(live::LIVE_FILE).display()
         );
         Ok(Some(view))
+    }
+}
+
+/// A live view that follows a sequence of runs (`softspin table1`'s campaigns and
+/// evaluations): told each run's folder as it starts, it ends the previous run's view and
+/// starts one of the new run, on a thread of its own, so each run's folder gets its own
+/// `live.rrd` and the viewer a recording per run.
+pub struct Follower {
+    runs: std::sync::mpsc::Sender<PathBuf>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl LiveArgs {
+    /// A follower when asked for.
+    pub fn follower(&self) -> anyhow::Result<Option<Follower>> {
+        if self.live.is_none() {
+            return Ok(None);
+        }
+        let (runs, queue) = std::sync::mpsc::channel::<PathBuf>();
+        let args = self.clone();
+        let thread = std::thread::Builder::new()
+            .name("live-follow".into())
+            .spawn(move || {
+                let mut current: Option<LiveView> = None;
+                for run in queue {
+                    finish(current.take());
+                    match args.start(&run) {
+                        Ok(view) => current = view,
+                        Err(e) => eprintln!("warning: live view of {}: {e:#}", run.display()),
+                    }
+                }
+                finish(current);
+            })
+            .context("cannot start the live view's thread")?;
+        Ok(Some(Follower { runs, thread }))
+    }
+}
+
+impl Follower {
+    /// The run in `dir` has started.
+    pub fn started(&self, dir: &std::path::Path) {
+        // The thread only ends once this follower is finished.
+        let _ = self.runs.send(dir.to_path_buf());
+    }
+
+    /// Ends the last run's view (after a last look at its folder), saying what it did.
+    pub fn finish(self) {
+        drop(self.runs);
+        if self.thread.join().is_err() {
+            eprintln!("warning: live view: its thread panicked");
+        }
     }
 }
 
@@ -142,7 +193,7 @@ pub fn watch(args: WatchArgs) -> anyhow::Result<bool> {
             viewer: viewer_of(&url),
             fps: live_fps,
             save,
-            config: ScoreConfig::default(),
+            config: softspin_lab::campaign_loop::score_config(&campaign)?,
             segmenters: softspin_analysis::score::batch::default_segmenters(1),
         },
     )?;

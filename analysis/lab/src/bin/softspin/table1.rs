@@ -65,6 +65,9 @@ pub struct Args {
     /// Default: `best`, or `none` with --seeds.
     #[arg(long, value_enum)]
     pub keep_trials: Option<KeepTrialsArg>,
+    /// The live view follows the table's runs: each campaign and evaluation as it starts.
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
 }
 
 /// Runs the subcommand; `Ok(false)` is a run that finished with failures to report.
@@ -84,6 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         restart_servo_step,
         score,
         keep_trials,
+        live,
     } = args;
     let search = softspin_lab::table1::Search {
         confirmation: confirmation.into(),
@@ -103,19 +107,60 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         })
         .into();
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let follower = live.follower()?;
+    let result = run_tables(
+        &out,
+        seed,
+        seeds,
+        |dir, seed, progress| {
+            let (rows, firsts) = softspin_lab::table1::run(
+                dir,
+                generations,
+                popsize,
+                trials,
+                seed,
+                search.clone(),
+                keep,
+                progress,
+                &mut |run| {
+                    if let Some(f) = &follower {
+                        f.started(run);
+                    }
+                },
+            )?;
+            Ok((rows, firsts))
+        },
+        generations,
+        popsize,
+        search.scoring,
+    );
+    if let Some(f) = follower {
+        f.finish();
+    }
+    result
+}
+
+/// The table for one seed, or for `seeds` seeds from `seed` on with their spread.
+fn run_tables(
+    out: &std::path::Path,
+    seed: u64,
+    seeds: Option<usize>,
+    table: impl Fn(
+        &std::path::Path,
+        u64,
+        &mut dyn FnMut(&str),
+    ) -> anyhow::Result<(
+        Vec<softspin_lab::table1::Row>,
+        softspin_lab::table1::FirstSuccesses,
+    )>,
+    generations: u64,
+    popsize: usize,
+    scoring: softspin_analysis::optimize::campaign::Scoring,
+) -> anyhow::Result<bool> {
+    let out = out.to_path_buf();
     let one = |dir: &std::path::Path, seed: u64, progress: &mut dyn FnMut(&str)| {
-        let (rows, firsts) = softspin_lab::table1::run(
-            dir,
-            generations,
-            popsize,
-            trials,
-            seed,
-            search.clone(),
-            keep,
-            progress,
-        )?;
-        let md =
-            softspin_lab::table1::markdown(&rows, &firsts, generations, popsize, search.scoring);
+        let (rows, firsts) = table(dir, seed, progress)?;
+        let md = softspin_lab::table1::markdown(&rows, &firsts, generations, popsize, scoring);
         let path = dir.join("table1.md");
         softspin_schemas::atomic_file::write_atomically(&path, md.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -142,7 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         );
         tables.push(table);
     }
-    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize, search.scoring);
+    let md = softspin_lab::table1::seeds_markdown(&tables, generations, popsize, scoring);
     for (name, text) in [
         ("table1-seeds.md", md.clone()),
         ("table1-seeds.csv", softspin_lab::table1::seeds_csv(&tables)),

@@ -16,6 +16,8 @@ pub struct LiveArgs {
     /// CAMPAIGN/live.rrd (a resumed run adds its recordings to the file). The value is the
     /// viewer's address (default rerun+http://127.0.0.1:9876/proxy, where `rerun` listens), or
     /// `spawn` to start one. A slow, absent or vanished viewer costs a warning, never a trial.
+    /// `table1` streams each of its campaigns and evaluations as it starts, each teed to its
+    /// own folder's live.rrd.
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = live::DEFAULT_URL)]
     pub live: Option<String>,
     /// Frames per second of images sent live (the plots keep every frame).

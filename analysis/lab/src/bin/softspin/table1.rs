@@ -65,7 +65,6 @@ pub struct Args {
     /// Default: `best`, or `none` with --seeds.
     #[arg(long, value_enum)]
     pub keep_trials: Option<KeepTrialsArg>,
-    /// The live view follows the table's runs: each campaign and evaluation as it starts.
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }

@@ -347,14 +347,12 @@ fn the_confirmation_race_gives_its_later_rounds_to_the_leaders() {
 }
 
 /// The rewards of a scores table by candidate.
-fn rewards_by_candidate(
-    rows: &[std::collections::BTreeMap<String, String>],
-) -> Vec<(String, String)> {
-    let mut v: Vec<(String, String)> = rows
+fn rewards_by_candidate(rows: &[std::collections::BTreeMap<String, String>]) -> Vec<(String, f64)> {
+    let mut v: Vec<(String, f64)> = rows
         .iter()
-        .map(|r| (r["candidate"].clone(), r["reward"].clone()))
+        .map(|r| (r["candidate"].clone(), r["reward"].parse().unwrap()))
         .collect();
-    v.sort();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
     v
 }
 
@@ -408,26 +406,12 @@ fn a_campaign_scores_with_its_config_keeps_it_and_refuses_another_on_resume() {
         df.column("candidate").unwrap().str().unwrap().clone(),
         df.column("reward").unwrap().f64().unwrap().clone(),
     );
-    let mut campaign_rewards: Vec<(String, String)> = (0..df.height())
-        .map(|i| {
-            (
-                cand.get(i).unwrap().to_string(),
-                reward.get(i).unwrap().to_string(),
-            )
-        })
+    let mut campaign_rewards: Vec<(String, f64)> = (0..df.height())
+        .map(|i| (cand.get(i).unwrap().to_string(), reward.get(i).unwrap()))
         .collect();
-    campaign_rewards.sort();
-    let parse = |v: &[(String, String)]| -> Vec<(String, f64)> {
-        v.iter()
-            .map(|(c, r)| (c.clone(), r.parse().unwrap()))
-            .collect()
-    };
-    assert_eq!(parse(&campaign_rewards), parse(&with_config));
-    assert_ne!(
-        parse(&with_config),
-        parse(&with_defaults),
-        "the config changes nothing"
-    );
+    campaign_rewards.sort_by(|a, b| a.0.cmp(&b.0));
+    assert_eq!(campaign_rewards, with_config);
+    assert_ne!(with_config, with_defaults, "the config changes nothing");
     // Resumed with other settings: refused, naming both files; with the same: it goes on.
     let other = dir.path().join("other.toml");
     std::fs::write(&other, "n_points = 300\n").unwrap();

@@ -183,3 +183,58 @@ pub fn messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
 /// A spin that the simulated rig's pen 1 completes (see sim_search for how such actions are
 /// found).
 pub const GOOD_PEN1: ([f64; 6], f64, f64) = ([-20.0, 0.0, 14.0, 0.0, 0.0, 0.0], 0.4, 0.0);
+
+/// The venv's Rerun CLI (rerun-sdk, the SDK's version).
+pub fn rerun_cli() -> PathBuf {
+    let p = workspace_root().join(".venv/bin/rerun");
+    assert!(
+        p.exists(),
+        "{} not found: run scripts/setup.sh (it installs rerun-sdk)",
+        p.display()
+    );
+    p
+}
+
+/// A port nothing listens on now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The gRPC address of a viewer on `port` of this machine.
+pub fn viewer_url(port: u16) -> String {
+    format!("rerun+http://127.0.0.1:{port}/proxy")
+}
+
+/// `rerun --test-receive` on `port` (exits 0 once it received a stream and the sender went
+/// quiet, 1 if nothing came), once it listens. In its own process group: `.venv/bin/rerun` is
+/// a Python launcher whose child is the viewer, so both are stopped together by a signal to
+/// the group.
+pub fn rerun_receiver(port: u16) -> std::process::Child {
+    use std::os::unix::process::CommandExt as _;
+    let child = Command::new(rerun_cli())
+        .process_group(0)
+        .args([
+            "--bind",
+            "127.0.0.1",
+            "--port",
+            &port.to_string(),
+            "--test-receive",
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "rerun never listened on {port}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    child
+}

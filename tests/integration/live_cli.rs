@@ -9,58 +9,6 @@ use std::time::{Duration, Instant};
 
 use crate::common::*;
 
-/// The venv's Rerun CLI.
-fn rerun_cli() -> PathBuf {
-    let p = workspace_root().join(".venv/bin/rerun");
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup.sh (it installs rerun-sdk)",
-        p.display()
-    );
-    p
-}
-
-/// A port nothing listens on now.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn url(port: u16) -> String {
-    format!("rerun+http://127.0.0.1:{port}/proxy")
-}
-
-/// `rerun --test-receive` on `port`: exits 0 once it received a stream and the sender went
-/// quiet, 1 if nothing came.
-/// A receiving viewer on `port`, in its own process group: `.venv/bin/rerun` is a Python
-/// launcher whose child is the viewer, so the two are stopped together ([`kill_group`]).
-fn receiver(port: u16) -> Child {
-    use std::os::unix::process::CommandExt as _;
-    let child = Command::new(rerun_cli())
-        .process_group(0)
-        .args([
-            "--bind",
-            "127.0.0.1",
-            "--port",
-            &port.to_string(),
-            "--test-receive",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    // Listening before the campaign starts.
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(Instant::now() < deadline, "rerun never listened on {port}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    child
-}
-
 /// SIGKILL to the process group `child` leads (the launcher and the viewer it started).
 fn kill_group(child: &mut Child) {
     let status = Command::new("kill")
@@ -164,8 +112,10 @@ fn a_live_campaign_reaches_the_viewer_and_its_file_holds_each_trials_scores_and_
     let dir = tempfile::tempdir().unwrap();
     let camp = dir.path().join("pen1");
     let port = free_port();
-    let rx = receiver(port);
-    let o = campaign(&camp, &["--live", &url(port)]).output().unwrap();
+    let rx = rerun_receiver(port);
+    let o = campaign(&camp, &["--live", &viewer_url(port)])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(!err.contains("warning: live view"), "{err}");
@@ -179,7 +129,7 @@ fn a_live_campaign_reaches_the_viewer_and_its_file_holds_each_trials_scores_and_
 
     // Run again (nothing left to record), streaming to a port where nothing listens: it
     // ends as before, with a warning, and the file still holds the first run's recordings.
-    let o = campaign(&camp, &["--live", &url(free_port())])
+    let o = campaign(&camp, &["--live", &viewer_url(free_port())])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -206,7 +156,7 @@ fn without_a_viewer_a_live_campaign_scores_as_without_live_and_watch_writes_noth
     // The plain campaign, watched from another process; beside it, one streaming to a port
     // where nothing listens.
     let port = free_port();
-    let rx = receiver(port);
+    let rx = rerun_receiver(port);
     let plain_run = campaign(&plain, &[]).spawn().unwrap();
     let deadline = Instant::now() + Duration::from_secs(60);
     while !plain.join("campaign.json").is_file() {
@@ -216,12 +166,12 @@ fn without_a_viewer_a_live_campaign_scores_as_without_live_and_watch_writes_noth
     let watch = Command::new(bin("softspin"))
         .arg("watch")
         .arg(&plain)
-        .args(["--live", &url(port)])
+        .args(["--live", &viewer_url(port)])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let o = campaign(&live, &["--live", &url(free_port())])
+    let o = campaign(&live, &["--live", &viewer_url(free_port())])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -261,8 +211,10 @@ fn a_viewer_killed_mid_campaign_costs_a_warning_never_a_trial() {
     let dir = tempfile::tempdir().unwrap();
     let camp = dir.path().join("pen1");
     let port = free_port();
-    let mut viewer = receiver(port);
-    let mut run = campaign(&camp, &["--live", &url(port)]).spawn().unwrap();
+    let mut viewer = rerun_receiver(port);
+    let mut run = campaign(&camp, &["--live", &viewer_url(port)])
+        .spawn()
+        .unwrap();
     // Killed once the first generation is scored and being sent.
     let deadline = Instant::now() + Duration::from_secs(300);
     while !camp.join("gen000").join("scores.parquet").is_file() {
@@ -301,7 +253,7 @@ fn table1_with_live_follows_each_run_to_the_viewer_and_tees_each_runs_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("t1");
     let port = free_port();
-    let rx = receiver(port);
+    let rx = rerun_receiver(port);
     // Scored from the simulator's truth (nothing recorded): the runs' curves, quickly.
     let o = Command::new(bin("softspin"))
         .args([
@@ -313,7 +265,7 @@ fn table1_with_live_follows_each_run_to_the_viewer_and_tees_each_runs_file() {
             "--popsize",
             "3",
         ])
-        .args(["--trials", "2", "--live", &url(port), "--out"])
+        .args(["--trials", "2", "--live", &viewer_url(port), "--out"])
         .arg(&out)
         .output()
         .unwrap();

@@ -471,27 +471,13 @@ fn late_prompt_trial_was_plotted_a_frame_early_on_the_time_timeline() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let (scores, frames) = (dir.path().join("s.parquet"), dir.path().join("f.parquet"));
-    let o = run(
-        "softspin",
-        &[
-            "score",
-            trial.to_str().unwrap(),
-            "--out",
-            scores.to_str().unwrap(),
-            "--frames",
-            frames.to_str().unwrap(),
-            "--no-cache",
-        ],
+    let o = score(
+        &[&trial],
+        &scores,
+        &["--frames", frames.to_str().unwrap(), "--no-cache"],
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let py = std::process::Command::new(venv_python())
-        .arg(workspace_root().join("tests/python/check_viz_rrd.py"))
-        .arg("trial")
-        .args([&rrd, &scores, &frames])
-        .output()
-        .unwrap();
-    assert!(py.status.success(), "{}", stderr(&py));
-    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let v = crate::viz_cli::check_rrd(&[std::path::Path::new("trial"), &rrd, &scores, &frames]);
     // Frame 0 is black: scoring starts at frame 1, and the plots are at each frame's time.
     assert_eq!(v["frames"], 120, "{v}");
     assert_eq!(v["prompt_frame"], 1, "{v}");

@@ -18,17 +18,6 @@ fn record_spin(dir: &Path) -> PathBuf {
     out.join("spin.mcap")
 }
 
-/// The venv's Rerun CLI (rerun-sdk, the SDK's version).
-fn rerun_cli() -> PathBuf {
-    let p = workspace_root().join(".venv/bin/rerun");
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup.sh (it installs rerun-sdk)",
-        p.display()
-    );
-    p
-}
-
 fn rrd_verify(file: &Path) -> Output {
     Command::new(rerun_cli())
         .args(["rrd", "verify"])
@@ -37,7 +26,8 @@ fn rrd_verify(file: &Path) -> Output {
         .unwrap()
 }
 
-fn check_rrd(args: &[&Path]) -> serde_json::Value {
+/// `check_viz_rrd.py` on `args`; its JSON summary (it fails on any difference).
+pub(crate) fn check_rrd(args: &[&Path]) -> serde_json::Value {
     let py = Command::new(venv_python())
         .arg(workspace_root().join("tests/python/check_viz_rrd.py"))
         .args(args)

@@ -1604,40 +1604,14 @@ fn real_rig_records_an_848x480_realsense_recording_at_its_pose_and_scores_it() {
 #[test]
 fn real_rig_campaign_with_live_streams_to_the_viewer_and_tees_its_file() {
     let _serial = serial();
-    let rerun = workspace_root().join(".venv/bin/rerun");
-    assert!(
-        rerun.exists(),
-        "{} missing: run scripts/setup.sh",
-        rerun.display()
-    );
     let (_source_dir, source) = source_trial();
     let arm = XArmEmulator::start(XArmEmulatorConfig::default()).unwrap();
     let camera = format!("kind = \"replay\"\nfile = \"{}\"", source.display());
     let bench = Bench::new(&rig_tables(&arm, &camera), &[("unused", SPIN_B)]);
     let campaign = bench.out.with_file_name("lab-pen1");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let mut receiver = std::process::Command::new(&rerun)
-        .args([
-            "--bind",
-            "127.0.0.1",
-            "--port",
-            &port.to_string(),
-            "--test-receive",
-        ])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(Instant::now() < deadline, "rerun never listened");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let port = free_port();
+    let mut receiver = rerun_receiver(port);
+    let url = viewer_url(port);
     let args: Vec<std::ffi::OsString> = vec![
         "campaign".into(),
         "--rig".into(),

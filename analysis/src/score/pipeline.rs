@@ -44,12 +44,10 @@ pub struct FrameDetail<'a> {
     pub frame: &'a Frame,
     /// The segmenter's mask, row-major.
     pub mask: &'a [bool],
-    /// The masked points (box-filtered in `kept_m`).
-    pub cloud: &'a Cloud,
-    /// The PCA axis of the kept points, when estimated.
-    pub axis: Option<Axis>,
-    /// The axis direction oriented red to green, when estimated.
-    pub dir: Option<[f64; 3]>,
+    /// The frame reduced to its masked pixels, as the scoring saw it.
+    pub seg: &'a SegmentedFrame,
+    /// Its cloud, axis and oriented direction.
+    pub geometry: &'a FrameGeometry,
     /// The frame's row (`theta_z_unwrapped_rad` is filled in after the last frame).
     pub row: &'a FrameRow,
 }
@@ -184,9 +182,8 @@ pub fn score_frames_observed(
             on_frame(&FrameDetail {
                 frame,
                 mask: &mask,
-                cloud: &g.cloud,
-                axis: g.axis,
-                dir: g.dir,
+                seg: &seg,
+                geometry: &g,
                 row,
             });
         }

@@ -711,16 +711,11 @@ pub fn log_trial_every(
 
     let mut log_error: Option<VizError> = None;
     let mut on_frame = |d: &FrameDetail| {
-        if log_error.is_none() && d.frame.index.is_multiple_of(frame_every) {
-            let geometry = FrameGeometry {
-                cloud: d.cloud.clone(),
-                axis: d.axis,
-                dir: d.dir,
-            };
-            if let Err(e) = log_segmented(rec, &k, &SegmentedFrame::new(d.frame, d.mask), &geometry)
-            {
-                log_error = Some(e);
-            }
+        if log_error.is_none()
+            && d.frame.index.is_multiple_of(frame_every)
+            && let Err(e) = log_segmented(rec, &k, d.seg, d.geometry)
+        {
+            log_error = Some(e);
         }
     };
     // Markers found on the prompt frame (the first of the window where they are seen, its

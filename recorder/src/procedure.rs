@@ -62,6 +62,7 @@ impl TrialInfo {
     fn metadata(
         &self,
         rig: &str,
+        camera_model: &str,
         fps: f64,
         counts: &Counts,
         complete: bool,
@@ -83,6 +84,7 @@ impl TrialInfo {
             complete,
             fault: fault.into(),
             warmup_frames_dropped: counts.warmup_dropped,
+            camera_model: camera_model.into(),
         }
     }
 }
@@ -114,10 +116,11 @@ pub fn record_trial_with<R: Rig>(
     let k = rig.intrinsics();
     let fps = rig.fps();
     let rig_name = rig.name();
+    let camera_model = rig.model();
     w.write(
         topics::METADATA,
         0,
-        &info.metadata(&rig_name, fps, &Counts::default(), false, ""),
+        &info.metadata(&rig_name, &camera_model, fps, &Counts::default(), false, ""),
     )?;
     w.write_calibration(0, &k)?;
     w.write_transform(
@@ -138,7 +141,7 @@ pub fn record_trial_with<R: Rig>(
         Err(Stop::Write(e)) => return Err(e.into()),
         Err(Stop::Rig(source)) => {
             let fault = source.to_string();
-            let meta = info.metadata(&rig_name, fps, &counts, false, &fault);
+            let meta = info.metadata(&rig_name, &camera_model, fps, &counts, false, &fault);
             let time_ns = rig.now_ns().max(counts.last_tick_ns);
             // When the file cannot be closed either, the rig's failure is still the error to
             // report; the file then holds what its last flush wrote.
@@ -163,7 +166,7 @@ pub fn record_trial_with<R: Rig>(
         };
         w.write(topics::SIM_OUTCOME, end_ns, &msg)?;
     }
-    let meta = info.metadata(&rig_name, fps, &counts, true, "");
+    let meta = info.metadata(&rig_name, &camera_model, fps, &counts, true, "");
     Ok(w.finish(end_ns, &meta)?)
 }
 
@@ -313,6 +316,13 @@ fn run_timeline<R: Rig>(
                 red_v_px: truth.red_px[1],
                 green_u_px: truth.green_px[0],
                 green_v_px: truth.green_px[1],
+                depth_timestamp: Some(timestamp_from_ns(truth.depth_time_ns)),
+                depth_camera_from_object: Some(Pose {
+                    position: Some(vector3(truth.depth_camera_from_object.translation_m)),
+                    orientation: Some(quaternion(truth.depth_camera_from_object.rotation_xyzw)),
+                }),
+                depth_theta_z_unwrapped_rad: theta0.unwrap_or(0.0)
+                    + truth.depth_theta_z_unwrapped_rad,
             };
             w.write(topics::SIM_OBJECT_STATE, t_f, &state)?;
             let mask = ObjectMask {

@@ -80,6 +80,11 @@ pub trait Camera {
     fn warmup_frames_dropped(&self) -> u32 {
         0
     }
+    /// The camera model a simulated camera renders with (`ideal`, `d435`), written into each
+    /// trial's metadata; empty for a real camera.
+    fn model(&self) -> String {
+        String::new()
+    }
 }
 
 /// The soft hand's six servos.
@@ -134,6 +139,13 @@ pub struct FrameTruth {
     pub mask_runs: Vec<u32>,
     /// Object pixels hidden behind something nearer (fingers, the hand).
     pub occluded_pixels: u32,
+    /// When the frame's depth was seen (its mid-exposure), nanoseconds: `time_ns` for a
+    /// camera whose colour and depth are simultaneous.
+    pub depth_time_ns: u64,
+    /// `camera_from_object` at `depth_time_ns`.
+    pub depth_camera_from_object: Transform,
+    /// `theta_z_unwrapped_rad` at `depth_time_ns`.
+    pub depth_theta_z_unwrapped_rad: f64,
 }
 
 /// A trial's true outcome (simulated rig only).

@@ -2,6 +2,7 @@
 //! a ray-traced RGB-D camera, implementing the recorder's rig traits. It also reports ground
 //! truth (`/sim/*` topics) that scoring never reads. Model and equations: `SIMULATION.md`.
 
+pub mod d435;
 pub mod exposure;
 pub mod hand;
 pub mod objects;

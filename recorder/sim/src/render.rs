@@ -200,6 +200,8 @@ struct BackgroundPrep {
     /// Colours in 0..255 units plus 0.5 (for rounding): index 0 for a miss, then
     /// `1 + 2 * side + parity`, where side 0 is the one the normal points out of.
     palette: [[f32; 3]; 5],
+    /// The same colours linear (0..1), for exposure integration.
+    palette_linear: [[f32; 3]; 5],
 }
 
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -629,11 +631,13 @@ fn prep_background(
         0.0
     };
     let mut palette = [[MISS_LEVEL + 0.5; 3]; 5];
+    let mut palette_linear = [[(MISS_LEVEL / 255.0).powf(2.2); 3]; 5];
     for (side, sign) in [(0_usize, 1.0_f64), (1, -1.0)] {
         let n_dot_l = (sign * dot(normal, light)).max(0.0) as f32;
         let k = AMBIENT + DIFFUSE * n_dot_l;
         for (parity, base) in bg.colors.iter().enumerate() {
             palette[1 + 2 * side + parity] = base.map(|b| encode(gamma, b * k));
+            palette_linear[1 + 2 * side + parity] = base.map(|b| b * k);
         }
     }
     BackgroundPrep {
@@ -643,6 +647,7 @@ fn prep_background(
         e2,
         inv_checker,
         palette,
+        palette_linear,
     }
 }
 
@@ -737,22 +742,34 @@ fn render_row(
     mask_row: &mut [bool],
 ) {
     let dy = (v as f64 + 0.5 - ctx.cy) / ctx.fy;
-    background_pass(ctx, dy, z_row, hits);
+    let all = 0..ctx.width;
+    background_pass(ctx, dy, all.clone(), z_row, hits);
     object_hit.fill(false);
-    primitive_pass(ctx, v, dy, z_row, hits, object_hit);
+    primitive_pass(ctx, v, dy, RowSpan::all(all), z_row, hits, object_hit);
     color_pass(ctx, v, dy, hits, z_row, mask_row, rgb_row);
 }
 
-/// Background plane of a row: depth (one dot product and a division per pixel) and the
-/// checker square; pixels that miss the plane get z = 0.
-fn background_pass(ctx: &Context, dy: f64, z_row: &mut [f64], hits: &mut [u32]) {
+/// Background plane of a row's columns `cols`: depth (one dot product and a division per
+/// pixel) and the checker square; pixels that miss the plane get z = 0.
+fn background_pass(
+    ctx: &Context,
+    dy: f64,
+    cols: std::ops::Range<usize>,
+    z_row: &mut [f64],
+    hits: &mut [u32],
+) {
     let bg = &ctx.background;
     let nd_base = bg.normal[1] * dy + bg.normal[2];
     let e1_base = bg.e1[1] * dy + bg.e1[2];
     let e2_base = bg.e2[1] * dy + bg.e2[2];
     let (inv, off) = (bg.inv_checker, bg.offset_m);
     // Branch-free, so that it vectorises.
-    for ((z, hit), &dx) in z_row.iter_mut().zip(hits.iter_mut()).zip(&ctx.dxs) {
+    let (z_row, hits, dxs) = (
+        &mut z_row[cols.clone()],
+        &mut hits[cols.clone()],
+        &ctx.dxs[cols],
+    );
+    for ((z, hit), &dx) in z_row.iter_mut().zip(hits.iter_mut()).zip(dxs) {
         let nd = bg.normal[0] * dx + nd_base;
         let t = off / nd;
         let ok = t > T_EPS && t < f64::INFINITY;
@@ -765,21 +782,44 @@ fn background_pass(ctx: &Context, dy: f64, z_row: &mut [f64], hits: &mut [u32]) 
     }
 }
 
-/// Nearer primitive hits of a row: each primitive whose footprint covers the row is tested
-/// over its column range only. `object_hit` marks the pixels whose ray meets the object at
-/// any depth.
+/// Columns of a row to cast, and the primitives to leave out (flagged `true`; an empty slice
+/// leaves none out).
+#[derive(Debug, Clone)]
+struct RowSpan<'a> {
+    cols: std::ops::Range<usize>,
+    skip: &'a [bool],
+}
+
+impl RowSpan<'static> {
+    fn all(cols: std::ops::Range<usize>) -> Self {
+        RowSpan { cols, skip: &[] }
+    }
+}
+
+/// Nearer primitive hits of a row's columns `cols`: each primitive whose footprint covers the
+/// row is tested over its column range only. `object_hit` marks the pixels whose ray meets the
+/// object at any depth.
 fn primitive_pass(
     ctx: &Context,
     v: usize,
     dy: f64,
+    span: RowSpan<'_>,
     z_row: &mut [f64],
     hits: &mut [u32],
     object_hit: &mut [bool],
 ) {
+    let RowSpan { cols, skip } = span;
+    if cols.is_empty() {
+        return;
+    }
     for (k, prim) in ctx.prims.iter().enumerate() {
+        if skip.get(k) == Some(&true) {
+            continue;
+        }
         let Some((u0, u1)) = prim.footprint.columns(v, ctx.width) else {
             continue;
         };
+        let (u0, u1) = (u0.max(cols.start), u1.min(cols.end.saturating_sub(1)));
         for u in u0..=u1 {
             let d = [ctx.dxs[u], dy, 1.0];
             let dd = d[0] * d[0] + dy * dy + 1.0;
@@ -832,6 +872,11 @@ fn color_pass(
 /// Lambertian (+ ambient, + a specular highlight on markers) colour of a primitive hit,
 /// 0..255 units plus 0.5 (for rounding).
 fn shade(ctx: &Context, prim: &Prim, d: [f64; 3], t: f64) -> [f32; 3] {
+    shade_linear(ctx, prim, d, t).map(|c| encode(ctx.gamma, c))
+}
+
+/// [`shade`] before gamma encoding: linear 0..1 (and above, in a highlight).
+fn shade_linear(ctx: &Context, prim: &Prim, d: [f64; 3], t: f64) -> [f32; 3] {
     // Hits are nearest roots in front of the camera, so the outward normal faces it.
     let n = prim.shape.normal(scale(d, t));
     let n_dot_l = dot(n, ctx.light);
@@ -853,7 +898,7 @@ fn shade(ctx: &Context, prim: &Prim, d: [f64; 3], t: f64) -> [f32; 3] {
     } else {
         0.0
     };
-    prim.color.map(|c| encode(ctx.gamma, c * k + spec))
+    prim.color.map(|c| c * k + spec)
 }
 
 /// Second pass over row `v`: edge dropout, random dropout and z²-scaled Gaussian noise.
@@ -908,6 +953,417 @@ fn noisy_depth_row(
         out[u] = (noisy_mm + 0.5) as u16; // `as` saturates to 0..65535.
     }
 }
+
+/// A scene prepared for noiseless ray casting at some intrinsics: the building block of the
+/// camera models that render more than one instant or viewpoint per frame
+/// ([`crate::d435`]: colour integrated over its exposure, depth from the stereo imagers).
+pub struct PreparedScene {
+    ctx: Context,
+    height: usize,
+}
+
+/// Largest move of a primitive's coordinates, metres, that still counts as standing still
+/// between two sub-frames (10 um: a hundredth of a pixel at the rig's distances).
+const STILL_M: f64 = 1e-5;
+
+/// The gain and noise of an exposure-integrated frame (see [`render_exposure`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExposureNoise {
+    /// Light scale before gamma (auto exposure not yet settled, a dimmer room).
+    pub gain: f32,
+    /// Colour noise std-dev, 0..255 units.
+    pub color_sigma: f32,
+    /// Seed of the noise.
+    pub noise_seed: u64,
+    /// Frame index (the noise differs per frame).
+    pub frame_index: u32,
+}
+
+/// Key of noise stream `stream` of frame `frame_index` (the camera models' own streams,
+/// independent of [`render`]'s).
+pub(crate) fn noise_key(noise_seed: u64, frame_index: u32, stream: u64) -> u64 {
+    mix64(NoiseKeys::new(noise_seed, frame_index).depth ^ mix64(stream))
+}
+
+/// A uniform draw in [0, 1) for `(key, counter)`.
+pub(crate) fn uniform_draw(key: u64, counter: u64) -> f64 {
+    (hash_draw(key, counter) >> 11) as f64 / (1_u64 << 53) as f64
+}
+
+/// A standard normal draw for `(key, counter)` (the discretised table [`render`] uses).
+pub(crate) fn normal_draw(key: u64, counter: u64) -> f64 {
+    f64::from(normal_table()[(hash_draw(key, counter) & NORMAL_MASK) as usize])
+}
+
+/// A colour frame integrated over its exposure (see [`render_exposure`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ExposedFrame {
+    /// rgb8, row-major.
+    pub rgb: Vec<u8>,
+    /// The object's pixels in the mid-exposure scene (no blur, no noise): the true mask.
+    pub object_mask: Vec<bool>,
+    /// Object pixels hidden behind something nearer in the mid-exposure scene.
+    pub occluded_object_pixels: u32,
+}
+
+impl PreparedScene {
+    /// Prepares `scene` for images of `intr`.
+    pub fn new(scene: &Scene, intr: &Intrinsics) -> Self {
+        let gamma = gamma_lut();
+        let light = normalize_or(scene.light_dir, [0.0, 0.0, -1.0]);
+        let mut prims: Vec<Prim> = Vec::with_capacity(scene.capsules.len() + scene.spheres.len());
+        prims.extend(scene.capsules.iter().map(|c| prep_capsule(c, intr, true)));
+        prims.extend(scene.spheres.iter().map(|s| prep_sphere(s, intr, true)));
+        let w = intr.width as usize;
+        PreparedScene {
+            ctx: Context {
+                width: w,
+                dxs: (0..w)
+                    .map(|u| (u as f64 + 0.5 - intr.cx) / intr.fx)
+                    .collect(),
+                cy: intr.cy,
+                fy: intr.fy,
+                prims,
+                background: prep_background(&scene.background, light, gamma),
+                light,
+                gamma,
+                keys: NoiseKeys::new(0, 0),
+                color_noise: [0.0; 1 << NORMAL_BITS],
+            },
+            height: intr.height as usize,
+        }
+    }
+
+    /// Clean z of every pixel (the nearest surface along its centre's ray), metres; 0 where
+    /// the ray meets nothing.
+    pub fn clean_depth_m(&self) -> Vec<f64> {
+        let (w, h) = (self.ctx.width, self.height);
+        let mut z = vec![0.0_f64; w * h];
+        if w == 0 {
+            return z;
+        }
+        z.par_chunks_mut(w).enumerate().for_each_init(
+            || (vec![HIT_PALETTE; w], vec![false; w]),
+            |(hits, object_hit), (v, z_row)| {
+                let dy = (v as f64 + 0.5 - self.ctx.cy) / self.ctx.fy;
+                background_pass(&self.ctx, dy, 0..w, z_row, hits);
+                primitive_pass(&self.ctx, v, dy, RowSpan::all(0..w), z_row, hits, object_hit);
+            },
+        );
+        z
+    }
+
+    /// [`Self::clean_depth_m`] of the primitives alone (0 where only the background is).
+    pub fn primitives_depth_m(&self) -> Vec<f64> {
+        let (w, h) = (self.ctx.width, self.height);
+        let mut z = vec![0.0_f64; w * h];
+        if w == 0 {
+            return z;
+        }
+        z.par_chunks_mut(w).enumerate().for_each_init(
+            || (vec![HIT_PALETTE; w], vec![false; w]),
+            |(hits, object_hit), (v, z_row)| {
+                let dy = (v as f64 + 0.5 - self.ctx.cy) / self.ctx.fy;
+                hits.fill(HIT_PALETTE);
+                primitive_pass(&self.ctx, v, dy, RowSpan::all(0..w), z_row, hits, object_hit);
+            },
+        );
+        z
+    }
+
+    /// Writes the linear colour of row `v`'s columns `span.cols` (its primitives but those
+    /// `span.skip` flags) into `out` (a row); `mask` (a row), when given, gets the object mask
+    /// of those columns. Returns how many of them see the object behind something nearer.
+    fn linear_span(
+        &self,
+        v: usize,
+        span: RowSpan<'_>,
+        scratch: &mut RowScratch,
+        out: &mut [[f32; 3]],
+        mask: Option<&mut [bool]>,
+    ) -> u32 {
+        let ctx = &self.ctx;
+        let dy = (v as f64 + 0.5 - ctx.cy) / ctx.fy;
+        let RowScratch {
+            z,
+            hits,
+            object_hit,
+        } = scratch;
+        let cols = span.cols.clone();
+        background_pass(ctx, dy, cols.clone(), z, hits);
+        object_hit[cols.clone()].fill(false);
+        primitive_pass(ctx, v, dy, span, z, hits, object_hit);
+        let palette = &ctx.background.palette_linear;
+        let mut occluded = 0;
+        let mut mask = mask;
+        for u in cols {
+            let hit = hits[u];
+            let (color, is_object) = if hit >= HIT_PALETTE {
+                (
+                    palette[((hit - HIT_PALETTE) as usize).min(palette.len() - 1)],
+                    false,
+                )
+            } else {
+                let prim = &ctx.prims[hit as usize];
+                (
+                    shade_linear(ctx, prim, [ctx.dxs[u], dy, 1.0], z[u]),
+                    prim.is_object,
+                )
+            };
+            out[u] = color;
+            if let Some(m) = mask.as_deref_mut() {
+                m[u] = is_object;
+            }
+            occluded += u32::from(object_hit[u] && !is_object);
+        }
+        occluded
+    }
+
+    /// The column ranges of row `v` that the primitives flagged in `moving` may cover,
+    /// sorted and merged, into `out`.
+    fn moving_spans(&self, v: usize, moving: &[bool], out: &mut Vec<(usize, usize)>) {
+        out.clear();
+        for (prim, &m) in self.ctx.prims.iter().zip(moving) {
+            if m && let Some(span) = prim.footprint.columns(v, self.ctx.width) {
+                out.push(span);
+            }
+        }
+        merge_spans(out);
+    }
+}
+
+/// Sorts inclusive column ranges and merges those that overlap or touch.
+fn merge_spans(spans: &mut Vec<(usize, usize)>) {
+    spans.sort_unstable();
+    let mut merged = 0;
+    for i in 0..spans.len() {
+        if merged > 0 && spans[i].0 <= spans[merged - 1].1 + 1 {
+            spans[merged - 1].1 = spans[merged - 1].1.max(spans[i].1);
+        } else {
+            spans[merged] = spans[i];
+            merged += 1;
+        }
+    }
+    spans.truncate(merged);
+}
+
+/// Per-row buffers of an exposure-integrated row.
+struct RowBuffers {
+    scratch: RowScratch,
+    /// The row's light, linear.
+    light: Vec<[f32; 3]>,
+    /// What stands still, linear (valid in the moving columns).
+    still: Vec<[f32; 3]>,
+    /// One sample's moving parts, linear (valid in its spans).
+    sample: Vec<[f32; 3]>,
+    spans: Vec<(usize, usize)>,
+    union: Vec<(usize, usize)>,
+    /// Columns one sample's moving parts cover (all false between samples).
+    hit: Vec<bool>,
+}
+
+impl RowBuffers {
+    fn new(w: usize) -> Self {
+        RowBuffers {
+            scratch: RowScratch::new(w),
+            light: vec![[0.0; 3]; w],
+            still: vec![[0.0; 3]; w],
+            sample: vec![[0.0; 3]; w],
+            spans: Vec::new(),
+            union: Vec::new(),
+            hit: vec![false; w],
+        }
+    }
+}
+
+/// Per-row buffers of a span cast.
+struct RowScratch {
+    z: Vec<f64>,
+    hits: Vec<u32>,
+    object_hit: Vec<bool>,
+}
+
+impl RowScratch {
+    fn new(w: usize) -> Self {
+        RowScratch {
+            z: vec![0.0; w],
+            hits: vec![HIT_PALETTE; w],
+            object_hit: vec![false; w],
+        }
+    }
+}
+
+/// Which primitives of `scene` differ (by more than [`STILL_M`]) from `base`'s; all of them
+/// when the two do not hold the same primitives.
+fn moving_primitives(base: &Scene, scene: &Scene) -> Vec<bool> {
+    let n = base.capsules.len() + base.spheres.len();
+    if scene.capsules.len() != base.capsules.len() || scene.spheres.len() != base.spheres.len() {
+        return vec![true; n];
+    }
+    let far = |a: &[f64; 3], b: &[f64; 3]| (0..3).any(|i| (a[i] - b[i]).abs() > STILL_M);
+    let mut moving: Vec<bool> = base
+        .capsules
+        .iter()
+        .zip(&scene.capsules)
+        .map(|(a, b)| far(&a.a_m, &b.a_m) || far(&a.b_m, &b.b_m) || a.radius_m != b.radius_m)
+        .collect();
+    moving.extend(
+        base.spheres
+            .iter()
+            .zip(&scene.spheres)
+            .map(|(a, b)| far(&a.center_m, &b.center_m) || a.radius_m != b.radius_m),
+    );
+    moving
+}
+
+/// Renders a colour frame integrated over its exposure: row `v`'s light is the sum over
+/// `row_samples[v]` (scene index, weight) of that scene's linear colour, normalised by the
+/// weights' sum (a rolling shutter gives each row its own samples). Pixels that no moving
+/// primitive can reach in any of a row's samples are cast once, in `scenes[mid]` (the
+/// mid-exposure scene, which also gives the true mask). The light is scaled by `gain` (auto
+/// exposure not yet settled), gamma encoded, and `color_sigma` of noise added, seeded by
+/// `noise_seed` and `frame_index` as [`render`]'s is.
+pub fn render_exposure(
+    scenes: &[Scene],
+    mid: usize,
+    row_samples: &[Vec<(usize, f32)>],
+    intr: &Intrinsics,
+    exposure: &ExposureNoise,
+) -> ExposedFrame {
+    let ExposureNoise {
+        gain,
+        color_sigma,
+        noise_seed,
+        frame_index,
+    } = *exposure;
+    let (w, h) = (intr.width as usize, intr.height as usize);
+    let n = w * h;
+    let empty = ExposedFrame {
+        rgb: Vec::new(),
+        object_mask: Vec::new(),
+        occluded_object_pixels: 0,
+    };
+    let Some(base_scene) = scenes.get(mid) else {
+        return empty;
+    };
+    if n == 0 {
+        return empty;
+    }
+    let prepared: Vec<PreparedScene> = scenes
+        .iter()
+        .map(|s| PreparedScene::new(s, intr))
+        .collect();
+    // A primitive that moves in any sample is drawn from each sample's own scene; the rest
+    // stand still and are cast once.
+    let mut used = vec![false; scenes.len()];
+    for &(j, _) in row_samples.iter().flatten() {
+        if let Some(u) = used.get_mut(j) {
+            *u = true;
+        }
+    }
+    let mut moving = vec![false; base_scene.capsules.len() + base_scene.spheres.len()];
+    for (s, _) in scenes.iter().zip(&used).filter(|(_, u)| **u) {
+        for (m, n) in moving.iter_mut().zip(moving_primitives(base_scene, s)) {
+            *m |= n;
+        }
+    }
+    let base = &prepared[mid];
+    let keys = NoiseKeys::new(noise_seed, frame_index);
+    let sigma = if color_sigma.is_finite() {
+        color_sigma
+    } else {
+        0.0
+    };
+    let noise = normal_table().map(|z| z * sigma);
+    let gamma = gamma_lut();
+    let mut rgb = vec![0_u8; n * 3];
+    let mut object_mask = vec![false; n];
+    let mut occluded_rows = vec![0_u32; h];
+    rgb.par_chunks_mut(w * 3)
+        .zip(object_mask.par_chunks_mut(w))
+        .zip(occluded_rows.par_iter_mut())
+        .enumerate()
+        .for_each_init(
+            || RowBuffers::new(w),
+            |b, (v, ((rgb_row, mask_row), occluded))| {
+                *occluded = base.linear_span(
+                    v,
+                    RowSpan::all(0..w),
+                    &mut b.scratch,
+                    &mut b.light,
+                    Some(mask_row),
+                );
+                let samples = row_samples.get(v).map_or(&[][..], Vec::as_slice);
+                let total: f32 = samples.iter().map(|&(_, wt)| wt).sum();
+                // Where anything moves in one of the row's samples: the light of what stands
+                // still, then each sample's moving parts over it.
+                b.union.clear();
+                for &(j, _) in samples {
+                    if let Some(p) = prepared.get(j) {
+                        p.moving_spans(v, &moving, &mut b.spans);
+                        b.union.extend_from_slice(&b.spans);
+                    }
+                }
+                merge_spans(&mut b.union);
+                if !b.union.is_empty() && total > 0.0 {
+                    for &(a, e) in &b.union {
+                        // Static content of these columns: every primitive but the moving ones.
+                        base.linear_span(
+                            v,
+                            RowSpan {
+                                cols: a..e + 1,
+                                skip: &moving,
+                            },
+                            &mut b.scratch,
+                            &mut b.still,
+                            None,
+                        );
+                        b.light[a..=e].fill([0.0; 3]);
+                    }
+                    for &(j, wt) in samples {
+                        let Some(p) = prepared.get(j) else { continue };
+                        let wt = wt / total;
+                        p.moving_spans(v, &moving, &mut b.spans);
+                        for &(a, e) in &b.spans {
+                            p.linear_span(
+                                v,
+                                RowSpan::all(a..e + 1),
+                                &mut b.scratch,
+                                &mut b.sample,
+                                None,
+                            );
+                            b.hit[a..=e].fill(true);
+                        }
+                        for &(a, e) in &b.union {
+                            for u in a..=e {
+                                let c = if b.hit[u] { b.sample[u] } else { b.still[u] };
+                                for ch in 0..3 {
+                                    b.light[u][ch] += wt * c[ch];
+                                }
+                            }
+                        }
+                        for &(a, e) in &b.spans {
+                            b.hit[a..=e].fill(false);
+                        }
+                    }
+                }
+                let first = (v * w) as u64;
+                for (u, (px, l)) in rgb_row.chunks_exact_mut(3).zip(b.light.iter()).enumerate() {
+                    let bits = hash_draw(keys.color, first + u as u64);
+                    for ch in 0..3 {
+                        let k = (bits >> (NORMAL_BITS * ch as u32)) & NORMAL_MASK;
+                        px[ch] = (encode(gamma, l[ch] * gain) + noise[k as usize]) as u8;
+                    }
+                }
+            },
+        );
+    ExposedFrame {
+        rgb,
+        object_mask,
+        occluded_object_pixels: occluded_rows.iter().sum(),
+    }
+}
+
 
 #[cfg(test)]
 mod tests {

@@ -1,6 +1,10 @@
 //! The simulated rig: implements the rig traits on top of [`Physics`] and the renderer.
 
+use std::collections::VecDeque;
+
+use super::d435::{CameraModel, D435Params, render_d435};
 use super::exposure::ExposureWarmup;
+use super::scene::Scene;
 use super::hand::HandParams;
 use super::objects::ObjectSpec;
 use super::physics::{ContactParams, Physics, STEP_SECS};
@@ -76,6 +80,43 @@ pub struct SimRig {
     rendered: u32,
     /// Where the camera sits and what it sees.
     camera: SimCamera,
+    /// The last instants' scenes and poses, oldest first, for a camera model that shows more
+    /// than one instant per frame (a D435: exposure, rolling shutter, depth at its own time).
+    history: VecDeque<Snapshot>,
+}
+
+/// The rig at one physics step, as a camera model needs it.
+#[derive(Debug, Clone)]
+struct Snapshot {
+    time_ns: u64,
+    scene: Scene,
+    pose: Pose,
+}
+
+/// The object's pose in the hand frame and the values its ground truth is made of.
+#[derive(Debug, Clone, Copy)]
+struct Pose {
+    origin: [f64; 3],
+    axis: [f64; 3],
+    up: [f64; 3],
+    yaw_rad: f64,
+    supported: bool,
+    markers: [[f64; 3]; 2],
+}
+
+impl Pose {
+    fn of(p: &Physics) -> Pose {
+        let (origin, axis, up) = p.object_frame();
+        let markers = marker_centres(p);
+        Pose {
+            origin,
+            axis,
+            up,
+            yaw_rad: p.body.yaw_rad,
+            supported: p.body.supported,
+            markers: [markers[0], markers[1]],
+        }
+    }
 }
 
 impl SimRig {
@@ -99,6 +140,7 @@ impl SimRig {
             warmup: None,
             rendered: 0,
             camera: SimCamera::default(),
+            history: VecDeque::new(),
         }
     }
 
@@ -126,6 +168,133 @@ impl SimRig {
 
     fn frame_time_ns(k: u32) -> u64 {
         (f64::from(k) * 1e9 / FPS).round() as u64
+    }
+
+    /// The D435's parameters when the camera is one and frames are rendered.
+    fn d435(&self) -> Option<D435Params> {
+        match self.camera.model {
+            CameraModel::D435(p) if self.render_frames => Some(p),
+            _ => None,
+        }
+    }
+
+    /// Keeps the current instant for the camera model (a D435 only).
+    fn remember(&mut self) {
+        let Some(params) = self.d435() else { return };
+        let Some(p) = &self.physics else { return };
+        self.history.push_back(Snapshot {
+            time_ns: self.time_ns,
+            scene: super::view::scene_from(p, &self.camera),
+            pose: Pose::of(p),
+        });
+        // The next frame's first row starts exposing `lead` before its mid-exposure.
+        let oldest_needed =
+            Self::frame_time_ns(self.next_frame).saturating_sub(params.lead_ns() + 1_000_000);
+        while self.history.len() > 1 && self.history[1].time_ns <= oldest_needed {
+            self.history.pop_front();
+        }
+    }
+
+    /// The last kept instant at or before `t_ns` (the first one for earlier times).
+    fn snapshot_at(&self, t_ns: i64) -> Option<&Snapshot> {
+        let i = self
+            .history
+            .partition_point(|s| i128::from(s.time_ns) <= i128::from(t_ns));
+        self.history.get(i.saturating_sub(1))
+    }
+
+    /// The ground truth of a pose: the object in this camera's frame.
+    fn truth_of(&self, pose: &Pose, yaw0: f64) -> (Transform, f64, [[f64; 2]; 2]) {
+        let cam = self.camera;
+        let intr = cam.intrinsics;
+        let x = cam.camera_from_hand_dir(pose.axis);
+        let z = cam.camera_from_hand_dir(pose.up);
+        let y = [
+            z[1] * x[2] - z[2] * x[1],
+            z[2] * x[0] - z[0] * x[2],
+            z[0] * x[1] - z[1] * x[0],
+        ];
+        (
+            Transform {
+                translation_m: cam.camera_from_hand(pose.origin),
+                rotation_xyzw: quat_from_axes(x, y, z),
+            },
+            // The camera's y axis is the hand's -y, so hand yaw turns the other way.
+            -(pose.yaw_rad - yaw0),
+            [
+                project(cam.camera_from_hand(pose.markers[0]), &intr),
+                project(cam.camera_from_hand(pose.markers[1]), &intr),
+            ],
+        )
+    }
+
+    /// Frame `k` of a D435: colour mid-exposure at the frame's time, rendered from the kept
+    /// instants once the physics has passed the last one it shows.
+    fn capture_d435(&mut self, k: u32, params: &D435Params) {
+        let time_ns = Self::frame_time_ns(k);
+        let Some(mid) = self.snapshot_at(time_ns as i64).map(|s| s.pose) else {
+            return;
+        };
+        let yaw0 = *self.yaw0_rad.get_or_insert(mid.yaw_rad);
+        let depth_ns = (time_ns as i64 + (params.depth_after_color_ms * 1e6).round() as i64).max(0);
+        let depth_pose = self.snapshot_at(depth_ns).map_or(mid, |s| s.pose);
+        let (camera_from_object, theta, markers_px) = self.truth_of(&mid, yaw0);
+        let (depth_camera_from_object, depth_theta, _) = self.truth_of(&depth_pose, yaw0);
+        let scene_at = |t: i64| {
+            self.snapshot_at(t)
+                .map(|s| s.scene.clone())
+                .unwrap_or_else(|| Scene {
+                    capsules: Vec::new(),
+                    spheres: Vec::new(),
+                    background: super::scene::Background {
+                        normal: [0.0, 0.0, -1.0],
+                        offset_m: -1.0,
+                        checker_m: 0.0,
+                        colors: [[0.0; 3]; 2],
+                    },
+                    light_dir: [0.0, 0.0, -1.0],
+                })
+        };
+        let frame = render_d435(
+            &scene_at,
+            time_ns as i64,
+            &self.camera.intrinsics,
+            &self.warmed(params),
+            self.seed,
+            k,
+            self.rendered,
+        );
+        self.rendered += 1;
+        self.last_yaw_rad = mid.yaw_rad;
+        self.truth.push(FrameTruth {
+            time_ns,
+            sequence: k,
+            camera_from_object,
+            theta_z_unwrapped_rad: theta,
+            supported: mid.supported,
+            red_px: markers_px[0],
+            green_px: markers_px[1],
+            mask_runs: encode_mask_runs(&frame.object_mask),
+            occluded_pixels: frame.occluded_object_pixels,
+            depth_time_ns: depth_ns as u64,
+            depth_camera_from_object,
+            depth_theta_z_unwrapped_rad: depth_theta,
+        });
+        self.frames.push(RgbdFrame {
+            time_ns,
+            sequence: k,
+            rgb: frame.rgb,
+            depth_mm: frame.depth_mm,
+        });
+    }
+
+    /// The D435's parameters with `--warmup-gain`'s settling, when one was asked for.
+    fn warmed(&self, params: &D435Params) -> D435Params {
+        let mut p = *params;
+        if let Some(w) = self.warmup {
+            p.warmup = w;
+        }
+        p
     }
 
     fn capture(&mut self, k: u32) {
@@ -159,6 +328,12 @@ impl SimRig {
             green_px: project(cam.camera_from_hand(markers[1]), &intr),
             mask_runs: Vec::new(),
             occluded_pixels: 0,
+            depth_time_ns: time_ns,
+            depth_camera_from_object: Transform {
+                translation_m: cam.camera_from_hand(origin),
+                rotation_xyzw: quat_from_axes(x, y, z),
+            },
+            depth_theta_z_unwrapped_rad: -(yaw - yaw0),
         };
         if self.render_frames {
             let scene = super::view::scene_from(p, &cam);
@@ -246,13 +421,20 @@ impl Clock for SimRig {
 
     fn sleep_until_ns(&mut self, time_ns: u64) -> Result<(), RigError> {
         let step_ns = (STEP_SECS * 1e9).round() as u64;
+        let d435 = self.d435();
+        let lag_ns = d435.map_or(0, |p| p.lag_ns());
         loop {
             let frame_ns = Self::frame_time_ns(self.next_frame);
-            // The camera starts with the trial, once the object is in the hand.
-            if frame_ns <= self.time_ns && frame_ns <= time_ns && self.physics.is_some() {
+            // The camera starts with the trial, once the object is in the hand; a frame that
+            // shows later instants (a D435's) waits until the physics has passed them.
+            let due = frame_ns + lag_ns;
+            if due <= self.time_ns && due <= time_ns && self.physics.is_some() {
                 let k = self.next_frame;
                 self.next_frame += 1;
-                self.capture(k);
+                match &d435 {
+                    Some(params) => self.capture_d435(k, params),
+                    None => self.capture(k),
+                }
                 continue;
             }
             if self.time_ns + step_ns > time_ns {
@@ -262,6 +444,7 @@ impl Clock for SimRig {
                 p.step();
             }
             self.time_ns += step_ns;
+            self.remember();
         }
         Ok(())
     }
@@ -282,6 +465,10 @@ impl Camera for SimRig {
 
     fn fps(&self) -> f64 {
         FPS
+    }
+
+    fn model(&self) -> String {
+        self.camera.model.name().into()
     }
 }
 
@@ -337,6 +524,7 @@ impl Arm for SimRig {
         if let Some(p) = &mut self.physics {
             p.sag_in_grasp(self.noise.sag_scale);
         }
+        self.remember();
         // The frame due now (the trial's first, at t = 0) shows the grasped object.
         self.sleep_until_ns(self.time_ns)
     }

@@ -80,3 +80,42 @@ pub struct Scene {
     /// Unit direction towards the light, camera frame.
     pub light_dir: [f64; 3],
 }
+
+impl Scene {
+    /// The same scene seen from a camera at `origin_m` (this camera's frame, metres) with the
+    /// same orientation: every point moves by `-origin_m`.
+    pub fn translated(&self, origin_m: [f64; 3]) -> Scene {
+        let mv = |p: [f64; 3]| [p[0] - origin_m[0], p[1] - origin_m[1], p[2] - origin_m[2]];
+        let n = self.background.normal;
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        let along = if len > 0.0 && len.is_finite() {
+            (n[0] * origin_m[0] + n[1] * origin_m[1] + n[2] * origin_m[2]) / len
+        } else {
+            0.0
+        };
+        Scene {
+            capsules: self
+                .capsules
+                .iter()
+                .map(|c| Capsule {
+                    a_m: mv(c.a_m),
+                    b_m: mv(c.b_m),
+                    ..*c
+                })
+                .collect(),
+            spheres: self
+                .spheres
+                .iter()
+                .map(|s| Sphere {
+                    center_m: mv(s.center_m),
+                    ..*s
+                })
+                .collect(),
+            background: Background {
+                offset_m: self.background.offset_m - along * len,
+                ..self.background
+            },
+            light_dir: self.light_dir,
+        }
+    }
+}

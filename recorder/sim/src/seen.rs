@@ -138,6 +138,12 @@ mod tests {
             green_px: [0.0; 2],
             mask_runs: Vec::new(),
             occluded_pixels: 0,
+            depth_time_ns: 0,
+            depth_camera_from_object: Transform {
+                translation_m: [0.0, 0.0, depth_m],
+                rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            },
+            depth_theta_z_unwrapped_rad: theta_rad,
         }
     }
 

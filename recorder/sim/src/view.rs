@@ -46,6 +46,8 @@ pub struct SimCamera {
     /// (applied in that order; `[10, 0, 0]` tilts it 10 degrees so it looks further down the
     /// image's `y`).
     pub tilt_deg: [f64; 3],
+    /// How the camera makes its frames: instant and ideal, or as a D435 does.
+    pub model: crate::d435::CameraModel,
 }
 
 impl Default for SimCamera {
@@ -54,6 +56,7 @@ impl Default for SimCamera {
             intrinsics: INTRINSICS,
             shift_m: [0.0; 3],
             tilt_deg: [0.0; 3],
+            model: crate::d435::CameraModel::Ideal,
         }
     }
 }

@@ -136,6 +136,7 @@ pub fn calibrate_bench() -> anyhow::Result<()> {
         intrinsics,
         shift_m,
         tilt_deg,
+        ..SimCamera::default()
     };
     let k640 = SimCamera::default().intrinsics;
     let settings: [(&str, SimCamera); 6] = [

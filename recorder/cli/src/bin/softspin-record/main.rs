@@ -110,6 +110,18 @@ enum Command {
         /// the D435's default depth mode), with a D435's focal length for that height.
         #[arg(long, value_parser = image_size)]
         camera_size: Option<(u32, u32)>,
+        /// On the simulated rig, how the camera makes its frames: `d435` as a RealSense D435
+        /// at 30 fps does (colour blurred over its exposure by a rolling shutter, depth from
+        /// the left stereo imager 8 ms later with the stereo shadow, flying pixels, 1 mm
+        /// noise, aligned to colour; YUYV colour; the first frames dark), or `ideal` (colour
+        /// and depth of one instant, mild noise). The trial's metadata names it.
+        #[arg(long, value_parser = ["ideal", "d435"])]
+        camera: Option<String>,
+        /// With `--camera d435`, change one of its parameters, NAME=VALUE (repeatable), e.g.
+        /// `color_exposure_ms=33` or `depth_after_color_ms=16.7`; the names, units, defaults
+        /// and sources are in recorder/sim/SIMULATION.md.
+        #[arg(long, value_parser = name_equals_number)]
+        camera_param: Vec<(String, f64)>,
     },
     /// Write a plan that repeats one action (the hand-crafted initial action by default).
     InitPlan {
@@ -280,6 +292,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             camera_shift_mm,
             camera_tilt_deg,
             camera_size,
+            camera,
+            camera_param,
         } => {
             let images = match images.as_str() {
                 "png" => ImageFormat::Png,
@@ -314,6 +328,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     shift_mm: camera_shift_mm.unwrap_or_default(),
                     tilt_deg: camera_tilt_deg.unwrap_or_default(),
                     size: camera_size.filter(|s| *s != (640, 480)),
+                    model: camera,
+                    params: camera_param,
                 },
             };
             let statuses = rig_choice::record(&rig, &run, &mut operator, |i, status| {
@@ -469,6 +485,21 @@ fn three_numbers(s: &str) -> Result<[f64; 3], String> {
         [x, y, z] if values.iter().all(|v| v.is_finite()) => Ok([x, y, z]),
         _ => Err(format!("{s:?} is not three finite numbers (e.g. 0,0,-60)")),
     }
+}
+
+/// `--camera-param`: NAME=VALUE with a finite number.
+fn name_equals_number(s: &str) -> Result<(String, f64), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: expected NAME=VALUE, e.g. color_exposure_ms=33"))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?}: {value:?} is not a number"))?;
+    if !v.is_finite() {
+        return Err(format!("{s:?}: the value must be finite"));
+    }
+    Ok((name.trim().to_string(), v))
 }
 
 /// `--camera-size`: WIDTHxHEIGHT, each from 16 to 4096 pixels.

@@ -52,7 +52,7 @@ impl std::str::FromStr for RigChoice {
 
 /// What a run records and how: the plan, where its trials go, the seed, how frames are
 /// stored, and whether the operator labels each trial.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct RunSettings<'a> {
     /// The generation's plan.
     pub plan: &'a Plan,
@@ -72,8 +72,8 @@ pub struct RunSettings<'a> {
     pub sim_camera: SimCameraFlags,
 }
 
-/// The simulated camera's placement and image size as the command line gives them.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// The simulated camera's placement, image size and model as the command line gives them.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct SimCameraFlags {
     /// Shift from the default placement along the camera's own axes, millimetres.
     pub shift_mm: [f64; 3],
@@ -81,6 +81,10 @@ pub struct SimCameraFlags {
     pub tilt_deg: [f64; 3],
     /// Image size, when not 640x480.
     pub size: Option<(u32, u32)>,
+    /// `--camera`: the camera model's name, when given.
+    pub model: Option<String>,
+    /// `--camera-param NAME=VALUE`: the D435 model's parameters changed.
+    pub params: Vec<(String, f64)>,
 }
 
 /// Records the run's plan on the chosen rig; `on_trial` reports each candidate. On a real rig
@@ -96,9 +100,9 @@ pub fn record(
         RigChoice::File(path) => {
             if run.sim_camera != SimCameraFlags::default() {
                 bail!(
-                    "--camera-shift-mm, --camera-tilt-deg and --camera-size move the simulated \
-                     camera; a real camera's stream and pose are the rig file's [camera] \
-                     width, height, fps and camera_from_base"
+                    "--camera, --camera-param, --camera-shift-mm, --camera-tilt-deg and \
+                     --camera-size set the simulated camera; a real camera's stream and pose \
+                     are the rig file's [camera] width, height, fps and camera_from_base"
                 );
             }
             if run.warmup.is_some() {
@@ -383,7 +387,7 @@ fn record_sim(
         warmup: run.warmup.map(
             |(first_gain, frames)| softspin_sim::exposure::ExposureWarmup { first_gain, frames },
         ),
-        camera: sim_camera(&run.sim_camera),
+        camera: sim_camera(&run.sim_camera)?,
     };
     softspin_sim::record::record_plan_sim_with(run.plan, run.out, &settings, on_trial)
         .map_err(|e: RecordError| e.into())
@@ -391,16 +395,19 @@ fn record_sim(
 
 /// The simulated camera the flags describe (the default one when none is given).
 #[cfg(feature = "sim")]
-fn sim_camera(flags: &SimCameraFlags) -> softspin_sim::view::SimCamera {
+fn sim_camera(flags: &SimCameraFlags) -> anyhow::Result<softspin_sim::view::SimCamera> {
     use softspin_sim::view::SimCamera;
     let default = SimCamera::default();
-    SimCamera {
+    let model = softspin_sim::d435::CameraModel::from_flags(flags.model.as_deref(), &flags.params)
+        .map_err(|e| anyhow!("{e}"))?;
+    Ok(SimCamera {
         intrinsics: flags.size.map_or(default.intrinsics, |(w, h)| {
             SimCamera::d435_intrinsics(w, h)
         }),
         shift_m: flags.shift_mm.map(|v| v * 1e-3),
         tilt_deg: flags.tilt_deg,
-    }
+        model,
+    })
 }
 
 #[cfg(not(feature = "sim"))]

@@ -1,0 +1,571 @@
+//! The simulated camera as a RealSense D435 sees the rig: colour integrated over its exposure
+//! row by row (a rolling shutter), depth from the left stereo imager at its own time, invalid
+//! where the right imager cannot see the point (the stereo shadow), flying pixels at depth
+//! edges, noise by Intel's RMS formula in 1 mm units, aligned to colour as librealsense's
+//! `align` does, YUYV 4:2:2 chroma, and the auto exposure settling in the first frames. Each
+//! parameter's value and source: `SIMULATION.md`, "The D435 camera model".
+
+use crate::exposure::ExposureWarmup;
+use crate::render::{PreparedScene, normal_draw, noise_key, render_exposure, uniform_draw};
+use crate::scene::Scene;
+use softspin_schemas::camera::Intrinsics;
+
+/// Which camera the simulated rig renders with.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum CameraModel {
+    /// Colour and depth of one instant from one viewpoint, mild noise (every trial recorded
+    /// before the camera models existed).
+    #[default]
+    Ideal,
+    /// A RealSense D435 at 30 fps, with these parameters.
+    D435(D435Params),
+}
+
+impl CameraModel {
+    /// The name trials' metadata and `--camera` use: `ideal` or `d435`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            CameraModel::Ideal => "ideal",
+            CameraModel::D435(_) => "d435",
+        }
+    }
+
+    /// The model `--camera NAME` and `--camera-param NAME=VALUE` describe; no name gives the
+    /// simulated rig's default camera.
+    pub fn from_flags(name: Option<&str>, params: &[(String, f64)]) -> Result<Self, String> {
+        let model = match name {
+            None => CameraModel::default(),
+            Some("ideal") => CameraModel::Ideal,
+            Some("d435") => CameraModel::D435(D435Params::default()),
+            Some(other) => {
+                return Err(format!(
+                    "--camera {other:?}: the simulated rig has the cameras ideal and d435"
+                ));
+            }
+        };
+        match model {
+            CameraModel::Ideal if !params.is_empty() => Err(format!(
+                "--camera-param {}: the ideal camera has no parameters (use --camera d435)",
+                params[0].0
+            )),
+            CameraModel::Ideal => Ok(model),
+            CameraModel::D435(mut p) => {
+                for (name, value) in params {
+                    p.set(name, *value)?;
+                }
+                p.validate().map_err(|e| format!("--camera-param: {e}"))?;
+                Ok(CameraModel::D435(p))
+            }
+        }
+    }
+}
+
+/// A D435's timing, geometry and noise. Defaults are the figures in
+/// `shared/notes/realsense-realism.md`, each with its source in `SIMULATION.md`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct D435Params {
+    /// Colour exposure, milliseconds (the EdgeMapD435 preset's 156 x 100 us).
+    pub color_exposure_ms: f64,
+    /// Rolling-shutter readout from the first row to the last, milliseconds (no measured
+    /// figure found; a third of the 33 ms frame period).
+    pub color_readout_ms: f64,
+    /// Depth (global shutter) exposure, milliseconds (librealsense's default 8500 us).
+    pub depth_exposure_ms: f64,
+    /// Depth mid-exposure after colour's, milliseconds (8 ms measured on a D435i, RROS#3365;
+    /// the syncer pairs frames up to 16.7 ms apart).
+    pub depth_after_color_ms: f64,
+    /// Depth image size, pixels.
+    pub depth_width: u32,
+    /// Depth image height, pixels.
+    pub depth_height: u32,
+    /// Depth focal length at that size, pixels (384.2 at 640x480, RROS#2788).
+    pub depth_fx_px: f64,
+    /// Stereo baseline: the right imager's offset along +x from the left, millimetres.
+    pub baseline_mm: f64,
+    /// The left imager (depth's origin) in the colour camera's frame, millimetres (colour
+    /// sits 15 mm to its -x side, RROS#2788).
+    pub depth_origin_in_color_mm: [f64; 3],
+    /// Disparity RMS against a plane, pixels (Intel's tuning guide: 0.08).
+    pub subpixel_rms_px: f64,
+    /// Depth unit, millimetres (the D400's default 1 mm).
+    pub depth_unit_mm: f64,
+    /// Probability that a pixel at a depth edge reads a depth between the two sides (a flying
+    /// pixel: reported on the D435, LRS#4346, but not measured).
+    pub flying_pixel_probability: f64,
+    /// Clean-depth jump to a 4-neighbour, millimetres, that makes a pixel a depth edge.
+    pub edge_jump_mm: f64,
+    /// Auto exposure settling at the start of a run (the first ~5 frames dark, LRS#2269).
+    pub warmup: ExposureWarmup,
+    /// Colour noise std-dev, 0..255 units (as the ideal camera's).
+    pub color_sigma: f32,
+    /// Spacing of the sub-frames an exposure is integrated over, milliseconds.
+    pub sub_frame_ms: f64,
+    /// Scene brightness relative to the rig's usual light, after auto exposure (1: as
+    /// exposed; randomised when training the segmenter).
+    pub light_gain: f64,
+}
+
+impl Default for D435Params {
+    fn default() -> Self {
+        D435Params {
+            color_exposure_ms: 15.6,
+            color_readout_ms: 11.0,
+            depth_exposure_ms: 8.5,
+            depth_after_color_ms: 8.0,
+            depth_width: 640,
+            depth_height: 480,
+            depth_fx_px: 384.2,
+            baseline_mm: 50.0,
+            depth_origin_in_color_mm: [15.0, -1.4, 0.2],
+            subpixel_rms_px: 0.08,
+            depth_unit_mm: 1.0,
+            flying_pixel_probability: 0.3,
+            edge_jump_mm: 15.0,
+            warmup: ExposureWarmup {
+                first_gain: 0.35,
+                frames: 5,
+            },
+            color_sigma: 2.5,
+            sub_frame_ms: 2.0,
+            light_gain: 1.0,
+        }
+    }
+}
+
+/// `floor(x)` without a libm call (x86-64's baseline has no rounding instruction).
+fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    if (i as f64) > x { i - 1 } else { i }
+}
+
+/// The frame period at 30 fps, milliseconds: every exposure and offset must fit in it.
+const FRAME_PERIOD_MS: f64 = 1000.0 / 30.0;
+
+impl D435Params {
+    /// Every parameter `set` takes, by name.
+    pub const NAMES: [&'static str; 20] = [
+        "color_exposure_ms",
+        "color_readout_ms",
+        "depth_exposure_ms",
+        "depth_after_color_ms",
+        "depth_width",
+        "depth_height",
+        "depth_fx_px",
+        "baseline_mm",
+        "depth_origin_in_color_mm.x",
+        "depth_origin_in_color_mm.y",
+        "depth_origin_in_color_mm.z",
+        "subpixel_rms_px",
+        "depth_unit_mm",
+        "flying_pixel_probability",
+        "edge_jump_mm",
+        "warmup.first_gain",
+        "warmup.frames",
+        "color_sigma",
+        "sub_frame_ms",
+        "light_gain",
+    ];
+
+    /// Sets the parameter `name` (one of [`Self::NAMES`]) to `value`; the range is checked
+    /// by [`Self::validate`].
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), String> {
+        let whole = |v: f64| -> Result<u32, String> {
+            if v.fract() == 0.0 && (0.0..=1e6).contains(&v) {
+                Ok(v as u32)
+            } else {
+                Err(format!("--camera-param {name}={v}: must be a whole number"))
+            }
+        };
+        match name {
+            "color_exposure_ms" => self.color_exposure_ms = value,
+            "color_readout_ms" => self.color_readout_ms = value,
+            "depth_exposure_ms" => self.depth_exposure_ms = value,
+            "depth_after_color_ms" => self.depth_after_color_ms = value,
+            "depth_width" => self.depth_width = whole(value)?,
+            "depth_height" => self.depth_height = whole(value)?,
+            "depth_fx_px" => self.depth_fx_px = value,
+            "baseline_mm" => self.baseline_mm = value,
+            "depth_origin_in_color_mm.x" => self.depth_origin_in_color_mm[0] = value,
+            "depth_origin_in_color_mm.y" => self.depth_origin_in_color_mm[1] = value,
+            "depth_origin_in_color_mm.z" => self.depth_origin_in_color_mm[2] = value,
+            "subpixel_rms_px" => self.subpixel_rms_px = value,
+            "depth_unit_mm" => self.depth_unit_mm = value,
+            "flying_pixel_probability" => self.flying_pixel_probability = value,
+            "edge_jump_mm" => self.edge_jump_mm = value,
+            "warmup.first_gain" => self.warmup.first_gain = value,
+            "warmup.frames" => self.warmup.frames = whole(value)?,
+            "color_sigma" => self.color_sigma = value as f32,
+            "sub_frame_ms" => self.sub_frame_ms = value,
+            "light_gain" => self.light_gain = value,
+            _ => {
+                return Err(format!(
+                    "--camera-param {name}: the d435 camera has no such parameter (it has {})",
+                    Self::NAMES.join(", ")
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks every parameter's range; the message names the parameter and its range.
+    pub fn validate(&self) -> Result<(), String> {
+        let in_range = |name: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be from {lo} to {hi}"))
+            }
+        };
+        in_range("color_exposure_ms", self.color_exposure_ms, 0.0, FRAME_PERIOD_MS)?;
+        in_range("color_readout_ms", self.color_readout_ms, 0.0, FRAME_PERIOD_MS)?;
+        in_range("depth_exposure_ms", self.depth_exposure_ms, 0.0, FRAME_PERIOD_MS)?;
+        in_range(
+            "depth_after_color_ms",
+            self.depth_after_color_ms,
+            -FRAME_PERIOD_MS / 2.0,
+            FRAME_PERIOD_MS / 2.0,
+        )?;
+        in_range("depth_width", f64::from(self.depth_width), 16.0, 4096.0)?;
+        in_range("depth_height", f64::from(self.depth_height), 16.0, 4096.0)?;
+        in_range("depth_fx_px", self.depth_fx_px, 1.0, 1e5)?;
+        in_range("baseline_mm", self.baseline_mm, 0.0, 1000.0)?;
+        for (i, v) in self.depth_origin_in_color_mm.iter().enumerate() {
+            in_range(&format!("depth_origin_in_color_mm[{i}]"), *v, -200.0, 200.0)?;
+        }
+        in_range("subpixel_rms_px", self.subpixel_rms_px, 0.0, 10.0)?;
+        in_range("depth_unit_mm", self.depth_unit_mm, 0.01, 100.0)?;
+        in_range(
+            "flying_pixel_probability",
+            self.flying_pixel_probability,
+            0.0,
+            1.0,
+        )?;
+        in_range("edge_jump_mm", self.edge_jump_mm, 0.0, 1e4)?;
+        in_range("warmup.first_gain", self.warmup.first_gain, 0.0, 1.0)?;
+        in_range("color_sigma", f64::from(self.color_sigma), 0.0, 100.0)?;
+        in_range("sub_frame_ms", self.sub_frame_ms, 0.05, 10.0)?;
+        in_range("light_gain", self.light_gain, 0.05, 4.0)?;
+        Ok(())
+    }
+
+    /// How long after a frame's colour mid-exposure the last instant it shows has passed
+    /// (its last row's end of exposure, or depth's mid-exposure), nanoseconds: the frame can
+    /// be rendered once the physics is that far.
+    pub fn lag_ns(&self) -> u64 {
+        let color_ms = (self.color_readout_ms + self.color_exposure_ms) / 2.0 + self.sub_frame_ms;
+        let lag_ms = color_ms.max(self.depth_after_color_ms).max(0.0);
+        (lag_ms * 1e6).ceil() as u64
+    }
+
+    /// How long before a frame's colour mid-exposure its first row starts exposing,
+    /// nanoseconds (the oldest instant it shows).
+    pub fn lead_ns(&self) -> u64 {
+        let color_ms = (self.color_readout_ms + self.color_exposure_ms) / 2.0 + self.sub_frame_ms;
+        let lead_ms = color_ms.max(-self.depth_after_color_ms).max(0.0);
+        (lead_ms * 1e6).ceil() as u64
+    }
+
+    /// The depth stream's intrinsics (principal point at the centre).
+    pub fn depth_intrinsics(&self) -> Intrinsics {
+        Intrinsics {
+            width: self.depth_width,
+            height: self.depth_height,
+            fx: self.depth_fx_px,
+            fy: self.depth_fx_px,
+            cx: f64::from(self.depth_width) / 2.0,
+            cy: f64::from(self.depth_height) / 2.0,
+        }
+    }
+
+    /// Depth RMS at `z_mm`, millimetres: `z^2 * subpixel / (f * B)` (Intel's tuning guide).
+    pub fn depth_rms_mm(&self, z_mm: f64) -> f64 {
+        z_mm * z_mm * self.subpixel_rms_px / (self.depth_fx_px * self.baseline_mm)
+    }
+}
+
+/// One D435 frame, as a RealSense with depth aligned to colour delivers it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct D435Frame {
+    /// rgb8 converted from YUYV, colour size.
+    pub rgb: Vec<u8>,
+    /// Depth aligned to colour, millimetres, 0 = invalid.
+    pub depth_mm: Vec<u16>,
+    /// The object's pixels at colour mid-exposure (the true mask).
+    pub object_mask: Vec<bool>,
+    /// Object pixels hidden behind something nearer at colour mid-exposure.
+    pub occluded_object_pixels: u32,
+}
+
+/// Renders frame `frame_index` of a D435 whose colour mid-exposure (of its middle row) is
+/// at `mid_ns`; `scene_at(t_ns)` gives the colour camera's scene at any instant, and
+/// `rendered` counts the frames before this one (the auto exposure's settling).
+pub fn render_d435(
+    scene_at: &dyn Fn(i64) -> Scene,
+    mid_ns: i64,
+    color: &Intrinsics,
+    params: &D435Params,
+    noise_seed: u64,
+    frame_index: u32,
+    rendered: u32,
+) -> D435Frame {
+    let exposed = exposed_color(scene_at, mid_ns, color, params, noise_seed, frame_index, rendered);
+    let mut rgb = exposed.rgb;
+    yuyv_round_trip(&mut rgb, color.width as usize);
+    let depth_ns = mid_ns + (params.depth_after_color_ms * 1e6).round() as i64;
+    let raw = depth_frame(&scene_at(depth_ns), params, noise_seed, frame_index);
+    let depth_mm = align_to_color(&raw, &params.depth_intrinsics(), color, params);
+    D435Frame {
+        rgb,
+        depth_mm,
+        object_mask: exposed.object_mask,
+        occluded_object_pixels: exposed.occluded_object_pixels,
+    }
+}
+
+/// The colour frame integrated over its exposure: row `v` exposes for `color_exposure_ms`
+/// centred on `mid + readout * ((v + 0.5) / H - 0.5)`, sampled every `sub_frame_ms` (each
+/// sample weighted by how much of its slot lies in the row's exposure).
+fn exposed_color(
+    scene_at: &dyn Fn(i64) -> Scene,
+    mid_ns: i64,
+    color: &Intrinsics,
+    params: &D435Params,
+    noise_seed: u64,
+    frame_index: u32,
+    rendered: u32,
+) -> crate::render::ExposedFrame {
+    let h = color.height as usize;
+    let step_ms = params.sub_frame_ms.max(0.05);
+    let half_span_ms = (params.color_readout_ms + params.color_exposure_ms) / 2.0;
+    let half = (half_span_ms / step_ms).ceil() as i64 + 1;
+    let sample_ms = |j: i64| (j - half) as f64 * step_ms;
+    let mut row_samples: Vec<Vec<(usize, f32)>> = Vec::with_capacity(h);
+    let mut used = vec![false; (2 * half + 1) as usize];
+    for v in 0..h {
+        let centre_ms = params.color_readout_ms * ((v as f64 + 0.5) / h as f64 - 0.5);
+        let (a, b) = (
+            centre_ms - params.color_exposure_ms / 2.0,
+            centre_ms + params.color_exposure_ms / 2.0,
+        );
+        let mut samples = Vec::new();
+        for j in 0..=2 * half {
+            let s = sample_ms(j);
+            let overlap = (b.min(s + step_ms / 2.0) - a.max(s - step_ms / 2.0)).max(0.0);
+            if overlap > 0.0 {
+                samples.push((j as usize, (overlap / step_ms) as f32));
+            }
+        }
+        if samples.is_empty() {
+            // A zero exposure: the instant nearest the row's centre.
+            let j = ((centre_ms / step_ms).round() as i64 + half).clamp(0, 2 * half);
+            samples.push((j as usize, 1.0));
+        }
+        for &(j, _) in &samples {
+            used[j] = true;
+        }
+        row_samples.push(samples);
+    }
+    used[half as usize] = true;
+    let empty = Scene {
+        capsules: Vec::new(),
+        spheres: Vec::new(),
+        ..scene_at(mid_ns)
+    };
+    let scenes: Vec<Scene> = (0..=2 * half)
+        .map(|j| {
+            if used[j as usize] {
+                scene_at(mid_ns + (sample_ms(j) * 1e6).round() as i64)
+            } else {
+                empty.clone()
+            }
+        })
+        .collect();
+    let gain = (params.warmup.gain(rendered) * params.light_gain) as f32;
+    render_exposure(
+        &scenes,
+        half as usize,
+        &row_samples,
+        color,
+        &crate::render::ExposureNoise {
+            gain,
+            color_sigma: params.color_sigma,
+            noise_seed,
+            frame_index,
+        },
+    )
+}
+
+/// The depth stream before alignment: the left imager's clean depth, invalid where the right
+/// imager cannot see the point or it falls outside the right image, flying pixels at edges,
+/// Intel's RMS noise, quantised to the depth unit; millimetres, 0 = invalid.
+pub fn depth_frame(
+    scene_in_color: &Scene,
+    params: &D435Params,
+    noise_seed: u64,
+    frame_index: u32,
+) -> Vec<u16> {
+    let k = params.depth_intrinsics();
+    let (w, h) = (k.width as usize, k.height as usize);
+    let origin_m = params.depth_origin_in_color_mm.map(|v| v * 1e-3);
+    let b_m = params.baseline_mm * 1e-3;
+    let left = PreparedScene::new(&scene_in_color.translated(origin_m), &k).clean_depth_m();
+    let right_origin = [origin_m[0] + b_m, origin_m[1], origin_m[2]];
+    // Only what stands in front of the background can hide a point from the right imager.
+    let right =
+        PreparedScene::new(&scene_in_color.translated(right_origin), &k).primitives_depth_m();
+    // The right imager's view of each left pixel's point: seen, hidden, or out of its image.
+    const SEEN_TOLERANCE_M: f64 = 0.004;
+    let mut z = left.clone();
+    // Rectified: a left pixel's point is on the same row of the right image, f * B / z
+    // columns further left.
+    let fb = k.fx * b_m;
+    for v in 0..h {
+        for u in 0..w {
+            let zl = left[v * w + u];
+            if zl <= 0.0 {
+                continue;
+            }
+            let col = floor_i64(u as f64 + 0.5 - fb / zl);
+            if col < 0 || col >= w as i64 {
+                z[v * w + u] = 0.0;
+                continue;
+            }
+            let zr = right[v * w + col as usize];
+            if zr > 0.0 && zr < zl - SEEN_TOLERANCE_M {
+                z[v * w + u] = 0.0;
+            }
+        }
+    }
+    let fly_key = noise_key(noise_seed, frame_index, 11);
+    let noise_key_ = noise_key(noise_seed, frame_index, 12);
+    let jump_m = params.edge_jump_mm * 1e-3;
+    let inv_unit = 1.0 / params.depth_unit_mm;
+    let unit = params.depth_unit_mm;
+    // RMS in millimetres is `z_mm^2 * rms_per_mm2`.
+    let rms_per_mm2 = params.subpixel_rms_px / (params.depth_fx_px * params.baseline_mm);
+    let mut out = vec![0_u16; w * h];
+    for v in 0..h {
+        let row = &z[v * w..(v + 1) * w];
+        let above = if v > 0 { &z[(v - 1) * w..v * w] } else { row };
+        let below = if v + 1 < h { &z[(v + 1) * w..(v + 2) * w] } else { row };
+        let out_row = &mut out[v * w..(v + 1) * w];
+        for u in 0..w {
+            let zi = row[u];
+            if zi <= 0.0 {
+                continue;
+            }
+            let i = (v * w + u) as u64;
+            // The valid 4-neighbour furthest in depth, when it makes this pixel an edge.
+            let left = if u > 0 { row[u - 1] } else { zi };
+            let right = if u + 1 < w { row[u + 1] } else { zi };
+            let mut far = zi;
+            for n in [left, right, above[u], below[u]] {
+                if n > 0.0 && (n - zi).abs() > (far - zi).abs() {
+                    far = n;
+                }
+            }
+            let mut zm = zi * 1e3;
+            if (far - zi).abs() > jump_m
+                && uniform_draw(fly_key, i) < params.flying_pixel_probability
+            {
+                zm += uniform_draw(fly_key ^ 0x00F1_1E55, i) * (far - zi) * 1e3;
+            }
+            zm += zm * zm * rms_per_mm2 * normal_draw(noise_key_, i);
+            let q = floor_i64(zm * inv_unit + 0.5) as f64 * unit;
+            // `as` saturates at 65535.
+            out_row[u] = if q >= 0.5 { q as u16 } else { 0 };
+        }
+    }
+    out
+}
+
+/// librealsense's `align_z_to_other` (src/proc/align.cpp): each valid depth pixel's corners
+/// deprojected at its depth, moved to the colour camera, projected; the colour rectangle
+/// between them gets the pixel's depth, the nearest winning; a rectangle leaving the image
+/// is dropped. Pixel `u` spans `u..u + 1` here (librealsense's centres are integers).
+pub fn align_to_color(
+    depth_mm: &[u16],
+    depth_k: &Intrinsics,
+    color_k: &Intrinsics,
+    params: &D435Params,
+) -> Vec<u16> {
+    let (wd, hd) = (depth_k.width as usize, depth_k.height as usize);
+    let (wc, hc) = (color_k.width as i64, color_k.height as i64);
+    let mut out = vec![0_u16; (wc * hc) as usize];
+    let o = params.depth_origin_in_color_mm.map(|v| v * 1e-3);
+    // At one depth z the move to colour is a translation, so a depth column x lands at
+    // colour column a * x + b (and likewise for rows).
+    let (sx, sy) = (color_k.fx / depth_k.fx, color_k.fy / depth_k.fy);
+    let mut last = (0_u16, 0.0, 0.0, 0.0, 0.0);
+    for v in 0..hd {
+        let (cv, depth_row) = (v as f64 - depth_k.cy, &depth_mm[v * wd..(v + 1) * wd]);
+        for (u, &d) in depth_row.iter().enumerate() {
+            if d == 0 {
+                continue;
+            }
+            if d != last.0 {
+                let z = f64::from(d) * 1e-3;
+                let inv = 1.0 / (z + o[2]);
+                last = (
+                    d,
+                    sx * z * inv,
+                    sy * z * inv,
+                    color_k.fx * o[0] * inv + color_k.cx,
+                    color_k.fy * o[1] * inv + color_k.cy,
+                );
+            }
+            let (_, ax, ay, bx, by) = last;
+            let cu = u as f64 - depth_k.cx;
+            let x0 = floor_i64(ax * cu + bx);
+            let x1 = floor_i64(ax * (cu + 1.0) + bx);
+            let y0 = floor_i64(ay * cv + by);
+            let y1 = floor_i64(ay * (cv + 1.0) + by);
+            if x0 < 0 || y0 < 0 || x1 >= wc || y1 >= hc {
+                continue;
+            }
+            for y in y0 as usize..y1 as usize + 1 {
+                let row = &mut out[y * wc as usize..(y + 1) * wc as usize];
+                for px in &mut row[x0 as usize..x1 as usize + 1] {
+                    if *px == 0 || d < *px {
+                        *px = d;
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The camera's YUYV 4:2:2 stream converted to rgb8 on the host: each horizontal pixel pair
+/// keeps its two lumas and shares one chroma (their mean), then librealsense's integer
+/// BT.601 conversion back to RGB.
+pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
+    if width < 2 {
+        return;
+    }
+    // BT.601 studio range in 8-bit fixed point (the camera's encoder), and librealsense's
+    // `yuy2` to RGB conversion back.
+    let luma = |r: i32, g: i32, b: i32| ((66 * r + 129 * g + 25 * b + 128) >> 8) + 16;
+    let to_rgb = |y: i32, u: i32, v: i32| -> [u8; 3] {
+        let (c, d, e) = (y - 16, u - 128, v - 128);
+        let clamp = |x: i32| (x >> 8).clamp(0, 255) as u8;
+        [
+            clamp(298 * c + 409 * e + 128),
+            clamp(298 * c - 100 * d - 208 * e + 128),
+            clamp(298 * c + 516 * d + 128),
+        ]
+    };
+    for row in rgb.chunks_exact_mut(width * 3) {
+        for pair in row.chunks_exact_mut(6) {
+            let p = [0, 1, 2, 3, 4, 5].map(|i| i32::from(pair[i]));
+            let (r, g, b) = (p[0] + p[3], p[1] + p[4], p[2] + p[5]);
+            // The pair's mean chroma.
+            let u = ((-38 * r - 74 * g + 112 * b + 256) >> 9) + 128;
+            let v = ((112 * r - 94 * g - 18 * b + 256) >> 9) + 128;
+            let first = to_rgb(luma(p[0], p[1], p[2]), u, v);
+            let second = to_rgb(luma(p[3], p[4], p[5]), u, v);
+            pair[0..3].copy_from_slice(&first);
+            pair[3..6].copy_from_slice(&second);
+        }
+    }
+}

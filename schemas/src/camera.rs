@@ -43,7 +43,7 @@ pub struct Transform {
 }
 
 /// One RGB-D frame, depth aligned to colour.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RgbdFrame {
     /// Capture time, nanoseconds on the rig clock.
     pub time_ns: u64,

@@ -1,9 +1,10 @@
 //! One trial from frames to the per-frame state and the reward: segment, back-project, box,
-//! PCA, orient, unwrap.
+//! PCA of the depth (its plane) and of the mask on it (the axis), orient, unwrap.
 
 use crate::score::cloud::{Cloud, segmented_cloud};
 use crate::score::config::ScoreConfig;
 use crate::score::markers::exposure_normalised_view;
+use crate::score::mask_axis::{depth_agreeing, mask_axis};
 use crate::score::orientation::{Axis, euler_angles, marker_centroids, orient, principal_axis};
 use crate::score::reward::{FrameState, RewardTerms, reward};
 use crate::score::segmented::SegmentedFrame;
@@ -90,7 +91,11 @@ impl<'c> Accumulator<'c> {
         let k = &self.k;
         let cloud = segmented_cloud(seg, k, &self.config.fingertip_box);
         let held = cloud.kept_m.len() > self.config.n_points;
-        let axis = principal_axis(&cloud.kept_m);
+        // Depth gives the plane, the mask where the object is in it at the colour's instant.
+        let depth_axis = principal_axis(&depth_agreeing(&cloud.kept_m));
+        let axis = depth_axis
+            .and_then(|a| mask_axis(seg, k, &a, &self.config.fingertip_box))
+            .or(depth_axis);
         let dir = axis.map(|axis| {
             let (red, green) = marker_centroids(seg, k.width);
             let dir = orient(&axis, red, green, k, self.previous_dir);

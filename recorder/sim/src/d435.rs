@@ -6,7 +6,7 @@
 //! parameter's value and source: `SIMULATION.md`, "The D435 camera model".
 
 use crate::exposure::ExposureWarmup;
-use crate::render::{PreparedScene, normal_draw, noise_key, render_exposure, uniform_draw};
+use crate::render::{PreparedScene, noise_key, normal_draw, render_exposure, uniform_draw};
 use crate::scene::Scene;
 use softspin_schemas::camera::Intrinsics;
 
@@ -216,9 +216,24 @@ impl D435Params {
                 Err(format!("{name} = {v}: must be from {lo} to {hi}"))
             }
         };
-        in_range("color_exposure_ms", self.color_exposure_ms, 0.0, FRAME_PERIOD_MS)?;
-        in_range("color_readout_ms", self.color_readout_ms, 0.0, FRAME_PERIOD_MS)?;
-        in_range("depth_exposure_ms", self.depth_exposure_ms, 0.0, FRAME_PERIOD_MS)?;
+        in_range(
+            "color_exposure_ms",
+            self.color_exposure_ms,
+            0.0,
+            FRAME_PERIOD_MS,
+        )?;
+        in_range(
+            "color_readout_ms",
+            self.color_readout_ms,
+            0.0,
+            FRAME_PERIOD_MS,
+        )?;
+        in_range(
+            "depth_exposure_ms",
+            self.depth_exposure_ms,
+            0.0,
+            FRAME_PERIOD_MS,
+        )?;
         in_range(
             "depth_after_color_ms",
             self.depth_after_color_ms,
@@ -308,7 +323,15 @@ pub fn render_d435(
     frame_index: u32,
     rendered: u32,
 ) -> D435Frame {
-    let exposed = exposed_color(scene_at, mid_ns, color, params, noise_seed, frame_index, rendered);
+    let exposed = exposed_color(
+        scene_at,
+        mid_ns,
+        color,
+        params,
+        noise_seed,
+        frame_index,
+        rendered,
+    );
     let mut rgb = exposed.rgb;
     yuyv_round_trip(&mut rgb, color.width as usize);
     let depth_ns = mid_ns + (params.depth_after_color_ms * 1e6).round() as i64;
@@ -447,7 +470,11 @@ pub fn depth_frame(
     for v in 0..h {
         let row = &z[v * w..(v + 1) * w];
         let above = if v > 0 { &z[(v - 1) * w..v * w] } else { row };
-        let below = if v + 1 < h { &z[(v + 1) * w..(v + 2) * w] } else { row };
+        let below = if v + 1 < h {
+            &z[(v + 1) * w..(v + 2) * w]
+        } else {
+            row
+        };
         let out_row = &mut out[v * w..(v + 1) * w];
         for u in 0..w {
             let zi = row[u];
@@ -567,5 +594,246 @@ pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
             pair[0..3].copy_from_slice(&first);
             pair[3..6].copy_from_slice(&second);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{Background, Capsule, Material};
+    use crate::view::INTRINSICS;
+
+    /// A plain (untextured) background plane at `z_m` in the colour camera's frame.
+    fn plain_background(z_m: f64) -> Background {
+        Background {
+            normal: [0.0, 0.0, -1.0],
+            offset_m: -z_m,
+            checker_m: 0.0,
+            colors: [[0.5, 0.5, 0.5], [0.5, 0.5, 0.5]],
+        }
+    }
+
+    /// A pen of half-length `half_m` and radius `r_m` at depth `z_m`, through the colour
+    /// camera's axis, its axis at `angle_rad` from the image's x axis.
+    fn pen(z_m: f64, angle_rad: f64, half_m: f64, r_m: f64, background_z_m: f64) -> Scene {
+        let (c, s) = (angle_rad.cos(), angle_rad.sin());
+        Scene {
+            capsules: vec![Capsule {
+                a_m: [-half_m * c, -half_m * s, z_m],
+                b_m: [half_m * c, half_m * s, z_m],
+                radius_m: r_m,
+                material: Material::Object,
+                color: [0.05, 0.1, 0.8],
+            }],
+            spheres: Vec::new(),
+            background: plain_background(background_z_m),
+            light_dir: [0.0, 0.0, -1.0],
+        }
+    }
+
+    /// No noise, no flying pixels: the geometry alone.
+    fn noiseless() -> D435Params {
+        D435Params {
+            subpixel_rms_px: 0.0,
+            flying_pixel_probability: 0.0,
+            color_sigma: 0.0,
+            warmup: ExposureWarmup {
+                first_gain: 1.0,
+                frames: 0,
+            },
+            ..D435Params::default()
+        }
+    }
+
+    #[test]
+    fn the_stereo_shadow_sits_f_b_times_the_inverse_depth_difference_left_of_a_still_pen() {
+        let p = noiseless();
+        let k = p.depth_intrinsics();
+        let (w, h) = (k.width as usize, k.height as usize);
+        let z_pen = 0.4;
+        for z_bg in [0.6, 1.0, 2.0] {
+            // A vertical pen, so each row crosses it once; depth's origin is 15 mm to the
+            // colour camera's +x, so the pen is placed on depth's own axis.
+            let mut scene = pen(z_pen, std::f64::consts::FRAC_PI_2, 0.1, 0.005, z_bg);
+            for cap in &mut scene.capsules {
+                cap.a_m[0] += p.depth_origin_in_color_mm[0] * 1e-3;
+                cap.b_m[0] += p.depth_origin_in_color_mm[0] * 1e-3;
+            }
+            let depth = depth_frame(&scene, &p, 1, 0);
+            let row = &depth[(h / 2) * w..(h / 2 + 1) * w];
+            let centre = |sel: &dyn Fn(u16) -> bool, lo: usize, hi: usize| {
+                let cols: Vec<usize> = (lo..hi).filter(|&u| sel(row[u])).collect();
+                assert!(!cols.is_empty(), "nothing selected at background {z_bg} m");
+                cols.iter().sum::<usize>() as f64 / cols.len() as f64
+            };
+            let pen_u = centre(&|d| d > 0 && f64::from(d) < z_pen * 1e3 + 20.0, 0, w);
+            // The shadow: invalid pixels left of the pen, away from the image's left band.
+            let band = (k.fx * p.baseline_mm * 1e-3 / z_bg).ceil() as usize + 2;
+            let hole_u = centre(&|d| d == 0, band, pen_u as usize);
+            let expected = k.fx * p.baseline_mm * 1e-3 * (1.0 / z_pen - 1.0 / z_bg);
+            let offset = pen_u - hole_u;
+            assert!(
+                (offset - expected).abs() <= 2.0,
+                "background {z_bg} m: hole {offset:.1} px left of the pen, formula {expected:.1}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_spinning_pen_smears_by_its_angular_speed_times_the_exposure() {
+        let turns_per_s = 3.0;
+        let omega = turns_per_s * std::f64::consts::TAU;
+        for exposure_ms in [8.0, 15.6, 33.0] {
+            let p = D435Params {
+                color_exposure_ms: exposure_ms,
+                color_readout_ms: 0.0,
+                ..noiseless()
+            };
+            let render_at = |omega: f64| {
+                let scene_at = |t_ns: i64| pen(0.4, omega * t_ns as f64 * 1e-9, 0.075, 0.005, 0.6);
+                exposed_color(&scene_at, 0, &INTRINSICS, &p, 1, 0, 10).rgb
+            };
+            let (blurred, still) = (render_at(omega), render_at(0.0));
+            // Angular extent of the pen's pixels on a circle 60 mm from its centre.
+            let k = INTRINSICS;
+            let rho_px = 0.06 / 0.4 * k.fx;
+            let extent = |rgb: &[u8]| {
+                let steps = 7200;
+                let on: Vec<bool> = (0..steps)
+                    .map(|i| {
+                        let a = i as f64 / steps as f64 * std::f64::consts::TAU;
+                        let (u, v) = (k.cx + rho_px * a.cos(), k.cy + rho_px * a.sin());
+                        let idx = (v as usize * k.width as usize + u as usize) * 3;
+                        // Any of the pen's light: blue above red, which the grey background
+                        // (noiseless here) never has. The smear's support is omega * T plus
+                        // the pen's own width.
+                        i32::from(rgb[idx + 2]) - i32::from(rgb[idx]) > 2
+                    })
+                    .collect();
+                // Around angle 0 (the pen's +x end), contiguous.
+                let count = |dir: i64| {
+                    (0..steps as i64 / 4)
+                        .take_while(|&i| on[(i * dir).rem_euclid(steps as i64) as usize])
+                        .count()
+                };
+                (count(1) + count(-1)) as f64 / steps as f64 * 360.0
+            };
+            let blur_deg = extent(&blurred) - extent(&still);
+            let expected_deg = omega.to_degrees() * exposure_ms * 1e-3;
+            assert!(
+                (blur_deg - expected_deg).abs() <= 0.15 * expected_deg,
+                "exposure {exposure_ms} ms: blur {blur_deg:.1} deg, omega * T = {expected_deg:.1}"
+            );
+        }
+    }
+
+    #[test]
+    fn depth_noise_on_a_plane_follows_intel_s_rms_formula() {
+        let p = D435Params {
+            flying_pixel_probability: 0.0,
+            ..D435Params::default()
+        };
+        let k = p.depth_intrinsics();
+        let (w, h) = (k.width as usize, k.height as usize);
+        for z_mm in [300.0, 400.0, 500.0] {
+            // The plane at a whole number of millimetres in depth's own frame.
+            let z_color = (z_mm + p.depth_origin_in_color_mm[2]) * 1e-3;
+            let scene = Scene {
+                capsules: Vec::new(),
+                spheres: Vec::new(),
+                background: plain_background(z_color),
+                light_dir: [0.0, 0.0, -1.0],
+            };
+            let depth = depth_frame(&scene, &p, 7, 3);
+            let mut values = Vec::new();
+            for v in h / 4..3 * h / 4 {
+                for u in w / 4..3 * w / 4 {
+                    let d = depth[v * w + u];
+                    assert_ne!(d, 0, "a plane in full view has no holes");
+                    assert_eq!(f64::from(d).fract(), 0.0);
+                    values.push(f64::from(d));
+                }
+            }
+            let n = values.len() as f64;
+            let mean = values.iter().sum::<f64>() / n;
+            let rms = (values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+            let formula = p.depth_rms_mm(z_mm);
+            assert!(
+                (rms - formula).abs() <= 0.2 * formula,
+                "plane at {z_mm} mm: RMS {rms:.3} mm, formula {formula:.3} mm"
+            );
+            assert!((mean - z_mm).abs() < 0.1, "mean {mean} at {z_mm} mm");
+        }
+    }
+
+    #[test]
+    fn chroma_is_shared_within_each_yuyv_pixel_pair() {
+        let p = D435Params::default();
+        let scene_at = |t_ns: i64| {
+            let mut s = pen(0.4, t_ns as f64 * 1e-8, 0.075, 0.005, 0.6);
+            s.background.checker_m = 0.01;
+            s.background.colors = [[0.9, 0.2, 0.1], [0.1, 0.8, 0.2]];
+            s
+        };
+        let k = INTRINSICS;
+        let frame = render_d435(&scene_at, 0, &k, &p, 3, 7, 10);
+        let plain = exposed_color(&scene_at, 0, &k, &p, 3, 7, 10).rgb;
+        let chroma = |px: &[u8]| {
+            let (r, g, b) = (f64::from(px[0]), f64::from(px[1]), f64::from(px[2]));
+            (
+                128.0 - 0.148 * r - 0.291 * g + 0.439 * b,
+                128.0 + 0.439 * r - 0.368 * g - 0.071 * b,
+            )
+        };
+        let worst = |rgb: &[u8]| {
+            rgb.chunks_exact(6)
+                .map(|pair| {
+                    let (a, b) = (chroma(&pair[0..3]), chroma(&pair[3..6]));
+                    (a.0 - b.0).abs().max((a.1 - b.1).abs())
+                })
+                .fold(0.0_f64, f64::max)
+        };
+        // Rounding of the two RGB triples alone; the frame before YUYV differs far more.
+        assert!(worst(&frame.rgb) <= 2.5, "{}", worst(&frame.rgb));
+        assert!(worst(&plain) > 20.0, "{}", worst(&plain));
+    }
+
+    #[test]
+    fn aligned_depth_keeps_the_nearest_of_overlapping_footprints_and_the_depth_value() {
+        let p = noiseless();
+        let k = p.depth_intrinsics();
+        let scene = pen(0.4, 0.3, 0.075, 0.005, 0.6);
+        let raw = depth_frame(&scene, &p, 1, 0);
+        let aligned = align_to_color(&raw, &k, &INTRINSICS, &p);
+        // Every aligned value is one of the depth image's values (no re-projection).
+        let values: std::collections::BTreeSet<u16> = raw.iter().copied().collect();
+        assert!(aligned.iter().all(|d| values.contains(d)));
+        // The pen covers more colour pixels than depth pixels (footprints 1.6 wide).
+        let near = |d: &[u16]| d.iter().filter(|&&x| x > 0 && x < 450).count();
+        assert!(near(&aligned) as f64 > 2.0 * near(&raw) as f64);
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_frame_bit_for_bit_and_another_seed_other_noise() {
+        let p = D435Params::default();
+        let scene_at = |t_ns: i64| pen(0.4, t_ns as f64 * 2e-8, 0.075, 0.005, 0.6);
+        let a = render_d435(&scene_at, 5_000_000, &INTRINSICS, &p, 9, 4, 2);
+        let b = render_d435(&scene_at, 5_000_000, &INTRINSICS, &p, 9, 4, 2);
+        let c = render_d435(&scene_at, 5_000_000, &INTRINSICS, &p, 10, 4, 2);
+        assert_eq!(a, b);
+        assert_ne!(a.depth_mm, c.depth_mm);
+        assert_ne!(a.rgb, c.rgb);
+    }
+
+    #[test]
+    fn parameters_are_set_by_name_and_refused_out_of_range_or_unknown() {
+        let m = CameraModel::from_flags(Some("d435"), &[("color_exposure_ms".into(), 33.0)]);
+        assert!(matches!(m, Ok(CameraModel::D435(p)) if p.color_exposure_ms == 33.0));
+        let e = CameraModel::from_flags(Some("d435"), &[("color_exposure_ms".into(), 50.0)]);
+        assert!(matches!(&e, Err(m) if m.contains("color_exposure_ms") && m.contains("33")));
+        let e = CameraModel::from_flags(Some("d435"), &[("exposure".into(), 5.0)]);
+        assert!(matches!(&e, Err(m) if m.contains("no such parameter")));
+        let e = CameraModel::from_flags(Some("ideal"), &[("light_gain".into(), 1.0)]);
+        assert!(matches!(&e, Err(m) if m.contains("no parameters")));
     }
 }

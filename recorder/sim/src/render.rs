@@ -1047,7 +1047,15 @@ impl PreparedScene {
             |(hits, object_hit), (v, z_row)| {
                 let dy = (v as f64 + 0.5 - self.ctx.cy) / self.ctx.fy;
                 background_pass(&self.ctx, dy, 0..w, z_row, hits);
-                primitive_pass(&self.ctx, v, dy, RowSpan::all(0..w), z_row, hits, object_hit);
+                primitive_pass(
+                    &self.ctx,
+                    v,
+                    dy,
+                    RowSpan::all(0..w),
+                    z_row,
+                    hits,
+                    object_hit,
+                );
             },
         );
         z
@@ -1065,7 +1073,15 @@ impl PreparedScene {
             |(hits, object_hit), (v, z_row)| {
                 let dy = (v as f64 + 0.5 - self.ctx.cy) / self.ctx.fy;
                 hits.fill(HIT_PALETTE);
-                primitive_pass(&self.ctx, v, dy, RowSpan::all(0..w), z_row, hits, object_hit);
+                primitive_pass(
+                    &self.ctx,
+                    v,
+                    dy,
+                    RowSpan::all(0..w),
+                    z_row,
+                    hits,
+                    object_hit,
+                );
             },
         );
         z
@@ -1249,10 +1265,7 @@ pub fn render_exposure(
     if n == 0 {
         return empty;
     }
-    let prepared: Vec<PreparedScene> = scenes
-        .iter()
-        .map(|s| PreparedScene::new(s, intr))
-        .collect();
+    let prepared: Vec<PreparedScene> = scenes.iter().map(|s| PreparedScene::new(s, intr)).collect();
     // A primitive that moves in any sample is drawn from each sample's own scene; the rest
     // stand still and are cast once.
     let mut used = vec![false; scenes.len()];
@@ -1337,8 +1350,8 @@ pub fn render_exposure(
                         for &(a, e) in &b.union {
                             for u in a..=e {
                                 let c = if b.hit[u] { b.sample[u] } else { b.still[u] };
-                                for ch in 0..3 {
-                                    b.light[u][ch] += wt * c[ch];
+                                for (l, c) in b.light[u].iter_mut().zip(c) {
+                                    *l += wt * c;
                                 }
                             }
                         }
@@ -1363,7 +1376,6 @@ pub fn render_exposure(
         occluded_object_pixels: occluded_rows.iter().sum(),
     }
 }
-
 
 #[cfg(test)]
 mod tests {

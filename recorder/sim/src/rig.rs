@@ -4,11 +4,11 @@ use std::collections::VecDeque;
 
 use super::d435::{CameraModel, D435Params, render_d435};
 use super::exposure::ExposureWarmup;
-use super::scene::Scene;
 use super::hand::HandParams;
 use super::objects::ObjectSpec;
 use super::physics::{ContactParams, Physics, STEP_SECS};
 use super::render::{SensorNoise, render};
+use super::scene::Scene;
 use super::view::{SimCamera, marker_centres, project};
 use softspin_recorder::rig::{
     Arm, Camera, Clock, FrameTruth, Hand, Intrinsics, Outcome, RgbdFrame, Rig, RigError,
@@ -556,5 +556,141 @@ impl Rig for SimRig {
 
     fn outcome(&mut self) -> Option<Outcome> {
         self.current_outcome()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::d435::{CameraModel, D435Params};
+    use crate::objects;
+    use softspin_recorder::schedule::{Timeline, ns, schedule};
+    use softspin_schemas::action::Action;
+    use softspin_schemas::softspin::TrialPhase;
+
+    /// Runs one trial's timeline on `rig` and returns its frames and their ground truth.
+    fn run(mut rig: SimRig, action: &Action) -> (Vec<RgbdFrame>, Vec<FrameTruth>) {
+        let timeline = Timeline::default();
+        let steps = schedule(action, &timeline);
+        let (end_ns, period_ns) = (ns(timeline.duration_secs), ns(timeline.control_period_secs));
+        let (mut next, mut tick, mut frames) = (0, 0u64, Vec::new());
+        loop {
+            let t = (tick * period_ns).min(end_ns);
+            rig.sleep_until_ns(t).unwrap();
+            frames.extend(rig.poll_frames().unwrap());
+            while next < steps.len() && steps[next].time_ns <= t {
+                let step = steps[next];
+                next += 1;
+                if step.phase == TrialPhase::Grasp {
+                    rig.grasp(action.grasp_offset_mm).unwrap();
+                }
+                if let Some(targets) = step.targets_deg {
+                    rig.command(&targets).unwrap();
+                }
+            }
+            if t >= end_ns {
+                break;
+            }
+            tick += 1;
+        }
+        frames.extend(rig.poll_frames().unwrap());
+        // A recording keeps the frames before the trial's end.
+        frames.retain(|f| f.time_ns < end_ns);
+        let mut truths = rig.take_frame_truth();
+        truths.retain(|t| t.time_ns < end_ns);
+        (frames, truths)
+    }
+
+    /// A spin of pen 1 the simulator's search found.
+    fn spin() -> Action {
+        let mut a = Action::INITIAL;
+        a.servo_deltas_deg = [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0];
+        a.catch_delay_secs = 0.4;
+        a
+    }
+
+    /// The object's x axis (its length) from a pose's quaternion.
+    fn x_axis(q: [f64; 4]) -> [f64; 3] {
+        let [x, y, z, w] = q;
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y + z * w),
+            2.0 * (x * z - y * w),
+        ]
+    }
+
+    /// Of points along the object's axis at `pose` (its ends, away from the fingers), the
+    /// fraction where the aligned depth shows a surface within a pen's radius of the axis.
+    fn depth_agrees_with(frame: &RgbdFrame, pose: &Transform, k: &Intrinsics) -> f64 {
+        let (o, x) = (pose.translation_m, x_axis(pose.rotation_xyzw));
+        let (mut hits, mut total) = (0, 0);
+        for s_mm in (20..=70).step_by(5).flat_map(|s| [s, -s]) {
+            let s = f64::from(s_mm) * 1e-3;
+            let p = [o[0] + s * x[0], o[1] + s * x[1], o[2] + s * x[2]];
+            let [u, v] = project(p, k);
+            if !(0.0..f64::from(k.width)).contains(&u) || !(0.0..f64::from(k.height)).contains(&v) {
+                continue;
+            }
+            total += 1;
+            let d = f64::from(frame.depth_mm[v as usize * k.width as usize + u as usize]);
+            hits += usize::from(d > 0.0 && (d - p[2] * 1e3).abs() <= 8.0);
+        }
+        hits as f64 / total.max(1) as f64
+    }
+
+    #[test]
+    fn a_d435_s_depth_shows_the_object_where_the_truth_puts_it_at_the_depth_frame_s_time() {
+        let camera = SimCamera {
+            model: CameraModel::D435(D435Params::default()),
+            ..SimCamera::default()
+        };
+        let rig = SimRig::new(objects::pen1(), 3, true).with_camera(camera);
+        let (frames, truths) = run(rig, &spin());
+        assert_eq!(frames.len(), 120);
+        assert_eq!(truths.len(), 120);
+        let k = camera.intrinsics;
+        let (mut at_depth, mut at_color, mut fast) = (0.0, 0.0, 0);
+        for (f, t) in frames.iter().zip(&truths) {
+            assert_eq!(t.depth_time_ns, t.time_ns + 8_000_000);
+            let turned = (t.depth_theta_z_unwrapped_rad - t.theta_z_unwrapped_rad).abs();
+            if !t.supported || turned < 5f64.to_radians() {
+                continue;
+            }
+            fast += 1;
+            at_depth += depth_agrees_with(f, &t.depth_camera_from_object, &k);
+            at_color += depth_agrees_with(f, &t.camera_from_object, &k);
+        }
+        assert!(fast >= 3, "only {fast} frames turned 5 degrees in 8 ms");
+        let (at_depth, at_color) = (at_depth / fast as f64, at_color / fast as f64);
+        assert!(
+            at_depth >= 0.8 && at_depth > at_color + 0.2,
+            "over {fast} fast frames the depth matches the pose at its own time {at_depth:.2}, at the colour's {at_color:.2}"
+        );
+    }
+
+    #[test]
+    fn the_ideal_camera_is_unchanged_and_a_d435_trial_is_deterministic() {
+        let (ideal, ideal_truth) = run(SimRig::new(objects::pen1(), 5, true), &spin());
+        assert!(ideal_truth.iter().all(|t| t.depth_time_ns == t.time_ns
+            && t.depth_theta_z_unwrapped_rad == t.theta_z_unwrapped_rad));
+        let camera = SimCamera {
+            model: CameraModel::D435(D435Params::default()),
+            ..SimCamera::default()
+        };
+        let d435 = || {
+            run(
+                SimRig::new(objects::pen1(), 5, true).with_camera(camera),
+                &spin(),
+            )
+        };
+        let (a, a_truth) = d435();
+        let (b, _) = d435();
+        assert_eq!(a, b);
+        assert_eq!(a.len(), ideal.len());
+        // The same physics: the truth at the colour frames' times agrees.
+        for (t, u) in a_truth.iter().zip(&ideal_truth) {
+            assert!((t.theta_z_unwrapped_rad - u.theta_z_unwrapped_rad).abs() < 0.02);
+        }
+        assert_ne!(a[60].rgb, ideal[60].rgb);
     }
 }

@@ -241,18 +241,44 @@ fn viz_bench() -> anyhow::Result<()> {
     result
 }
 
-/// Records `n` trials of varied actions over the five objects (rig seed `seed`), including
-/// known spins, into `dir`; returns their paths.
-fn record_varied(
-    dir: &std::path::Path,
-    n: usize,
-    seed: u64,
-    warmup: Option<softspin_sim::exposure::ExposureWarmup>,
-) -> anyhow::Result<Vec<std::path::PathBuf>> {
-    record_varied_on(dir, n, seed, warmup, Default::default())
+/// `--camera ideal|d435` and any `--camera-param NAME=VALUE` taken out of `args`: the
+/// simulated camera they describe (the default one without them), and the other arguments.
+fn camera_flag(args: Vec<String>) -> anyhow::Result<(Vec<String>, softspin_sim::view::SimCamera)> {
+    let (mut rest, mut name, mut params) = (Vec::new(), None, Vec::new());
+    let mut it = args.into_iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--camera" => {
+                name = Some(
+                    it.next()
+                        .ok_or_else(|| anyhow::anyhow!("--camera needs ideal or d435"))?,
+                )
+            }
+            "--camera-param" => {
+                let p = it
+                    .next()
+                    .ok_or_else(|| anyhow::anyhow!("--camera-param needs NAME=VALUE"))?;
+                let (k, v) = p
+                    .split_once('=')
+                    .ok_or_else(|| anyhow::anyhow!("--camera-param {p}: expected NAME=VALUE"))?;
+                params.push((k.to_string(), v.parse::<f64>()?));
+            }
+            _ => rest.push(a),
+        }
+    }
+    let model = softspin_sim::d435::CameraModel::from_flags(name.as_deref(), &params)
+        .map_err(anyhow::Error::msg)?;
+    Ok((
+        rest,
+        softspin_sim::view::SimCamera {
+            model,
+            ..Default::default()
+        },
+    ))
 }
 
-/// [`record_varied`] seen by `camera`.
+/// Records `n` trials of varied actions over the five objects (rig seed `seed`), including
+/// known spins, seen by `camera`, into `dir`; returns their paths.
 fn record_varied_on(
     dir: &std::path::Path,
     n: usize,
@@ -344,19 +370,17 @@ fn record_varied_on(
 fn segment_bench() -> anyhow::Result<()> {
     use softspin_analysis::score::batch::{SegmenterSpec, Segmenters};
     use softspin_analysis::truth::segmentation_accuracy::{measure_trial, report};
-    let n: usize = std::env::args()
-        .nth(2)
-        .map(|s| s.parse())
-        .transpose()?
-        .unwrap_or(10);
+    let (args, camera) = camera_flag(std::env::args().skip(2).collect())?;
+    let n: usize = args.first().map(|s| s.parse()).transpose()?.unwrap_or(10);
     // `segment TRIALS off`: whole frames (no region of interest), for comparison.
-    let roi = match std::env::args().nth(3).as_deref() {
+    let roi = match args.get(1).map(String::as_str) {
         Some("off") => softspin_analysis::segment::sam::RoiMode::Off,
         _ => Default::default(),
     };
+    println!("segment: camera {}", camera.model.name());
     let dir = std::env::temp_dir().join(format!("softspin-segment-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<()> {
-        let paths = record_varied(&dir, n, 7_100_000, None)?;
+        let paths = record_varied_on(&dir, n, 7_100_000, None, camera)?;
         let segmenters = Segmenters::new(
             SegmenterSpec::Shipped,
             softspin_analysis::segment::sam::RuntimeOptions {
@@ -469,7 +493,8 @@ fn accuracy_bench() -> anyhow::Result<()> {
     use softspin_analysis::score::batch::{default_segmenters, score_all};
     use softspin_analysis::score::config::ScoreConfig;
     use softspin_analysis::truth::scoring_accuracy::{compare, summarise};
-    let args: Vec<String> = std::env::args().skip(2).collect();
+    let (args, camera) = camera_flag(std::env::args().skip(2).collect())?;
+    println!("accuracy: camera {}", camera.model.name());
     // `--warmup-gain G`: every trial's first 5 frames under-exposed, from gain G up to 1.
     let mut warmup = None;
     let mut rest = Vec::new();
@@ -511,7 +536,7 @@ fn accuracy_bench() -> anyhow::Result<()> {
         for b in 0..batches {
             let m = (n - 20 * b).min(20);
             let bdir = dir.join(format!("b{b:02}"));
-            let paths = record_varied(&bdir, m, 7_200_000 + b as u64, warmup)?;
+            let paths = record_varied_on(&bdir, m, 7_200_000 + b as u64, warmup, camera)?;
             let results = score_all(&paths, &config, None, &segmenters, 2, &|_| {})?;
             for (p, r) in paths.iter().zip(&results) {
                 match compare(p, r, &config) {

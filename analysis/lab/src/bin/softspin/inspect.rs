@@ -77,6 +77,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
                 "  rig {}, seed {}, {}, {} frames at {} fps, {} dropped",
                 m.rig, m.seed, m.software_version, m.frame_count, m.fps, m.dropped_frames
             );
+            println!("  camera model {}", camera_model(&m.rig, &m.camera_model));
             if let Some(a) = &m.action {
                 println!(
                     "  action: s = {:?} deg, d = {} s, g = {} mm",
@@ -94,4 +95,16 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         return Ok(false);
     }
     Ok(true)
+}
+
+/// The camera model a trial's metadata names; a simulated trial recorded before camera models
+/// were named had the ideal camera.
+fn camera_model(rig: &str, named: &str) -> String {
+    match (rig, named) {
+        (_, name) if !name.is_empty() => name.to_string(),
+        ("sim", _) => {
+            "ideal (not named: recorded before the simulated rig had camera models)".into()
+        }
+        _ => "not named (a real camera)".into(),
+    }
 }

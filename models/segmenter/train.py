@@ -5,7 +5,12 @@ SAM 2's "layout A" tensor names (image encoder + mask decoder with mask_input fe
 Data: trials recorded by the simulated rig (`softspin-record run`), read from their MCAP
 files with the `mcap` package: colour frames, ground-truth masks (/sim/object_mask) and marker
 pixels (/sim/object_state). Training and validation trials come from disjoint seed ranges
-(campaign names `segtrain` and `segval`); the Rust tests use a third range.
+(campaign names `segtrain` and `segval`); the Rust tests use a third range. Half the trials
+are recorded with the ideal camera, half with the D435 camera model (`--camera d435`, campaigns
+`segtrain-d435`, `segval-d435`), each of those with its own exposure, rolling-shutter readout,
+colour-depth offset, light and floor texture, so the model learns masks that hold on blurred,
+dim or textured frames without learning one setting; the target is the object at the colour
+frame's mid-exposure.
 
 With --masks DIR it trains instead on a mask folder, what `softspin segment TRIALS --out DIR`
 writes (a larger model's masks, e.g. SAM 2's, distilled into this one): per trial,
@@ -79,32 +84,50 @@ def random_action(rng, obj):
     }
 
 
-def record(recorder, campaign, n_per_object, seed, out_dir):
-    """Records `n_per_object` random trials of every object; returns the trial paths."""
+def random_d435_params(rng):
+    """The D435 camera model's settings a lab might meet (`--camera-param`): exposure from a
+    bright to a dim room's, readout, the colour-depth offset up to librealsense's pairing
+    limit, the room's light and the floor's texture, so the model learns no one setting."""
+    return {
+        "color_exposure_ms": round(float(rng.uniform(6.0, 33.0)), 2),
+        "color_readout_ms": round(float(rng.uniform(4.0, 20.0)), 2),
+        "depth_after_color_ms": round(float(rng.uniform(0.0, 16.7)), 2),
+        "light_gain": round(float(rng.uniform(0.6, 1.35)), 3),
+        "floor_checker_mm": round(float(rng.uniform(8.0, 80.0)), 1),
+        "floor_contrast": round(float(rng.uniform(0.0, 2.0)), 3),
+    }
+
+
+def record(recorder, campaign, n_per_object, seed, out_dir, camera="ideal"):
+    """Records `n_per_object` random trials of every object; returns the trial paths. With
+    `camera` "d435" each trial is recorded on its own with randomised D435 settings."""
     rng = np.random.default_rng(seed)
     paths = []
     for obj in OBJECTS:
-        plan = {
-            "campaign": campaign,
-            "generation": 0,
-            "object": obj,
-            "space": "full",
-            "candidates": [
-                {"id": f"{obj}-{i:03d}", "action": random_action(rng, obj)}
-                for i in range(n_per_object)
-            ],
-        }
+        candidates = [
+            {"id": f"{obj}-{i:03d}", "action": random_action(rng, obj)}
+            for i in range(n_per_object)
+        ]
         folder = os.path.join(out_dir, campaign, obj)
         os.makedirs(folder, exist_ok=True)
-        plan_path = os.path.join(folder, "plan.json")
-        with open(plan_path, "w") as f:
-            json.dump(plan, f)
-        subprocess.run(
-            [recorder, "run", "--rig", "sim", "--object", obj, "--plan", plan_path,
-             "--out", folder, "--seed", str(seed)],
-            check=True, stdout=subprocess.DEVNULL,
-        )
-        paths += [os.path.join(folder, f"{c['id']}.mcap") for c in plan["candidates"]]
+        # One plan for the ideal camera; one per trial for the D435, each with its settings.
+        groups = [(candidates, [])] if camera == "ideal" else [
+            ([c], [a for k, v in random_d435_params(rng).items()
+                   for a in ("--camera-param", f"{k}={v}")])
+            for c in candidates
+        ]
+        for g, (cands, camera_args) in enumerate(groups):
+            plan = {"campaign": campaign, "generation": 0, "object": obj, "space": "full",
+                    "candidates": cands}
+            plan_path = os.path.join(folder, f"plan-{g:03d}.json")
+            with open(plan_path, "w") as f:
+                json.dump(plan, f)
+            subprocess.run(
+                [recorder, "run", "--rig", "sim", "--object", obj, "--plan", plan_path,
+                 "--out", folder, "--seed", str(seed), "--camera", camera, *camera_args],
+                check=True, stdout=subprocess.DEVNULL,
+            )
+        paths += [os.path.join(folder, f"{c['id']}.mcap") for c in candidates]
     return paths
 
 
@@ -1086,8 +1109,13 @@ def main():
                     help="with --masks: also validate on a second mask folder, against its masks")
     ap.add_argument("--out", required=True, help="folder for encoder.onnx, decoder.onnx, metrics.json")
     ap.add_argument("--work", help="scratch folder for recorded trials (default: a temporary one)")
-    ap.add_argument("--train-per-object", type=int, default=8)
-    ap.add_argument("--val-per-object", type=int, default=2)
+    ap.add_argument("--train-per-object", type=int, default=8,
+                    help="training trials per object with the ideal camera")
+    ap.add_argument("--d435-per-object", type=int, default=8,
+                    help="training trials per object with the D435 camera model, each with "
+                         "randomised exposure, readout, colour-depth offset, light and floor")
+    ap.add_argument("--val-per-object", type=int, default=2,
+                    help="validation trials per object with each camera")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--batch", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
@@ -1132,10 +1160,17 @@ def run(args, log):
     else:
         log("recording training trials")
         train_paths = record(args.recorder, "segtrain", args.train_per_object, 1000 + args.seed, work)
-    val_paths = []
+        if args.d435_per_object:
+            log("recording D435 training trials")
+            train_paths += record(args.recorder, "segtrain-d435", args.d435_per_object,
+                                  3000 + args.seed, work, camera="d435")
+    val_paths, val_d435_paths = [], []
     if args.recorder:
         log("recording validation trials")
         val_paths = record(args.recorder, "segval", args.val_per_object, 2000 + args.seed, work)
+        if args.d435_per_object:
+            val_d435_paths = record(args.recorder, "segval-d435", args.val_per_object,
+                                    4000 + args.seed, work, camera="d435")
     if not args.masks:
         log(f"reading {len(train_paths)} training trials")
         data = [to_training(read_trial(p, args.every)) for p in train_paths]
@@ -1152,6 +1187,9 @@ def run(args, log):
         sys.exit(f"train.py: exported graphs differ from the JAX model by {diff}")
     write_manifest(args.out, teacher_ids(data) if args.masks else None)
     metrics = evaluate(args.out, val) if val else {}
+    if val_d435_paths:
+        metrics["d435"] = evaluate(args.out, [read_trial(p) for p in val_d435_paths])
+        metrics["d435_val_trials"] = len(val_d435_paths)
     if val_masks:
         # Against the second mask folder's masks: fast spins from the masks' axis, no
         # occluded-pixel counts. The headline numbers when no trial was recorded.
@@ -1175,6 +1213,7 @@ def run(args, log):
             metrics["val_masks"] = args.val_masks
             metrics["val_masks_trials"] = len(val_masks)
         skip.add("train_per_object")
+        skip.add("d435_per_object")
         if not val:
             skip.add("val_per_object")
     else:

@@ -405,3 +405,62 @@ fn a_rig_file_that_is_not_there_is_refused_naming_it() {
     assert!(stderr(&o).contains("missing-rig.toml"), "{}", stderr(&o));
     assert!(!dir.path().join("out").exists(), "nothing may be written");
 }
+
+/// `--camera d435` records a D435's frames: the metadata and `softspin inspect` name the
+/// model, the Python `mcap` package reads the trial (depth's own time in the truth), and
+/// `softspin score` scores it; the ideal camera's trial is named too, and a parameter out of
+/// range or unknown is refused naming it, before anything is written.
+#[test]
+fn a_d435_trial_names_its_camera_model_reads_in_python_and_scores() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    write_plan(&plan, "pen1", &[("spin", [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0], 0.4, 0.0)]);
+    for camera in ["d435", "ideal"] {
+        let out = dir.path().join(camera);
+        TestCommand::new("softspin-record")
+            .args(["run", "--rig", "sim", "--object", "pen1", "--camera", camera])
+            .arg("--plan")
+            .arg(&plan)
+            .arg("--out")
+            .arg(&out)
+            .assert_ok();
+        let trial = out.join("spin.mcap");
+        let inspect = TestCommand::new("softspin")
+            .arg("inspect")
+            .arg(&trial)
+            .assert_ok();
+        let text = String::from_utf8_lossy(&inspect.stdout);
+        assert!(text.contains(&format!("camera model {camera}")), "{text}");
+        let py = Command::new(venv_python())
+            .arg(workspace_root().join("tests/python/read_trial.py"))
+            .arg(&trial)
+            .output()
+            .unwrap();
+        assert!(py.status.success(), "{}", stderr(&py));
+        let summary: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+        assert_eq!(summary["frame_count"], 120);
+        assert_eq!(summary["camera_model"], camera);
+        let lag_ns = if camera == "d435" { 8_000_000 } else { 0 };
+        assert_eq!(summary["depth_after_color_ns"], lag_ns, "{summary}");
+        let scores = dir.path().join(format!("{camera}.parquet"));
+        let o = score(&[&out], &scores, &[]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    for (param, named) in [
+        ("color_exposure_ms=50", "color_exposure_ms"),
+        ("shutter=1", "no such parameter"),
+    ] {
+        let out = dir.path().join("refused");
+        let o = run(
+            "softspin-record",
+            &[
+                "run", "--rig", "sim", "--object", "pen1", "--camera", "d435",
+                "--camera-param", param, "--plan", plan.to_str().unwrap(),
+                "--out", out.to_str().unwrap(),
+            ],
+        );
+        assert!(!o.status.success());
+        assert!(stderr(&o).contains(named), "{}", stderr(&o));
+        assert!(!out.join("spin.mcap").exists());
+    }
+}

@@ -51,6 +51,7 @@ def main(path, real):
             if s.schemas[c.schema_id].encoding != "protobuf":
                 fail(f"{c.topic}: schema encoding {s.schemas[c.schema_id].encoding}")
         last_meta = None
+        depth_lags = set()
         for schema, channel, message, proto in reader.iter_decoded_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if channel.topic == "/camera/color/image_raw":
@@ -68,6 +69,13 @@ def main(path, real):
                     fail(f"calibration K {list(proto.K)}")
             elif channel.topic == "/trial/metadata":
                 last_meta = proto
+            elif channel.topic == "/sim/object_state":
+                # When depth was seen, after the colour frame's mid-exposure (0 for a camera
+                # whose colour and depth are simultaneous).
+                lag = (proto.depth_timestamp.seconds - proto.timestamp.seconds) * 10**9 + (
+                    proto.depth_timestamp.nanos - proto.timestamp.nanos
+                )
+                depth_lags.add(lag)
         for topic in expected:
             if counts.get(topic, 0) == 0:
                 fail(f"{path}: no messages on {topic}")
@@ -83,6 +91,8 @@ def main(path, real):
             "frame_count": last_meta.frame_count,
             "dropped_frames": last_meta.dropped_frames,
             "rig": last_meta.rig,
+            "camera_model": last_meta.camera_model,
+            "depth_after_color_ns": depth_lags.pop() if len(depth_lags) == 1 else sorted(depth_lags),
             "action": {
                 "servo_deltas_deg": list(a.servo_deltas_deg),
                 "catch_delay_secs": a.catch_delay_secs,

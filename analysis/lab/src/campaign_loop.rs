@@ -44,19 +44,38 @@ pub enum Trials<'r, 'f> {
 }
 
 impl Trials<'_, '_> {
-    /// The simulated rig with `seed`, recorded or seen as `scoring` says, given to `f`.
-    pub fn sim<T>(scoring: Scoring, seed: u64, f: impl FnOnce(&mut Trials<'_, '_>) -> T) -> T {
-        match scoring {
+    /// The simulated rig with `seed` and the camera model named `camera` (empty: the ideal
+    /// camera), recorded or seen as `scoring` says, given to `f`.
+    pub fn sim<T>(
+        scoring: Scoring,
+        seed: u64,
+        camera: &str,
+        f: impl FnOnce(&mut Trials<'_, '_>) -> T,
+    ) -> Result<T, LoopError> {
+        let model = softspin_sim::d435::CameraModel::from_flags(
+            Some(camera).filter(|c| !c.is_empty()),
+            &[],
+        )
+        .map_err(|problem| LoopError::Camera { problem })?;
+        Ok(match scoring {
             Scoring::Camera => {
+                let settings = softspin_sim::record::SimRecording {
+                    seed,
+                    camera: softspin_sim::view::SimCamera {
+                        model,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                };
                 let mut record = |plan: &Plan, out: &Path| {
-                    softspin_sim::record_plan_sim(plan, out, seed, |_, _| {})
+                    softspin_sim::record::record_plan_sim_with(plan, out, &settings, |_, _| {})
                         .map(|_| ())
                         .map_err(LoopError::from)
                 };
                 f(&mut Trials::Recorded(&mut record))
             }
             Scoring::Seen => f(&mut Trials::Seen { seed }),
-        }
+        })
     }
 }
 
@@ -85,6 +104,12 @@ pub enum LoopError {
     /// The campaign refused.
     #[error(transparent)]
     Campaign(#[from] CampaignError),
+    /// No simulated camera by that name, or parameters out of range.
+    #[error("the simulated camera: {problem}")]
+    Camera {
+        /// What is wrong.
+        problem: String,
+    },
     /// The run's scoring settings cannot be read or are not valid.
     #[error(transparent)]
     ScoreConfig(#[from] softspin_analysis::score::config::ConfigError),
@@ -375,7 +400,7 @@ pub fn run_sim(
     confirm: bool,
     on_generation: &mut dyn FnMut(&GenerationSummary),
 ) -> Result<Option<Chosen>, LoopError> {
-    Trials::sim(settings.scoring, record_seed, |trials| {
+    Trials::sim(settings.scoring, record_seed, &settings.camera, |trials| {
         run(
             dir,
             settings,
@@ -386,7 +411,7 @@ pub fn run_sim(
             confirm,
             on_generation,
         )
-    })
+    })?
 }
 
 /// Runs the learning loop until `generations` generations are told: record each
@@ -425,6 +450,7 @@ pub fn run(
             || found.restart_steps() != settings.restart_steps()
             || found.confirmation != settings.confirmation
             || found.scoring != settings.scoring
+            || camera_name(&found.camera) != camera_name(&settings.camera)
             || found.seed != settings.seed
         {
             return Err(LoopError::Mismatch {
@@ -473,9 +499,25 @@ pub fn run(
     Ok(Some(confirm::write_chosen(dir, &settings, generations)?))
 }
 
+/// The simulated camera model of the campaign in `dir`, when it has begun (`ideal` for one
+/// begun before camera models existed).
+pub fn kept_camera(dir: &Path) -> Option<String> {
+    if !dir.join("state.json").exists() {
+        return None;
+    }
+    let found: CampaignSettings = read_json(&dir.join("campaign.json")).ok()?;
+    Some(camera_name(&found.camera).to_string())
+}
+
+/// A campaign's camera model by its name: empty (campaigns written before camera models
+/// existed) is the ideal camera.
+fn camera_name(camera: &str) -> &str {
+    if camera.is_empty() { "ideal" } else { camera }
+}
+
 fn describe(s: &CampaignSettings) -> String {
     format!(
-        "a campaign for {} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {}, narrowed by {} at the first success, {}, {:?} confirmation, {}, seed {})",
+        "a campaign for {} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {}, narrowed by {} at the first success, {}, {:?} confirmation, {}, the {} camera, seed {})",
         s.object,
         s.space,
         s.popsize,
@@ -501,6 +543,7 @@ fn describe(s: &CampaignSettings) -> String {
             Scoring::Camera => "scored from the camera",
             Scoring::Seen => "scored from the ground truth (--score seen)",
         },
+        camera_name(&s.camera),
         s.seed
     )
 }

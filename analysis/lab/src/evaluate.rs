@@ -62,8 +62,9 @@ fn truth_success(path: &Path) -> Option<bool> {
     read_outcome(path).ok().flatten().map(|o| o.success)
 }
 
-/// Records `trials` trials of `action` on `object` into `dir` on the simulated rig (reusing
-/// those already there) and counts successes; with [`Scoring::Seen`], scores them from the
+/// Records `trials` trials of `action` on `object` into `dir` on the simulated rig with the
+/// camera model named `camera` (empty: the ideal one), reusing those already there, and
+/// counts successes; with [`Scoring::Seen`], scores them from the
 /// ground truth instead and records nothing.
 #[allow(clippy::too_many_arguments)] // each is one of the evaluation's plain settings
 pub fn evaluate_sim(
@@ -74,12 +75,13 @@ pub fn evaluate_sim(
     trials: usize,
     seed: u64,
     scoring: Scoring,
+    camera: &str,
     jobs: usize,
     keep: crate::campaign_loop::KeepTrials,
 ) -> Result<Evaluation, LoopError> {
-    Trials::sim(scoring, seed, |from| {
+    Trials::sim(scoring, seed, camera, |from| {
         evaluate(dir, name, object, action, trials, from, jobs, keep)
-    })
+    })?
 }
 
 /// Records `trials` trials of `action` on `object` into `dir/trials` with `from` (any rig;

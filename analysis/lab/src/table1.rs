@@ -83,6 +83,8 @@ pub struct Search {
     pub restart_servo_step: f64,
     /// How every trial of the table, evaluations included, is scored.
     pub scoring: Scoring,
+    /// The simulated camera model every trial is recorded with (empty: the ideal camera).
+    pub camera: String,
 }
 
 /// Runs everything and returns the rows and, per object of the full optimisation, the trial
@@ -113,7 +115,7 @@ pub fn run(
             &Action::INITIAL,
             trials,
             eval_seed,
-            search.scoring,
+            &search,
             2,
             keep,
         )?;
@@ -149,6 +151,7 @@ pub fn run(
             restart_servo_step: Some(search.restart_servo_step),
             confirmation: search.confirmation,
             scoring: search.scoring,
+            camera: search.camera.clone(),
             seed,
         };
         let searched = search_generations(generations);
@@ -180,7 +183,7 @@ pub fn run(
             &a,
             trials,
             eval_seed,
-            search.scoring,
+            &search,
             2,
             keep,
         )?;
@@ -214,7 +217,7 @@ pub fn run(
             &full_best[0].1,
             trials,
             eval_seed,
-            search.scoring,
+            &search,
             2,
             keep,
         )?;
@@ -241,7 +244,7 @@ pub fn run(
             a,
             trials,
             eval_seed,
-            search.scoring,
+            &search,
             2,
             keep,
         )?;
@@ -278,11 +281,22 @@ fn evaluate_complete(
     action: &Action,
     trials: usize,
     seed: u64,
-    scoring: Scoring,
+    search: &Search,
     jobs: usize,
     keep: KeepTrials,
 ) -> Result<Evaluation, LoopError> {
-    let e = evaluate_sim(dir, name, object, action, trials, seed, scoring, jobs, keep)?;
+    let e = evaluate_sim(
+        dir,
+        name,
+        object,
+        action,
+        trials,
+        seed,
+        search.scoring,
+        &search.camera,
+        jobs,
+        keep,
+    )?;
     if e.failed > 0 {
         return Err(LoopError::Unscored {
             path: dir.join("scores.parquet"),

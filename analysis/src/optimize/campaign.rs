@@ -80,6 +80,10 @@ pub struct CampaignSettings {
     /// from the camera.
     #[serde(default)]
     pub scoring: Scoring,
+    /// The simulated camera model the trials are recorded with (`softspin-record run
+    /// --camera`): empty for the ideal camera, which campaigns written before it existed had.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub camera: String,
     /// Seed of the optimiser.
     pub seed: u64,
 }
@@ -693,6 +697,7 @@ mod tests {
             restart_servo_step: None,
             confirmation: Default::default(),
             scoring: Scoring::Camera,
+            camera: String::new(),
             seed: 7,
         }
     }

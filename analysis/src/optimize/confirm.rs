@@ -503,6 +503,7 @@ mod tests {
             restart_servo_step: None,
             confirmation: Confirmation::Fixed,
             scoring: crate::optimize::campaign::Scoring::Camera,
+            camera: String::new(),
             seed: 1,
         }
     }

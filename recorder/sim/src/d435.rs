@@ -6,7 +6,9 @@
 //! parameter's value and source: `SIMULATION.md`, "The D435 camera model".
 
 use crate::exposure::ExposureWarmup;
-use crate::render::{PreparedScene, noise_key, normal_draw, render_exposure, uniform_draw};
+use crate::render::{
+    PreparedScene, noise_key, normal_from, render_exposure, standard_normals, uniform_draw,
+};
 use crate::scene::Scene;
 use softspin_schemas::camera::Intrinsics;
 
@@ -103,6 +105,11 @@ pub struct D435Params {
     /// Scene brightness relative to the rig's usual light, after auto exposure (1: as
     /// exposed; randomised when training the segmenter).
     pub light_gain: f64,
+    /// The floor's checker size as this camera's lab has it, millimetres (the rig's cage
+    /// floor: 30; randomised when training the segmenter).
+    pub floor_checker_mm: f64,
+    /// The floor checker's contrast relative to the rig's (1; 0 a plain floor).
+    pub floor_contrast: f64,
 }
 
 impl Default for D435Params {
@@ -128,6 +135,8 @@ impl Default for D435Params {
             color_sigma: 2.5,
             sub_frame_ms: 2.0,
             light_gain: 1.0,
+            floor_checker_mm: 30.0,
+            floor_contrast: 1.0,
         }
     }
 }
@@ -143,7 +152,7 @@ const FRAME_PERIOD_MS: f64 = 1000.0 / 30.0;
 
 impl D435Params {
     /// Every parameter `set` takes, by name.
-    pub const NAMES: [&'static str; 20] = [
+    pub const NAMES: [&'static str; 22] = [
         "color_exposure_ms",
         "color_readout_ms",
         "depth_exposure_ms",
@@ -164,6 +173,8 @@ impl D435Params {
         "color_sigma",
         "sub_frame_ms",
         "light_gain",
+        "floor_checker_mm",
+        "floor_contrast",
     ];
 
     /// Sets the parameter `name` (one of [`Self::NAMES`]) to `value`; the range is checked
@@ -197,6 +208,8 @@ impl D435Params {
             "color_sigma" => self.color_sigma = value as f32,
             "sub_frame_ms" => self.sub_frame_ms = value,
             "light_gain" => self.light_gain = value,
+            "floor_checker_mm" => self.floor_checker_mm = value,
+            "floor_contrast" => self.floor_contrast = value,
             _ => {
                 return Err(format!(
                     "--camera-param {name}: the d435 camera has no such parameter (it has {})",
@@ -260,6 +273,8 @@ impl D435Params {
         in_range("color_sigma", f64::from(self.color_sigma), 0.0, 100.0)?;
         in_range("sub_frame_ms", self.sub_frame_ms, 0.05, 10.0)?;
         in_range("light_gain", self.light_gain, 0.05, 4.0)?;
+        in_range("floor_checker_mm", self.floor_checker_mm, 1.0, 1000.0)?;
+        in_range("floor_contrast", self.floor_contrast, 0.0, 3.0)?;
         Ok(())
     }
 
@@ -278,6 +293,24 @@ impl D435Params {
         let color_ms = (self.color_readout_ms + self.color_exposure_ms) / 2.0 + self.sub_frame_ms;
         let lead_ms = color_ms.max(-self.depth_after_color_ms).max(0.0);
         (lead_ms * 1e6).ceil() as u64
+    }
+
+    /// `scene` with this lab's floor: its checker size and contrast (the rig's floor when both
+    /// are the defaults).
+    pub fn floor_look(&self, mut scene: Scene) -> Scene {
+        if self.floor_checker_mm == 30.0 && self.floor_contrast == 1.0 {
+            return scene;
+        }
+        let bg = &mut scene.background;
+        bg.checker_m = self.floor_checker_mm * 1e-3;
+        let [a, b] = bg.colors;
+        let mean = [0, 1, 2].map(|i| (a[i] + b[i]) / 2.0);
+        let c = self.floor_contrast as f32;
+        bg.colors = [
+            [0, 1, 2].map(|i| (mean[i] + c * (a[i] - mean[i])).clamp(0.0, 1.0)),
+            [0, 1, 2].map(|i| (mean[i] + c * (b[i] - mean[i])).clamp(0.0, 1.0)),
+        ];
+        scene
     }
 
     /// The depth stream's intrinsics (principal point at the centre).
@@ -323,6 +356,7 @@ pub fn render_d435(
     frame_index: u32,
     rendered: u32,
 ) -> D435Frame {
+    let scene_at = &|t_ns: i64| params.floor_look(scene_at(t_ns));
     let exposed = exposed_color(
         scene_at,
         mid_ns,
@@ -348,7 +382,7 @@ pub fn render_d435(
 /// The colour frame integrated over its exposure: row `v` exposes for `color_exposure_ms`
 /// centred on `mid + readout * ((v + 0.5) / H - 0.5)`, sampled every `sub_frame_ms` (each
 /// sample weighted by how much of its slot lies in the row's exposure).
-fn exposed_color(
+pub fn exposed_color(
     scene_at: &dyn Fn(i64) -> Scene,
     mid_ns: i64,
     color: &Intrinsics,
@@ -466,7 +500,9 @@ pub fn depth_frame(
     let unit = params.depth_unit_mm;
     // RMS in millimetres is `z_mm^2 * rms_per_mm2`.
     let rms_per_mm2 = params.subpixel_rms_px / (params.depth_fx_px * params.baseline_mm);
+    let table = standard_normals();
     let mut out = vec![0_u16; w * h];
+    let mut edge = vec![false; w];
     for v in 0..h {
         let row = &z[v * w..(v + 1) * w];
         let above = if v > 0 { &z[(v - 1) * w..v * w] } else { row };
@@ -475,6 +511,15 @@ pub fn depth_frame(
         } else {
             row
         };
+        // Depth edges: a valid 4-neighbour more than the jump away (branch-free, so that it
+        // vectorises; missing neighbours at the border compare with the pixel itself).
+        for u in 0..w {
+            let zi = row[u];
+            let jump = |n: f64| (n > 0.0) & ((n - zi).abs() > jump_m);
+            let left = row[u.saturating_sub(1)];
+            let right = row[(u + 1).min(w - 1)];
+            edge[u] = jump(left) | jump(right) | jump(above[u]) | jump(below[u]);
+        }
         let out_row = &mut out[v * w..(v + 1) * w];
         for u in 0..w {
             let zi = row[u];
@@ -482,22 +527,20 @@ pub fn depth_frame(
                 continue;
             }
             let i = (v * w + u) as u64;
-            // The valid 4-neighbour furthest in depth, when it makes this pixel an edge.
-            let left = if u > 0 { row[u - 1] } else { zi };
-            let right = if u + 1 < w { row[u + 1] } else { zi };
-            let mut far = zi;
-            for n in [left, right, above[u], below[u]] {
-                if n > 0.0 && (n - zi).abs() > (far - zi).abs() {
-                    far = n;
-                }
-            }
             let mut zm = zi * 1e3;
-            if (far - zi).abs() > jump_m
-                && uniform_draw(fly_key, i) < params.flying_pixel_probability
-            {
+            if edge[u] && uniform_draw(fly_key, i) < params.flying_pixel_probability {
+                // Between this pixel and its valid 4-neighbour furthest in depth.
+                let mut far = zi;
+                let left = row[u.saturating_sub(1)];
+                let right = row[(u + 1).min(w - 1)];
+                for n in [left, right, above[u], below[u]] {
+                    if n > 0.0 && (n - zi).abs() > (far - zi).abs() {
+                        far = n;
+                    }
+                }
                 zm += uniform_draw(fly_key ^ 0x00F1_1E55, i) * (far - zi) * 1e3;
             }
-            zm += zm * zm * rms_per_mm2 * normal_draw(noise_key_, i);
+            zm += zm * zm * rms_per_mm2 * normal_from(table, noise_key_, i);
             let q = floor_i64(zm * inv_unit + 0.5) as f64 * unit;
             // `as` saturates at 65535.
             out_row[u] = if q >= 0.5 { q as u16 } else { 0 };
@@ -523,25 +566,32 @@ pub fn align_to_color(
     // At one depth z the move to colour is a translation, so a depth column x lands at
     // colour column a * x + b (and likewise for rows).
     let (sx, sy) = (color_k.fx / depth_k.fx, color_k.fy / depth_k.fy);
-    let mut last = (0_u16, 0.0, 0.0, 0.0, 0.0);
+    // The coefficients of every depth value present, computed once each.
+    let (lo, hi) = depth_mm
+        .iter()
+        .filter(|&&d| d > 0)
+        .fold((u16::MAX, 0_u16), |(lo, hi), &d| (lo.min(d), hi.max(d)));
+    let coefficients: Vec<[f64; 4]> = (lo..=hi.max(lo))
+        .map(|d| {
+            let z = f64::from(d) * 1e-3;
+            let inv = 1.0 / (z + o[2]);
+            [
+                sx * z * inv,
+                sy * z * inv,
+                color_k.fx * o[0] * inv + color_k.cx,
+                color_k.fy * o[1] * inv + color_k.cy,
+            ]
+        })
+        .collect();
     for v in 0..hd {
         let (cv, depth_row) = (v as f64 - depth_k.cy, &depth_mm[v * wd..(v + 1) * wd]);
         for (u, &d) in depth_row.iter().enumerate() {
             if d == 0 {
                 continue;
             }
-            if d != last.0 {
-                let z = f64::from(d) * 1e-3;
-                let inv = 1.0 / (z + o[2]);
-                last = (
-                    d,
-                    sx * z * inv,
-                    sy * z * inv,
-                    color_k.fx * o[0] * inv + color_k.cx,
-                    color_k.fy * o[1] * inv + color_k.cy,
-                );
-            }
-            let (_, ax, ay, bx, by) = last;
+            let Some(&[ax, ay, bx, by]) = coefficients.get(usize::from(d - lo)) else {
+                continue;
+            };
             let cu = u as f64 - depth_k.cx;
             let x0 = floor_i64(ax * cu + bx);
             let x1 = floor_i64(ax * (cu + 1.0) + bx);
@@ -553,9 +603,8 @@ pub fn align_to_color(
             for y in y0 as usize..y1 as usize + 1 {
                 let row = &mut out[y * wc as usize..(y + 1) * wc as usize];
                 for px in &mut row[x0 as usize..x1 as usize + 1] {
-                    if *px == 0 || d < *px {
-                        *px = d;
-                    }
+                    // The nearer of the two, 0 (nothing yet) counting as the farthest.
+                    *px = px.wrapping_sub(1).min(d - 1) + 1;
                 }
             }
         }

@@ -990,9 +990,15 @@ pub(crate) fn uniform_draw(key: u64, counter: u64) -> f64 {
     (hash_draw(key, counter) >> 11) as f64 / (1_u64 << 53) as f64
 }
 
-/// A standard normal draw for `(key, counter)` (the discretised table [`render`] uses).
-pub(crate) fn normal_draw(key: u64, counter: u64) -> f64 {
-    f64::from(normal_table()[(hash_draw(key, counter) & NORMAL_MASK) as usize])
+/// A standard normal draw for `(key, counter)` from the discretised table [`render`] uses,
+/// fetched once by the caller ([`standard_normals`]).
+pub(crate) fn normal_from(table: &[f32; 1 << NORMAL_BITS], key: u64, counter: u64) -> f64 {
+    f64::from(table[(hash_draw(key, counter) & NORMAL_MASK) as usize])
+}
+
+/// The table [`normal_from`] samples.
+pub(crate) fn standard_normals() -> &'static [f32; 1 << NORMAL_BITS] {
+    normal_table()
 }
 
 /// A colour frame integrated over its exposure (see [`render_exposure`]).

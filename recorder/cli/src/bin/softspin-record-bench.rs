@@ -6,6 +6,10 @@
 //! multiple of the camera's 30 fps, the trial file's size, and whether the decoded pixels
 //! equal the recorded ones;
 //! `trial`: wall time to simulate and record one 4-second trial (120 frames);
+//! `d435`: wall time to simulate and record one 4-second trial with the D435 camera model
+//! beside one with the ideal camera, and the D435's stages per frame (colour over its
+//! exposure, YUYV, depth with its shadow and noise, align to colour; `d435 stages`: those
+//! alone);
 //! `search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every
 //! object, with the trials each needed;
 //! `ground-truth OBJECT SEED [--trace]`: reads actions (JSON, one per line; or
@@ -42,6 +46,9 @@ fn main() -> anyhow::Result<()> {
     }
     if what == "search" || what == "all" {
         search()?;
+    }
+    if what == "d435" || what == "all" {
+        d435(&dir)?;
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
@@ -385,5 +392,118 @@ fn ground_truth() -> anyhow::Result<()> {
         }
         println!("{out}");
     }
+    Ok(())
+}
+
+/// Times recording whole trials with the D435 model against the ideal camera, and each of
+/// the D435's stages on a frame of a spinning pen.
+fn d435(dir: &std::path::Path) -> anyhow::Result<()> {
+    use softspin_sim::d435::{
+        CameraModel, D435Params, align_to_color, depth_frame, exposed_color, yuyv_round_trip,
+    };
+    use softspin_sim::view::SimCamera;
+    let params = D435Params::default();
+    let d435 = SimCamera {
+        model: CameraModel::D435(params),
+        ..SimCamera::default()
+    };
+    let mut spin = Action::INITIAL;
+    spin.servo_deltas_deg = [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0];
+    spin.catch_delay_secs = 0.4;
+    let mut medians = Vec::new();
+    // `d435 stages`: the stages alone.
+    let cameras = if std::env::args().nth(2).as_deref() == Some("stages") {
+        vec![]
+    } else {
+        vec![("ideal", SimCamera::default()), ("d435", d435)]
+    };
+    for (name, camera) in cameras {
+        let mut times = Vec::new();
+        for rep in 0..5u64 {
+            let mut rig = SimRig::new(objects::pen1(), rep, true).with_camera(camera);
+            let info = TrialInfo {
+                campaign: "bench".into(),
+                generation: 0,
+                candidate_id: format!("{name}{rep}"),
+                object: "pen1".into(),
+                action: spin,
+                seed: rep,
+            };
+            let t = Instant::now();
+            record_trial(
+                &mut rig,
+                &info,
+                &Timeline::default(),
+                &dir.join(format!("{name}{rep}.mcap")),
+            )?;
+            times.push(t.elapsed().as_secs_f64());
+        }
+        times.sort_by(f64::total_cmp);
+        let median = times[times.len() / 2];
+        medians.push(median);
+        println!(
+            "d435: {name:5} camera: simulate + render + record one 4 s trial (120 frames) of a spin, {} threads: median {median:.3} s ({:.2} x real time), min {:.3} s",
+            rayon::current_num_threads(),
+            4.0 / median,
+            times[0]
+        );
+    }
+    if let [ideal, d435] = medians[..] {
+        println!("d435: the D435 trial takes {:.2} times the ideal one's time", d435 / ideal);
+    }
+    // The stages on one frame: the pen mid-spin.
+    let mut rig = SimRig::new(objects::pen1(), 1, false);
+    use softspin_recorder::rig::{Arm, Clock, Hand};
+    rig.grasp(0.0)?;
+    let steps = softspin_recorder::schedule::schedule(&spin, &Timeline::default());
+    for s in steps.iter().filter(|s| s.time_ns <= 650_000_000) {
+        rig.sleep_until_ns(s.time_ns)?;
+        if let Some(t) = s.targets_deg {
+            rig.command(&t)?;
+        }
+    }
+    let mut scenes = Vec::new();
+    for _ in 0..40 {
+        let now = rig.now_ns();
+        rig.sleep_until_ns(now + 1_000_000)?;
+        if let Some(p) = rig.physics() {
+            scenes.push(softspin_sim::view::scene_from(p, &d435));
+        }
+    }
+    anyhow::ensure!(!scenes.is_empty(), "no physics to render");
+    let scene_at = |t_ns: i64| {
+        let i = (t_ns / 1_000_000 + 20).clamp(0, scenes.len() as i64 - 1) as usize;
+        scenes[i].clone()
+    };
+    let k = d435.intrinsics;
+    let reps = 30;
+    let time = |f: &mut dyn FnMut()| {
+        let t = Instant::now();
+        for _ in 0..reps {
+            f();
+        }
+        t.elapsed().as_secs_f64() * 1e3 / f64::from(reps)
+    };
+    let mut rgb = Vec::new();
+    let colour_ms = time(&mut || rgb = exposed_color(&scene_at, 0, &k, &params, 1, 0, 10).rgb);
+    let instant = D435Params {
+        color_exposure_ms: 0.0,
+        color_readout_ms: 0.0,
+        ..params
+    };
+    let instant_ms = time(&mut || {
+        exposed_color(&scene_at, 0, &k, &instant, 1, 0, 10);
+    });
+    let yuyv_ms = time(&mut || yuyv_round_trip(&mut rgb.clone(), k.width as usize));
+    let mut raw = Vec::new();
+    let depth_ms = time(&mut || raw = depth_frame(&scene_at(8_000_000), &params, 1, 0));
+    let align_ms = time(&mut || {
+        align_to_color(&raw, &params.depth_intrinsics(), &k, &params);
+    });
+    println!("d435: colour of one instant (no exposure, no readout): {instant_ms:.2} ms");
+    println!(
+        "d435: stages per frame, ms: colour over its exposure {colour_ms:.2}, YUYV {yuyv_ms:.2}, depth (both imagers, shadow, flying pixels, noise) {depth_ms:.2}, align {align_ms:.2}; all {:.2}",
+        colour_ms + yuyv_ms + depth_ms + align_ms
+    );
     Ok(())
 }

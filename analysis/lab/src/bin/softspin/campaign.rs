@@ -57,6 +57,12 @@ pub struct Args {
     /// a resumed run scores with; a campaign begun with other settings refuses it.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// On the simulated rig, the camera model its trials are recorded with: `ideal` (colour
+    /// and depth of one instant) or `d435` (a RealSense D435's exposure blur, rolling shutter,
+    /// depth 8 ms after colour with its stereo shadow, noise and alignment; see
+    /// `softspin-record run --camera`). A campaign keeps the one it began with.
+    #[arg(long, value_parser = ["ideal", "d435"])]
+    pub camera: Option<String>,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }
@@ -78,6 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         keep_trials,
         confirm,
         config,
+        camera,
         live,
     } = args;
 
@@ -85,6 +92,18 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
     settings.scoring = score.into();
     rig.check_scoring(score)?;
     let real = rig.real(seed)?;
+    if let Some(camera) = camera {
+        if real.is_some() {
+            anyhow::bail!(
+                "--camera {camera} chooses the simulated rig's camera model; a real rig's \
+                 camera is the one in its rig file"
+            );
+        }
+        settings.camera = if camera == "ideal" { String::new() } else { camera };
+    } else if let Some(kept) = softspin_lab::campaign_loop::kept_camera(&out) {
+        // A resumed campaign keeps the camera it began with.
+        settings.camera = kept;
+    }
     // One campaign, one rig: its trials' scores are not comparable across rigs.
     let marked = softspin_lab::rig_recorder::recorded_on(&out);
     match (&real, &marked) {

@@ -48,6 +48,12 @@ pub struct Args {
     /// with a DIR/score.toml), else the defaults. Kept as OUT/score.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// On the simulated rig, the camera model its trials are recorded with: `ideal` (colour
+    /// and depth of one instant) or `d435` (a RealSense D435's exposure blur, rolling shutter,
+    /// depth 8 ms after colour with its stereo shadow, noise and alignment; see
+    /// `softspin-record run --camera`). By default the campaign's (--campaign DIR), else `ideal`.
+    #[arg(long, value_parser = ["ideal", "d435"])]
+    pub camera: Option<String>,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }
@@ -66,6 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         out,
         keep_trials,
         config,
+        camera,
         live,
     } = args;
 
@@ -108,6 +115,22 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         softspin_lab::campaign_loop::keep_score_config(&out, config)?;
     }
     let real = rig.real(seed)?;
+    if real.is_some()
+        && let Some(c) = &camera
+    {
+        anyhow::bail!(
+            "--camera {c} chooses the simulated rig's camera model; a real rig's camera is the \
+             one in its rig file"
+        );
+    }
+    let camera = camera
+        .or_else(|| {
+            campaign_dir
+                .as_deref()
+                .and_then(softspin_lab::campaign_loop::kept_camera)
+        })
+        .filter(|c| c != "ideal")
+        .unwrap_or_default();
     // On a thread of this process (never the recorder's): the evaluation never waits on it.
     let live_view = live.start(&out)?;
     let e = match real {
@@ -126,6 +149,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
                 trials,
                 seed,
                 score.into(),
+                &camera,
                 2,
                 keep_trials.into(),
             )

@@ -410,6 +410,7 @@ fn campaign_settings(
         restart_servo_step: Some(steps.restart_servo_step),
         confirmation: confirmation.into(),
         scoring: Default::default(),
+        camera: String::new(),
         seed,
     })
 }

@@ -60,6 +60,12 @@ pub struct Args {
     /// the simulator's success: hundreds of times faster, to study the search over many seeds (`--seeds 40 --score seen`: about 12 minutes, against some 20 hours camera-scored).
     #[arg(long, value_enum, default_value = "camera")]
     pub score: ScoreArg,
+    /// On the simulated rig, the camera model its trials are recorded with: `ideal` (colour
+    /// and depth of one instant) or `d435` (a RealSense D435's exposure blur, rolling shutter,
+    /// depth 8 ms after colour with its stereo shadow, noise and alignment; see
+    /// `softspin-record run --camera`). Every campaign and evaluation of the table records with it.
+    #[arg(long, value_parser = ["ideal", "d435"])]
+    pub camera: Option<String>,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
     /// best-rewarded trial) or `none`; the tables keep every score. A trial is ~85 MB.
     /// Default: `best`, or `none` with --seeds.
@@ -85,6 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         restart_grasp_step,
         restart_servo_step,
         score,
+        camera,
         keep_trials,
         live,
     } = args;
@@ -96,6 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         restart_grasp_step,
         restart_servo_step,
         scoring: score.into(),
+        camera: camera.filter(|c| c != "ideal").unwrap_or_default(),
     };
     let popsize = popsize as usize;
     let keep = keep_trials

@@ -425,3 +425,63 @@ fn a_campaign_scores_with_its_config_keeps_it_and_refuses_another_on_resume() {
     let o = campaign(&config);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// `softspin campaign --camera d435` records its trials with the D435 camera model, keeps it
+/// in campaign.json, goes on with it when resumed without `--camera`, and refuses another.
+#[test]
+fn a_d435_campaign_records_with_its_camera_and_keeps_it_on_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pen1");
+    let campaign = |generations: &str, camera: Option<&str>| {
+        let mut c = TestCommand::new("softspin");
+        c.args([
+            "campaign",
+            "--object",
+            "pen1",
+            "--generations",
+            generations,
+            "--popsize",
+            "2",
+            "--keep-trials",
+            "all",
+        ]);
+        if let Some(camera) = camera {
+            c.args(["--camera", camera]);
+        }
+        c.arg("--out").arg(&out).output()
+    };
+    let o = campaign("1", Some("d435"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let settings: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("campaign.json")).unwrap()).unwrap();
+    assert_eq!(settings["camera"], "d435");
+    let trial = std::fs::read_dir(out.join("gen000").join("trials"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap();
+    let inspect = TestCommand::new("softspin")
+        .arg("inspect")
+        .arg(&trial)
+        .assert_ok();
+    assert!(String::from_utf8_lossy(&inspect.stdout).contains("camera model d435"));
+    let o = campaign("2", Some("ideal"));
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("the d435 camera") && err.contains("the ideal camera"),
+        "{err}"
+    );
+    let o = campaign("2", None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let trial = std::fs::read_dir(out.join("gen001").join("trials"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap();
+    let inspect = TestCommand::new("softspin")
+        .arg("inspect")
+        .arg(&trial)
+        .assert_ok();
+    assert!(String::from_utf8_lossy(&inspect.stdout).contains("camera model d435"));
+}

@@ -414,11 +414,17 @@ fn a_rig_file_that_is_not_there_is_refused_naming_it() {
 fn a_d435_trial_names_its_camera_model_reads_in_python_and_scores() {
     let dir = tempfile::tempdir().unwrap();
     let plan = dir.path().join("plan.json");
-    write_plan(&plan, "pen1", &[("spin", [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0], 0.4, 0.0)]);
+    write_plan(
+        &plan,
+        "pen1",
+        &[("spin", [-20.0, 0.0, 14.0, 0.0, 0.0, 0.0], 0.4, 0.0)],
+    );
     for camera in ["d435", "ideal"] {
         let out = dir.path().join(camera);
         TestCommand::new("softspin-record")
-            .args(["run", "--rig", "sim", "--object", "pen1", "--camera", camera])
+            .args([
+                "run", "--rig", "sim", "--object", "pen1", "--camera", camera,
+            ])
             .arg("--plan")
             .arg(&plan)
             .arg("--out")
@@ -454,9 +460,19 @@ fn a_d435_trial_names_its_camera_model_reads_in_python_and_scores() {
         let o = run(
             "softspin-record",
             &[
-                "run", "--rig", "sim", "--object", "pen1", "--camera", "d435",
-                "--camera-param", param, "--plan", plan.to_str().unwrap(),
-                "--out", out.to_str().unwrap(),
+                "run",
+                "--rig",
+                "sim",
+                "--object",
+                "pen1",
+                "--camera",
+                "d435",
+                "--camera-param",
+                param,
+                "--plan",
+                plan.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
             ],
         );
         assert!(!o.status.success());

@@ -5,6 +5,8 @@
 //! `align` does, YUYV 4:2:2 chroma, and the auto exposure settling in the first frames. Each
 //! parameter's value and source: `SIMULATION.md`, "The D435 camera model".
 
+use rayon::prelude::*;
+
 use crate::exposure::ExposureWarmup;
 use crate::render::{
     PreparedScene, noise_key, normal_from, render_exposure, standard_normals, uniform_draw,
@@ -472,27 +474,27 @@ pub fn depth_frame(
         PreparedScene::new(&scene_in_color.translated(right_origin), &k).primitives_depth_m();
     // The right imager's view of each left pixel's point: seen, hidden, or out of its image.
     const SEEN_TOLERANCE_M: f64 = 0.004;
-    let mut z = left.clone();
     // Rectified: a left pixel's point is on the same row of the right image, f * B / z
     // columns further left.
     let fb = k.fx * b_m;
-    for v in 0..h {
-        for u in 0..w {
-            let zl = left[v * w + u];
-            if zl <= 0.0 {
-                continue;
+    let mut z = left;
+    z.par_chunks_mut(w)
+        .zip(right.par_chunks(w))
+        .for_each(|(row, right_row)| {
+            for (u, zl) in row.iter_mut().enumerate() {
+                if *zl <= 0.0 {
+                    continue;
+                }
+                let col = floor_i64(u as f64 + 0.5 - fb / *zl);
+                let seen = usize::try_from(col)
+                    .ok()
+                    .and_then(|c| right_row.get(c))
+                    .is_some_and(|&zr| zr <= 0.0 || zr >= *zl - SEEN_TOLERANCE_M);
+                if !seen {
+                    *zl = 0.0;
+                }
             }
-            let col = floor_i64(u as f64 + 0.5 - fb / zl);
-            if col < 0 || col >= w as i64 {
-                z[v * w + u] = 0.0;
-                continue;
-            }
-            let zr = right[v * w + col as usize];
-            if zr > 0.0 && zr < zl - SEEN_TOLERANCE_M {
-                z[v * w + u] = 0.0;
-            }
-        }
-    }
+        });
     let fly_key = noise_key(noise_seed, frame_index, 11);
     let noise_key_ = noise_key(noise_seed, frame_index, 12);
     let jump_m = params.edge_jump_mm * 1e-3;
@@ -502,50 +504,52 @@ pub fn depth_frame(
     let rms_per_mm2 = params.subpixel_rms_px / (params.depth_fx_px * params.baseline_mm);
     let table = standard_normals();
     let mut out = vec![0_u16; w * h];
-    let mut edge = vec![false; w];
-    for v in 0..h {
-        let row = &z[v * w..(v + 1) * w];
-        let above = if v > 0 { &z[(v - 1) * w..v * w] } else { row };
-        let below = if v + 1 < h {
-            &z[(v + 1) * w..(v + 2) * w]
-        } else {
-            row
-        };
-        // Depth edges: a valid 4-neighbour more than the jump away (branch-free, so that it
-        // vectorises; missing neighbours at the border compare with the pixel itself).
-        for u in 0..w {
-            let zi = row[u];
-            let jump = |n: f64| (n > 0.0) & ((n - zi).abs() > jump_m);
-            let left = row[u.saturating_sub(1)];
-            let right = row[(u + 1).min(w - 1)];
-            edge[u] = jump(left) | jump(right) | jump(above[u]) | jump(below[u]);
-        }
-        let out_row = &mut out[v * w..(v + 1) * w];
-        for u in 0..w {
-            let zi = row[u];
-            if zi <= 0.0 {
-                continue;
-            }
-            let i = (v * w + u) as u64;
-            let mut zm = zi * 1e3;
-            if edge[u] && uniform_draw(fly_key, i) < params.flying_pixel_probability {
-                // Between this pixel and its valid 4-neighbour furthest in depth.
-                let mut far = zi;
+    let z = &z;
+    out.par_chunks_mut(w).enumerate().for_each_init(
+        || vec![false; w],
+        |edge, (v, out_row)| {
+            let row = &z[v * w..(v + 1) * w];
+            let above = if v > 0 { &z[(v - 1) * w..v * w] } else { row };
+            let below = if v + 1 < h {
+                &z[(v + 1) * w..(v + 2) * w]
+            } else {
+                row
+            };
+            // Depth edges: a valid 4-neighbour more than the jump away (branch-free, so that
+            // it vectorises; missing neighbours at the border compare with the pixel itself).
+            for u in 0..w {
+                let zi = row[u];
+                let jump = |n: f64| (n > 0.0) & ((n - zi).abs() > jump_m);
                 let left = row[u.saturating_sub(1)];
                 let right = row[(u + 1).min(w - 1)];
-                for n in [left, right, above[u], below[u]] {
-                    if n > 0.0 && (n - zi).abs() > (far - zi).abs() {
-                        far = n;
-                    }
-                }
-                zm += uniform_draw(fly_key ^ 0x00F1_1E55, i) * (far - zi) * 1e3;
+                edge[u] = jump(left) | jump(right) | jump(above[u]) | jump(below[u]);
             }
-            zm += zm * zm * rms_per_mm2 * normal_from(table, noise_key_, i);
-            let q = floor_i64(zm * inv_unit + 0.5) as f64 * unit;
-            // `as` saturates at 65535.
-            out_row[u] = if q >= 0.5 { q as u16 } else { 0 };
-        }
-    }
+            for u in 0..w {
+                let zi = row[u];
+                if zi <= 0.0 {
+                    continue;
+                }
+                let i = (v * w + u) as u64;
+                let mut zm = zi * 1e3;
+                if edge[u] && uniform_draw(fly_key, i) < params.flying_pixel_probability {
+                    // Between this pixel and its valid 4-neighbour furthest in depth.
+                    let mut far = zi;
+                    let left = row[u.saturating_sub(1)];
+                    let right = row[(u + 1).min(w - 1)];
+                    for n in [left, right, above[u], below[u]] {
+                        if n > 0.0 && (n - zi).abs() > (far - zi).abs() {
+                            far = n;
+                        }
+                    }
+                    zm += uniform_draw(fly_key ^ 0x00F1_1E55, i) * (far - zi) * 1e3;
+                }
+                zm += zm * zm * rms_per_mm2 * normal_from(table, noise_key_, i);
+                let q = floor_i64(zm * inv_unit + 0.5) as f64 * unit;
+                // `as` saturates at 65535.
+                out_row[u] = if q >= 0.5 { q as u16 } else { 0 };
+            }
+        },
+    );
     out
 }
 
@@ -631,7 +635,7 @@ pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
             clamp(298 * c + 516 * d + 128),
         ]
     };
-    for row in rgb.chunks_exact_mut(width * 3) {
+    rgb.par_chunks_exact_mut(width * 3).for_each(|row| {
         for pair in row.chunks_exact_mut(6) {
             let p = [0, 1, 2, 3, 4, 5].map(|i| i32::from(pair[i]));
             let (r, g, b) = (p[0] + p[3], p[1] + p[4], p[2] + p[5]);
@@ -643,7 +647,7 @@ pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
             pair[0..3].copy_from_slice(&first);
             pair[3..6].copy_from_slice(&second);
         }
-    }
+    });
 }
 
 #[cfg(test)]

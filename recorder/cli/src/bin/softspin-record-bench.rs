@@ -449,7 +449,10 @@ fn d435(dir: &std::path::Path) -> anyhow::Result<()> {
         );
     }
     if let [ideal, d435] = medians[..] {
-        println!("d435: the D435 trial takes {:.2} times the ideal one's time", d435 / ideal);
+        println!(
+            "d435: the D435 trial takes {:.2} times the ideal one's time",
+            d435 / ideal
+        );
     }
     // The stages on one frame: the pen mid-spin.
     let mut rig = SimRig::new(objects::pen1(), 1, false);

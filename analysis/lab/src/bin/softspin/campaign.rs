@@ -99,7 +99,11 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
                  camera is the one in its rig file"
             );
         }
-        settings.camera = if camera == "ideal" { String::new() } else { camera };
+        settings.camera = if camera == "ideal" {
+            String::new()
+        } else {
+            camera
+        };
     } else if let Some(kept) = softspin_lab::campaign_loop::kept_camera(&out) {
         // A resumed campaign keeps the camera it began with.
         settings.camera = kept;

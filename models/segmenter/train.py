@@ -870,7 +870,7 @@ def params_from_onnx(model_dir):
 MANIFEST = """# softspin's shipped segmenter: a small SAM-style model with SAM 2's two-graph layout and
 # tensor names, trained on the simulated rig's frames. Regenerate with
 # models/segmenter/train.sh (this file, both graphs and metrics.json are its output).
-name = "softspin-seg-small-v3"
+name = "softspin-seg-small-v4"
 
 [preprocess]
 mean = [0.485, 0.456, 0.406]
@@ -922,7 +922,7 @@ def sha256(path):
 DISTILLED_HEADER = """# A lab's own segmenter: softspin's small SAM-style model (SAM 2's two-graph layout and
 # tensor names) trained by models/segmenter/train.sh --masks on a mask folder's masks
 # (made by {teachers}). Its output: this file, both graphs and metrics.json.
-name = "softspin-seg-small-v3-distilled"
+name = "softspin-seg-small-v4-distilled"
 """
 
 
@@ -932,7 +932,7 @@ def write_manifest(out_dir, teachers=None):
     text = MANIFEST.format(enc=sha256(os.path.join(out_dir, "encoder.onnx")),
                            dec=sha256(os.path.join(out_dir, "decoder.onnx")))
     if teachers is not None:
-        body = text.split('name = "softspin-seg-small-v3"\n', 1)[1]
+        body = text.split('name = "softspin-seg-small-v4"\n', 1)[1]
         names = ", ".join(teachers).replace("\n", " ") or "an unnamed model"
         text = DISTILLED_HEADER.format(teachers=names) + body
     path = os.path.join(out_dir, "softspin-seg.toml")

@@ -4,7 +4,8 @@
 //! from colour) outlines. What both share is the plane the object turns in near the
 //! fingertips: depth gives that plane, and the mask's pixels, cast onto it, give the axis at
 //! the colour frame's time. Depth points that disagree with the object's depth (the
-//! background seen through a moved mask, flying pixels at its edges) are left out first.
+//! background seen through a moved mask, flying pixels at its edges) are left out first. When
+//! the two axes agree within a degree they show one instant, and the depth's stands.
 
 use crate::score::config::FingertipBox;
 use crate::score::orientation::{Axis, principal_axis};
@@ -80,9 +81,35 @@ pub fn mask_axis(
     principal_axis(&points)
 }
 
+/// Largest angle about the camera's z between the depth's axis and the mask's, degrees, at
+/// which both are taken to show one instant (the segmenter's edges and the depth noise alone
+/// move them this much); the depth's then stands, as its points are the object's own.
+pub const SAME_INSTANT_DEG: f64 = 1.0;
+
+/// True when `depth` and `mask` (axes, sign free) lie within [`SAME_INSTANT_DEG`] of each
+/// other about the camera's z.
+pub fn same_instant(depth: &Axis, mask: &Axis) -> bool {
+    let angle = |a: &Axis| a.dir[1].atan2(a.dir[0]);
+    let d = (angle(depth) - angle(mask)).rem_euclid(std::f64::consts::PI);
+    d.min(std::f64::consts::PI - d).to_degrees() <= SAME_INSTANT_DEG
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn axes_a_degree_apart_show_one_instant_and_ten_degrees_apart_do_not() {
+        let at = |deg: f64| Axis {
+            dir: [deg.to_radians().cos(), deg.to_radians().sin(), 0.0],
+            centroid_m: [0.0, 0.0, 0.4],
+        };
+        assert!(same_instant(&at(0.0), &at(0.8)));
+        // The sign of an axis is free: 180.5 degrees is half a degree.
+        assert!(same_instant(&at(0.0), &at(180.5)));
+        assert!(!same_instant(&at(0.0), &at(10.0)));
+        assert!(!same_instant(&at(30.0), &at(-150.0 + 9.0)));
+    }
 
     #[test]
     fn points_off_the_objects_depth_are_left_out_and_the_object_kept() {

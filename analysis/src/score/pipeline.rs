@@ -4,7 +4,7 @@
 use crate::score::cloud::{Cloud, segmented_cloud};
 use crate::score::config::ScoreConfig;
 use crate::score::markers::exposure_normalised_view;
-use crate::score::mask_axis::{depth_agreeing, mask_axis};
+use crate::score::mask_axis::{depth_agreeing, mask_axis, same_instant};
 use crate::score::orientation::{Axis, euler_angles, marker_centroids, orient, principal_axis};
 use crate::score::reward::{FrameState, RewardTerms, reward};
 use crate::score::segmented::SegmentedFrame;
@@ -93,9 +93,11 @@ impl<'c> Accumulator<'c> {
         let held = cloud.kept_m.len() > self.config.n_points;
         // Depth gives the plane, the mask where the object is in it at the colour's instant.
         let depth_axis = principal_axis(&depth_agreeing(&cloud.kept_m));
-        let axis = depth_axis
-            .and_then(|a| mask_axis(seg, k, &a, &self.config.fingertip_box))
-            .or(depth_axis);
+        let axis = depth_axis.map(|a| {
+            mask_axis(seg, k, &a, &self.config.fingertip_box)
+                .filter(|m| !same_instant(&a, m))
+                .unwrap_or(a)
+        });
         let dir = axis.map(|axis| {
             let (red, green) = marker_centroids(seg, k.width);
             let dir = orient(&axis, red, green, k, self.previous_dir);

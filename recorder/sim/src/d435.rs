@@ -258,7 +258,8 @@ impl D435Params {
         in_range("depth_width", f64::from(self.depth_width), 16.0, 4096.0)?;
         in_range("depth_height", f64::from(self.depth_height), 16.0, 4096.0)?;
         in_range("depth_fx_px", self.depth_fx_px, 1.0, 1e5)?;
-        in_range("baseline_mm", self.baseline_mm, 0.0, 1000.0)?;
+        // Depth noise grows as 1 / B: no baseline, no depth.
+        in_range("baseline_mm", self.baseline_mm, 0.001, 1000.0)?;
         for (i, v) in self.depth_origin_in_color_mm.iter().enumerate() {
             in_range(&format!("depth_origin_in_color_mm[{i}]"), *v, -200.0, 200.0)?;
         }
@@ -888,5 +889,25 @@ mod tests {
         assert!(matches!(&e, Err(m) if m.contains("no such parameter")));
         let e = CameraModel::from_flags(Some("ideal"), &[("light_gain".into(), 1.0)]);
         assert!(matches!(&e, Err(m) if m.contains("no parameters")));
+        // A zero baseline would make the noise 0 / 0: refused, not an all-invalid depth.
+        let e = CameraModel::from_flags(Some("d435"), &[("baseline_mm".into(), 0.0)]);
+        assert!(matches!(&e, Err(m) if m.contains("baseline_mm")));
+    }
+
+    #[test]
+    fn without_noise_or_shadow_a_plane_reads_its_own_depth() {
+        let p = D435Params {
+            subpixel_rms_px: 0.0,
+            baseline_mm: 0.001,
+            ..noiseless()
+        };
+        let scene = Scene {
+            capsules: Vec::new(),
+            spheres: Vec::new(),
+            background: plain_background(0.5002),
+            light_dir: [0.0, 0.0, -1.0],
+        };
+        let depth = depth_frame(&scene, &p, 1, 0);
+        assert!(depth.iter().all(|&d| d == 500), "every pixel at 500 mm");
     }
 }

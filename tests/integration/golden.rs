@@ -15,16 +15,16 @@ use crate::common::*;
 const TRIAL_HASHES: [(&str, &str); 2] = [
     (
         "spin",
-        "4ad7ba9200b01063d1a4b7e77a04feb2d2db9a2697adbbad79408ffba39f7dd8",
+        "5bd78209d4f6733d2d97abff109a70341e03ba2a0aac19bb9247ba2c5d9e2642",
     ),
     (
         "drop3",
-        "a9044d5a2331e6725ac9a3c8d0721b6358fadb3c25228cea104f0575e1810599",
+        "f968e5e84d0bf59ea87dbe7454beac888aeae8c8a446f094f3df4dc8d6e72093",
     ),
 ];
 
 /// SHA-256 of the scores' identity, reward terms (as IEEE bits), labels and frame counts.
-const SCORES_HASH: &str = "a94ceb86e88bf370359b3e0dda37ff7638e28c37448fca1771a6b951262cf57e";
+const SCORES_HASH: &str = "373bcae225cb445b4eecb8ee5219a29718c27bd7a4d10d63cb019716efd9a23e";
 
 fn trial_hash(path: &Path) -> String {
     let mut h = Sha256::new();

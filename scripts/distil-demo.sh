@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Rehearses distilling a big segmenter into the shipped architecture on simulated trials, the
 # simulator's ground-truth masks standing in for SAM 2's: records 8 random trials per object
-# (rig seeds from 3001, disjoint from train.sh's training and validation seeds and the tests'),
+# (rig seeds from 3001, disjoint from train.sh's ideal-camera training and validation seeds and
+# the tests'; train.sh's D435 training trials share them, seen by another camera),
 # writes their masks with `softspin segment --truth` (what `softspin segment --model SAM2.toml`
 # writes on a lab's own trials), trains with `models/segmenter/train.sh OUT --masks` and
 # validates on held-out trials against their ground truth (OUT/metrics.json). About 12

@@ -449,7 +449,7 @@ fn a_d435_trial_names_its_camera_model_reads_in_python_and_scores() {
         let lag_ns = if camera == "d435" { 8_000_000 } else { 0 };
         assert_eq!(summary["depth_after_color_ns"], lag_ns, "{summary}");
         let scores = dir.path().join(format!("{camera}.parquet"));
-        let o = score(&[&out], &scores, &[]);
+        let o = score(&[&out], &scores, &["--no-cache"]);
         assert!(o.status.success(), "{}", stderr(&o));
     }
     for (param, named) in [

@@ -55,8 +55,7 @@ impl Trials<'_, '_> {
         let model = softspin_sim::d435::CameraModel::from_flags(
             Some(camera).filter(|c| !c.is_empty()),
             &[],
-        )
-        .map_err(|problem| LoopError::Camera { problem })?;
+        )?;
         Ok(match scoring {
             Scoring::Camera => {
                 let settings = softspin_sim::record::SimRecording {
@@ -105,11 +104,8 @@ pub enum LoopError {
     #[error(transparent)]
     Campaign(#[from] CampaignError),
     /// No simulated camera by that name, or parameters out of range.
-    #[error("the simulated camera: {problem}")]
-    Camera {
-        /// What is wrong.
-        problem: String,
-    },
+    #[error("the simulated camera: {0}")]
+    Camera(#[from] softspin_sim::d435::CameraModelError),
     /// The run's scoring settings cannot be read or are not valid.
     #[error(transparent)]
     ScoreConfig(#[from] softspin_analysis::score::config::ConfigError),

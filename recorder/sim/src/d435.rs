@@ -14,6 +14,51 @@ use crate::render::{
 use crate::scene::Scene;
 use softspin_schemas::camera::Intrinsics;
 
+/// A camera model that cannot be made as asked (`--camera`, `--camera-param`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CameraModelError {
+    /// No camera model by that name.
+    #[error("--camera {name:?}: the simulated rig has the cameras ideal and d435")]
+    UnknownCamera {
+        /// The name given.
+        name: String,
+    },
+    /// Parameters given to the ideal camera.
+    #[error("--camera-param {param}: the ideal camera has no parameters (use --camera d435)")]
+    IdealHasNoParameters {
+        /// The first parameter given.
+        param: String,
+    },
+    /// No parameter by that name.
+    #[error("--camera-param {param}: the d435 camera has no such parameter (it has {known})")]
+    UnknownParameter {
+        /// The name given.
+        param: String,
+        /// The parameters it has, comma-separated.
+        known: String,
+    },
+    /// A count (pixels, frames) given as a fraction or out of bounds.
+    #[error("--camera-param {param}={value}: must be a whole number")]
+    NotWhole {
+        /// The parameter.
+        param: String,
+        /// The value given.
+        value: f64,
+    },
+    /// A value outside its range.
+    #[error("--camera-param {param} = {value}: must be from {min} to {max}")]
+    OutOfRange {
+        /// The parameter.
+        param: String,
+        /// The value given (or set).
+        value: f64,
+        /// The smallest value allowed.
+        min: f64,
+        /// The largest value allowed.
+        max: f64,
+    },
+}
+
 /// Which camera the simulated rig renders with.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum CameraModel {
@@ -36,28 +81,30 @@ impl CameraModel {
 
     /// The model `--camera NAME` and `--camera-param NAME=VALUE` describe; no name gives the
     /// simulated rig's default camera.
-    pub fn from_flags(name: Option<&str>, params: &[(String, f64)]) -> Result<Self, String> {
+    pub fn from_flags(
+        name: Option<&str>,
+        params: &[(String, f64)],
+    ) -> Result<Self, CameraModelError> {
         let model = match name {
             None => CameraModel::default(),
             Some("ideal") => CameraModel::Ideal,
             Some("d435") => CameraModel::D435(D435Params::default()),
             Some(other) => {
-                return Err(format!(
-                    "--camera {other:?}: the simulated rig has the cameras ideal and d435"
-                ));
+                return Err(CameraModelError::UnknownCamera { name: other.into() });
             }
         };
         match model {
-            CameraModel::Ideal if !params.is_empty() => Err(format!(
-                "--camera-param {}: the ideal camera has no parameters (use --camera d435)",
-                params[0].0
-            )),
+            CameraModel::Ideal if !params.is_empty() => {
+                Err(CameraModelError::IdealHasNoParameters {
+                    param: params[0].0.clone(),
+                })
+            }
             CameraModel::Ideal => Ok(model),
             CameraModel::D435(mut p) => {
                 for (name, value) in params {
                     p.set(name, *value)?;
                 }
-                p.validate().map_err(|e| format!("--camera-param: {e}"))?;
+                p.validate()?;
                 Ok(CameraModel::D435(p))
             }
         }
@@ -181,12 +228,15 @@ impl D435Params {
 
     /// Sets the parameter `name` (one of [`Self::NAMES`]) to `value`; the range is checked
     /// by [`Self::validate`].
-    pub fn set(&mut self, name: &str, value: f64) -> Result<(), String> {
-        let whole = |v: f64| -> Result<u32, String> {
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), CameraModelError> {
+        let whole = |v: f64| -> Result<u32, CameraModelError> {
             if v.fract() == 0.0 && (0.0..=1e6).contains(&v) {
                 Ok(v as u32)
             } else {
-                Err(format!("--camera-param {name}={v}: must be a whole number"))
+                Err(CameraModelError::NotWhole {
+                    param: name.into(),
+                    value: v,
+                })
             }
         };
         match name {
@@ -213,22 +263,27 @@ impl D435Params {
             "floor_checker_mm" => self.floor_checker_mm = value,
             "floor_contrast" => self.floor_contrast = value,
             _ => {
-                return Err(format!(
-                    "--camera-param {name}: the d435 camera has no such parameter (it has {})",
-                    Self::NAMES.join(", ")
-                ));
+                return Err(CameraModelError::UnknownParameter {
+                    param: name.into(),
+                    known: Self::NAMES.join(", "),
+                });
             }
         }
         Ok(())
     }
 
     /// Checks every parameter's range; the message names the parameter and its range.
-    pub fn validate(&self) -> Result<(), String> {
-        let in_range = |name: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && (lo..=hi).contains(&v) {
+    pub fn validate(&self) -> Result<(), CameraModelError> {
+        let in_range = |name: &str, v: f64, min: f64, max: f64| {
+            if v.is_finite() && (min..=max).contains(&v) {
                 Ok(())
             } else {
-                Err(format!("{name} = {v}: must be from {lo} to {hi}"))
+                Err(CameraModelError::OutOfRange {
+                    param: name.into(),
+                    value: v,
+                    min,
+                    max,
+                })
             }
         };
         in_range(
@@ -883,15 +938,23 @@ mod tests {
     fn parameters_are_set_by_name_and_refused_out_of_range_or_unknown() {
         let m = CameraModel::from_flags(Some("d435"), &[("color_exposure_ms".into(), 33.0)]);
         assert!(matches!(m, Ok(CameraModel::D435(p)) if p.color_exposure_ms == 33.0));
+        let text = |e: Result<CameraModel, CameraModelError>| e.err().map(|e| e.to_string());
         let e = CameraModel::from_flags(Some("d435"), &[("color_exposure_ms".into(), 50.0)]);
-        assert!(matches!(&e, Err(m) if m.contains("color_exposure_ms") && m.contains("33")));
+        assert!(matches!(
+            &e,
+            Err(CameraModelError::OutOfRange { param, value, .. })
+                if param == "color_exposure_ms" && *value == 50.0
+        ));
+        assert!(text(e).is_some_and(|m| m.contains("color_exposure_ms") && m.contains("33")));
         let e = CameraModel::from_flags(Some("d435"), &[("exposure".into(), 5.0)]);
-        assert!(matches!(&e, Err(m) if m.contains("no such parameter")));
+        assert!(text(e).is_some_and(|m| m.contains("no such parameter")));
         let e = CameraModel::from_flags(Some("ideal"), &[("light_gain".into(), 1.0)]);
-        assert!(matches!(&e, Err(m) if m.contains("no parameters")));
+        assert!(text(e).is_some_and(|m| m.contains("no parameters")));
+        let e = CameraModel::from_flags(Some("d435"), &[("warmup.frames".into(), 2.5)]);
+        assert!(matches!(e, Err(CameraModelError::NotWhole { .. })));
         // A zero baseline would make the noise 0 / 0: refused, not an all-invalid depth.
         let e = CameraModel::from_flags(Some("d435"), &[("baseline_mm".into(), 0.0)]);
-        assert!(matches!(&e, Err(m) if m.contains("baseline_mm")));
+        assert!(text(e).is_some_and(|m| m.contains("baseline_mm")));
     }
 
     #[test]

@@ -266,8 +266,7 @@ fn camera_flag(args: Vec<String>) -> anyhow::Result<(Vec<String>, softspin_sim::
             _ => rest.push(a),
         }
     }
-    let model = softspin_sim::d435::CameraModel::from_flags(name.as_deref(), &params)
-        .map_err(anyhow::Error::msg)?;
+    let model = softspin_sim::d435::CameraModel::from_flags(name.as_deref(), &params)?;
     Ok((
         rest,
         softspin_sim::view::SimCamera {

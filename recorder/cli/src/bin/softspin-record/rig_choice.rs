@@ -398,8 +398,7 @@ fn record_sim(
 fn sim_camera(flags: &SimCameraFlags) -> anyhow::Result<softspin_sim::view::SimCamera> {
     use softspin_sim::view::SimCamera;
     let default = SimCamera::default();
-    let model = softspin_sim::d435::CameraModel::from_flags(flags.model.as_deref(), &flags.params)
-        .map_err(|e| anyhow!("{e}"))?;
+    let model = softspin_sim::d435::CameraModel::from_flags(flags.model.as_deref(), &flags.params)?;
     Ok(SimCamera {
         intrinsics: flags.size.map_or(default.intrinsics, |(w, h)| {
             SimCamera::d435_intrinsics(w, h)

@@ -455,16 +455,20 @@ fn a_d435_campaign_records_with_its_camera_and_keeps_it_on_resume() {
     let settings: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("campaign.json")).unwrap()).unwrap();
     assert_eq!(settings["camera"], "d435");
-    let trial = std::fs::read_dir(out.join("gen000").join("trials"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .unwrap();
-    let inspect = TestCommand::new("softspin")
-        .arg("inspect")
-        .arg(&trial)
-        .assert_ok();
-    assert!(String::from_utf8_lossy(&inspect.stdout).contains("camera model d435"));
+    // `softspin inspect` of a generation's first trial names the D435.
+    let recorded_with_d435 = |generation: &str| {
+        let trial = std::fs::read_dir(out.join(generation).join("trials"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+            .unwrap();
+        let inspect = TestCommand::new("softspin")
+            .arg("inspect")
+            .arg(&trial)
+            .assert_ok();
+        String::from_utf8_lossy(&inspect.stdout).contains("camera model d435")
+    };
+    assert!(recorded_with_d435("gen000"));
     let o = campaign("2", Some("ideal"));
     assert!(!o.status.success());
     let err = stderr(&o);
@@ -474,14 +478,5 @@ fn a_d435_campaign_records_with_its_camera_and_keeps_it_on_resume() {
     );
     let o = campaign("2", None);
     assert!(o.status.success(), "{}", stderr(&o));
-    let trial = std::fs::read_dir(out.join("gen001").join("trials"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .unwrap();
-    let inspect = TestCommand::new("softspin")
-        .arg("inspect")
-        .arg(&trial)
-        .assert_ok();
-    assert!(String::from_utf8_lossy(&inspect.stdout).contains("camera model d435"));
+    assert!(recorded_with_d435("gen001"));
 }

@@ -165,6 +165,44 @@ struct Context {
     color_noise: [f32; 1 << NORMAL_BITS],
 }
 
+impl Context {
+    /// `scene` prepared for `intr` (`cull = false` tests every primitive at every pixel), with
+    /// the frame's noise keys and colour noise of `color_sigma` (0 for a non-finite one).
+    fn new(
+        scene: &Scene,
+        intr: &Intrinsics,
+        cull: bool,
+        keys: NoiseKeys,
+        color_sigma: f32,
+    ) -> Context {
+        let gamma = gamma_lut();
+        let light = normalize_or(scene.light_dir, [0.0, 0.0, -1.0]);
+        let mut prims: Vec<Prim> = Vec::with_capacity(scene.capsules.len() + scene.spheres.len());
+        prims.extend(scene.capsules.iter().map(|c| prep_capsule(c, intr, cull)));
+        prims.extend(scene.spheres.iter().map(|s| prep_sphere(s, intr, cull)));
+        let w = intr.width as usize;
+        let sigma = if color_sigma.is_finite() {
+            color_sigma
+        } else {
+            0.0
+        };
+        Context {
+            width: w,
+            dxs: (0..w)
+                .map(|u| (u as f64 + 0.5 - intr.cx) / intr.fx)
+                .collect(),
+            cy: intr.cy,
+            fy: intr.fy,
+            prims,
+            background: prep_background(&scene.background, light, gamma),
+            light,
+            gamma,
+            keys,
+            color_noise: normal_table().map(|z| z * sigma),
+        }
+    }
+}
+
 /// Keys of the two noise streams of one frame; a pixel's draw is
 /// `hash_draw(key, pixel index)`, and its bit-fields serve the channels.
 #[derive(Debug, Clone, Copy)]
@@ -670,33 +708,8 @@ fn render_impl(
             occluded_object_pixels: 0,
         };
     }
-    let gamma = gamma_lut();
-    let light = normalize_or(scene.light_dir, [0.0, 0.0, -1.0]);
-    let mut prims: Vec<Prim> = Vec::with_capacity(scene.capsules.len() + scene.spheres.len());
-    prims.extend(scene.capsules.iter().map(|c| prep_capsule(c, intr, cull)));
-    prims.extend(scene.spheres.iter().map(|s| prep_sphere(s, intr, cull)));
     let keys = NoiseKeys::new(noise_seed, frame_index);
-    let ctx = Context {
-        width: w,
-        dxs: (0..w)
-            .map(|u| (u as f64 + 0.5 - intr.cx) / intr.fx)
-            .collect(),
-        cy: intr.cy,
-        fy: intr.fy,
-        prims,
-        background: prep_background(&scene.background, light, gamma),
-        light,
-        gamma,
-        keys,
-        color_noise: {
-            let sigma = if noise.color_sigma.is_finite() {
-                noise.color_sigma
-            } else {
-                0.0
-            };
-            normal_table().map(|z| z * sigma)
-        },
-    };
+    let ctx = Context::new(scene, intr, cull, keys, noise.color_sigma);
 
     let mut rgb = vec![0_u8; n * 3];
     let mut clean_z = vec![0.0_f64; n];
@@ -1015,27 +1028,8 @@ pub struct ExposedFrame {
 impl PreparedScene {
     /// Prepares `scene` for images of `intr`.
     pub fn new(scene: &Scene, intr: &Intrinsics) -> Self {
-        let gamma = gamma_lut();
-        let light = normalize_or(scene.light_dir, [0.0, 0.0, -1.0]);
-        let mut prims: Vec<Prim> = Vec::with_capacity(scene.capsules.len() + scene.spheres.len());
-        prims.extend(scene.capsules.iter().map(|c| prep_capsule(c, intr, true)));
-        prims.extend(scene.spheres.iter().map(|s| prep_sphere(s, intr, true)));
-        let w = intr.width as usize;
         PreparedScene {
-            ctx: Context {
-                width: w,
-                dxs: (0..w)
-                    .map(|u| (u as f64 + 0.5 - intr.cx) / intr.fx)
-                    .collect(),
-                cy: intr.cy,
-                fy: intr.fy,
-                prims,
-                background: prep_background(&scene.background, light, gamma),
-                light,
-                gamma,
-                keys: NoiseKeys::new(0, 0),
-                color_noise: [0.0; 1 << NORMAL_BITS],
-            },
+            ctx: Context::new(scene, intr, true, NoiseKeys::new(0, 0), 0.0),
             height: intr.height as usize,
         }
     }
@@ -1043,32 +1037,15 @@ impl PreparedScene {
     /// Clean z of every pixel (the nearest surface along its centre's ray), metres; 0 where
     /// the ray meets nothing.
     pub fn clean_depth_m(&self) -> Vec<f64> {
-        let (w, h) = (self.ctx.width, self.height);
-        let mut z = vec![0.0_f64; w * h];
-        if w == 0 {
-            return z;
-        }
-        z.par_chunks_mut(w).enumerate().for_each_init(
-            || (vec![HIT_PALETTE; w], vec![false; w]),
-            |(hits, object_hit), (v, z_row)| {
-                let dy = (v as f64 + 0.5 - self.ctx.cy) / self.ctx.fy;
-                background_pass(&self.ctx, dy, 0..w, z_row, hits);
-                primitive_pass(
-                    &self.ctx,
-                    v,
-                    dy,
-                    RowSpan::all(0..w),
-                    z_row,
-                    hits,
-                    object_hit,
-                );
-            },
-        );
-        z
+        self.depth_m(true)
     }
 
     /// [`Self::clean_depth_m`] of the primitives alone (0 where only the background is).
     pub fn primitives_depth_m(&self) -> Vec<f64> {
+        self.depth_m(false)
+    }
+
+    fn depth_m(&self, with_background: bool) -> Vec<f64> {
         let (w, h) = (self.ctx.width, self.height);
         let mut z = vec![0.0_f64; w * h];
         if w == 0 {
@@ -1078,7 +1055,11 @@ impl PreparedScene {
             || (vec![HIT_PALETTE; w], vec![false; w]),
             |(hits, object_hit), (v, z_row)| {
                 let dy = (v as f64 + 0.5 - self.ctx.cy) / self.ctx.fy;
-                hits.fill(HIT_PALETTE);
+                if with_background {
+                    background_pass(&self.ctx, dy, 0..w, z_row, hits);
+                } else {
+                    hits.fill(HIT_PALETTE);
+                }
                 primitive_pass(
                     &self.ctx,
                     v,

@@ -190,10 +190,13 @@ impl Default for D435Params {
     }
 }
 
-/// `floor(x)` without a libm call (x86-64's baseline has no rounding instruction).
-fn floor_i64(x: f64) -> i64 {
-    let i = x as i64;
-    if (i as f64) > x { i - 1 } else { i }
+/// `floor(x)` for |x| < 2^51, without a conversion's saturation checks: `x + 1.5 * 2^52`
+/// holds x rounded to an integer in its mantissa, one less where that rounded up.
+fn floor_small(x: f64) -> i64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    let y = x + MAGIC;
+    let nearest = y.to_bits() as i64 - MAGIC.to_bits() as i64;
+    nearest - i64::from(y - MAGIC > x)
 }
 
 /// The frame period at 30 fps, milliseconds: every exposure and offset must fit in it.
@@ -537,17 +540,34 @@ pub fn depth_frame(
     z.par_chunks_mut(w)
         .zip(right.par_chunks(w))
         .for_each(|(row, right_row)| {
-            for (u, zl) in row.iter_mut().enumerate() {
-                if *zl <= 0.0 {
+            // Only two stretches of a row can lose pixels: its left band (the point lands
+            // left of the right image) and the columns whose point lands on a primitive of
+            // the right image, `first..=last`, at most `band` columns to their left.
+            let z_near = row
+                .iter()
+                .fold(f64::INFINITY, |m, &z| if z > 0.0 { m.min(z) } else { m });
+            if !z_near.is_finite() {
+                return;
+            }
+            let band = ((fb / z_near).ceil() as usize).saturating_add(2).min(w);
+            let first = right_row.iter().position(|&zr| zr > 0.0);
+            let last = right_row.iter().rposition(|&zr| zr > 0.0);
+            let shadowed = match (first, last) {
+                (Some(a), Some(b)) => a.max(band)..(b.saturating_add(band)).min(w),
+                _ => 0..0,
+            };
+            for u in (0..band).chain(shadowed) {
+                let zl = row[u];
+                if zl <= 0.0 {
                     continue;
                 }
-                let col = floor_i64(u as f64 + 0.5 - fb / *zl);
-                let seen = usize::try_from(col)
-                    .ok()
-                    .and_then(|c| right_row.get(c))
-                    .is_some_and(|&zr| zr <= 0.0 || zr >= *zl - SEEN_TOLERANCE_M);
+                let x = u as f64 + 0.5 - fb / zl;
+                let seen = x >= 0.0
+                    && right_row
+                        .get(floor_small(x) as usize)
+                        .is_some_and(|&zr| zr <= 0.0 || zr >= zl - SEEN_TOLERANCE_M);
                 if !seen {
-                    *zl = 0.0;
+                    row[u] = 0.0;
                 }
             }
         });
@@ -600,7 +620,7 @@ pub fn depth_frame(
                     zm += uniform_draw(fly_key ^ 0x00F1_1E55, i) * (far - zi) * 1e3;
                 }
                 zm += zm * zm * rms_per_mm2 * normal_from(table, noise_key_, i);
-                let q = floor_i64(zm * inv_unit + 0.5) as f64 * unit;
+                let q = floor_small(zm * inv_unit + 0.5) as f64 * unit;
                 // `as` saturates at 65535.
                 out_row[u] = if q >= 0.5 { q as u16 } else { 0 };
             }
@@ -622,6 +642,9 @@ pub fn align_to_color(
     let (wd, hd) = (depth_k.width as usize, depth_k.height as usize);
     let (wc, hc) = (color_k.width as i64, color_k.height as i64);
     let mut out = vec![0_u16; (wc * hc) as usize];
+    if out.is_empty() {
+        return out;
+    }
     let o = params.depth_origin_in_color_mm.map(|v| v * 1e-3);
     // At one depth z the move to colour is a translation, so a depth column x lands at
     // colour column a * x + b (and likewise for rows).
@@ -631,16 +654,20 @@ pub fn align_to_color(
         .iter()
         .filter(|&&d| d > 0)
         .fold((u16::MAX, 0_u16), |(lo, hi), &d| (lo.min(d), hi.max(d)));
-    let coefficients: Vec<[f64; 4]> = (lo..=hi.max(lo))
+    // A depth value whose footprint lands nowhere near the image (a depth at the colour
+    // camera's own plane) gets none: its coordinates would leave `floor_small`'s range.
+    const FAR_PX: f64 = 1e9;
+    let coefficients: Vec<Option<[f64; 4]>> = (lo..=hi.max(lo))
         .map(|d| {
             let z = f64::from(d) * 1e-3;
             let inv = 1.0 / (z + o[2]);
-            [
+            let c = [
                 sx * z * inv,
                 sy * z * inv,
                 color_k.fx * o[0] * inv + color_k.cx,
                 color_k.fy * o[1] * inv + color_k.cy,
-            ]
+            ];
+            c.iter().all(|v| v.abs() < FAR_PX).then_some(c)
         })
         .collect();
     for v in 0..hd {
@@ -649,22 +676,23 @@ pub fn align_to_color(
             if d == 0 {
                 continue;
             }
-            let Some(&[ax, ay, bx, by]) = coefficients.get(usize::from(d - lo)) else {
+            let Some(&Some([ax, ay, bx, by])) = coefficients.get(usize::from(d - lo)) else {
                 continue;
             };
             let cu = u as f64 - depth_k.cx;
-            let x0 = floor_i64(ax * cu + bx);
-            let x1 = floor_i64(ax * (cu + 1.0) + bx);
-            let y0 = floor_i64(ay * cv + by);
-            let y1 = floor_i64(ay * (cv + 1.0) + by);
-            if x0 < 0 || y0 < 0 || x1 >= wc || y1 >= hc {
+            let x0 = floor_small(ax * cu + bx);
+            let x1 = floor_small(ax * (cu + 1.0) + bx);
+            let y0 = floor_small(ay * cv + by);
+            let y1 = floor_small(ay * (cv + 1.0) + by);
+            if x0 < 0 || y0 < 0 || x1 >= wc || y1 >= hc || x1 < x0 || y1 < y0 {
                 continue;
             }
-            for y in y0 as usize..y1 as usize + 1 {
-                let row = &mut out[y * wc as usize..(y + 1) * wc as usize];
-                for px in &mut row[x0 as usize..x1 as usize + 1] {
+            let (x0, y0) = (x0 as usize, y0 as usize);
+            let row = |y: usize| y * wc as usize;
+            for y in y0..=y1 as usize {
+                for px in &mut out[row(y) + x0..=row(y) + x1 as usize] {
                     // The nearer of the two, 0 (nothing yet) counting as the farthest.
-                    *px = px.wrapping_sub(1).min(d - 1) + 1;
+                    *px = px.wrapping_sub(1).min(d - 1).wrapping_add(1);
                 }
             }
         }
@@ -920,6 +948,97 @@ mod tests {
         // The pen covers more colour pixels than depth pixels (footprints 1.6 wide).
         let near = |d: &[u16]| d.iter().filter(|&&x| x > 0 && x < 450).count();
         assert!(near(&aligned) as f64 > 2.0 * near(&raw) as f64);
+    }
+
+    /// librealsense's rectangles, each pixel's corners projected on their own with libm's
+    /// floor: what [`align_to_color`] (its arithmetic grouped per depth value) must equal.
+    fn align_rectangle_by_rectangle(
+        depth_mm: &[u16],
+        depth_k: &Intrinsics,
+        color_k: &Intrinsics,
+        params: &D435Params,
+    ) -> Vec<u16> {
+        let (wc, hc) = (color_k.width as i64, color_k.height as i64);
+        let mut out = vec![0_u16; (wc * hc) as usize];
+        let o = params.depth_origin_in_color_mm.map(|v| v * 1e-3);
+        for (i, &d) in depth_mm.iter().enumerate() {
+            if d == 0 {
+                continue;
+            }
+            let (u, v) = (
+                (i % depth_k.width as usize) as f64,
+                (i / depth_k.width as usize) as f64,
+            );
+            // A depth pixel's corner at depth z, moved to the colour camera and projected:
+            // f_c * (x + o_x) / (z + o_z) + c_c with x = (u - c_d) / f_d * z, grouped as the
+            // align does (a scale and an offset per depth value).
+            let z = f64::from(d) * 1e-3;
+            let inv = 1.0 / (z + o[2]);
+            let corner = |du: f64, dv: f64| {
+                let (ax, ay) = (
+                    color_k.fx / depth_k.fx * z * inv,
+                    color_k.fy / depth_k.fy * z * inv,
+                );
+                (
+                    (ax * (u + du - depth_k.cx) + color_k.fx * o[0] * inv + color_k.cx).floor()
+                        as i64,
+                    (ay * (v + dv - depth_k.cy) + color_k.fy * o[1] * inv + color_k.cy).floor()
+                        as i64,
+                )
+            };
+            let ((x0, y0), (x1, y1)) = (corner(0.0, 0.0), corner(1.0, 1.0));
+            if x0 < 0 || y0 < 0 || x1 >= wc || y1 >= hc {
+                continue;
+            }
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    let px = &mut out[(y * wc + x) as usize];
+                    if *px == 0 || d < *px {
+                        *px = d;
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn floor_small_is_floor_on_integers_halves_and_their_neighbours() {
+        for i in -3000_i64..3000 {
+            for x in [i as f64, i as f64 + 0.5, i as f64 - 0.25] {
+                for x in [x, x.next_up(), x.next_down()] {
+                    assert_eq!(floor_small(x), x.floor() as i64, "{x}");
+                }
+            }
+        }
+        assert_eq!(floor_small(-1e-300), -1);
+        assert_eq!(floor_small(1.5e12 + 0.75), 1_500_000_000_000);
+    }
+
+    #[test]
+    fn aligned_depth_equals_librealsense_s_rectangles_written_one_by_one() {
+        // The default camera's noise and flying pixels, and a camera 2.5 times as sharp as
+        // the depth (footprints up to 4 colour pixels wide).
+        let p = D435Params::default();
+        let k = p.depth_intrinsics();
+        let sharp = Intrinsics {
+            fx: 2.5 * k.fx,
+            fy: 2.5 * k.fy,
+            ..INTRINSICS
+        };
+        for scene in [
+            pen(0.4, 0.3, 0.075, 0.005, 0.6),
+            pen(0.3, 1.2, 0.09, 0.006, 0.45),
+        ] {
+            let raw = depth_frame(&scene, &p, 3, 1);
+            for color_k in [INTRINSICS, sharp] {
+                let fast = align_to_color(&raw, &k, &color_k, &p);
+                let slow = align_rectangle_by_rectangle(&raw, &k, &color_k, &p);
+                let differ = fast.iter().zip(&slow).filter(|(a, b)| a != b).count();
+                assert_eq!(differ, 0, "{differ} pixels differ");
+                assert!(fast.iter().filter(|&&d| d > 0).count() > 100_000);
+            }
+        }
     }
 
     #[test]

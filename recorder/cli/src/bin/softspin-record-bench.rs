@@ -480,12 +480,17 @@ fn d435(dir: &std::path::Path) -> anyhow::Result<()> {
     };
     let k = d435.intrinsics;
     let reps = 30;
+    // The median of the repetitions: a stage's own time, whatever else the machine does.
     let time = |f: &mut dyn FnMut()| {
-        let t = Instant::now();
-        for _ in 0..reps {
-            f();
-        }
-        t.elapsed().as_secs_f64() * 1e3 / f64::from(reps)
+        let mut ms: Vec<f64> = (0..reps)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        ms.sort_by(f64::total_cmp);
+        ms[ms.len() / 2]
     };
     let mut rgb = Vec::new();
     let colour_ms = time(&mut || rgb = exposed_color(&scene_at, 0, &k, &params, 1, 0, 10).rgb);

@@ -176,6 +176,19 @@ fn mixed_set() -> Vec<(String, &'static str, [f64; 6], f64, f64)> {
 
 #[test]
 fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
+    geometry_tracks_ground_truth_rotation("ideal");
+}
+
+/// On a D435's frames, where depth sees the object 8 ms after the mask does: the seen model
+/// counts only the mask's pixels the object still covers then, as the scoring does.
+#[test]
+fn geometry_tracks_ground_truth_rotation_on_d435_frames() {
+    geometry_tracks_ground_truth_rotation("d435");
+}
+
+/// The mixed set recorded with `camera`, scored from its true masks: the held flags, the
+/// rotation and the labels against the truth, and the seen model against the scoring.
+fn geometry_tracks_ground_truth_rotation(camera: &str) {
     let dir = tempfile::tempdir().unwrap();
     let cands = mixed_set();
     let mut theta_errors_deg = Vec::new();
@@ -188,7 +201,15 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
         let plan = dir.path().join(format!("{id}.json"));
         write_plan(&plan, object, &[(id, *s, *d, *g)]);
         let out = dir.path().join("t");
-        record(object, &plan, &out, 17);
+        TestCommand::new("softspin-record")
+            .args([
+                "run", "--object", object, "--seed", "17", "--camera", camera,
+            ])
+            .arg("--plan")
+            .arg(&plan)
+            .arg("--out")
+            .arg(&out)
+            .assert_ok();
         let path = out.join(format!("{id}.mcap"));
         let trial = Trial::open(&path).unwrap();
         let frames = trial.frames().unwrap();
@@ -260,8 +281,13 @@ fn geometry_tracks_ground_truth_rotation_on_spins_drops_and_partial_spins() {
         let plan = softspin_schemas::plan::Plan::load(&plan).unwrap();
         let seed = softspin_recorder::record_plan::trial_seed(17, &plan, id);
         let spec = softspin_sim::objects::by_name(object).unwrap();
+        let sim_camera = softspin_sim::view::SimCamera {
+            model: softspin_sim::d435::CameraModel::from_flags(Some(camera), &[]).unwrap(),
+            ..Default::default()
+        };
         let (_, traced) =
-            softspin_sim::evaluate_traced(&spec, &plan.candidates[0].action, seed).unwrap();
+            softspin_sim::evaluate_traced_with(&spec, &plan.candidates[0].action, seed, sim_camera)
+                .unwrap();
         let seen = softspin_sim::seen::seen_reward(
             &spec,
             &traced,

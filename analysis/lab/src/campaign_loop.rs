@@ -40,6 +40,9 @@ pub enum Trials<'r, 'f> {
     Seen {
         /// The seed trials are drawn from, as `record_plan_sim`'s.
         seed: u64,
+        /// The camera whose reward is modelled (a D435's depth frame sees the object at its
+        /// own time).
+        camera: softspin_sim::view::SimCamera,
     },
 }
 
@@ -56,14 +59,15 @@ impl Trials<'_, '_> {
             Some(camera).filter(|c| !c.is_empty()),
             &[],
         )?;
+        let camera = softspin_sim::view::SimCamera {
+            model,
+            ..Default::default()
+        };
         Ok(match scoring {
             Scoring::Camera => {
                 let settings = softspin_sim::record::SimRecording {
                     seed,
-                    camera: softspin_sim::view::SimCamera {
-                        model,
-                        ..Default::default()
-                    },
+                    camera,
                     ..Default::default()
                 };
                 let mut record = |plan: &Plan, out: &Path| {
@@ -73,7 +77,7 @@ impl Trials<'_, '_> {
                 };
                 f(&mut Trials::Recorded(&mut record))
             }
-            Scoring::Seen => f(&mut Trials::Seen { seed }),
+            Scoring::Seen => f(&mut Trials::Seen { seed, camera }),
         })
     }
 }
@@ -336,8 +340,8 @@ fn record_and_score(
         source: e,
     };
     let (trials, rows, per) = match trials_from {
-        Trials::Seen { seed } => {
-            let seen = crate::seen_trials::score_plan(plan, *seed, jobs)?;
+        Trials::Seen { seed, camera } => {
+            let seen = crate::seen_trials::score_plan(plan, *seed, camera, jobs)?;
             let rows: Vec<_> = seen.iter().map(|t| t.row.clone()).collect();
             let per: Vec<_> = seen
                 .into_iter()

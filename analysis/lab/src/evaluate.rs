@@ -135,8 +135,8 @@ pub fn evaluate(
             return Ok(done.evaluation.clone());
         }
     }
-    if let Trials::Seen { seed } = from {
-        return evaluate_seen(dir, plan, *seed, jobs);
+    if let Trials::Seen { seed, camera } = from {
+        return evaluate_seen(dir, plan, *seed, camera, jobs);
     }
     let Trials::Recorded(record) = from else {
         unreachable!("seen evaluations returned above")
@@ -218,12 +218,18 @@ pub fn evaluate(
 
 /// [`evaluate`] from the ground truth: the seen rows into `dir/scores.parquet`, the
 /// simulator's success as both the label and the truth.
-fn evaluate_seen(dir: &Path, plan: Plan, seed: u64, jobs: usize) -> Result<Evaluation, LoopError> {
+fn evaluate_seen(
+    dir: &Path,
+    plan: Plan,
+    seed: u64,
+    camera: &softspin_sim::view::SimCamera,
+    jobs: usize,
+) -> Result<Evaluation, LoopError> {
     std::fs::create_dir_all(dir).map_err(|source| crate::seen_trials::SeenError::Folder {
         path: dir.into(),
         source,
     })?;
-    let seen = crate::seen_trials::score_plan(&plan, seed, jobs)?;
+    let seen = crate::seen_trials::score_plan(&plan, seed, camera, jobs)?;
     let rows: Vec<_> = seen.into_iter().map(|t| t.row).collect();
     let score_err = |e: crate::campaign_loop::ScoreStepError| LoopError::Score {
         generation: 0,

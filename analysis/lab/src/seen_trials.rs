@@ -12,7 +12,7 @@ use softspin_recorder::record_plan::trial_seed;
 use softspin_recorder::rig::RigError;
 use softspin_schemas::plan::Plan;
 use softspin_sim::seen::{SeenScoring, points_in_box, seen_reward};
-use softspin_sim::view::INTRINSICS;
+use softspin_sim::view::SimCamera;
 
 /// Why a plan could not be scored this way.
 #[derive(Debug, thiserror::Error)]
@@ -57,8 +57,13 @@ pub struct SeenTrial {
 }
 
 /// Scores every candidate of `plan`, trial seeds from `seed` as `record_plan_sim` draws them,
-/// on `jobs` threads; the rows come back in the plan's order.
-pub fn score_plan(plan: &Plan, seed: u64, jobs: usize) -> Result<Vec<SeenTrial>, SeenError> {
+/// as `camera` would see them, on `jobs` threads; the rows come back in the plan's order.
+pub fn score_plan(
+    plan: &Plan,
+    seed: u64,
+    camera: &SimCamera,
+    jobs: usize,
+) -> Result<Vec<SeenTrial>, SeenError> {
     let object =
         softspin_sim::objects::by_name(&plan.object).ok_or_else(|| SeenError::UnknownObject {
             object: plan.object.clone(),
@@ -71,16 +76,17 @@ pub fn score_plan(plan: &Plan, seed: u64, jobs: usize) -> Result<Vec<SeenTrial>,
         plan.candidates
             .par_iter()
             .map(|c| {
-                let (outcome, truth) = softspin_sim::evaluate_traced(
+                let (outcome, truth) = softspin_sim::evaluate_traced_with(
                     &object,
                     &c.action,
                     trial_seed(seed, plan, &c.id),
+                    *camera,
                 )
                 .map_err(|source| SeenError::Trial {
                     candidate: c.id.clone(),
                     source,
                 })?;
-                let seen = seen_reward(&object, &truth, &INTRINSICS, &scoring);
+                let seen = seen_reward(&object, &truth, &camera.intrinsics, &scoring);
                 let t0 = truth.first().map_or(0, |f| f.time_ns);
                 let frames = truth
                     .iter()
@@ -88,7 +94,8 @@ pub fn score_plan(plan: &Plan, seed: u64, jobs: usize) -> Result<Vec<SeenTrial>,
                     .map(|(f, &held)| FrameRow {
                         frame: f.sequence,
                         time_secs: (f.time_ns - t0) as f64 * 1e-9,
-                        points: points_in_box(&object, f, &INTRINSICS, &scoring).round() as usize,
+                        points: points_in_box(&object, f, &camera.intrinsics, &scoring).round()
+                            as usize,
                         held,
                         theta_rad: None,
                         theta_z_unwrapped_rad: Some(f.theta_z_unwrapped_rad),

@@ -35,13 +35,25 @@ pub fn evaluate(
 }
 
 /// [`evaluate`], also returning each camera frame's ground truth (pose, rotation, support;
-/// no mask, since nothing is rendered): what a recorded trial's `/sim/*` topics would hold.
+/// no mask, since nothing is rendered): what a recorded trial's `/sim/*` topics would hold,
+/// with the default camera.
 pub fn evaluate_traced(
     object: &objects::ObjectSpec,
     action: &Action,
     seed: u64,
 ) -> Result<(Outcome, Vec<FrameTruth>), RigError> {
-    let mut rig = SimRig::new(object.clone(), seed, false);
+    evaluate_traced_with(object, action, seed, view::SimCamera::default())
+}
+
+/// [`evaluate_traced`] for `camera`: with a D435, each frame's truth also holds the pose its
+/// depth frame saw, at its own time.
+pub fn evaluate_traced_with(
+    object: &objects::ObjectSpec,
+    action: &Action,
+    seed: u64,
+    camera: view::SimCamera,
+) -> Result<(Outcome, Vec<FrameTruth>), RigError> {
+    let mut rig = SimRig::new(object.clone(), seed, false).with_camera(camera);
     let timeline = Timeline::default();
     let steps = schedule(action, &timeline);
     let end_ns = ns(timeline.duration_secs);

@@ -89,7 +89,8 @@ pub struct SimRig {
 #[derive(Debug, Clone)]
 struct Snapshot {
     time_ns: u64,
-    scene: Scene,
+    /// What the camera sees then (only when frames are rendered).
+    scene: Option<Scene>,
     pose: Pose,
 }
 
@@ -170,11 +171,12 @@ impl SimRig {
         (f64::from(k) * 1e9 / FPS).round() as u64
     }
 
-    /// The D435's parameters when the camera is one and frames are rendered.
+    /// The D435's parameters when the camera is one (rendered or not: its ground truth keeps
+    /// what the depth frame saw at its own time either way).
     fn d435(&self) -> Option<D435Params> {
         match self.camera.model {
-            CameraModel::D435(p) if self.render_frames => Some(p),
-            _ => None,
+            CameraModel::D435(p) => Some(p),
+            CameraModel::Ideal => None,
         }
     }
 
@@ -184,7 +186,9 @@ impl SimRig {
         let Some(p) = &self.physics else { return };
         self.history.push_back(Snapshot {
             time_ns: self.time_ns,
-            scene: super::view::scene_from(p, &self.camera),
+            scene: self
+                .render_frames
+                .then(|| super::view::scene_from(p, &self.camera)),
             pose: Pose::of(p),
         });
         // The next frame's first row starts exposing `lead` before its mid-exposure.
@@ -240,33 +244,7 @@ impl SimRig {
         let depth_pose = self.snapshot_at(depth_ns).map_or(mid, |s| s.pose);
         let (camera_from_object, theta, markers_px) = self.truth_of(&mid, yaw0);
         let (depth_camera_from_object, depth_theta, _) = self.truth_of(&depth_pose, yaw0);
-        let scene_at = |t: i64| {
-            self.snapshot_at(t)
-                .map(|s| s.scene.clone())
-                .unwrap_or_else(|| Scene {
-                    capsules: Vec::new(),
-                    spheres: Vec::new(),
-                    background: super::scene::Background {
-                        normal: [0.0, 0.0, -1.0],
-                        offset_m: -1.0,
-                        checker_m: 0.0,
-                        colors: [[0.0; 3]; 2],
-                    },
-                    light_dir: [0.0, 0.0, -1.0],
-                })
-        };
-        let frame = render_d435(
-            &scene_at,
-            time_ns as i64,
-            &self.camera.intrinsics,
-            &self.warmed(params),
-            self.seed,
-            k,
-            self.rendered,
-        );
-        self.rendered += 1;
-        self.last_yaw_rad = mid.yaw_rad;
-        self.truth.push(FrameTruth {
+        let mut truth = FrameTruth {
             time_ns,
             sequence: k,
             camera_from_object,
@@ -274,18 +252,49 @@ impl SimRig {
             supported: mid.supported,
             red_px: markers_px[0],
             green_px: markers_px[1],
-            mask_runs: encode_mask_runs(&frame.object_mask),
-            occluded_pixels: frame.occluded_object_pixels,
+            mask_runs: Vec::new(),
+            occluded_pixels: 0,
             depth_time_ns: depth_ns as u64,
             depth_camera_from_object,
             depth_theta_z_unwrapped_rad: depth_theta,
-        });
-        self.frames.push(RgbdFrame {
-            time_ns,
-            sequence: k,
-            rgb: frame.rgb,
-            depth_mm: frame.depth_mm,
-        });
+        };
+        self.last_yaw_rad = mid.yaw_rad;
+        if self.render_frames {
+            let scene_at = |t: i64| {
+                self.snapshot_at(t)
+                    .and_then(|s| s.scene.clone())
+                    .unwrap_or_else(|| Scene {
+                        capsules: Vec::new(),
+                        spheres: Vec::new(),
+                        background: super::scene::Background {
+                            normal: [0.0, 0.0, -1.0],
+                            offset_m: -1.0,
+                            checker_m: 0.0,
+                            colors: [[0.0; 3]; 2],
+                        },
+                        light_dir: [0.0, 0.0, -1.0],
+                    })
+            };
+            let frame = render_d435(
+                &scene_at,
+                time_ns as i64,
+                &self.camera.intrinsics,
+                &self.warmed(params),
+                self.seed,
+                k,
+                self.rendered,
+            );
+            self.rendered += 1;
+            truth.mask_runs = encode_mask_runs(&frame.object_mask);
+            truth.occluded_pixels = frame.occluded_object_pixels;
+            self.frames.push(RgbdFrame {
+                time_ns,
+                sequence: k,
+                rgb: frame.rgb,
+                depth_mm: frame.depth_mm,
+            });
+        }
+        self.truth.push(truth);
     }
 
     /// The D435's parameters with `--warmup-gain`'s settling, when one was asked for.

@@ -9,7 +9,7 @@
 //! `2 r` of width to the camera at the depth of its nearest surface.
 
 use softspin_recorder::rig::FrameTruth;
-use softspin_schemas::camera::Intrinsics;
+use softspin_schemas::camera::{Intrinsics, Transform};
 
 use crate::objects::ObjectSpec;
 
@@ -54,24 +54,36 @@ pub struct SeenReward {
 /// Axial sampling step of the points model, metres.
 const STEP_M: f64 = 0.002;
 
-/// The object's points inside the box in one frame, modelled from its pose.
+/// The object's axis (the rotation's first column) and centre under `camera_from_object`.
+fn axis_and_centre(camera_from_object: &Transform) -> ([f64; 3], [f64; 3]) {
+    let [x, y, z, w] = camera_from_object.rotation_xyzw;
+    (
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y + z * w),
+            2.0 * (x * z - y * w),
+        ],
+        camera_from_object.translation_m,
+    )
+}
+
+/// The object's points inside the box in one frame, modelled from its pose. The mask is the
+/// colour frame's and the points the depth frame's: where the depth frame saw the object
+/// elsewhere (a D435's, 8 ms later), only the colour silhouette's pixels that the object
+/// still covers at the depth frame's time count, at the depth they have then.
 pub fn points_in_box(
     object: &ObjectSpec,
     frame: &FrameTruth,
     k: &Intrinsics,
     scoring: &SeenScoring,
 ) -> f64 {
-    let t = frame.camera_from_object.translation_m;
-    let [x, y, z, w] = frame.camera_from_object.rotation_xyzw;
-    // The object's axis: the rotation's first column.
-    let axis = [
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y + z * w),
-        2.0 * (x * z - y * w),
-    ];
+    let (axis, t) = axis_and_centre(&frame.camera_from_object);
+    let at_depth = (frame.depth_camera_from_object != frame.camera_from_object)
+        .then(|| axis_and_centre(&frame.depth_camera_from_object));
     // How much of the axis' length faces the camera, and how far the surface nearest the
     // camera lies in front of the axis.
-    let across = (1.0 - axis[2] * axis[2]).max(0.0).sqrt();
+    let across_of = |axis: [f64; 3]| (1.0 - axis[2] * axis[2]).max(0.0).sqrt();
+    let across = across_of(axis);
     let half = 0.5 * object.length_m;
     let steps = (object.length_m / STEP_M).round() as usize;
     let mut points = 0.0;
@@ -79,11 +91,35 @@ pub fn points_in_box(
         let u = -half + (i as f64 + 0.5) * STEP_M;
         let r = object.radius_at(u);
         let c = [t[0] + axis[0] * u, t[1] + axis[1] * u, t[2] + axis[2] * u];
-        let near = [c[0], c[1], c[2] - r * across];
+        let mut near = [c[0], c[1], c[2] - r * across];
+        if let Some((axis_d, t_d)) = at_depth {
+            // The nearest point of the depth frame's axis, seen along the camera's z: the
+            // pixel is the object's then if it lies within that section's radius.
+            let rel = [c[0] - t_d[0], c[1] - t_d[1]];
+            let flat = axis_d[0] * axis_d[0] + axis_d[1] * axis_d[1];
+            let u_d = if flat > 1e-12 {
+                (rel[0] * axis_d[0] + rel[1] * axis_d[1]) / flat
+            } else {
+                0.0
+            };
+            let c_d = [
+                t_d[0] + axis_d[0] * u_d,
+                t_d[1] + axis_d[1] * u_d,
+                t_d[2] + axis_d[2] * u_d,
+            ];
+            let r_d = object.radius_at(u_d);
+            let off = ((c[0] - c_d[0]).powi(2) + (c[1] - c_d[1]).powi(2)).sqrt();
+            if u_d.abs() > half || off > r_d {
+                continue;
+            }
+            near[2] = c_d[2] - r_d * across_of(axis_d);
+        }
         let inside =
             (0..3).all(|j| near[j] >= scoring.box_min_m[j] && near[j] <= scoring.box_max_m[j]);
-        if inside && near[2] > 0.0 {
-            points += k.fx * k.fy * 2.0 * r * STEP_M * across / (near[2] * near[2]);
+        // The colour silhouette's pixels, at the colour frame's depth.
+        let z = c[2] - r * across;
+        if inside && near[2] > 0.0 && z > 0.0 {
+            points += k.fx * k.fy * 2.0 * r * STEP_M * across / (z * z);
         }
     }
     points
@@ -156,6 +192,27 @@ mod tests {
         let held = points_in_box(&pen, &frame(0.4, 0.0), &INTRINSICS, &s);
         assert!((5500.0..6500.0).contains(&held), "{held}");
         assert_eq!(points_in_box(&pen, &frame(0.5, 0.0), &INTRINSICS, &s), 0.0);
+    }
+
+    #[test]
+    fn a_depth_frame_that_sees_the_pen_turned_counts_only_the_pixels_it_still_covers() {
+        let s = SeenScoring::default();
+        let pen = objects::pen1();
+        let still = points_in_box(&pen, &frame(0.4, 0.0), &INTRINSICS, &s);
+        // Depth 5 degrees later about the camera z through the centre: a section at u moves
+        // |u| sin 5 deg across, so only |u| <= r / sin 5 deg (49 mm of 304) stays covered.
+        let half_angle = 2.5_f64.to_radians();
+        let mut turned = frame(0.4, 0.0);
+        turned.depth_camera_from_object.rotation_xyzw =
+            [0.0, 0.0, half_angle.sin(), half_angle.cos()];
+        let r = pen.radius_at(0.0);
+        let expected = still * (2.0 * r / 5.0_f64.to_radians().sin()) / pen.length_m;
+        let got = points_in_box(&pen, &turned, &INTRINSICS, &s);
+        assert!((got / expected - 1.0).abs() < 0.15, "{got} vs {expected}");
+        // Depth 7 cm further away (a pen falling fast): its points are out of the box.
+        let mut fallen = frame(0.4, 0.0);
+        fallen.depth_camera_from_object.translation_m[2] = 0.47;
+        assert_eq!(points_in_box(&pen, &fallen, &INTRINSICS, &s), 0.0);
     }
 
     #[test]

@@ -570,16 +570,31 @@ def decoder(params, embed, f0, f1, coords, labels, mask_input, has_mask, offset_
 # ---------------------------------------------------------------- training
 
 
-def sample_batch(rng, data, batch, crop_h, crop_w):
+def fast_frames(t):
+    """Indices of a trial's frames that turn faster than FAST_DEG_PER_FRAME per camera frame
+    (the frames kept may be every Nth: the turn is divided by the frames between)."""
+    if len(t["frame"]) < 2:
+        return np.zeros(0, np.int64)
+    dframe = np.maximum(np.diff(t["frame"], prepend=t["frame"][0] - 1), 1)
+    dtheta = np.abs(np.diff(t["theta"], prepend=t["theta"][0])) * 180 / np.pi / dframe
+    return np.nonzero(dtheta > FAST_DEG_PER_FRAME)[0]
+
+
+def sample_batch(rng, data, batch, crop_h, crop_w, fast_share=0.0, fast=None):
     """Crops with prompts in one of three modes: marker prompt (first frame), propagation
-    from an earlier frame's mask, re-prompt from points inside an earlier mask."""
+    from an earlier frame's mask, re-prompt from points inside an earlier mask. A share
+    `fast_share` of them is drawn from the fast-spin frames (`fast`: (trial, frame) pairs),
+    which are few (about 5%) and, blurred by a long exposure, the hardest."""
     imgs, tgts, coords, labels, minputs, has = [], [], [], [], [], []
     offsets = []
     n_trials = len(data)
     for _ in range(batch):
-        t = data[rng.integers(n_trials)]
-        n = len(t["frame"])
-        i = int(rng.integers(n))
+        if fast_share > 0 and fast and rng.random() < fast_share:
+            ti, i = fast[int(rng.integers(len(fast)))]
+            t, i = data[ti], int(i)
+        else:
+            t = data[rng.integers(n_trials)]
+            i = int(rng.integers(len(t["frame"])))
         soft = t["soft"][i]
         mode = rng.random()
         if mode < 0.3:
@@ -599,7 +614,8 @@ def sample_batch(rng, data, batch, crop_h, crop_w):
                 pts = np.zeros((2, 2), np.float32)
                 lab = np.array([-1, -1], np.float32)
             else:
-                ys, xs = np.nonzero(prev_soft > 0.5)
+                # At least half covered, as the test above (a mean of exactly 0.5 counts).
+                ys, xs = np.nonzero(prev_soft >= 0.5)
                 pick = rng.integers(len(ys), size=2)
                 pts = (np.stack([xs[pick] + 0.5, ys[pick] + 0.5], axis=1) * MASK_STRIDE).astype(np.float32)
                 lab = np.array([1, 1], np.float32)
@@ -651,8 +667,10 @@ def make_loss(crop_h, crop_w):
     return loss
 
 
-def train(data, steps, batch, seed, log):
+def train(data, steps, batch, seed, log, fast_share=0.0):
     rng = np.random.default_rng(seed)
+    fast = [(ti, i) for ti, t in enumerate(data) for i in fast_frames(t)]
+    log(f"{len(fast)} fast-spin training frames, {fast_share:.0%} of each batch drawn from them")
     params = init_params(seed)
     crop_h, crop_w = 128, 160
     schedule = optax.cosine_onecycle_schedule(steps, 3e-3, pct_start=0.1)
@@ -668,7 +686,7 @@ def train(data, steps, batch, seed, log):
 
     t0 = time.time()
     for s in range(steps):
-        b = sample_batch(rng, data, batch, crop_h, crop_w)
+        b = sample_batch(rng, data, batch, crop_h, crop_w, fast_share, fast)
         params, state, value = step(params, state, b)
         if s % 100 == 0 or s == steps - 1:
             log(f"step {s:5d}/{steps} loss {float(value):.4f} ({time.time() - t0:.0f} s)")
@@ -1117,6 +1135,8 @@ def main():
     ap.add_argument("--val-per-object", type=int, default=2,
                     help="validation trials per object with each camera")
     ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--fast-share", type=float, default=0.0,
+                    help="share of each batch drawn from fast-spin frames (over 8 degrees a frame)")
     ap.add_argument("--batch", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--every", type=int, default=2, help="use every Nth training frame")
@@ -1178,7 +1198,7 @@ def run(args, log):
     val = [read_trial(p) for p in val_paths]
     train_frames = sum(len(t["frame"]) for t in data)
     log(f"training on {train_frames} frames")
-    params = train(data, args.steps, args.batch, args.seed, log)
+    params = train(data, args.steps, args.batch, args.seed, log, args.fast_share)
     export(params, args.out)
     diff = max(check_export(params, args.out, (val or val_masks)[0]),
                check_export_sizes(params, args.out))

@@ -42,7 +42,7 @@ pub enum Trials<'r, 'f> {
         seed: u64,
         /// The camera whose reward is modelled (a D435's depth frame sees the object at its
         /// own time).
-        camera: softspin_sim::view::SimCamera,
+        camera: Box<softspin_sim::view::SimCamera>,
     },
 }
 
@@ -77,7 +77,10 @@ impl Trials<'_, '_> {
                 };
                 f(&mut Trials::Recorded(&mut record))
             }
-            Scoring::Seen => f(&mut Trials::Seen { seed, camera }),
+            Scoring::Seen => f(&mut Trials::Seen {
+                seed,
+                camera: Box::new(camera),
+            }),
         })
     }
 }

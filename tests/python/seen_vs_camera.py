@@ -58,7 +58,10 @@ def pairs(campaign):
                              "seed": derive_seed(settings["seed"],
                                                  [plan["campaign"], str(plan["generation"]), c["id"]])})
                  for c in plan["candidates"]]
-        out = subprocess.run([BENCH, "ground-truth", obj, "0"], input="\n".join(lines) + "\n",
+        # The campaign's camera (an empty or missing name: the ideal camera).
+        camera = settings.get("camera") or "ideal"
+        out = subprocess.run([BENCH, "ground-truth", obj, "0", "--camera", camera],
+                             input="\n".join(lines) + "\n",
                              capture_output=True, text=True, check=True).stdout.splitlines()
         for c, truth in zip(plan["candidates"], out):
             cam = scores.get(f"{plan['campaign']}/{c['id']}")

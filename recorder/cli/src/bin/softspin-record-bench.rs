@@ -12,12 +12,13 @@
 //! alone);
 //! `search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every
 //! object, with the trials each needed;
-//! `ground-truth OBJECT SEED [--trace]`: reads actions (JSON, one per line; or
+//! `ground-truth OBJECT SEED [--trace] [--camera ideal|d435]`: reads actions (JSON, one per line; or
 //! `{"action": ..., "seed": N}` for a given trial seed, else SEED + line number) on stdin and
 //! prints each one's true outcome, a ground-truth reward (rotation while held minus the
 //! fraction of the trial spent dropped) and the camera's reward modelled from the ground truth
 //! (`seen_reward`, `softspin_sim::seen`) as JSON lines, so an external optimiser (e.g. pycma)
-//! can probe the landscape; `--trace` adds each frame's pose.
+//! can probe the landscape; `--trace` adds each frame's pose, `--camera` models that camera's
+//! reward (the rig's default camera without it).
 
 use std::time::Instant;
 
@@ -356,6 +357,16 @@ fn ground_truth() -> anyhow::Result<()> {
     let name = args.get(2).map(String::as_str).unwrap_or("pen1");
     let seed: u64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(0);
     let trace = args.iter().any(|a| a == "--trace");
+    // `--camera d435`: the seen reward of that camera (its depth frame at its own time).
+    let camera_name = args
+        .iter()
+        .position(|a| a == "--camera")
+        .and_then(|i| args.get(i + 1))
+        .map(String::as_str);
+    let camera = softspin_sim::view::SimCamera {
+        model: softspin_sim::d435::CameraModel::from_flags(camera_name, &[])?,
+        ..Default::default()
+    };
     let obj = objects::by_name(name).ok_or_else(|| anyhow::anyhow!("unknown object {name}"))?;
     for (i, line) in std::io::stdin().lock().lines().enumerate() {
         let line = line?;
@@ -368,12 +379,13 @@ fn ground_truth() -> anyhow::Result<()> {
             ),
             None => (serde_json::from_value::<Action>(value)?, seed + i as u64),
         };
-        let (o, frames) = softspin_sim::evaluate_traced(&obj, &action, trial_seed)?;
+        let (o, frames) = softspin_sim::evaluate_traced_with(&obj, &action, trial_seed, camera)?;
         let dropped_fraction = o
             .drop_time_secs
             .map_or(0.0, |t| ((4.0 - t) / 4.0).clamp(0.0, 1.0));
         let reward = o.held_rotation_turns - dropped_fraction;
-        let seen = softspin_sim::seen::seen_reward(&obj, &frames, &INTRINSICS, &Default::default());
+        let seen =
+            softspin_sim::seen::seen_reward(&obj, &frames, &camera.intrinsics, &Default::default());
         let mut out = serde_json::json!({"reward": reward, "success": o.success,
             "held_rotation_turns": o.held_rotation_turns, "dropped": o.dropped,
             "seen_reward": seen.reward, "seen_r_rot_turns": seen.r_rot_turns,

@@ -888,7 +888,7 @@ def params_from_onnx(model_dir):
 MANIFEST = """# softspin's shipped segmenter: a small SAM-style model with SAM 2's two-graph layout and
 # tensor names, trained on the simulated rig's frames. Regenerate with
 # models/segmenter/train.sh (this file, both graphs and metrics.json are its output).
-name = "softspin-seg-small-v4"
+name = "softspin-seg-small-v5"
 
 [preprocess]
 mean = [0.485, 0.456, 0.406]
@@ -940,7 +940,7 @@ def sha256(path):
 DISTILLED_HEADER = """# A lab's own segmenter: softspin's small SAM-style model (SAM 2's two-graph layout and
 # tensor names) trained by models/segmenter/train.sh --masks on a mask folder's masks
 # (made by {teachers}). Its output: this file, both graphs and metrics.json.
-name = "softspin-seg-small-v4-distilled"
+name = "softspin-seg-small-v5-distilled"
 """
 
 
@@ -950,7 +950,7 @@ def write_manifest(out_dir, teachers=None):
     text = MANIFEST.format(enc=sha256(os.path.join(out_dir, "encoder.onnx")),
                            dec=sha256(os.path.join(out_dir, "decoder.onnx")))
     if teachers is not None:
-        body = text.split('name = "softspin-seg-small-v4"\n', 1)[1]
+        body = text.split('name = "softspin-seg-small-v5"\n', 1)[1]
         names = ", ".join(teachers).replace("\n", " ") or "an unnamed model"
         text = DISTILLED_HEADER.format(teachers=names) + body
     path = os.path.join(out_dir, "softspin-seg.toml")
@@ -1129,13 +1129,13 @@ def main():
     ap.add_argument("--work", help="scratch folder for recorded trials (default: a temporary one)")
     ap.add_argument("--train-per-object", type=int, default=8,
                     help="training trials per object with the ideal camera")
-    ap.add_argument("--d435-per-object", type=int, default=8,
+    ap.add_argument("--d435-per-object", type=int, default=16,
                     help="training trials per object with the D435 camera model, each with "
                          "randomised exposure, readout, colour-depth offset, light and floor")
     ap.add_argument("--val-per-object", type=int, default=2,
                     help="validation trials per object with each camera")
-    ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--fast-share", type=float, default=0.0,
+    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--fast-share", type=float, default=0.3,
                     help="share of each batch drawn from fast-spin frames (over 8 degrees a frame)")
     ap.add_argument("--batch", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)

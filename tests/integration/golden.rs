@@ -24,7 +24,7 @@ const TRIAL_HASHES: [(&str, &str); 2] = [
 ];
 
 /// SHA-256 of the scores' identity, reward terms (as IEEE bits), labels and frame counts.
-const SCORES_HASH: &str = "373bcae225cb445b4eecb8ee5219a29718c27bd7a4d10d63cb019716efd9a23e";
+const SCORES_HASH: &str = "a1ffa71afdf33f62d2db947149050c6de1fee5bcbcd4757a625d86223d6118dc";
 
 fn trial_hash(path: &Path) -> String {
     let mut h = Sha256::new();

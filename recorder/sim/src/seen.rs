@@ -6,7 +6,9 @@
 //! box for a few frames while it falls, and a flung one spins fast in them, so the camera's
 //! reward of a drop is higher than "rotation until the drop": this model counts those frames
 //! too. The object's visible points are estimated from its shape: each 2 mm of its axis shows
-//! `2 r` of width to the camera at the depth of its nearest surface.
+//! `2 r` of width to the camera at the depth of its nearest surface. With a D435, whose depth
+//! frame sees the object 8 ms after the colour frame's mask, only the sections the object
+//! still covers at the depth frame's time count, at their depth then.
 
 use softspin_recorder::rig::FrameTruth;
 use softspin_schemas::camera::{Intrinsics, Transform};

@@ -55,10 +55,7 @@ impl Trials<'_, '_> {
         camera: &str,
         f: impl FnOnce(&mut Trials<'_, '_>) -> T,
     ) -> Result<T, LoopError> {
-        let model = softspin_sim::d435::CameraModel::from_flags(
-            Some(camera).filter(|c| !c.is_empty()),
-            &[],
-        )?;
+        let model = softspin_sim::d435::CameraModel::from_flags(Some(camera_name(camera)), &[])?;
         let camera = softspin_sim::view::SimCamera {
             model,
             ..Default::default()

@@ -642,9 +642,6 @@ pub fn align_to_color(
     let (wd, hd) = (depth_k.width as usize, depth_k.height as usize);
     let (wc, hc) = (color_k.width as i64, color_k.height as i64);
     let mut out = vec![0_u16; (wc * hc) as usize];
-    if out.is_empty() {
-        return out;
-    }
     let o = params.depth_origin_in_color_mm.map(|v| v * 1e-3);
     // At one depth z the move to colour is a translation, so a depth column x lands at
     // colour column a * x + b (and likewise for rows).

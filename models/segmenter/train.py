@@ -462,14 +462,18 @@ ENC = [  # name, in, out, stride, dilation
     ("e5", 32, 32, 1, 2),  # image_embed, 1/8
 ]
 F0_C, F1_C = 16, 24
+# The decoder's widths: the coarse path at 1/8 (d1, d2), what it hands to the 1/4 level (d3),
+# and the fine levels (d4 at 1/4, d5 at 1/2). The coarse hand-over and the fine levels carry
+# where a blurred pen's sharp mid-exposure stripe lies inside its smear.
+D12_C, D3_C, D4_C, D5_C = 48, 16, 24, 16
 DEC = [  # name, in, out, kernel, dilation
-    ("d1", 36, 32, 3, 1),
-    ("d2", 32, 32, 3, 2),
-    ("d3", 32, 8, 1, 1),
-    ("d4", F1_C + 8 + 1, 16, 3, 1),
-    ("d5", F0_C + 16, 8, 1, 1),
-    ("d6", 8, 1, 1, 1),
-    ("iou", 32, 1, 1, 1),
+    ("d1", 36, D12_C, 3, 1),
+    ("d2", D12_C, D12_C, 3, 2),
+    ("d3", D12_C, D3_C, 1, 1),
+    ("d4", F1_C + D3_C + 1, D4_C, 3, 1),
+    ("d5", F0_C + D4_C, D5_C, 1, 1),
+    ("d6", D5_C, 1, 1, 1),
+    ("iou", D12_C, 1, 1, 1),
 ]
 
 
@@ -696,15 +700,15 @@ def train(data, steps, batch, seed, log, fast_share=0.0):
 # ---------------------------------------------------------------- ONNX export
 
 
-D4_IN_PADDED = F1_C + 8 + 8  # d4's input with m_max2 repeated 8 times (7 of them weighted 0)
+D4_IN_PADDED = F1_C + D3_C + 8  # d4's input with m_max2 repeated 8 times (7 of them weighted 0)
 
 
 def export(params, out_dir):
     """Writes encoder.onnx and decoder.onnx with SAM 2's layout A tensor names, for any input
     size that is a multiple of 8 (the segmenter encodes a crop around the object; the whole
     frame halved is 320x240). Two changes from the JAX model's form, equal in value, let ONNX
-    Runtime's blocked (NCHWc) convolutions take every layer: d4's input channels padded from 33
-    to 40 (m_max2 repeated; the extra weights are zeros), and d5's 1x1 convolution of
+    Runtime's blocked (NCHWc) convolutions take every layer: d4's input channels padded to a multiple
+    of 8 (m_max2 repeated; the extra weights are zeros), and d5's 1x1 convolution of
     concat(f0, up(d4)) split into conv(f0) + up(conv(d4)) (a 1x1 convolution commutes with
     nearest upsampling), so it needs no concatenation at the mask's size."""
     def conv_node(nodes, inits, name, x, y, stride=1, dilation=1, w=None, b=None):

@@ -487,3 +487,37 @@ fn late_prompt_trial_was_plotted_a_frame_early_on_the_time_timeline() {
         "{v}"
     );
 }
+
+/// Fixed: `softspin-bench segment --help` failed with "invalid digit found in string" (the flag
+/// read as the trial count), and `softspin-record-bench --help` or a misspelt benchmark ran
+/// nothing and exited 0. Both now print their benchmarks on `--help`, and a bad argument or
+/// benchmark fails naming itself.
+#[test]
+fn bench_help_was_read_as_a_trial_count() {
+    for (bin, bench) in [
+        ("softspin-bench", "segment"),
+        ("softspin-record-bench", "d435"),
+    ] {
+        let o = TestCommand::new(bin).args([bench, "--help"]).assert_ok();
+        let help = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            help.contains("`d435`") || help.contains("`segment"),
+            "{help}"
+        );
+        assert!(
+            help.contains("`accuracy") || help.contains("`raw-write`"),
+            "{help}"
+        );
+        let o = TestCommand::new(bin).arg("segmnet").assert_fails();
+        assert!(
+            stderr(&o).contains("unknown benchmark \"segmnet\""),
+            "{}",
+            stderr(&o)
+        );
+    }
+    let o = TestCommand::new("softspin-bench")
+        .args(["segment", "ten"])
+        .assert_fails();
+    let e = stderr(&o);
+    assert!(e.contains("TRIALS must be a number, got \"ten\""), "{e}");
+}

@@ -1,24 +1,5 @@
-//! Benchmarks of the recorder (run on demand, prints figures):
-//! `raw-write`: MB/s of raw 640x480 RGB-D frames written to MCAP on one core, as a multiple of
-//! the camera's data rate, and the compression ratio;
-//! `images`: for `--images raw`, `png` and `jpeg` (several qualities): MB/s of camera data
-//! and frames per second written on one core (encoding, zstd and MCAP included), as a
-//! multiple of the camera's 30 fps, the trial file's size, and whether the decoded pixels
-//! equal the recorded ones;
-//! `trial`: wall time to simulate and record one 4-second trial (120 frames);
-//! `d435`: wall time to simulate and record one 4-second trial with the D435 camera model
-//! beside one with the ideal camera, and the D435's stages per frame (colour over its
-//! exposure, YUYV, depth with its shadow and noise, align to colour; `d435 stages`: those
-//! alone);
-//! `search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every
-//! object, with the trials each needed;
-//! `ground-truth OBJECT SEED [--trace] [--camera ideal|d435]`: reads actions (JSON, one per line; or
-//! `{"action": ..., "seed": N}` for a given trial seed, else SEED + line number) on stdin and
-//! prints each one's true outcome, a ground-truth reward (rotation while held minus the
-//! fraction of the trial spent dropped) and the camera's reward modelled from the ground truth
-//! (`seen_reward`, `softspin_sim::seen`) as JSON lines, so an external optimiser (e.g. pycma)
-//! can probe the landscape; `--trace` adds each frame's pose, `--camera` models that camera's
-//! reward (the rig's default camera without it).
+//! Benchmarks of the recorder, run on demand, each printing its figures: [`USAGE`] lists them
+//! and their arguments (`softspin-record-bench --help` prints it).
 
 use std::time::Instant;
 
@@ -30,8 +11,50 @@ use softspin_sim::search::{Grid, SearchConfig, grid_search, successes};
 use softspin_sim::{SimRig, objects, view::INTRINSICS};
 use softspin_trial::writer::TrialWriter;
 
+/// `softspin-record-bench --help`: the benchmarks and their arguments.
+const USAGE: &str = "softspin-record-bench [BENCHMARK] [ARGS]: benchmarks of the recorder, run on demand (all of them but ground-truth without a BENCHMARK); each prints its figures.\n\n\
+`raw-write`: MB/s of raw 640x480 RGB-D frames written to MCAP on one core, as a multiple of\n\
+the camera's data rate, and the compression ratio;\n\
+`images`: for `--images raw`, `png` and `jpeg` (several qualities): MB/s of camera data\n\
+and frames per second written on one core (encoding, zstd and MCAP included), as a\n\
+multiple of the camera's 30 fps, the trial file's size, and whether the decoded pixels\n\
+equal the recorded ones;\n\
+`trial`: wall time to simulate and record one 4-second trial (120 frames);\n\
+`d435`: wall time to simulate and record one 4-second trial with the D435 camera model\n\
+beside one with the ideal camera, and the D435's stages per frame (colour over its\n\
+exposure, YUYV, depth with its shadow and noise, align to colour; `d435 stages`: those\n\
+alone);\n\
+`search`: the grid search and the (1+1)-ES on the simulated rig's ground truth for every\n\
+object, with the trials each needed;\n\
+`ground-truth OBJECT SEED [--trace] [--camera ideal|d435]`: reads actions (JSON, one per line; or\n\
+`{\"action\": ..., \"seed\": N}` for a given trial seed, else SEED + line number) on stdin and\n\
+prints each one's true outcome, a ground-truth reward (rotation while held minus the\n\
+fraction of the trial spent dropped) and the camera's reward modelled from the ground truth\n\
+(`seen_reward`, `softspin_sim::seen`) as JSON lines, so an external optimiser (e.g. pycma)\n\
+can probe the landscape; `--trace` adds each frame's pose, `--camera` models that camera's\n\
+reward (the rig's default camera without it).\n";
+
+/// The benchmarks `main` knows (`all` runs every one but `ground-truth`).
+const BENCHMARKS: [&str; 7] = [
+    "all",
+    "raw-write",
+    "images",
+    "trial",
+    "search",
+    "d435",
+    "ground-truth",
+];
+
 fn main() -> anyhow::Result<()> {
+    if std::env::args().skip(1).any(|a| a == "--help" || a == "-h") {
+        print!("{USAGE}");
+        return Ok(());
+    }
     let what = std::env::args().nth(1).unwrap_or_else(|| "all".into());
+    anyhow::ensure!(
+        BENCHMARKS.contains(&what.as_str()),
+        "unknown benchmark {what:?}; `softspin-record-bench --help` lists them"
+    );
     if what == "ground-truth" {
         return ground_truth();
     }
@@ -355,7 +378,14 @@ fn ground_truth() -> anyhow::Result<()> {
     use std::io::BufRead;
     let args: Vec<String> = std::env::args().collect();
     let name = args.get(2).map(String::as_str).unwrap_or("pen1");
-    let seed: u64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(0);
+    let seed: u64 = match args.get(3) {
+        None => 0,
+        Some(s) => s.parse().map_err(|e| {
+            anyhow::anyhow!(
+                "softspin-record-bench ground-truth: SEED must be a whole number, got {s:?} ({e})"
+            )
+        })?,
+    };
     let trace = args.iter().any(|a| a == "--trace");
     // `--camera d435`: the seen reward of that camera (its depth frame at its own time).
     let camera_name = args

@@ -127,11 +127,7 @@ fn timed_score(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<(f64, 
 
 /// Runs the benchmark.
 pub fn calibrate_bench() -> anyhow::Result<()> {
-    let n: usize = std::env::args()
-        .nth(2)
-        .map(|s| s.parse())
-        .transpose()?
-        .unwrap_or(40);
+    let n: usize = crate::number_arg(2, "TRIALS", 40)?;
     let at = |shift_m: [f64; 3], tilt_deg: [f64; 3], intrinsics| SimCamera {
         intrinsics,
         shift_m,

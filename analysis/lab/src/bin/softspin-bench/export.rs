@@ -10,14 +10,8 @@ use softspin_analysis::export::{ExportSettings, export_lerobot, folder_bytes};
 
 /// Runs the benchmark and prints its figures.
 pub fn export_bench() -> anyhow::Result<()> {
-    let arg = |k: usize, default: usize| -> anyhow::Result<usize> {
-        Ok(std::env::args()
-            .nth(k)
-            .map(|s| s.parse())
-            .transpose()?
-            .unwrap_or(default))
-    };
-    let (n, jobs) = (arg(2, 4)?.max(1), arg(3, 2)?.max(1));
+    let n = crate::number_arg(2, "TRIALS", 4_usize)?.max(1);
+    let jobs = crate::number_arg(3, "JOBS", 2_usize)?.max(1);
     let dir = std::env::temp_dir().join(format!("softspin-export-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<()> {
         let trials = super::score::bench_trials(&dir, n)?;

@@ -55,14 +55,8 @@ fn measured_campaign(
 }
 
 pub fn live_bench() -> anyhow::Result<()> {
-    let arg = |k: usize, default: u64| -> anyhow::Result<u64> {
-        Ok(std::env::args()
-            .nth(k)
-            .map(|s| s.parse())
-            .transpose()?
-            .unwrap_or(default))
-    };
-    let (generations, popsize) = (arg(2, 5)?, arg(3, 4)?);
+    let generations: u64 = crate::number_arg(2, "GENERATIONS", 5)?;
+    let popsize: u64 = crate::number_arg(3, "POPSIZE", 4)?;
     let dir = std::env::temp_dir().join(format!("softspin-live-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let port = std::net::TcpListener::bind("127.0.0.1:0")?

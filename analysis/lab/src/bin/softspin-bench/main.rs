@@ -1,36 +1,5 @@
-//! Benchmarks of the analysis crate (run on demand, prints figures).
-//! `cmaes [SEEDS]`: this CMA-ES and pycma side by side on the 8-D sphere (x0 = 1,
-//! sigma0 = 0.5), Rosenbrock (x0 = 0, sigma0 = 0.5) and ellipsoid (condition 1e6, x0 = 1,
-//! sigma0 = 0.5) to f <= 1e-8, median evaluations over SEEDS runs (default 25). pycma runs in
-//! the project's venv (`.venv/bin/python tests/python/pycma_bench.py`).
-//! `score [TRIALS]`: frames per second of `softspin score`'s pipeline with segmentation and
-//! from the mask cache, over TRIALS simulated trials (default 8) with 2 jobs, and the peak
-//! resident memory.
-//! `segment [TRIALS] [off]`: milliseconds per frame (encoder, decoder, preprocessing and upsampling
-//! measured apart over propagated frames; one segmenter on 2 cores) of
-//! the shipped ONNX model and its mean IoU against the ground truth on TRIALS held-out
-//! simulated trials (default 10, rig seed 7_100_000: never used in training), over all frames,
-//! fast-spin frames and occluded frames; with the region of interest (the default) or, with
-//! `off`, whole frames.
-//! `accuracy [TRIALS]`: the whole pipeline with the shipped model against the ground truth on
-//! TRIALS simulated trials (default 100) of all five objects with varied actions: theta_z
-//! error median and 95th percentile over held frames, r_rot error per trial, success labels;
-//! `--warmup-gain G` renders every trial's first 5 frames under-exposed (gain G rising to 1).
-//! `sam2 [TRIALS] [DIR]`: a full-size SAM 2 export (stand-in graphs) in `softspin score` with
-//! and without the region of interest, against the plain Python pipeline (`sam2.rs`).
-//! `calibrate [TRIALS]`: for each moved simulated camera (6 cm further, 3 cm to the side, 10
-//! degrees of tilt, 848x480, all of them at once; and the default), `softspin calibrate` on 5
-//! bring-up trials, then TRIALS mixed trials (default 40) scored with the default config and
-//! with the calibrated one: label agreement with the truth and the r_rot error on the trials
-//! the object stayed in; and the scoring's time per pixel at 848x480 against 640x480
-//! (`calibrate.rs`).
-//! `viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`
-//! (reading, masks, logging, encoding and the atomic write; goal <= 2 s) with the masks from
-//! the segment cache and segmenting with the shipped model, scoring alone, and the file size.
-//! `live [GENERATIONS] [POPSIZE]`: peak memory and time of a campaign with `--live` against
-//! one without (`live.rs`).
-//! `export [TRIALS] [JOBS]`: `softspin export lerobot`'s frames per second and MB per trial,
-//! with and without depth (`export.rs`).
+//! Benchmarks of the analysis side, run on demand, each printing its figures: [`USAGE`] lists
+//! them and their arguments (`softspin-bench --help` prints it).
 
 mod calibrate;
 mod export;
@@ -99,7 +68,73 @@ fn median(mut v: Vec<u64>) -> f64 {
     }
 }
 
+/// `softspin-bench --help`: the benchmarks and their arguments (this file's doc).
+const USAGE: &str = "softspin-bench BENCHMARK [ARGS]: benchmarks of the analysis side, run on demand; each prints its figures.\n\n\
+`cmaes [SEEDS]`: this CMA-ES and pycma side by side on the 8-D sphere (x0 = 1,\n\
+sigma0 = 0.5), Rosenbrock (x0 = 0, sigma0 = 0.5) and ellipsoid (condition 1e6, x0 = 1,\n\
+sigma0 = 0.5) to f <= 1e-8, median evaluations over SEEDS runs (default 25). pycma runs in\n\
+the project's venv (`.venv/bin/python tests/python/pycma_bench.py`).\n\
+`score [TRIALS]`: frames per second of `softspin score`'s pipeline with segmentation and\n\
+from the mask cache, over TRIALS simulated trials (default 8) with 2 jobs, and the peak\n\
+resident memory.\n\
+`segment [TRIALS] [off]`: milliseconds per frame (encoder, decoder, preprocessing and upsampling\n\
+measured apart over propagated frames; one segmenter on 2 cores) of\n\
+the shipped ONNX model and its mean IoU against the ground truth on TRIALS held-out\n\
+simulated trials (default 10, rig seed 7_100_000: never used in training), over all frames,\n\
+fast-spin frames and occluded frames; with the region of interest (the default) or, with\n\
+`off`, whole frames.\n\
+`accuracy [TRIALS]`: the whole pipeline with the shipped model against the ground truth on\n\
+TRIALS simulated trials (default 100) of all five objects with varied actions: theta_z\n\
+error median and 95th percentile over held frames, r_rot error per trial, success labels;\n\
+`--warmup-gain G` renders every trial's first 5 frames under-exposed (gain G rising to 1).\n\
+`sam2 [TRIALS] [DIR]`: a full-size SAM 2 export (stand-in graphs) in `softspin score` with\n\
+and without the region of interest, against the plain Python pipeline (`sam2.rs`).\n\
+`calibrate [TRIALS]`: for each moved simulated camera (6 cm further, 3 cm to the side, 10\n\
+degrees of tilt, 848x480, all of them at once; and the default), `softspin calibrate` on 5\n\
+bring-up trials, then TRIALS mixed trials (default 40) scored with the default config and\n\
+with the calibrated one: label agreement with the truth and the r_rot error on the trials\n\
+the object stayed in; and the scoring's time per pixel at 848x480 against 640x480\n\
+(`calibrate.rs`).\n\
+`viz`: seconds `softspin viz` takes to write one 120-frame simulated trial's `.rrd`\n\
+(reading, masks, logging, encoding and the atomic write; goal <= 2 s) with the masks from\n\
+the segment cache and segmenting with the shipped model, scoring alone, and the file size.\n\
+`live [GENERATIONS] [POPSIZE]`: peak memory and time of a campaign with `--live` against\n\
+one without (`live.rs`).\n\
+`export [TRIALS] [JOBS]`: `softspin export lerobot`'s frames per second and MB per trial,\n\
+with and without depth (`export.rs`).\n";
+
+/// Argument `k` of the command line (0 is the binary) as a number, `default` when absent; an
+/// argument that is not one names itself and the benchmark.
+pub(crate) fn number_arg<T>(k: usize, name: &str, default: T) -> anyhow::Result<T>
+where
+    T: std::str::FromStr,
+    T::Err: std::error::Error + Send + Sync + 'static,
+{
+    number(std::env::args().nth(k).as_deref(), name, default)
+}
+
+/// `text` as a number, `default` when absent (see [`number_arg`]).
+pub(crate) fn number<T>(text: Option<&str>, name: &str, default: T) -> anyhow::Result<T>
+where
+    T: std::str::FromStr,
+    T::Err: std::error::Error + Send + Sync + 'static,
+{
+    let bench = std::env::args().nth(1).unwrap_or_default();
+    match text {
+        None => Ok(default),
+        Some(t) => t.parse().map_err(|e| {
+            anyhow::anyhow!(
+                "softspin-bench {bench}: {name} must be a number, got {t:?} ({e}); see softspin-bench --help"
+            )
+        }),
+    }
+}
+
 fn main() -> anyhow::Result<()> {
+    if std::env::args().skip(1).any(|a| a == "--help" || a == "-h") {
+        print!("{USAGE}");
+        return Ok(());
+    }
     let what = std::env::args().nth(1).unwrap_or_else(|| "cmaes".into());
     if what == "score" {
         return score::score_bench();
@@ -129,13 +164,9 @@ fn main() -> anyhow::Result<()> {
         return export::export_bench();
     }
     if what != "cmaes" {
-        anyhow::bail!("unknown benchmark {what:?}; try `cmaes [SEEDS]`, `score [TRIALS]` or `viz`");
+        anyhow::bail!("unknown benchmark {what:?}; `softspin-bench --help` lists them");
     }
-    let seeds: u64 = std::env::args()
-        .nth(2)
-        .map(|s| s.parse())
-        .transpose()?
-        .unwrap_or(25);
+    let seeds: u64 = number_arg(2, "SEEDS", 25)?;
     let problems: [Problem; 3] = [
         ("sphere", sphere, 1.0, 0.5),
         ("rosenbrock", rosenbrock, 0.0, 0.5),
@@ -261,7 +292,10 @@ fn camera_flag(args: Vec<String>) -> anyhow::Result<(Vec<String>, softspin_sim::
                 let (k, v) = p
                     .split_once('=')
                     .ok_or_else(|| anyhow::anyhow!("--camera-param {p}: expected NAME=VALUE"))?;
-                params.push((k.to_string(), v.parse::<f64>()?));
+                params.push((
+                    k.to_string(),
+                    number(Some(v), "--camera-param's VALUE", 0.0)?,
+                ));
             }
             _ => rest.push(a),
         }
@@ -370,7 +404,7 @@ fn segment_bench() -> anyhow::Result<()> {
     use softspin_analysis::score::batch::{SegmenterSpec, Segmenters};
     use softspin_analysis::truth::segmentation_accuracy::{measure_trial, report};
     let (args, camera) = camera_flag(std::env::args().skip(2).collect())?;
-    let n: usize = args.first().map(|s| s.parse()).transpose()?.unwrap_or(10);
+    let n: usize = number(args.first().map(String::as_str), "TRIALS", 10)?;
     // `segment TRIALS off`: whole frames (no region of interest), for comparison.
     let roi = match args.get(1).map(String::as_str) {
         Some("off") => softspin_analysis::segment::sam::RoiMode::Off,
@@ -502,8 +536,8 @@ fn accuracy_bench() -> anyhow::Result<()> {
         if a == "--warmup-gain" {
             let g: f64 = it
                 .next()
-                .ok_or_else(|| anyhow::anyhow!("--warmup-gain needs a gain from 0 to 1"))?
-                .parse()?;
+                .ok_or_else(|| anyhow::anyhow!("--warmup-gain needs a gain from 0 to 1"))
+                .and_then(|g| number(Some(g), "--warmup-gain", 1.0))?;
             anyhow::ensure!(
                 (0.0..=1.0).contains(&g),
                 "--warmup-gain {g}: not from 0 to 1"
@@ -516,7 +550,7 @@ fn accuracy_bench() -> anyhow::Result<()> {
             rest.push(a.clone());
         }
     }
-    let n: usize = rest.first().map(|s| s.parse()).transpose()?.unwrap_or(100);
+    let n: usize = number(rest.first().map(String::as_str), "TRIALS", 100)?;
     if let Some(w) = warmup {
         println!(
             "accuracy: first {} frames of every trial under-exposed, gain {} rising to 1",

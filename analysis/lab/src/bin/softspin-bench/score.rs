@@ -49,12 +49,7 @@ impl Drop for BenchDir {
 }
 
 pub(crate) fn count_arg(default: usize) -> anyhow::Result<usize> {
-    Ok(std::env::args()
-        .nth(2)
-        .map(|s| s.parse())
-        .transpose()
-        .context("TRIALS must be a number")?
-        .unwrap_or(default))
+    crate::number_arg(2, "TRIALS", default)
 }
 
 /// `n` trials of pen 1 spinning (the simulator's known spin; rig seed 1) under `dir/trials`,

@@ -45,11 +45,32 @@ const BENCHMARKS: [&str; 7] = [
     "ground-truth",
 ];
 
+/// Keeps the buffers a frame frees in glibc's heap, as they stay in a recording (where glibc's
+/// mmap threshold rises past a frame's buffers after the first frames): the stage timings'
+/// loops otherwise got each frame's depth buffers by `mmap` afresh, about 740 page faults and
+/// 3 ms a D435 frame that no recording pays.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[allow(unsafe_code)]
+fn keep_freed_frame_buffers() {
+    const MMAP_THRESHOLD_BYTES: libc::c_int = 64 << 20;
+    const TRIM_THRESHOLD_BYTES: libc::c_int = 256 << 20;
+    // SAFETY: mallopt only sets an allocator parameter; it is called before any other thread
+    // exists, and a value it does not take is refused by returning 0, which changes nothing.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn keep_freed_frame_buffers() {}
+
 fn main() -> anyhow::Result<()> {
     if std::env::args().skip(1).any(|a| a == "--help" || a == "-h") {
         print!("{USAGE}");
         return Ok(());
     }
+    keep_freed_frame_buffers();
     let what = std::env::args().nth(1).unwrap_or_else(|| "all".into());
     anyhow::ensure!(
         BENCHMARKS.contains(&what.as_str()),

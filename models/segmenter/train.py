@@ -84,13 +84,18 @@ def random_action(rng, obj):
     }
 
 
+READOUT_MS = None  # `--readout-ms`: every D435 trial's rolling-shutter readout (else drawn)
+
+
 def random_d435_params(rng):
     """The D435 camera model's settings a lab might meet (`--camera-param`): exposure from a
-    bright to a dim room's, readout, the colour-depth offset up to librealsense's pairing
-    limit, the room's light and the floor's texture, so the model learns no one setting."""
+    bright to a dim room's, readout (one figure with `--readout-ms`: a sensor's own), the
+    colour-depth offset up to librealsense's pairing limit, the room's light and the floor's
+    texture, so the model learns no one setting."""
+    readout_ms = round(float(rng.uniform(4.0, 20.0)), 2)
     return {
         "color_exposure_ms": round(float(rng.uniform(6.0, 33.0)), 2),
-        "color_readout_ms": round(float(rng.uniform(4.0, 20.0)), 2),
+        "color_readout_ms": readout_ms if READOUT_MS is None else READOUT_MS,
         "depth_after_color_ms": round(float(rng.uniform(0.0, 16.7)), 2),
         "light_gain": round(float(rng.uniform(0.6, 1.35)), 3),
         "floor_checker_mm": round(float(rng.uniform(8.0, 80.0)), 1),
@@ -462,18 +467,14 @@ ENC = [  # name, in, out, stride, dilation
     ("e5", 32, 32, 1, 2),  # image_embed, 1/8
 ]
 F0_C, F1_C = 16, 24
-# The decoder's widths: the coarse path at 1/8 (d1, d2), what it hands to the 1/4 level (d3),
-# and the fine levels (d4 at 1/4, d5 at 1/2). The coarse hand-over and the fine levels carry
-# where a blurred pen's sharp mid-exposure stripe lies inside its smear.
-D12_C, D3_C, D4_C, D5_C = 48, 16, 24, 16
 DEC = [  # name, in, out, kernel, dilation
-    ("d1", 36, D12_C, 3, 1),
-    ("d2", D12_C, D12_C, 3, 2),
-    ("d3", D12_C, D3_C, 1, 1),
-    ("d4", F1_C + D3_C + 1, D4_C, 3, 1),
-    ("d5", F0_C + D4_C, D5_C, 1, 1),
-    ("d6", D5_C, 1, 1, 1),
-    ("iou", D12_C, 1, 1, 1),
+    ("d1", 36, 32, 3, 1),
+    ("d2", 32, 32, 3, 2),
+    ("d3", 32, 8, 1, 1),
+    ("d4", F1_C + 8 + 1, 16, 3, 1),
+    ("d5", F0_C + 16, 8, 1, 1),
+    ("d6", 8, 1, 1, 1),
+    ("iou", 32, 1, 1, 1),
 ]
 
 
@@ -700,15 +701,15 @@ def train(data, steps, batch, seed, log, fast_share=0.0):
 # ---------------------------------------------------------------- ONNX export
 
 
-D4_IN_PADDED = F1_C + D3_C + 8  # d4's input with m_max2 repeated 8 times (7 of them weighted 0)
+D4_IN_PADDED = F1_C + 8 + 8  # d4's input with m_max2 repeated 8 times (7 of them weighted 0)
 
 
 def export(params, out_dir):
     """Writes encoder.onnx and decoder.onnx with SAM 2's layout A tensor names, for any input
     size that is a multiple of 8 (the segmenter encodes a crop around the object; the whole
     frame halved is 320x240). Two changes from the JAX model's form, equal in value, let ONNX
-    Runtime's blocked (NCHWc) convolutions take every layer: d4's input channels padded to a multiple
-    of 8 (m_max2 repeated; the extra weights are zeros), and d5's 1x1 convolution of
+    Runtime's blocked (NCHWc) convolutions take every layer: d4's input channels padded from 33
+    to 40 (m_max2 repeated; the extra weights are zeros), and d5's 1x1 convolution of
     concat(f0, up(d4)) split into conv(f0) + up(conv(d4)) (a 1x1 convolution commutes with
     nearest upsampling), so it needs no concatenation at the mask's size."""
     def conv_node(nodes, inits, name, x, y, stride=1, dilation=1, w=None, b=None):
@@ -1141,11 +1142,16 @@ def main():
     ap.add_argument("--steps", type=int, default=6000)
     ap.add_argument("--fast-share", type=float, default=0.3,
                     help="share of each batch drawn from fast-spin frames (over 8 degrees a frame)")
+    ap.add_argument("--readout-ms", type=float,
+                    help="every D435 trial's rolling-shutter readout, ms (a sensor's own figure; "
+                         "drawn from 4 to 20 ms without it)")
     ap.add_argument("--batch", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--every", type=int, default=2, help="use every Nth training frame")
     args = ap.parse_args()
     log = lambda m: print(f"train.py: {m}", flush=True)  # noqa: E731
+    global READOUT_MS
+    READOUT_MS = args.readout_ms
     os.makedirs(args.out, exist_ok=True)
     if args.reexport_from:
         reexport(args.reexport_from, args.out, log)

@@ -517,28 +517,11 @@ fn d435(dir: &std::path::Path) -> anyhow::Result<()> {
             d435 / ideal
         );
     }
-    // The stages on one frame: the pen mid-spin.
-    let mut rig = SimRig::new(objects::pen1(), 1, false);
-    use softspin_recorder::rig::{Arm, Clock, Hand};
-    rig.grasp(0.0)?;
-    let steps = softspin_recorder::schedule::schedule(&spin, &Timeline::default());
-    for s in steps.iter().filter(|s| s.time_ns <= 650_000_000) {
-        rig.sleep_until_ns(s.time_ns)?;
-        if let Some(t) = s.targets_deg {
-            rig.command(&t)?;
-        }
-    }
-    let mut scenes = Vec::new();
-    for _ in 0..40 {
-        let now = rig.now_ns();
-        rig.sleep_until_ns(now + 1_000_000)?;
-        if let Some(p) = rig.physics() {
-            scenes.push(softspin_sim::view::scene_from(p, &d435));
-        }
-    }
-    anyhow::ensure!(!scenes.is_empty(), "no physics to render");
+    // The stages on one frame: the pen mid-spin, 670 ms into the trial.
+    let scenes = spin_trial_scenes(&spin, &d435)?;
+    const MID_SPIN_MS: i64 = 670;
     let scene_at = |t_ns: i64| {
-        let i = (t_ns / 1_000_000 + 20).clamp(0, scenes.len() as i64 - 1) as usize;
+        let i = (MID_SPIN_MS + t_ns / 1_000_000).clamp(0, scenes.len() as i64 - 1) as usize;
         scenes[i].clone()
     };
     let k = d435.intrinsics;
@@ -576,27 +559,23 @@ fn d435(dir: &std::path::Path) -> anyhow::Result<()> {
         "d435: stages per frame, ms: colour over its exposure {colour_ms:.2}, YUYV {yuyv_ms:.2}, depth (both imagers, shadow, flying pixels, noise) {depth_ms:.2}, align {align_ms:.2}; all {:.2}",
         colour_ms + yuyv_ms + depth_ms + align_ms
     );
-    whole_trial_stages(&spin, &d435, &params)
+    whole_trial_stages(&scenes, &d435, &params);
+    Ok(())
 }
 
-/// The D435's stages over every frame of the spin trial (what a recording pays, frame by
-/// frame: still frames, moving fingers and the spin), their means per frame.
-fn whole_trial_stages(
+/// The spin trial's scene every millisecond, from the grasp to a frame period past its last
+/// frame, seen by `camera`.
+fn spin_trial_scenes(
     spin: &Action,
     camera: &softspin_sim::view::SimCamera,
-    params: &softspin_sim::d435::D435Params,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Vec<softspin_sim::scene::Scene>> {
     use softspin_recorder::rig::{Arm, Clock, Hand};
-    use softspin_sim::d435::{align_to_color, depth_frame, exposed_color, yuyv_round_trip};
-    const FRAMES: i64 = 120;
-    const FRAME_NS: i64 = 1_000_000_000 / 30;
     let mut rig = SimRig::new(objects::pen1(), 1, false);
     rig.grasp(0.0)?;
     let steps = softspin_recorder::schedule::schedule(spin, &Timeline::default());
     let mut next = steps.iter().peekable();
-    // The scene every millisecond, a frame period past the last frame.
     let mut scenes = Vec::new();
-    for ms in 0..(FRAMES + 1) * FRAME_NS / 1_000_000 {
+    for ms in 0..(TRIAL_FRAMES + 1) * FRAME_NS / 1_000_000 {
         let t_ns = (ms * 1_000_000) as u64;
         while let Some(s) = next.next_if(|s| s.time_ns <= t_ns) {
             rig.sleep_until_ns(s.time_ns)?;
@@ -610,6 +589,22 @@ fn whole_trial_stages(
         }
     }
     anyhow::ensure!(!scenes.is_empty(), "no physics to render");
+    Ok(scenes)
+}
+
+/// Frames of the 4-second trial the D435 benchmark records.
+const TRIAL_FRAMES: i64 = 120;
+/// The camera's frame period, nanoseconds.
+const FRAME_NS: i64 = 1_000_000_000 / 30;
+
+/// The D435's stages over every frame of the spin trial (what a recording pays, frame by
+/// frame: still frames, moving fingers and the spin), their means per frame.
+fn whole_trial_stages(
+    scenes: &[softspin_sim::scene::Scene],
+    camera: &softspin_sim::view::SimCamera,
+    params: &softspin_sim::d435::D435Params,
+) {
+    use softspin_sim::d435::{align_to_color, depth_frame, exposed_color, yuyv_round_trip};
     let scene_at = |t_ns: i64| {
         let i = (t_ns / 1_000_000).clamp(0, scenes.len() as i64 - 1) as usize;
         params.floor_look(scenes[i].clone())
@@ -618,7 +613,7 @@ fn whole_trial_stages(
     let depth_k = params.depth_intrinsics();
     let after_ns = (params.depth_after_color_ms * 1e6).round() as i64;
     let mut sums = [0.0_f64; 4];
-    for f in 0..FRAMES {
+    for f in 0..TRIAL_FRAMES {
         let mid_ns = f * FRAME_NS + FRAME_NS / 2;
         let t = Instant::now();
         let mut rgb = exposed_color(&scene_at, mid_ns, &k, params, 1, f as u32, f as u32).rgb;
@@ -630,14 +625,13 @@ fn whole_trial_stages(
         std::hint::black_box(align_to_color(&raw, &depth_k, &k, params));
         let t4 = Instant::now();
         for (sum, (a, b)) in sums.iter_mut().zip([(t, t1), (t1, t2), (t2, t3), (t3, t4)]) {
-            *sum += (b - a).as_secs_f64() * 1e3 / FRAMES as f64;
+            *sum += (b - a).as_secs_f64() * 1e3 / TRIAL_FRAMES as f64;
         }
     }
     let [colour, yuyv, depth, align] = sums;
     println!(
-        "d435: stages per frame over the spin trial's {FRAMES} frames, mean ms: colour over its exposure {colour:.2}, YUYV {yuyv:.2}, depth {depth:.2}, align {align:.2}; all {:.2} ({:.2} x real time for the rendering alone)",
+        "d435: stages per frame over the spin trial's {TRIAL_FRAMES} frames, mean ms: colour over its exposure {colour:.2}, YUYV {yuyv:.2}, depth {depth:.2}, align {align:.2}; all {:.2} ({:.2} x real time for the rendering alone)",
         colour + yuyv + depth + align,
         FRAME_NS as f64 / 1e6 / (colour + yuyv + depth + align)
     );
-    Ok(())
 }

@@ -68,7 +68,7 @@ fn median(mut v: Vec<u64>) -> f64 {
     }
 }
 
-/// `softspin-bench --help`: the benchmarks and their arguments (this file's doc).
+/// `softspin-bench --help`: the benchmarks and their arguments.
 const USAGE: &str = "softspin-bench BENCHMARK [ARGS]: benchmarks of the analysis side, run on demand; each prints its figures.\n\n\
 `cmaes [SEEDS]`: this CMA-ES and pycma side by side on the 8-D sphere (x0 = 1,\n\
 sigma0 = 0.5), Rosenbrock (x0 = 0, sigma0 = 0.5) and ellipsoid (condition 1e6, x0 = 1,\n\

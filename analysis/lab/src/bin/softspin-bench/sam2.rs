@@ -14,9 +14,7 @@ use std::process::Command;
 
 use anyhow::Context;
 
-use crate::score::{
-    BenchDir, bench_trials, count_arg, median, run_python_with, run_softspin_score_with,
-};
+use crate::score::{BenchDir, bench_trials, median, run_python_with, run_softspin_score_with};
 
 /// Frames per trial of the benchmark's plan.
 const FRAMES_PER_TRIAL: usize = 120;
@@ -47,7 +45,7 @@ fn standins(dir: &Path) -> anyhow::Result<PathBuf> {
 
 /// Runs the benchmark.
 pub(crate) fn sam2_bench() -> anyhow::Result<()> {
-    let n = count_arg(2)?;
+    let n = crate::number_arg(2, "TRIALS", 2)?;
     let dir = BenchDir::from_args("softspin-sam2-bench");
     let paths = bench_trials(&dir.path, n)?;
     let models = standins(&dir.path)?;

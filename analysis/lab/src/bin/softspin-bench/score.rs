@@ -48,10 +48,6 @@ impl Drop for BenchDir {
     }
 }
 
-pub(crate) fn count_arg(default: usize) -> anyhow::Result<usize> {
-    crate::number_arg(2, "TRIALS", default)
-}
-
 /// `n` trials of pen 1 spinning (the simulator's known spin; rig seed 1) under `dir/trials`,
 /// recorded unless already there.
 pub(crate) fn bench_trials(dir: &Path, n: usize) -> anyhow::Result<Vec<PathBuf>> {
@@ -262,7 +258,7 @@ fn stage_breakdown(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<St
 /// `softspin-bench score [TRIALS] [DIR]`.
 pub(crate) fn score_bench() -> anyhow::Result<()> {
     use softspin_analysis::score::batch::{default_segmenters, score_all};
-    let n = count_arg(8)?;
+    let n = crate::number_arg(2, "TRIALS", 8)?;
     let dir = BenchDir::from_args("softspin-score-bench");
     let paths = bench_trials(&dir.path, n)?;
     let frames = (n * FRAMES_PER_TRIAL) as f64;
@@ -441,7 +437,7 @@ fn read_r_rot(path: &Path) -> anyhow::Result<Vec<(String, f64)>> {
 
 /// `softspin-bench score-memory [TRIALS] [DIR]`.
 pub(crate) fn memory_bench() -> anyhow::Result<()> {
-    let n = count_arg(200)?;
+    let n = crate::number_arg(2, "TRIALS", 200)?;
     let dir = BenchDir::from_args("softspin-score-memory-bench");
     let recorded = bench_trials(&dir.path, 8.min(n))?;
     let links = dir.path.join(format!("links-{n}"));

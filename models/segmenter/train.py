@@ -152,24 +152,43 @@ def halve_rgb(rgb):
     return rgb.reshape(IN_H, 2, IN_W, 2, 3).astype(np.float32).mean(axis=(1, 3))
 
 
-def read_trial(path, every=1):
-    """Colour frames at input size (uint16 sums of 2x2 blocks), full-size masks, marker
-    pixels, theta_z and occluded-pixel counts, per frame."""
-    colour, masks, markers, theta, occluded = {}, {}, {}, {}, {}
+def spin_frames(path):
+    """The frames of a trial that turn by more than FAST_DEG_PER_FRAME since the one before."""
+    theta = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        topics = ["/camera/color/image_raw", "/sim/object_mask", "/sim/object_state"]
+        for _, _, _, msg in reader.iter_decoded_messages(topics=["/sim/object_state"]):
+            theta[msg.frame_index] = msg.theta_z_unwrapped_rad
+    return {i for i in theta if i - 1 in theta
+            and abs(theta[i] - theta[i - 1]) * 180 / np.pi > FAST_DEG_PER_FRAME}
+
+
+def read_trial(path, every=1):
+    """Colour frames at input size (uint16 sums of 2x2 blocks), full-size masks, marker
+    pixels, theta_z and occluded-pixel counts, per frame; the colour camera's rolling-shutter
+    readout (ms, from the trial's metadata). With `every` N, every Nth frame and every
+    fast-spin frame (few, and the hardest) are kept."""
+    colour, masks, markers, theta, occluded = {}, {}, {}, {}, {}
+    fast = spin_frames(path) if every > 1 else set()
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        topics = ["/camera/color/image_raw", "/sim/object_mask", "/sim/object_state",
+                  "/trial/metadata"]
+        readout_ms = 0.0
         index = {"/camera/color/image_raw": 0}
         for _, channel, _, msg in reader.iter_decoded_messages(topics=topics):
             if channel.topic == "/camera/color/image_raw":
                 i = index["/camera/color/image_raw"]
                 index["/camera/color/image_raw"] += 1
-                if i % every == 0:
+                if i % every == 0 or i in fast:
                     rgb = np.frombuffer(msg.data, np.uint8).reshape(FRAME_H, FRAME_W, 3)
                     colour[i] = rgb.reshape(IN_H, 2, IN_W, 2, 3).astype(np.uint16).sum(axis=(1, 3))
+            elif channel.topic == "/trial/metadata":
+                # Trials recorded before the field existed: unknown, 0.
+                readout_ms = float(getattr(msg, "color_readout_ms", 0.0))
             elif channel.topic == "/sim/object_mask":
                 i = msg.frame_index
-                if i % every == 0:
+                if i % every == 0 or i in fast:
                     masks[i] = decode_runs(msg.runs, FRAME_W * FRAME_H).reshape(FRAME_H, FRAME_W)
                     occluded[i] = msg.occluded_pixels
             else:
@@ -184,6 +203,7 @@ def read_trial(path, every=1):
         "theta": np.array([theta[k] for k in keys], np.float64),
         "occluded": np.array([occluded[k] for k in keys], np.int64),
         "frame": np.array(keys),
+        "readout_ms": readout_ms,
     }
 
 
@@ -893,7 +913,7 @@ def params_from_onnx(model_dir):
 MANIFEST = """# softspin's shipped segmenter: a small SAM-style model with SAM 2's two-graph layout and
 # tensor names, trained on the simulated rig's frames. Regenerate with
 # models/segmenter/train.sh (this file, both graphs and metrics.json are its output).
-name = "softspin-seg-small-v5"
+name = "softspin-seg-small-v6"
 
 [preprocess]
 mean = [0.485, 0.456, 0.406]
@@ -945,7 +965,7 @@ def sha256(path):
 DISTILLED_HEADER = """# A lab's own segmenter: softspin's small SAM-style model (SAM 2's two-graph layout and
 # tensor names) trained by models/segmenter/train.sh --masks on a mask folder's masks
 # (made by {teachers}). Its output: this file, both graphs and metrics.json.
-name = "softspin-seg-small-v5-distilled"
+name = "softspin-seg-small-v6-distilled"
 """
 
 
@@ -955,7 +975,7 @@ def write_manifest(out_dir, teachers=None):
     text = MANIFEST.format(enc=sha256(os.path.join(out_dir, "encoder.onnx")),
                            dec=sha256(os.path.join(out_dir, "decoder.onnx")))
     if teachers is not None:
-        body = text.split('name = "softspin-seg-small-v5"\n', 1)[1]
+        body = text.split('name = "softspin-seg-small-v6"\n', 1)[1]
         names = ", ".join(teachers).replace("\n", " ") or "an unnamed model"
         text = DISTILLED_HEADER.format(teachers=names) + body
     path = os.path.join(out_dir, "softspin-seg.toml")
@@ -1006,6 +1026,144 @@ def upsample_logits(logits):
 
 MIN_MASK_PX = 40  # a propagated mask smaller than this (input pixels) counts as lost
 
+# ---------------------------------------------------------------- rolling shutter
+# A rolling shutter exposes row v at readout * ((v + 0.5) / H - 0.5) after the frame's
+# mid-exposure, so a spinning object is skewed: each row shows it at the row's own time. The
+# model learns what each row saw (a target it can see); the segmenter then turns the mask
+# back to the frame's mid-exposure with the object's motion estimated from the masks before
+# it. The same arithmetic as `analysis/src/segment/rolling_shutter.rs`.
+
+FPS = 30.0
+MIN_MOTION_PX = 160  # masks smaller than this (frame pixels) give no motion estimate
+UNSKEW_MIN_PX = 0.25  # below this largest displacement a mask is left as it is
+
+
+def row_time_s(v, readout_ms):
+    """Seconds from the frame's mid-exposure to row v's (pixel rows, centres at v + 0.5)."""
+    return readout_ms * 1e-3 * (v / FRAME_H - 0.5)
+
+
+def mask_pose(mask):
+    """(centroid u, centroid v, principal-axis angle in (-pi/2, pi/2]) of a full-size mask,
+    pixel centres; None when it has fewer than MIN_MOTION_PX pixels."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) < MIN_MOTION_PX:
+        return None
+    u, v = xs + 0.5, ys + 0.5
+    cu, cv = u.mean(), v.mean()
+    du, dv = u - cu, v - cv
+    suu, svv, suv = (du * du).mean(), (dv * dv).mean(), (du * dv).mean()
+    return float(cu), float(cv), float(0.5 * np.arctan2(2.0 * suv, suu - svv))
+
+
+def motion_between(before, after, dt_s):
+    """(omega rad/s, u px/s, v px/s) from two mask poses dt_s apart; the axis angle is known
+    modulo pi, so the turn between them is taken within +-90 degrees."""
+    turn = (after[2] - before[2] + np.pi / 2) % np.pi - np.pi / 2
+    return turn / dt_s, (after[0] - before[0]) / dt_s, (after[1] - before[1]) / dt_s
+
+
+def _skew_box(mask, motion, centre, readout_ms):
+    """The box (v0, v1, u0, u1) a skew of `mask` can reach, or None when no pixel moves by
+    UNSKEW_MIN_PX."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0 or readout_ms <= 0:
+        return None
+    omega, vu, vv = motion
+    r = np.hypot(np.maximum(np.abs(xs.min() - centre[0]), np.abs(xs.max() + 1 - centre[0])),
+                 np.maximum(np.abs(ys.min() - centre[1]), np.abs(ys.max() + 1 - centre[1])))
+    reach = (abs(omega) * r + np.hypot(vu, vv)) * readout_ms * 1e-3 / 2
+    if reach < UNSKEW_MIN_PX:
+        return None
+    m = int(np.ceil(reach)) + 2
+    return (max(ys.min() - m, 0), min(ys.max() + 1 + m, FRAME_H),
+            max(xs.min() - m, 0), min(xs.max() + 1 + m, FRAME_W))
+
+
+def _sample(mask, pu, pv):
+    iu, iv = np.floor(pu).astype(np.int64), np.floor(pv).astype(np.int64)
+    ok = (iu >= 0) & (iu < FRAME_W) & (iv >= 0) & (iv < FRAME_H)
+    out = np.zeros(pu.shape, bool)
+    out[ok] = mask[iv[ok], iu[ok]]
+    return out
+
+
+def skew_mask(mask, motion, centre, readout_ms):
+    """The object at the frame's mid-exposure (`mask`) as the rows saw it: row v at its own
+    time, the object turned by omega * dt about `centre` and moved by velocity * dt."""
+    box = _skew_box(mask, motion, centre, readout_ms)
+    if box is None:
+        return mask
+    v0, v1, u0, u1 = box
+    vv, uu = np.mgrid[v0:v1, u0:u1].astype(np.float64) + 0.5
+    dt = row_time_s(vv, readout_ms)
+    a = -motion[0] * dt
+    du, dv = uu - centre[0] - motion[1] * dt, vv - centre[1] - motion[2] * dt
+    qu = centre[0] + np.cos(a) * du - np.sin(a) * dv
+    qv = centre[1] + np.sin(a) * du + np.cos(a) * dv
+    out = mask.copy()
+    out[v0:v1, u0:u1] = _sample(mask, qu, qv)
+    return out
+
+
+def unskew_mask(mask, motion, centre, readout_ms):
+    """The inverse of skew_mask: what the rows saw back to the frame's mid-exposure (each
+    pixel's source row found in two fixed-point steps)."""
+    box = _skew_box(mask, motion, centre, readout_ms)
+    if box is None:
+        return mask
+    v0, v1, u0, u1 = box
+    qv, qu = np.mgrid[v0:v1, u0:u1].astype(np.float64) + 0.5
+    du, dv = qu - centre[0], qv - centre[1]
+    pv = qv
+    for _ in range(2):
+        dt = row_time_s(pv, readout_ms)
+        a = motion[0] * dt
+        pu = centre[0] + motion[1] * dt + np.cos(a) * du - np.sin(a) * dv
+        pv = centre[1] + motion[2] * dt + np.sin(a) * du + np.cos(a) * dv
+    out = mask.copy()
+    out[v0:v1, u0:u1] = _sample(mask, pu, pv)
+    return out
+
+
+def row_time_targets(t):
+    """A trial's true masks as its rolling shutter's rows saw them (the training target of a
+    D435 trial): the truth's turn from theta_z and its centroid's motion, central
+    differences over the frames kept."""
+    if t["readout_ms"] <= 0:
+        return t["mask"]
+    frames, n = t["frame"], len(t["frame"])
+    poses = [mask_pose(m) for m in t["mask"]]
+    out = []
+    for i in range(n):
+        lo, hi = max(i - 1, 0), min(i + 1, n - 1)
+        if hi == lo or poses[i] is None or poses[lo] is None or poses[hi] is None:
+            out.append(t["mask"][i])
+            continue
+        dt_s = (frames[hi] - frames[lo]) / FPS
+        omega = (t["theta"][hi] - t["theta"][lo]) / dt_s
+        vel = ((poses[hi][0] - poses[lo][0]) / dt_s, (poses[hi][1] - poses[lo][1]) / dt_s)
+        out.append(skew_mask(t["mask"][i], (omega, *vel), poses[i][:2], t["readout_ms"]))
+    return np.stack(out)
+
+
+class Unskew:
+    """The segmenter's rolling-shutter correction over a trial's frames, as the Rust loop
+    does it: the motion from the last two raw masks, backward difference."""
+
+    def __init__(self, readout_ms):
+        self.readout_ms = readout_ms
+        self.last = None  # (frame number, pose) of the last raw mask
+
+    def __call__(self, raw, frame):
+        """The mask at mid-exposure for `raw` (what the rows saw) at frame number `frame`."""
+        pose = mask_pose(raw)
+        prev, self.last = self.last, (None if pose is None else (frame, pose))
+        if self.readout_ms <= 0 or pose is None or prev is None:
+            return raw
+        motion = motion_between(prev[1], pose, (frame - prev[0]) / FPS)
+        return unskew_mask(raw, motion, pose[:2], self.readout_ms)
+
 
 def first_prompt(t):
     """The first frame's prompt points at input size, (P, 2) float32: the marker centres, or a
@@ -1018,9 +1176,11 @@ def first_prompt(t):
 
 def propagate_trial(seg, t):
     """Prompts frame 0 with the marker centres, propagates with mask_input, re-prompts from
-    the last good mask when lost. Returns per-frame full-size masks."""
+    the last good mask when lost. Returns per-frame full-size masks at the frame's
+    mid-exposure (turned back from what a rolling shutter's rows saw, `Unskew`)."""
     out = []
     prev, last_good = None, None
+    unskew = Unskew(t.get("readout_ms", 0.0))
     for i in range(len(t["frame"])):
         img = normalise(t["rgb_sum"][i].astype(np.float32) / 4.0)
         if i == 0:
@@ -1039,7 +1199,7 @@ def propagate_trial(seg, t):
         prev = logits
         if (logits[0, 0] > 0).sum() >= MIN_MASK_PX:
             last_good = logits
-        out.append(upsample_logits(logits[0, 0]) > 0)
+        out.append(unskew(upsample_logits(logits[0, 0]) > 0, int(t["frame"][i])))
     return out
 
 
@@ -1170,8 +1330,9 @@ def main():
 
 
 def to_training(t):
-    """A read trial as training data: its masks at input size as soft (2x2 mean) targets."""
-    t["soft"] = t["mask"].reshape(-1, IN_H, 2, IN_W, 2).mean(axis=(2, 4)).astype(np.float32)
+    """A read trial as training data: its masks at input size as soft (2x2 mean) targets, as
+    the rows of its rolling shutter saw them."""
+    t["soft"] = row_time_targets(t).reshape(-1, IN_H, 2, IN_W, 2).mean(axis=(2, 4)).astype(np.float32)
     del t["mask"]
     return t
 

@@ -53,6 +53,12 @@ pub struct TrialInfo {
     pub seed: u64,
 }
 
+/// What the metadata says about the camera.
+struct CameraInfo {
+    model: String,
+    color_readout_ms: f64,
+}
+
 impl TrialInfo {
     /// `campaign/candidate`, the trial's id.
     pub fn trial_id(&self) -> String {
@@ -62,7 +68,7 @@ impl TrialInfo {
     fn metadata(
         &self,
         rig: &str,
-        camera_model: &str,
+        camera: &CameraInfo,
         fps: f64,
         counts: &Counts,
         complete: bool,
@@ -84,7 +90,8 @@ impl TrialInfo {
             complete,
             fault: fault.into(),
             warmup_frames_dropped: counts.warmup_dropped,
-            camera_model: camera_model.into(),
+            camera_model: camera.model.clone(),
+            color_readout_ms: camera.color_readout_ms,
         }
     }
 }
@@ -116,7 +123,10 @@ pub fn record_trial_with<R: Rig>(
     let k = rig.intrinsics();
     let fps = rig.fps();
     let rig_name = rig.name();
-    let camera_model = rig.model();
+    let camera_model = CameraInfo {
+        model: rig.model(),
+        color_readout_ms: rig.color_readout_ms(),
+    };
     w.write(
         topics::METADATA,
         0,

@@ -85,6 +85,11 @@ pub trait Camera {
     fn model(&self) -> String {
         String::new()
     }
+    /// The colour sensor's rolling-shutter readout, first row to last, milliseconds, written
+    /// into each trial's metadata for scoring; 0 for a global shutter or when it is unknown.
+    fn color_readout_ms(&self) -> f64 {
+        0.0
+    }
 }
 
 /// The soft hand's six servos.

@@ -437,6 +437,12 @@ fn a_d435_trial_names_its_camera_model_reads_in_python_and_scores() {
             .assert_ok();
         let text = String::from_utf8_lossy(&inspect.stdout);
         assert!(text.contains(&format!("camera model {camera}")), "{text}");
+        // The readout scoring turns a spinning object's mask back to mid-exposure with.
+        assert_eq!(
+            text.contains("rolling shutter read out in 11 ms"),
+            camera == "d435",
+            "{text}"
+        );
         let py = Command::new(venv_python())
             .arg(workspace_root().join("tests/python/read_trial.py"))
             .arg(&trial)
@@ -446,6 +452,8 @@ fn a_d435_trial_names_its_camera_model_reads_in_python_and_scores() {
         let summary: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
         assert_eq!(summary["frame_count"], 120);
         assert_eq!(summary["camera_model"], camera);
+        let readout_ms = if camera == "d435" { 11.0 } else { 0.0 };
+        assert_eq!(summary["color_readout_ms"], readout_ms, "{summary}");
         let lag_ns = if camera == "d435" { 8_000_000 } else { 0 };
         assert_eq!(summary["depth_after_color_ns"], lag_ns, "{summary}");
         let scores = dir.path().join(format!("{camera}.parquet"));

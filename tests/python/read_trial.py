@@ -92,6 +92,7 @@ def main(path, real):
             "dropped_frames": last_meta.dropped_frames,
             "rig": last_meta.rig,
             "camera_model": last_meta.camera_model,
+            "color_readout_ms": last_meta.color_readout_ms,
             "depth_after_color_ns": depth_lags.pop() if len(depth_lags) == 1 else sorted(depth_lags),
             "action": {
                 "servo_deltas_deg": list(a.servo_deltas_deg),

@@ -15,6 +15,7 @@ use crate::score::segmented::SegmentedFrame;
 use crate::score::tables::TrialRow;
 use crate::segment::Segmenter;
 use crate::segment::region::RegionSegmenter;
+use crate::segment::rolling_shutter::RollingShutter;
 use crate::segment::sam::{ModelError, RuntimeOptions, SamModel};
 use softspin_schemas::camera::Intrinsics;
 use softspin_trial::{DamagePolicy, ReadError, Trial};
@@ -132,23 +133,33 @@ impl Segmenters {
 
     /// Identity of the segmenter's output, for the cache key.
     pub fn id(&self) -> Result<String, Arc<ModelError>> {
+        // The masks are turned back from a rolling shutter's rows (`:rs`), with the readout
+        // the trial's metadata gives (in its content hash).
         Ok(match self.model()? {
-            Some(m) => m.id().to_string(),
-            None => REGION_SEGMENTER_ID.to_string(),
+            Some(m) => format!("{}:rs", m.id()),
+            None => format!("{REGION_SEGMENTER_ID}:rs"),
         })
     }
 
     /// A fresh segmenter for one trial of frames with intrinsics `k`; `fingertip_box` places
-    /// the big models' fixed crop.
+    /// the big models' fixed crop; its masks are turned back to each frame's mid-exposure
+    /// from a rolling shutter read out over `color_readout_ms` ([`RollingShutter`]).
     pub fn make(
         &self,
         k: &Intrinsics,
         fingertip_box: &FingertipBox,
+        color_readout_ms: f64,
     ) -> Result<Box<dyn Segmenter>, Arc<ModelError>> {
-        match self.model()? {
-            Some(m) => Ok(Box::new(m.segmenter(k, fingertip_box).map_err(Arc::new)?)),
-            None => Ok(Box::new(RegionSegmenter::new(k.width, k.height))),
-        }
+        let inner: Box<dyn Segmenter> = match self.model()? {
+            Some(m) => Box::new(m.segmenter(k, fingertip_box).map_err(Arc::new)?),
+            None => Box::new(RegionSegmenter::new(k.width, k.height)),
+        };
+        Ok(Box::new(RollingShutter::new(
+            inner,
+            color_readout_ms,
+            k.width,
+            k.height,
+        )))
     }
 
     /// Loads the model and ONNX Runtime now, so a missing runtime or a wrong model is one
@@ -414,7 +425,7 @@ impl Scoring<'_> {
                         Err(e) => return Err(Failure::from(format!("{}: {e}", path.display()))),
                     };
                     let mut s = segmenters
-                        .make(&k, &config.fingertip_box)
+                        .make(&k, &config.fingertip_box, trial.color_readout_ms())
                         .map_err(|e| format!("{}: {e}", path.display()))?;
                     let m = s
                         .prompt(&frame, &prompts)

@@ -501,7 +501,7 @@ fn read_trial(
                         Err(e) => return Err(Refused(e.to_string())),
                     };
                     let mut s = segmenters
-                        .make(&k, &base.fingertip_box)
+                        .make(&k, &base.fingertip_box, trial.color_readout_ms())
                         .map_err(|e| Refused(e.to_string()))?;
                     let m = s
                         .prompt(&frame, &prompts)

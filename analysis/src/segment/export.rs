@@ -14,6 +14,7 @@ use softspin_trial::{ReadError, Trial};
 
 use crate::score::config::FingertipBox;
 use crate::score::markers::{MarkerError, find_prompts};
+use crate::segment::rolling_shutter::RollingShutter;
 use crate::segment::sam::{DecodeCall, ModelError, SamModel};
 use crate::segment::{SegmentError, Segmenter};
 
@@ -257,12 +258,17 @@ pub fn export(
     let trial = Trial::open(trial_path)?;
     let k = trial.calibration;
     let dir = OutDir::create(out)?;
-    let mut seg = model
-        .segmenter(&k, &FingertipBox::default())
-        .map_err(|source| ExportError::Model {
-            path: trial_path.into(),
-            source: Box::new(source),
-        })?;
+    let mut seg = RollingShutter::new(
+        model
+            .segmenter(&k, &FingertipBox::default())
+            .map_err(|source| ExportError::Model {
+                path: trial_path.into(),
+                source: Box::new(source),
+            })?,
+        trial.color_readout_ms(),
+        k.width,
+        k.height,
+    );
     let mut calls: Vec<DecodeCall> = Vec::new();
     let mut count = 0usize;
     let limit = max_frames.unwrap_or(usize::MAX);
@@ -289,14 +295,14 @@ pub fn export(
         })?;
         dir.mask(frame.index, &mask, (k.width, k.height))?;
         if logits {
-            let (w, h) = seg.mask_size();
+            let (w, h) = seg.inner().mask_size();
             dir.write(
                 &format!("logits_{:03}.npy", frame.index),
-                &npy_f32(seg.last_logits(), h, w),
+                &npy_f32(seg.inner().last_logits(), h, w),
             )?;
-            calls.push(seg.last_call().clone());
+            calls.push(seg.inner().last_call().clone());
             // video4: the memory made at this frame, and the memories fed before it.
-            if let Some((made, fed)) = seg.last_memory() {
+            if let Some((made, fed)) = seg.inner().last_memory() {
                 let rows = |v: &[f32], per: usize| v.len() / per.max(1);
                 let per = made.len();
                 dir.write(

@@ -4,7 +4,8 @@
 //! rest of the pipeline on its own.
 //!
 //! Submodules: [`sam`] (the SAM 2-layout ONNX model), [`crop`] (its region of interest),
-//! [`region`] (model-free region growing),
+//! [`region`] (model-free region growing), [`rolling_shutter`] (masks turned back to the
+//! frame's mid-exposure),
 //! [`manifest`] (model files and tensor names), [`runtime`] (finding and loading ONNX
 //! Runtime), [`export`] (`softspin segment`).
 
@@ -12,6 +13,7 @@ pub mod crop;
 pub mod export;
 pub mod manifest;
 pub mod region;
+pub mod rolling_shutter;
 pub mod runtime;
 pub mod sam;
 
@@ -33,4 +35,14 @@ pub trait Segmenter {
     fn prompt(&mut self, frame: &Frame, points_px: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError>;
     /// Segments the next frame, carrying the object over from the previous one.
     fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError>;
+}
+
+impl<S: Segmenter + ?Sized> Segmenter for Box<S> {
+    fn prompt(&mut self, frame: &Frame, points_px: &[[f64; 2]]) -> Result<Vec<bool>, SegmentError> {
+        (**self).prompt(frame, points_px)
+    }
+
+    fn propagate(&mut self, frame: &Frame) -> Result<Vec<bool>, SegmentError> {
+        (**self).propagate(frame)
+    }
 }

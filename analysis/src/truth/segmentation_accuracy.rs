@@ -110,7 +110,7 @@ pub fn measure_trial(
                     }
                 })?;
                 let mut s = segmenters
-                    .make(&k, &FingertipBox::default())
+                    .make(&k, &FingertipBox::default(), trial.color_readout_ms())
                     .map_err(|source| AccuracyError::Model {
                         path: path.into(),
                         source,

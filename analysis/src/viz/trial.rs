@@ -732,7 +732,7 @@ pub fn log_trial_every(
     }
     let scored = prompt.map_err(|e| e.to_string()).and_then(|p| {
         let mut seg = segmenters
-            .make(&k, &config.fingertip_box)
+            .make(&k, &config.fingertip_box, trial.color_readout_ms())
             .map_err(|e| e.to_string())?;
         score_frames_observed(
             &frames[p.position..],

@@ -479,6 +479,13 @@ impl Camera for SimRig {
     fn model(&self) -> String {
         self.camera.model.name().into()
     }
+
+    fn color_readout_ms(&self) -> f64 {
+        match &self.camera.model {
+            crate::d435::CameraModel::Ideal => 0.0,
+            crate::d435::CameraModel::D435(p) => p.color_readout_ms,
+        }
+    }
 }
 
 impl Hand for SimRig {

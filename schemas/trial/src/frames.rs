@@ -449,7 +449,13 @@ impl Trial {
         }
     }
 
-    /// The trial's file.
+    /// The colour camera's rolling-shutter readout its metadata gives, milliseconds (0: a
+    /// global shutter, a camera that does not say, or a trial recorded before it was kept).
+    pub fn color_readout_ms(&self) -> f64 {
+        self.metadata.as_ref().map_or(0.0, |m| m.color_readout_ms)
+    }
+
+    /// The trial file's path.
     pub fn path(&self) -> &Path {
         &self.path
     }

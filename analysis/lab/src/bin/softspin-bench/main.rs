@@ -500,10 +500,15 @@ fn steady_state_times(
     for p in paths {
         let trial = Trial::open(p)?;
         let k = trial.calibration;
-        let mut seg = model.segmenter(
-            &k,
-            &softspin_analysis::score::config::FingertipBox::default(),
-        )?;
+        let mut seg = softspin_analysis::segment::rolling_shutter::RollingShutter::new(
+            model.segmenter(
+                &k,
+                &softspin_analysis::score::config::FingertipBox::default(),
+            )?,
+            trial.color_readout_ms(),
+            k.width,
+            k.height,
+        );
         let mut prompted = false;
         trial.for_each_frame(&mut |frame| -> anyhow::Result<()> {
             if prompted {
@@ -511,12 +516,12 @@ fn steady_state_times(
             } else {
                 let prompts = find_prompts(&frame, k.width, k.height)?;
                 seg.prompt(&frame, &prompts)?;
-                let _first = seg.take_stage_times();
+                let _first = seg.inner_mut().take_stage_times();
                 prompted = true;
             }
             Ok(())
         })?;
-        total += seg.take_stage_times();
+        total += seg.inner_mut().take_stage_times();
     }
     Ok(total)
 }

@@ -226,10 +226,15 @@ fn stage_breakdown(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<St
         s.read_secs += t.elapsed().as_secs_f64();
         let k = trial.calibration;
         let t = Instant::now();
-        let mut seg = model.segmenter(
-            &k,
-            &softspin_analysis::score::config::FingertipBox::default(),
-        )?;
+        let mut seg = softspin_analysis::segment::rolling_shutter::RollingShutter::new(
+            model.segmenter(
+                &k,
+                &softspin_analysis::score::config::FingertipBox::default(),
+            )?,
+            trial.color_readout_ms(),
+            k.width,
+            k.height,
+        );
         s.sessions_secs += t.elapsed().as_secs_f64();
         s.trials += 1;
         let mut acc = Accumulator::new(k, config);
@@ -250,7 +255,7 @@ fn stage_breakdown(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<St
             s.frames += 1;
             Ok(())
         })?;
-        s.segment += seg.take_stage_times();
+        s.segment += seg.inner_mut().take_stage_times();
     }
     Ok(s)
 }

@@ -78,6 +78,13 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
                 m.rig, m.seed, m.software_version, m.frame_count, m.fps, m.dropped_frames
             );
             println!("  camera model {}", camera_model(&m.rig, &m.camera_model));
+            if m.color_readout_ms > 0.0 {
+                println!(
+                    "  colour rolling shutter read out in {} ms (scoring turns masks back to \
+                     mid-exposure)",
+                    m.color_readout_ms
+                );
+            }
             if let Some(a) = &m.action {
                 println!(
                     "  action: s = {:?} deg, d = {} s, g = {} mm",

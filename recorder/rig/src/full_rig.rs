@@ -165,6 +165,8 @@ pub struct RealRig {
     last_frame: Option<(u64, u32)>,
     /// The rig file's `[camera] camera_from_base` (the base's origin when not given).
     world_from_camera: Transform,
+    /// The rig file's `[camera] color_readout_ms` (0 when not given).
+    color_readout_ms: f64,
 }
 
 impl RealRig {
@@ -190,6 +192,8 @@ impl RealRig {
         let world_from_camera = crate::camera::config::camera_from_base(camera_table, &rig.path)
             .map_err(config)?
             .unwrap_or(FIXED_POSE);
+        let color_readout_ms =
+            crate::camera::config::color_readout_ms(camera_table, &rig.path).map_err(config)?;
         if arm_config.poses.is_none() {
             return Err(RealRigError::Config {
                 source: RigFileError::Invalid {
@@ -230,6 +234,7 @@ impl RealRig {
             hardware_offset_ns: None,
             last_frame: None,
             world_from_camera,
+            color_readout_ms,
         })
     }
 
@@ -363,6 +368,12 @@ impl Camera for RealRig {
 
     fn fps(&self) -> f64 {
         self.camera.fps()
+    }
+
+    /// The rig file's `[camera] color_readout_ms`: no source gives a D435's, so a lab
+    /// that measured its own says it there.
+    fn color_readout_ms(&self) -> f64 {
+        self.color_readout_ms
     }
 }
 

@@ -90,6 +90,33 @@ pub fn camera_from_base(
     })))
 }
 
+/// `[camera] color_readout_ms`: the colour sensor's rolling-shutter readout, first row to
+/// last, milliseconds, written into each trial's metadata so scoring turns a spinning
+/// object's mask back to mid-exposure; 0 (no correction) when the table does not give it.
+pub fn color_readout_ms(table: &toml::Table, path: &Path) -> Result<f64, RigFileError> {
+    let value = match table.get("color_readout_ms") {
+        None => return Ok(0.0),
+        Some(toml::Value::Float(f)) => *f,
+        Some(toml::Value::Integer(i)) => *i as f64,
+        Some(_) => f64::NAN,
+    };
+    if value.is_finite() && (0.0..=1000.0).contains(&value) {
+        Ok(value)
+    } else {
+        Err(RigFileError::Invalid {
+            path: path.to_path_buf(),
+            key: "camera.color_readout_ms".into(),
+            problem: format!(
+                "must be a number of milliseconds from 0 to 1000 (the colour sensor's \
+                 rolling-shutter readout, first row to last), not {}",
+                table
+                    .get("color_readout_ms")
+                    .map_or(String::new(), ToString::to_string)
+            ),
+        })
+    }
+}
+
 impl CameraConfig {
     /// Parses a `[camera]` table; errors name the key.
     pub fn from_table(table: &toml::Table, path: &Path) -> Result<Self, RigFileError> {
@@ -98,7 +125,7 @@ impl CameraConfig {
             key: format!("camera.{key}"),
             problem,
         };
-        const KEYS: [&str; 11] = [
+        const KEYS: [&str; 12] = [
             "kind",
             "serial",
             "file",
@@ -110,6 +137,7 @@ impl CameraConfig {
             "height",
             "fps",
             "camera_from_base",
+            "color_readout_ms",
         ];
         if let Some(key) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
             return Err(invalid(
@@ -127,6 +155,7 @@ impl CameraConfig {
         let base = path.parent().unwrap_or(Path::new("."));
         // Checked here so a bad pose is refused with the rest of the table.
         camera_from_base(table, path)?;
+        color_readout_ms(table, path)?;
         let whole =
             |key: &str, default: u32, range: std::ops::RangeInclusive<i64>| match table.get(key) {
                 None => Ok(default),
@@ -289,6 +318,20 @@ mod tests {
             .unwrap()
             .unwrap();
         assert_eq!(t.translation_m, [0.1, 0.0, 0.5]);
+        let readout = |text: &str| {
+            let table: toml::Table = toml::from_str(text).unwrap();
+            color_readout_ms(&table, Path::new("/lab/RIG.toml"))
+        };
+        assert_eq!(readout("kind = \"replay\"").unwrap(), 0.0);
+        assert_eq!(readout("color_readout_ms = 9.5").unwrap(), 9.5);
+        assert_eq!(readout("color_readout_ms = 10").unwrap(), 10.0);
+        for text in ["color_readout_ms = -1", "color_readout_ms = \"fast\""] {
+            let e = readout(text).unwrap_err().to_string();
+            assert!(
+                e.contains("camera.color_readout_ms") && e.contains("RIG.toml"),
+                "{e}"
+            );
+        }
         for (text, key) in [
             ("serial = \"\"", "camera.kind"),
             ("kind = \"webcam\"", "camera.kind"),

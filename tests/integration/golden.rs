@@ -24,7 +24,7 @@ const TRIAL_HASHES: [(&str, &str); 2] = [
 ];
 
 /// SHA-256 of the scores' identity, reward terms (as IEEE bits), labels and frame counts.
-const SCORES_HASH: &str = "a1ffa71afdf33f62d2db947149050c6de1fee5bcbcd4757a625d86223d6118dc";
+const SCORES_HASH: &str = "68ca338c99fdff823d14a56ceed4a5baf9fcddaa81b79e18c8385a06f29e1e1b";
 
 fn trial_hash(path: &Path) -> String {
     let mut h = Sha256::new();

@@ -66,6 +66,34 @@ fn shipped_model_masks_match_ground_truth_on_held_out_trials() {
     assert!(r.occluded.mean_iou >= 0.9, "occluded IoU {r:?}");
 }
 
+/// On a D435 trial the masks of a fast spin are turned back from what the rolling shutter's
+/// rows saw to the frame's mid-exposure, with the readout the trial's metadata keeps: without
+/// that the tips lie a pen's width sideways and the fast-spin IoU is about 0.8.
+#[test]
+fn d435_fast_spin_masks_match_ground_truth_at_mid_exposure() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.json");
+    let (s, d, g) = GOOD_PEN1;
+    write_plan(&plan, "pen1", &[("spin", s, d, g)]);
+    let out = dir.path().join("d435");
+    TestCommand::new("softspin-record")
+        .args(["run", "--object", "pen1", "--camera", "d435"])
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--out")
+        .arg(&out)
+        .args(["--seed", &HELD_OUT_SEED.to_string()])
+        .assert_ok();
+    let trial = softspin_trial::Trial::open(&out.join("spin.mcap")).unwrap();
+    assert_eq!(trial.color_readout_ms(), 11.0);
+    let (frames, _) = measure_trial(&out.join("spin.mcap"), &default_segmenters(2)).unwrap();
+    let r = report(&frames);
+    eprintln!("D435 IoU: {r:?}");
+    assert!(r.fast_spin.frames >= 5, "no fast-spin frames: {r:?}");
+    assert!(r.all.mean_iou >= 0.9, "mean IoU {r:?}");
+    assert!(r.fast_spin.mean_iou >= 0.87, "fast-spin IoU {r:?}");
+}
+
 #[test]
 fn rust_logits_match_python_onnxruntime_on_prompted_and_propagated_frames() {
     let dir = tempfile::tempdir().unwrap();

@@ -170,7 +170,8 @@ fn motion_between(before: &MaskPose, after: &MaskPose, dt_s: f64) -> Motion {
 }
 
 /// `mask` (what each row saw) at the frame's mid-exposure: each output pixel takes the
-/// pixel its point had moved to at its source row's time (two fixed-point steps on the row).
+/// pixel its point had moved to at its source row's time (two fixed-point steps on the row:
+/// the output row's time, then the row that gives).
 /// None when no pixel moves by [`UNSKEW_MIN_PX`].
 fn unskew(
     mask: &[bool],
@@ -193,24 +194,59 @@ fn unskew(
     let margin = reach_px.ceil() as usize + 2;
     let (bu0, bu1) = (u0.saturating_sub(margin), (u1 + margin).min(width));
     let (bv0, bv1) = (v0.saturating_sub(margin), (v1 + margin).min(height));
+    let omega = motion.omega_rad_s;
+    // Each row's mask columns: an output pixel can only take a mask pixel within `margin`
+    // rows and columns of it, so each output row need only look at the columns its nearby
+    // rows' spans reach (a thin pen's rows are a few dozen pixels wide, its box hundreds).
+    let spans: Vec<Option<(usize, usize)>> = (v0..v1)
+        .map(|v| {
+            let row = &mask[v * width + u0..v * width + u1];
+            let first = row.iter().position(|&m| m)?;
+            let last = row.iter().rposition(|&m| m)?;
+            Some((u0 + first, u0 + last + 1))
+        })
+        .collect();
     let mut out = mask.to_vec();
     for qv in bv0..bv1 {
+        let near = qv.saturating_sub(margin).max(v0)..(qv + margin + 1).min(v1);
+        let Some((lo, hi)) = near
+            .filter_map(|v| spans[v - v0])
+            .reduce(|(a, b), (c, d)| (a.min(c), b.max(d)))
+        else {
+            continue;
+        };
+        let (cu0, cu1) = (lo.saturating_sub(margin).max(bu0), (hi + margin).min(bu1));
         let qy = qv as f64 + 0.5;
-        for qu in bu0..bu1 {
-            let qx = qu as f64 + 0.5;
-            let (du, dv) = (qx - cu, qy - cv);
-            let (mut pu, mut pv) = (qx, qy);
-            for _ in 0..2 {
-                let dt = row_time_s(pv, height, readout_ms);
-                let (s, c) = (motion.omega_rad_s * dt).sin_cos();
-                pu = cu + vu * dt + c * du - s * dv;
-                pv = cv + vv * dt + s * du + c * dv;
-            }
+        let dv = qy - cv;
+        // The first step takes the output row's time: one sine and cosine per row.
+        let dt0 = row_time_s(qy, height, readout_ms);
+        let (s0, c0) = (omega * dt0).sin_cos();
+        for qu in cu0..cu1 {
+            let du = qu as f64 + 0.5 - cu;
+            let pv0 = cv + vv * dt0 + s0 * du + c0 * dv;
+            // The second, the source row's time; its angle is small (under 0.1 rad at 3
+            // turns/s and a 20 ms readout), so a series to a^5 is exact to 1e-9.
+            let dt = row_time_s(pv0, height, readout_ms);
+            let (s, c) = small_sin_cos(omega * dt);
+            let pu = cu + vu * dt + c * du - s * dv;
+            let pv = cv + vv * dt + s * du + c * dv;
             let inside = pu >= 0.0 && pv >= 0.0 && pu < width as f64 && pv < height as f64;
             out[qv * width + qu] = inside && mask[pv as usize * width + pu as usize];
         }
     }
     Some(out)
+}
+
+/// `(sin a, cos a)` by their series to the fifth and sixth power: for |a| < 0.3 within
+/// 5e-8 (a^7 / 5040), and far cheaper than `sin_cos` per pixel.
+fn small_sin_cos(a: f64) -> (f64, f64) {
+    if a.abs() > 0.3 {
+        return a.sin_cos();
+    }
+    let a2 = a * a;
+    let sin = a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0));
+    let cos = 1.0 - a2 / 2.0 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0));
+    (sin, cos)
 }
 
 #[cfg(test)]
@@ -249,6 +285,19 @@ mod tests {
         let inter = a.iter().zip(b).filter(|(x, y)| **x && **y).count();
         let union = a.iter().zip(b).filter(|(x, y)| **x || **y).count();
         inter as f64 / union as f64
+    }
+
+    #[test]
+    fn the_small_angle_series_matches_sin_and_cos() {
+        for i in -300..=300 {
+            let a = f64::from(i) * 1e-3;
+            let (s, c) = small_sin_cos(a);
+            assert!(
+                (s - a.sin()).abs() < 5e-8 && (c - a.cos()).abs() < 5e-8,
+                "{a}"
+            );
+        }
+        assert_eq!(small_sin_cos(1.0), 1.0f64.sin_cos());
     }
 
     #[test]

@@ -123,14 +123,14 @@ pub fn record_trial_with<R: Rig>(
     let k = rig.intrinsics();
     let fps = rig.fps();
     let rig_name = rig.name();
-    let camera_model = CameraInfo {
+    let camera = CameraInfo {
         model: rig.model(),
         color_readout_ms: rig.color_readout_ms(),
     };
     w.write(
         topics::METADATA,
         0,
-        &info.metadata(&rig_name, &camera_model, fps, &Counts::default(), false, ""),
+        &info.metadata(&rig_name, &camera, fps, &Counts::default(), false, ""),
     )?;
     w.write_calibration(0, &k)?;
     w.write_transform(
@@ -151,7 +151,7 @@ pub fn record_trial_with<R: Rig>(
         Err(Stop::Write(e)) => return Err(e.into()),
         Err(Stop::Rig(source)) => {
             let fault = source.to_string();
-            let meta = info.metadata(&rig_name, &camera_model, fps, &counts, false, &fault);
+            let meta = info.metadata(&rig_name, &camera, fps, &counts, false, &fault);
             let time_ns = rig.now_ns().max(counts.last_tick_ns);
             // When the file cannot be closed either, the rig's failure is still the error to
             // report; the file then holds what its last flush wrote.
@@ -176,7 +176,7 @@ pub fn record_trial_with<R: Rig>(
         };
         w.write(topics::SIM_OUTCOME, end_ns, &msg)?;
     }
-    let meta = info.metadata(&rig_name, &camera_model, fps, &counts, true, "");
+    let meta = info.metadata(&rig_name, &camera, fps, &counts, true, "");
     Ok(w.finish(end_ns, &meta)?)
 }
 

@@ -258,16 +258,14 @@ pub fn export(
     let trial = Trial::open(trial_path)?;
     let k = trial.calibration;
     let dir = OutDir::create(out)?;
-    let mut seg = RollingShutter::new(
+    let mut seg = RollingShutter::for_trial(
         model
             .segmenter(&k, &FingertipBox::default())
             .map_err(|source| ExportError::Model {
                 path: trial_path.into(),
                 source: Box::new(source),
             })?,
-        trial.color_readout_ms(),
-        k.width,
-        k.height,
+        &trial,
     );
     let mut calls: Vec<DecodeCall> = Vec::new();
     let mut count = 0usize;

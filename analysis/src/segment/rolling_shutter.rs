@@ -65,6 +65,13 @@ impl<S: Segmenter> RollingShutter<S> {
         }
     }
 
+    /// Wraps `inner` for the frames of `trial`: its calibration's size, the readout its
+    /// metadata gives.
+    pub fn for_trial(inner: S, trial: &softspin_trial::Trial) -> Self {
+        let k = &trial.calibration;
+        RollingShutter::new(inner, trial.color_readout_ms(), k.width, k.height)
+    }
+
     /// The wrapped segmenter.
     pub fn inner(&self) -> &S {
         &self.inner

@@ -500,14 +500,12 @@ fn steady_state_times(
     for p in paths {
         let trial = Trial::open(p)?;
         let k = trial.calibration;
-        let mut seg = softspin_analysis::segment::rolling_shutter::RollingShutter::new(
+        let mut seg = softspin_analysis::segment::rolling_shutter::RollingShutter::for_trial(
             model.segmenter(
                 &k,
                 &softspin_analysis::score::config::FingertipBox::default(),
             )?,
-            trial.color_readout_ms(),
-            k.width,
-            k.height,
+            &trial,
         );
         let mut prompted = false;
         trial.for_each_frame(&mut |frame| -> anyhow::Result<()> {

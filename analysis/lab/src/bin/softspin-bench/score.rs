@@ -226,14 +226,12 @@ fn stage_breakdown(paths: &[PathBuf], config: &ScoreConfig) -> anyhow::Result<St
         s.read_secs += t.elapsed().as_secs_f64();
         let k = trial.calibration;
         let t = Instant::now();
-        let mut seg = softspin_analysis::segment::rolling_shutter::RollingShutter::new(
+        let mut seg = softspin_analysis::segment::rolling_shutter::RollingShutter::for_trial(
             model.segmenter(
                 &k,
                 &softspin_analysis::score::config::FingertipBox::default(),
             )?,
-            trial.color_readout_ms(),
-            k.width,
-            k.height,
+            &trial,
         );
         s.sessions_secs += t.elapsed().as_secs_f64();
         s.trials += 1;

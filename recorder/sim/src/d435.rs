@@ -151,6 +151,10 @@ pub struct D435Params {
     pub color_sigma: f32,
     /// Spacing of the sub-frames an exposure is integrated over, milliseconds.
     pub sub_frame_ms: f64,
+    /// A primitive that moves less than this in the image over a frame's readout and
+    /// exposure is drawn once, at mid-exposure, pixels (the renderer samples one ray per
+    /// pixel centre, so its edges are already within half a pixel).
+    pub sub_frame_still_px: f64,
     /// Scene brightness relative to the rig's usual light, after auto exposure (1: as
     /// exposed; randomised when training the segmenter).
     pub light_gain: f64,
@@ -183,6 +187,7 @@ impl Default for D435Params {
             },
             color_sigma: 2.5,
             sub_frame_ms: 2.0,
+            sub_frame_still_px: 0.5,
             light_gain: 1.0,
             floor_checker_mm: 30.0,
             floor_contrast: 1.0,
@@ -204,7 +209,7 @@ const FRAME_PERIOD_MS: f64 = 1000.0 / 30.0;
 
 impl D435Params {
     /// Every parameter `set` takes, by name.
-    pub const NAMES: [&'static str; 22] = [
+    pub const NAMES: [&'static str; 23] = [
         "color_exposure_ms",
         "color_readout_ms",
         "depth_exposure_ms",
@@ -224,6 +229,7 @@ impl D435Params {
         "warmup.frames",
         "color_sigma",
         "sub_frame_ms",
+        "sub_frame_still_px",
         "light_gain",
         "floor_checker_mm",
         "floor_contrast",
@@ -262,6 +268,7 @@ impl D435Params {
             "warmup.frames" => self.warmup.frames = whole(value)?,
             "color_sigma" => self.color_sigma = value as f32,
             "sub_frame_ms" => self.sub_frame_ms = value,
+            "sub_frame_still_px" => self.sub_frame_still_px = value,
             "light_gain" => self.light_gain = value,
             "floor_checker_mm" => self.floor_checker_mm = value,
             "floor_contrast" => self.floor_contrast = value,
@@ -333,6 +340,7 @@ impl D435Params {
         in_range("warmup.first_gain", self.warmup.first_gain, 0.0, 1.0)?;
         in_range("color_sigma", f64::from(self.color_sigma), 0.0, 100.0)?;
         in_range("sub_frame_ms", self.sub_frame_ms, 0.05, 10.0)?;
+        in_range("sub_frame_still_px", self.sub_frame_still_px, 0.0, 10.0)?;
         in_range("light_gain", self.light_gain, 0.05, 4.0)?;
         in_range("floor_checker_mm", self.floor_checker_mm, 1.0, 1000.0)?;
         in_range("floor_contrast", self.floor_contrast, 0.0, 3.0)?;
@@ -509,6 +517,7 @@ pub fn exposed_color(
             color_sigma: params.color_sigma,
             noise_seed,
             frame_index,
+            still_px: params.sub_frame_still_px,
         },
     )
 }
@@ -629,6 +638,10 @@ pub fn depth_frame(
     out
 }
 
+/// Columns of colour a depth pixel's footprint is written over without a branch (a D435's
+/// covers at most three: 1.6 pixels wide at any depth).
+const FOOTPRINT_COLUMNS: usize = 3;
+
 /// librealsense's `align_z_to_other` (src/proc/align.cpp): each valid depth pixel's corners
 /// deprojected at its depth, moved to the colour camera, projected; the colour rectangle
 /// between them gets the pixel's depth, the nearest winning; a rectangle leaving the image
@@ -684,12 +697,27 @@ pub fn align_to_color(
             if x0 < 0 || y0 < 0 || x1 >= wc || y1 >= hc || x1 < x0 || y1 < y0 {
                 continue;
             }
-            let (x0, y0) = (x0 as usize, y0 as usize);
+            let (x0, y0, last) = (x0 as usize, y0 as usize, (x1 - x0) as usize);
             let row = |y: usize| y * wc as usize;
-            for y in y0..=y1 as usize {
-                for px in &mut out[row(y) + x0..=row(y) + x1 as usize] {
-                    // The nearer of the two, 0 (nothing yet) counting as the farthest.
-                    *px = px.wrapping_sub(1).min(d - 1).wrapping_add(1);
+            // The nearer of the two, 0 (nothing yet) counting as the farthest.
+            let nearer = |px: u16| px.wrapping_sub(1).min(d - 1).wrapping_add(1);
+            if last < FOOTPRINT_COLUMNS && x0 + FOOTPRINT_COLUMNS <= wc as usize {
+                // A footprint 1.6 colour pixels wide covers one or two columns, unpredictably:
+                // write a fixed run of columns, those past the footprint unchanged, without a
+                // branch.
+                for y in y0..=y1 as usize {
+                    let start = row(y) + x0;
+                    let cells = &mut out[start..start + FOOTPRINT_COLUMNS];
+                    for (k, px) in cells.iter_mut().enumerate() {
+                        let near = nearer(*px);
+                        *px = if k <= last { near } else { *px };
+                    }
+                }
+            } else {
+                for y in y0..=y1 as usize {
+                    for px in &mut out[row(y) + x0..=row(y) + x1 as usize] {
+                        *px = nearer(*px);
+                    }
                 }
             }
         }
@@ -717,7 +745,35 @@ pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
         ]
     };
     rgb.par_chunks_exact_mut(width * 3).for_each(|row| {
-        for pair in row.chunks_exact_mut(6) {
+        // Blocks of pairs, each channel in its own lane array, so that the arithmetic
+        // vectorises; the row's last pairs (fewer than a block) one at a time.
+        let mut blocks = row.chunks_exact_mut(6 * YUYV_BLOCK_PAIRS);
+        for block in &mut blocks {
+            let mut p = [[0_i32; YUYV_BLOCK_PAIRS]; 6];
+            for (i, pair) in block.chunks_exact(6).enumerate() {
+                for (c, &byte) in pair.iter().enumerate() {
+                    p[c][i] = i32::from(byte);
+                }
+            }
+            let mut out = [[0_u8; YUYV_BLOCK_PAIRS]; 6];
+            for i in 0..YUYV_BLOCK_PAIRS {
+                let (r, g, b) = (p[0][i] + p[3][i], p[1][i] + p[4][i], p[2][i] + p[5][i]);
+                let u = ((-38 * r - 74 * g + 112 * b + 256) >> 9) + 128;
+                let v = ((112 * r - 94 * g - 18 * b + 256) >> 9) + 128;
+                let first = to_rgb(luma(p[0][i], p[1][i], p[2][i]), u, v);
+                let second = to_rgb(luma(p[3][i], p[4][i], p[5][i]), u, v);
+                for c in 0..3 {
+                    out[c][i] = first[c];
+                    out[3 + c][i] = second[c];
+                }
+            }
+            for (i, pair) in block.chunks_exact_mut(6).enumerate() {
+                for (c, byte) in pair.iter_mut().enumerate() {
+                    *byte = out[c][i];
+                }
+            }
+        }
+        for pair in blocks.into_remainder().chunks_exact_mut(6) {
             let p = [0, 1, 2, 3, 4, 5].map(|i| i32::from(pair[i]));
             let (r, g, b) = (p[0] + p[3], p[1] + p[4], p[2] + p[5]);
             // The pair's mean chroma.
@@ -730,6 +786,9 @@ pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
         }
     });
 }
+
+/// Pixel pairs [`yuyv_round_trip`] converts at once.
+const YUYV_BLOCK_PAIRS: usize = 16;
 
 #[cfg(test)]
 mod tests {
@@ -930,6 +989,41 @@ mod tests {
         // Rounding of the two RGB triples alone; the frame before YUYV differs far more.
         assert!(worst(&frame.rgb) <= 2.5, "{}", worst(&frame.rgb));
         assert!(worst(&plain) > 20.0, "{}", worst(&plain));
+    }
+
+    #[test]
+    fn yuyv_conversion_equals_librealsense_s_pair_by_pair_integer_formulas() {
+        // One pair at a time, as librealsense's `unpack_yuy2` converts (and the camera's
+        // encoder averaged the pair's chroma).
+        let reference = |rgb: &mut [u8], width: usize| {
+            for row in rgb.chunks_exact_mut(width * 3) {
+                for pair in row.chunks_exact_mut(6) {
+                    let p: Vec<i32> = pair.iter().map(|&b| i32::from(b)).collect();
+                    let (r, g, b) = (p[0] + p[3], p[1] + p[4], p[2] + p[5]);
+                    let u = ((-38 * r - 74 * g + 112 * b + 256) >> 9) + 128;
+                    let v = ((112 * r - 94 * g - 18 * b + 256) >> 9) + 128;
+                    for (i, px) in pair.chunks_exact_mut(3).enumerate() {
+                        let q = &p[3 * i..3 * i + 3];
+                        let y = ((66 * q[0] + 129 * q[1] + 25 * q[2] + 128) >> 8) + 16;
+                        let (c, d, e) = (y - 16, u - 128, v - 128);
+                        let clamp = |x: i32| (x >> 8).clamp(0, 255) as u8;
+                        px[0] = clamp(298 * c + 409 * e + 128);
+                        px[1] = clamp(298 * c - 100 * d - 208 * e + 128);
+                        px[2] = clamp(298 * c + 516 * d + 128);
+                    }
+                }
+            }
+        };
+        // Widths with and without a partial block and an odd last pixel; every byte value.
+        for width in [640_usize, 75, 33] {
+            let rgb: Vec<u8> = (0..width * 3 * 4)
+                .map(|i| ((i * 7919 + i / 3) % 256) as u8)
+                .collect();
+            let (mut ours, mut theirs) = (rgb.clone(), rgb);
+            yuyv_round_trip(&mut ours, width);
+            reference(&mut theirs, width);
+            assert_eq!(ours, theirs, "width {width}");
+        }
     }
 
     #[test]

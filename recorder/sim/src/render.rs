@@ -975,10 +975,6 @@ pub struct PreparedScene {
     height: usize,
 }
 
-/// Largest move of a primitive's coordinates, metres, that still counts as standing still
-/// between two sub-frames (10 um: a hundredth of a pixel at the rig's distances).
-const STILL_M: f64 = 1e-5;
-
 /// The gain and noise of an exposure-integrated frame (see [`render_exposure`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExposureNoise {
@@ -990,6 +986,9 @@ pub struct ExposureNoise {
     pub noise_seed: u64,
     /// Frame index (the noise differs per frame).
     pub frame_index: u32,
+    /// Largest move in the image, pixels, of a primitive between the mid-exposure scene and
+    /// any sample's that still counts as standing still: it is drawn once, at mid-exposure.
+    pub still_px: f64,
 }
 
 /// Key of noise stream `stream` of frame `frame_index` (the camera models' own streams,
@@ -1196,25 +1195,42 @@ impl RowScratch {
     }
 }
 
-/// Which primitives of `scene` differ (by more than [`STILL_M`]) from `base`'s; all of them
-/// when the two do not hold the same primitives.
-fn moving_primitives(base: &Scene, scene: &Scene) -> Vec<bool> {
+/// Which primitives of `scene` moved in the image by more than `still_px` pixels (focal length
+/// `f_px`) from where `base` has them: a defining point's projection or a radius's image size;
+/// all of them when the two do not hold the same primitives, and any primitive with a point at
+/// or behind the camera's plane.
+fn moving_primitives(base: &Scene, scene: &Scene, f_px: f64, still_px: f64) -> Vec<bool> {
     let n = base.capsules.len() + base.spheres.len();
     if scene.capsules.len() != base.capsules.len() || scene.spheres.len() != base.spheres.len() {
         return vec![true; n];
     }
-    let far = |a: &[f64; 3], b: &[f64; 3]| (0..3).any(|i| (a[i] - b[i]).abs() > STILL_M);
+    // Image position (in units of the focal length) and the image size of radius `r`.
+    let image = |p: &[f64; 3], r: f64| [p[0] / p[2], p[1] / p[2], r / p[2]];
+    let limit = still_px / f_px;
+    let far = |(a, ra): (&[f64; 3], f64), (b, rb): (&[f64; 3], f64)| {
+        if a[2].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+            || b[2].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+        {
+            return true;
+        }
+        let (ia, ib) = (image(a, ra), image(b, rb));
+        // Not `<=`, so that a NaN counts as moving.
+        !(0..3).all(|i| (ia[i] - ib[i]).abs() <= limit)
+    };
     let mut moving: Vec<bool> = base
         .capsules
         .iter()
         .zip(&scene.capsules)
-        .map(|(a, b)| far(&a.a_m, &b.a_m) || far(&a.b_m, &b.b_m) || a.radius_m != b.radius_m)
+        .map(|(a, b)| {
+            far((&a.a_m, a.radius_m), (&b.a_m, b.radius_m))
+                || far((&a.b_m, a.radius_m), (&b.b_m, b.radius_m))
+        })
         .collect();
     moving.extend(
         base.spheres
             .iter()
             .zip(&scene.spheres)
-            .map(|(a, b)| far(&a.center_m, &b.center_m) || a.radius_m != b.radius_m),
+            .map(|(a, b)| far((&a.center_m, a.radius_m), (&b.center_m, b.radius_m))),
     );
     moving
 }
@@ -1238,6 +1254,7 @@ pub fn render_exposure(
         color_sigma,
         noise_seed,
         frame_index,
+        still_px,
     } = *exposure;
     let (w, h) = (intr.width as usize, intr.height as usize);
     let n = w * h;
@@ -1263,7 +1280,10 @@ pub fn render_exposure(
     }
     let mut moving = vec![false; base_scene.capsules.len() + base_scene.spheres.len()];
     for (s, _) in scenes.iter().zip(&used).filter(|(_, u)| **u) {
-        for (m, n) in moving.iter_mut().zip(moving_primitives(base_scene, s)) {
+        for (m, n) in moving
+            .iter_mut()
+            .zip(moving_primitives(base_scene, s, intr.fx, still_px))
+        {
             *m |= n;
         }
     }

@@ -873,6 +873,42 @@ mod tests {
     }
 
     #[test]
+    fn a_pen_turning_under_the_still_threshold_is_cast_once_and_one_above_it_is_blurred() {
+        let p = D435Params::default();
+        let instant = D435Params {
+            color_exposure_ms: 0.0,
+            color_readout_ms: 0.0,
+            ..p
+        };
+        // The pen's tips, 0.075 m from its centre at 0.4 m, sit this many pixels out.
+        let tip_px = 0.075 / 0.4 * INTRINSICS.fx;
+        let half_span_s = (p.color_readout_ms + p.color_exposure_ms) / 2.0 * 1e-3;
+        let render = |tip_move_px: f64, params: &D435Params| {
+            let omega = tip_move_px / tip_px / half_span_s;
+            let scene_at =
+                |t_ns: i64| pen(0.4, 0.3 + omega * t_ns as f64 * 1e-9, 0.075, 0.005, 0.6);
+            exposed_color(&scene_at, 0, &INTRINSICS, params, 1, 0, 10).rgb
+        };
+        // A tip moving 0.4 px either side of mid-exposure: the frame of its mid-exposure
+        // instant, bit for bit; with no threshold, its few edge pixels are blurred.
+        let slow = 0.8 * p.sub_frame_still_px;
+        assert_eq!(render(slow, &p), render(slow, &instant));
+        let no_threshold = D435Params {
+            sub_frame_still_px: 0.0,
+            ..p
+        };
+        assert_ne!(render(slow, &no_threshold), render(slow, &instant));
+        // 3 px either side: smeared and skewed.
+        let fast = 3.0;
+        let changed = render(fast, &p)
+            .iter()
+            .zip(render(fast, &instant))
+            .filter(|(a, b)| a.abs_diff(*b) > 20)
+            .count();
+        assert!(changed > 100, "{changed} bytes changed");
+    }
+
+    #[test]
     fn a_spinning_pen_smears_by_its_angular_speed_times_the_exposure() {
         let turns_per_s = 3.0;
         let omega = turns_per_s * std::f64::consts::TAU;

@@ -732,18 +732,6 @@ pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
     if width < 2 {
         return;
     }
-    // BT.601 studio range in 8-bit fixed point (the camera's encoder), and librealsense's
-    // `yuy2` to RGB conversion back.
-    let luma = |r: i32, g: i32, b: i32| ((66 * r + 129 * g + 25 * b + 128) >> 8) + 16;
-    let to_rgb = |y: i32, u: i32, v: i32| -> [u8; 3] {
-        let (c, d, e) = (y - 16, u - 128, v - 128);
-        let clamp = |x: i32| (x >> 8).clamp(0, 255) as u8;
-        [
-            clamp(298 * c + 409 * e + 128),
-            clamp(298 * c - 100 * d - 208 * e + 128),
-            clamp(298 * c + 516 * d + 128),
-        ]
-    };
     rgb.par_chunks_exact_mut(width * 3).for_each(|row| {
         // Blocks of pairs, each channel in its own lane array, so that the arithmetic
         // vectorises; the row's last pairs (fewer than a block) one at a time.
@@ -757,14 +745,9 @@ pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
             }
             let mut out = [[0_u8; YUYV_BLOCK_PAIRS]; 6];
             for i in 0..YUYV_BLOCK_PAIRS {
-                let (r, g, b) = (p[0][i] + p[3][i], p[1][i] + p[4][i], p[2][i] + p[5][i]);
-                let u = ((-38 * r - 74 * g + 112 * b + 256) >> 9) + 128;
-                let v = ((112 * r - 94 * g - 18 * b + 256) >> 9) + 128;
-                let first = to_rgb(luma(p[0][i], p[1][i], p[2][i]), u, v);
-                let second = to_rgb(luma(p[3][i], p[4][i], p[5][i]), u, v);
-                for c in 0..3 {
-                    out[c][i] = first[c];
-                    out[3 + c][i] = second[c];
+                let pair = yuyv_pair([0, 1, 2, 3, 4, 5].map(|c| p[c][i]));
+                for c in 0..6 {
+                    out[c][i] = pair[c];
                 }
             }
             for (i, pair) in block.chunks_exact_mut(6).enumerate() {
@@ -774,17 +757,34 @@ pub fn yuyv_round_trip(rgb: &mut [u8], width: usize) {
             }
         }
         for pair in blocks.into_remainder().chunks_exact_mut(6) {
-            let p = [0, 1, 2, 3, 4, 5].map(|i| i32::from(pair[i]));
-            let (r, g, b) = (p[0] + p[3], p[1] + p[4], p[2] + p[5]);
-            // The pair's mean chroma.
-            let u = ((-38 * r - 74 * g + 112 * b + 256) >> 9) + 128;
-            let v = ((112 * r - 94 * g - 18 * b + 256) >> 9) + 128;
-            let first = to_rgb(luma(p[0], p[1], p[2]), u, v);
-            let second = to_rgb(luma(p[3], p[4], p[5]), u, v);
-            pair[0..3].copy_from_slice(&first);
-            pair[3..6].copy_from_slice(&second);
+            let converted = yuyv_pair([0, 1, 2, 3, 4, 5].map(|c| i32::from(pair[c])));
+            pair.copy_from_slice(&converted);
         }
     });
+}
+
+/// One horizontal pixel pair (r, g, b, r, g, b) through YUYV: its two lumas and its mean
+/// chroma in BT.601 studio range, 8-bit fixed point (the camera's encoder), then
+/// librealsense's integer `yuy2` to RGB conversion back.
+#[inline(always)]
+fn yuyv_pair(p: [i32; 6]) -> [u8; 6] {
+    let luma = |r: i32, g: i32, b: i32| ((66 * r + 129 * g + 25 * b + 128) >> 8) + 16;
+    let (r, g, b) = (p[0] + p[3], p[1] + p[4], p[2] + p[5]);
+    let u = ((-38 * r - 74 * g + 112 * b + 256) >> 9) + 128;
+    let v = ((112 * r - 94 * g - 18 * b + 256) >> 9) + 128;
+    let (d, e) = (u - 128, v - 128);
+    let clamp = |x: i32| (x >> 8).clamp(0, 255) as u8;
+    let to_rgb = |y: i32| {
+        let c = y - 16;
+        [
+            clamp(298 * c + 409 * e + 128),
+            clamp(298 * c - 100 * d - 208 * e + 128),
+            clamp(298 * c + 516 * d + 128),
+        ]
+    };
+    let [r0, g0, b0] = to_rgb(luma(p[0], p[1], p[2]));
+    let [r1, g1, b1] = to_rgb(luma(p[3], p[4], p[5]));
+    [r0, g0, b0, r1, g1, b1]
 }
 
 /// Pixel pairs [`yuyv_round_trip`] converts at once.

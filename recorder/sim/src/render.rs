@@ -1208,13 +1208,11 @@ fn moving_primitives(base: &Scene, scene: &Scene, f_px: f64, still_px: f64) -> V
     let image = |p: &[f64; 3], r: f64| [p[0] / p[2], p[1] / p[2], r / p[2]];
     let limit = still_px / f_px;
     let far = |(a, ra): (&[f64; 3], f64), (b, rb): (&[f64; 3], f64)| {
-        if a[2].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
-            || b[2].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
-        {
+        if a[2] <= 0.0 || b[2] <= 0.0 {
             return true;
         }
         let (ia, ib) = (image(a, ra), image(b, rb));
-        // Not `<=`, so that a NaN counts as moving.
+        // Not `>`, so that a NaN (a NaN depth too) counts as moving.
         !(0..3).all(|i| (ia[i] - ib[i]).abs() <= limit)
     };
     let mut moving: Vec<bool> = base

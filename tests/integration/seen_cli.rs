@@ -367,3 +367,80 @@ fn a_search_without_a_success_restarts_at_each_asked_generation_with_the_restart
     );
     assert!((servo_ratio - 1.5).abs() < 0.05, "servo {servo_ratio}");
 }
+
+/// `--servo-step-by-id` widens one servo's first look and no other's, is kept in
+/// campaign.json, and a resume that asks for other factors, or a list of the wrong length, is
+/// refused with what it holds.
+#[test]
+fn a_servo_s_own_step_widens_its_first_look_alone_and_is_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, by_id: &str| {
+        let out = dir.path().join(name);
+        let o = campaign(
+            &out,
+            &[
+                "--generations",
+                "1",
+                "--score",
+                "seen",
+                "--servo-step-by-id",
+                by_id,
+            ],
+        );
+        (out, o)
+    };
+    let servo_deltas = |out: &Path| -> Vec<[f64; 6]> {
+        let plan: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("gen000/plan.json")).unwrap()).unwrap();
+        plan["candidates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                let s = &c["action"]["servo_deltas_deg"];
+                std::array::from_fn(|i| s[i].as_f64().unwrap())
+            })
+            .collect()
+    };
+    let (even, o) = run("even", "1,1,1,1,1,1");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (wide, o) = run("wide", "1,1,1,1,3,1");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let initial = softspin_schemas::action::Action::INITIAL.servo_deltas_deg;
+    for (e, w) in servo_deltas(&even).iter().zip(servo_deltas(&wide)) {
+        for i in [0, 1, 2, 3, 5] {
+            assert_eq!(e[i].to_bits(), w[i].to_bits(), "servo {i}: {e:?} {w:?}");
+        }
+        // The same draw, three times as far from the initial action (the bounds' transform
+        // is close to linear within a few steps of the centre).
+        let ratio = (w[4] - initial[4]) / (e[4] - initial[4]);
+        assert!((ratio - 3.0).abs() < 0.05, "servo 4: {e:?} {w:?}");
+    }
+    let settings: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(wide.join("campaign.json")).unwrap()).unwrap();
+    assert_eq!(
+        settings["servo_step_by_id"],
+        serde_json::json!([1.0, 1.0, 1.0, 1.0, 3.0, 1.0])
+    );
+    let o = campaign(
+        &wide,
+        &[
+            "--generations",
+            "2",
+            "--score",
+            "seen",
+            "--servo-step-by-id",
+            "1,1,1,1,1,1",
+        ],
+    );
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(err.contains("[1.0, 1.0, 1.0, 1.0, 3.0, 1.0]"), "{err}");
+    let (_, o) = run("short", "1,2");
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("--servo-step-by-id takes 6 numbers") && err.contains("not 2"),
+        "{err}"
+    );
+}

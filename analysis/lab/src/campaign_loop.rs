@@ -445,6 +445,8 @@ pub fn run(
             || found.sigma0.to_bits() != settings.sigma0.to_bits()
             || found.grasp_step.to_bits() != settings.grasp_step.to_bits()
             || found.servo_step.to_bits() != settings.servo_step.to_bits()
+            || found.servo_step_by_id.map(f64::to_bits)
+                != settings.servo_step_by_id.map(f64::to_bits)
             || found.narrow_at_first_success.to_bits() != settings.narrow_at_first_success.to_bits()
             || found.restart_after != settings.restart_after
             || found.restart_steps() != settings.restart_steps()
@@ -517,13 +519,14 @@ fn camera_name(camera: &str) -> &str {
 
 fn describe(s: &CampaignSettings) -> String {
     format!(
-        "a campaign for {} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {}, narrowed by {} at the first success, {}, {:?} confirmation, {}, the {} camera, seed {})",
+        "a campaign for {} in the {:?} space (population {}, sigma0 {}, grasp step {}, servo step {} (by servo id {:?}), narrowed by {} at the first success, {}, {:?} confirmation, {}, the {} camera, seed {})",
         s.object,
         s.space,
         s.popsize,
         s.sigma0,
         s.grasp_step,
         s.servo_step,
+        s.servo_step_by_id,
         s.narrow_at_first_success,
         match s.restart_after.as_slice() {
             [] => "no restart".to_string(),

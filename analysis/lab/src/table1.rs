@@ -73,6 +73,8 @@ pub struct Search {
     pub confirmation: Confirmation,
     /// [`CampaignSettings::servo_step`].
     pub servo_step: f64,
+    /// [`CampaignSettings::servo_step_by_id`].
+    pub servo_step_by_id: [f64; softspin_schemas::action::SERVO_COUNT],
     /// [`CampaignSettings::narrow_at_first_success`].
     pub narrow_at_first_success: f64,
     /// [`CampaignSettings::restart_after`].
@@ -145,6 +147,7 @@ pub fn run(
             sigma0: 0.05,
             grasp_step: softspin_analysis::optimize::campaign::GRASP_STEP,
             servo_step: search.servo_step,
+            servo_step_by_id: search.servo_step_by_id,
             narrow_at_first_success: search.narrow_at_first_success,
             restart_after: search.restart_after.clone(),
             restart_grasp_step: Some(search.restart_grasp_step),

@@ -49,6 +49,12 @@ pub struct CampaignSettings {
     /// at the first success. Campaigns written before it existed ran with 1.
     #[serde(default = "unit_scale")]
     pub servo_step: f64,
+    /// Each servo's initial step as a multiple of `servo_step`, by servo id (a restart keeps
+    /// these proportions): the screwdriver's successes lie on a ridge across the grasp and
+    /// servo 4 (m3's first), which a wider first look along servo 4 finds more often.
+    /// Campaigns written before it existed ran with 1 on every servo.
+    #[serde(default = "unit_scales")]
+    pub servo_step_by_id: [f64; softspin_schemas::action::SERVO_COUNT],
     /// Factor on the step size, applied once, when the first generation with a success is
     /// told (1: never): search wide until something works, then close in on it. Campaigns
     /// written before it existed ran with 1.
@@ -119,6 +125,13 @@ pub enum Confirmation {
 /// study (`tests/python/cma_landscape.py` over 40 seeds per object; docs/learning-loop.md).
 pub const GRASP_STEP: f64 = 3.0;
 
+/// The command line's default of [`CampaignSettings::servo_step_by_id`]: servo 4's first
+/// step 1.5 times the others' takes the screwdriver's chosen action to 5/10 in 131 of 160
+/// seeds against 114, scored from the D435's ground truth (docs/learning-loop.md, "A wider
+/// first look along servo 4"); twice the others' gives 129.
+pub const SERVO_STEP_BY_ID: [f64; softspin_schemas::action::SERVO_COUNT] =
+    [1.0, 1.0, 1.0, 1.0, 1.5, 1.0];
+
 /// The command line's default of [`CampaignSettings::restart_after`]: on the real loop scored
 /// from the ground truth (docs/learning-loop.md, "Restarts"), restarting after 5 and
 /// again after 8 generations without a success, with [`RESTART_GRASP_STEP`] and
@@ -175,12 +188,16 @@ fn unit_scale() -> f64 {
     1.0
 }
 
+fn unit_scales() -> [f64; softspin_schemas::action::SERVO_COUNT] {
+    [1.0; softspin_schemas::action::SERVO_COUNT]
+}
+
 impl CampaignSettings {
     /// Per-coordinate multipliers of `sigma0` for the optimiser, `None` when all are 1.
     pub fn step_scales(&self) -> Option<Vec<f64>> {
         let mut s = vec![1.0; self.space.dimension()];
-        for servo in s.iter_mut().take(softspin_schemas::action::SERVO_COUNT) {
-            *servo = self.servo_step;
+        for (servo, by_id) in s.iter_mut().zip(self.servo_step_by_id) {
+            *servo = self.servo_step * by_id;
         }
         if self.space == SearchSpace::Full {
             s[SearchSpace::Full.dimension() - 1] = self.grasp_step;
@@ -691,6 +708,7 @@ mod tests {
             sigma0: 0.05,
             grasp_step: 3.0,
             servo_step: 2.0,
+            servo_step_by_id: [1.0; 6],
             narrow_at_first_success: narrow,
             restart_after: Vec::new(),
             restart_grasp_step: None,
@@ -738,12 +756,31 @@ mod tests {
             s.step_scales(),
             Some(vec![2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 1.0, 3.0])
         );
+        // Servo 4's own factor multiplies the servos' step; a restart keeps the proportions.
+        let wide4 = CampaignSettings {
+            servo_step_by_id: [1.0, 1.0, 1.0, 1.0, 1.5, 1.0],
+            restart_servo_step: Some(3.0),
+            ..s.clone()
+        };
+        assert_eq!(
+            wide4.step_scales(),
+            Some(vec![2.0, 2.0, 2.0, 2.0, 3.0, 2.0, 1.0, 3.0])
+        );
+        assert_eq!(wide4.restart_steps()[..6], [1.5; 6]);
         let sd = CampaignSettings {
             space: SearchSpace::Sd,
             servo_step: 1.0,
-            ..s
+            ..s.clone()
         };
         assert_eq!(sd.step_scales(), None);
+        let sd4 = CampaignSettings {
+            servo_step_by_id: [1.0, 1.0, 1.0, 1.0, 1.5, 1.0],
+            ..sd
+        };
+        assert_eq!(
+            sd4.step_scales(),
+            Some(vec![1.0, 1.0, 1.0, 1.0, 1.5, 1.0, 1.0])
+        );
     }
 
     #[test]
@@ -951,6 +988,11 @@ mod tests {
         json.as_object_mut().unwrap().remove("restart_grasp_step");
         json.as_object_mut().unwrap().remove("restart_servo_step");
         assert_eq!(read(&json).restart_steps(), vec![1.0; 8]);
+        // No servo factors by id written: every servo at the servos' step.
+        json["servo_step_by_id"] = serde_json::json!([1.0, 1.0, 1.0, 1.0, 1.5, 1.0]);
+        assert_eq!(read(&json).servo_step_by_id[4], 1.5);
+        json.as_object_mut().unwrap().remove("servo_step_by_id");
+        assert_eq!(read(&json).servo_step_by_id, [1.0; 6]);
         // restarted.json held one object.
         let dir = tempfile::tempdir().unwrap();
         let one = Restarted {

@@ -497,6 +497,7 @@ mod tests {
             sigma0: 0.1,
             grasp_step: 1.0,
             servo_step: 1.0,
+            servo_step_by_id: [1.0; 6],
             narrow_at_first_success: 1.0,
             restart_after: Vec::new(),
             restart_grasp_step: None,

@@ -340,6 +340,12 @@ pub struct StepArgs {
     /// real loop it costs pen 1 even with --narrow-at-first-success (docs/learning-loop.md).
     #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
     pub servo_step: f64,
+    /// Each servo's initial step as a multiple of --servo-step, by servo id 0 to 5 (six
+    /// numbers; a restart keeps the proportions). Servo 4 (m3's first) looks 1.5 times wider:
+    /// the screwdriver's successes lie on a ridge across the grasp and servo 4, found in 131
+    /// of 160 seeds against 114 with 1 everywhere (docs/learning-loop.md).
+    #[arg(long, value_delimiter = ',', num_args = 1.., default_values_t = softspin_analysis::optimize::campaign::SERVO_STEP_BY_ID.to_vec(), value_parser = positive_f64)]
+    pub servo_step_by_id: Vec<f64>,
     /// Multiply the step size by this once, when the first generation with a success is told
     /// (1: never): search wide until something works, then close in on it (0.8 by the real
     /// loop over 80 seeds per object, docs/learning-loop.md; CAMPAIGN/narrowed.json records
@@ -363,6 +369,20 @@ pub struct StepArgs {
     /// over 80 seeds, docs/learning-loop.md).
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::RESTART_SERVO_STEP, value_parser = positive_f64)]
     pub restart_servo_step: f64,
+}
+
+/// `--servo-step-by-id`'s six numbers.
+pub fn servo_step_by_id(
+    asked: &[f64],
+) -> anyhow::Result<[f64; softspin_schemas::action::SERVO_COUNT]> {
+    asked.try_into().map_err(|_| {
+        anyhow::anyhow!(
+            "--servo-step-by-id takes {} numbers, one per servo id 0 to {}, not {}",
+            softspin_schemas::action::SERVO_COUNT,
+            softspin_schemas::action::SERVO_COUNT - 1,
+            asked.len()
+        )
+    })
 }
 
 /// Campaign settings from the command line, scored from the camera; the folder's name is the
@@ -402,6 +422,7 @@ fn campaign_settings(
         sigma0: steps.sigma,
         grasp_step: steps.grasp_step,
         servo_step: steps.servo_step,
+        servo_step_by_id: servo_step_by_id(&steps.servo_step_by_id)?,
         narrow_at_first_success: steps.narrow_at_first_success,
         restart_after: softspin_analysis::optimize::campaign::restart_generations(
             &steps.restart_after,

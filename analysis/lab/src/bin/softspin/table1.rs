@@ -37,6 +37,10 @@ pub struct Args {
     /// --help`), for every campaign of the table.
     #[arg(long, default_value_t = 1.0, value_parser = crate::positive_f64)]
     pub servo_step: f64,
+    /// Each servo's initial step as a multiple of --servo-step, by servo id 0 to 5 (see
+    /// `softspin campaign --help`), for every campaign of the table.
+    #[arg(long, value_delimiter = ',', num_args = 1.., default_values_t = softspin_analysis::optimize::campaign::SERVO_STEP_BY_ID.to_vec(), value_parser = crate::positive_f64)]
+    pub servo_step_by_id: Vec<f64>,
     /// The step's factor, once, at each campaign's first generation with a success (see
     /// `softspin campaign --help`; 1: never).
     #[arg(long, default_value_t = softspin_analysis::optimize::campaign::NARROW_AT_FIRST_SUCCESS, value_parser = crate::positive_f64)]
@@ -86,6 +90,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         seeds,
         confirmation,
         servo_step,
+        servo_step_by_id,
         narrow_at_first_success,
         restart_after,
         restart_grasp_step,
@@ -98,6 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
     let search = softspin_lab::table1::Search {
         confirmation: confirmation.into(),
         servo_step,
+        servo_step_by_id: crate::servo_step_by_id(&servo_step_by_id)?,
         narrow_at_first_success,
         restart_after: softspin_analysis::optimize::campaign::restart_generations(&restart_after),
         restart_grasp_step,

@@ -426,13 +426,14 @@ fn a_campaign_scores_with_its_config_keeps_it_and_refuses_another_on_resume() {
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
-/// `softspin campaign --camera d435` records its trials with the D435 camera model, keeps it
-/// in campaign.json, goes on with it when resumed without `--camera`, and refuses another.
+/// A campaign records with the simulated rig's default camera, the D435 model, unless
+/// `--camera ideal`; it keeps its camera in campaign.json, goes on with it when resumed without
+/// `--camera` (the ideal one too, as every campaign begun before the D435 was the default), and
+/// refuses another.
 #[test]
-fn a_d435_campaign_records_with_its_camera_and_keeps_it_on_resume() {
+fn a_campaign_records_with_the_d435_by_default_and_keeps_its_camera_on_resume() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("pen1");
-    let campaign = |generations: &str, camera: Option<&str>| {
+    let campaign = |out: &Path, generations: &str, camera: Option<&str>| {
         let mut c = TestCommand::new("softspin");
         c.args([
             "campaign",
@@ -448,15 +449,15 @@ fn a_d435_campaign_records_with_its_camera_and_keeps_it_on_resume() {
         if let Some(camera) = camera {
             c.args(["--camera", camera]);
         }
-        c.arg("--out").arg(&out).output()
+        c.arg("--out").arg(out).output()
     };
-    let o = campaign("1", Some("d435"));
-    assert!(o.status.success(), "{}", stderr(&o));
-    let settings: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("campaign.json")).unwrap()).unwrap();
-    assert_eq!(settings["camera"], "d435");
-    // `softspin inspect` of a generation's first trial names the D435.
-    let recorded_with_d435 = |generation: &str| {
+    let kept = |out: &Path| {
+        let settings: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("campaign.json")).unwrap()).unwrap();
+        settings.get("camera").cloned()
+    };
+    // `softspin inspect` of a generation's first trial names its camera model.
+    let camera_of = |out: &Path, generation: &str| {
         let trial = std::fs::read_dir(out.join(generation).join("trials"))
             .unwrap()
             .map(|e| e.unwrap().path())
@@ -466,17 +467,33 @@ fn a_d435_campaign_records_with_its_camera_and_keeps_it_on_resume() {
             .arg("inspect")
             .arg(&trial)
             .assert_ok();
-        String::from_utf8_lossy(&inspect.stdout).contains("camera model d435")
+        let text = String::from_utf8_lossy(&inspect.stdout).into_owned();
+        ["d435", "ideal"]
+            .into_iter()
+            .find(|m| text.contains(&format!("camera model {m}")))
+            .unwrap_or_else(|| panic!("no camera model in: {text}"))
     };
-    assert!(recorded_with_d435("gen000"));
-    let o = campaign("2", Some("ideal"));
+    let d435 = dir.path().join("d435");
+    let o = campaign(&d435, "1", None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(kept(&d435), Some(serde_json::json!("d435")));
+    assert_eq!(camera_of(&d435, "gen000"), "d435");
+    let o = campaign(&d435, "2", Some("ideal"));
     assert!(!o.status.success());
     let err = stderr(&o);
     assert!(
         err.contains("the d435 camera") && err.contains("the ideal camera"),
         "{err}"
     );
-    let o = campaign("2", None);
+    let o = campaign(&d435, "2", None);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(recorded_with_d435("gen001"));
+    assert_eq!(camera_of(&d435, "gen001"), "d435");
+    // An ideal campaign is kept as campaigns were before camera models: no camera named.
+    let ideal = dir.path().join("ideal");
+    let o = campaign(&ideal, "1", Some("ideal"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(kept(&ideal), None);
+    let o = campaign(&ideal, "2", None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(camera_of(&ideal, "gen001"), "ideal");
 }

@@ -110,10 +110,12 @@ impl TestCommand {
 }
 
 /// `softspin-record run` of `plan` on the simulated rig into `out` with `seed`, asserted to
-/// succeed.
+/// succeed. With the ideal camera: the tests using it are about what follows the recording,
+/// and it renders in a third of a D435's time (the D435's tests ask for it by name).
 pub fn record(object: &str, plan: &Path, out: &Path, seed: u64) -> Output {
     TestCommand::new("softspin-record")
         .arg("run")
+        .args(["--camera", "ideal"])
         .args(["--object", object])
         .arg("--plan")
         .arg(plan)

@@ -11,8 +11,20 @@ use sha2::{Digest, Sha256};
 
 use crate::common::*;
 
-/// SHA-256 of every message's topic, log time and payload, in file order.
+/// SHA-256 of every message's topic, log time and payload, in file order: the default
+/// camera (the D435 model), then the ideal camera, whose trials are those recorded before the
+/// D435 became the default, byte for byte.
 const TRIAL_HASHES: [(&str, &str); 2] = [
+    (
+        "spin",
+        "579d15990563dc438fd9ea9ef58b57aa4bd1d902518c3c4c19f1546c5e4c3cce",
+    ),
+    (
+        "drop3",
+        "4e41c7d775bdcaaa704d55e0a23b08db98cb6c71067076ac2dede1380a0ba9c0",
+    ),
+];
+const IDEAL_TRIAL_HASHES: [(&str, &str); 2] = [
     (
         "spin",
         "5bd78209d4f6733d2d97abff109a70341e03ba2a0aac19bb9247ba2c5d9e2642",
@@ -23,8 +35,10 @@ const TRIAL_HASHES: [(&str, &str); 2] = [
     ),
 ];
 
-/// SHA-256 of the scores' identity, reward terms (as IEEE bits), labels and frame counts.
-const SCORES_HASH: &str = "68ca338c99fdff823d14a56ceed4a5baf9fcddaa81b79e18c8385a06f29e1e1b";
+/// SHA-256 of the scores' identity, reward terms (as IEEE bits), labels and frame counts, for
+/// each camera's trials.
+const SCORES_HASH: &str = "372a0290bb50fbb4fb35f590e5e54c8781f610ba3f2da425bcc535b6f5fdfd8e";
+const IDEAL_SCORES_HASH: &str = "68ca338c99fdff823d14a56ceed4a5baf9fcddaa81b79e18c8385a06f29e1e1b";
 
 fn trial_hash(path: &Path) -> String {
     let mut h = Sha256::new();
@@ -80,18 +94,43 @@ fn same_seed_and_plan_give_the_committed_trial_payloads_and_scores() {
             ("drop3", [-12.0, 0.0, 12.0, 0.0, 0.0, 0.0], 0.25, 10.0),
         ],
     );
-    let trials = dir.path().join("trials");
-    record("pen3", &plan, &trials, 7);
-    let mut got = Vec::new();
-    for (id, _) in TRIAL_HASHES {
-        got.push((id, trial_hash(&trials.join(format!("{id}.mcap")))));
+    let mut changed = Vec::new();
+    for (camera, trial_hashes, scores_hash_wanted) in [
+        (None, TRIAL_HASHES, SCORES_HASH),
+        (Some("ideal"), IDEAL_TRIAL_HASHES, IDEAL_SCORES_HASH),
+    ] {
+        let trials = dir
+            .path()
+            .join(format!("trials-{}", camera.unwrap_or("default")));
+        let mut c = TestCommand::new("softspin-record");
+        c.args(["run", "--object", "pen3", "--seed", "7", "--plan"])
+            .arg(&plan)
+            .arg("--out")
+            .arg(&trials);
+        if let Some(camera) = camera {
+            c.args(["--camera", camera]);
+        }
+        c.assert_ok();
+        let mut got = Vec::new();
+        for (id, _) in trial_hashes {
+            got.push((id, trial_hash(&trials.join(format!("{id}.mcap")))));
+        }
+        let scores = trials.with_extension("parquet");
+        let o = score(&[&trials], &scores, &["--no-cache"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let got_scores = scores_hash(&scores);
+        if !(got.iter().zip(trial_hashes).all(|((_, a), (_, b))| a == b)
+            && got_scores == scores_hash_wanted)
+        {
+            changed.push(format!(
+                "camera {}: trials {got:?}\nscores {got_scores:?}",
+                camera.unwrap_or("default")
+            ));
+        }
     }
-    let scores = dir.path().join("scores.parquet");
-    let o = score(&[&trials], &scores, &["--no-cache"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let got_scores = scores_hash(&scores);
     assert!(
-        got.iter().zip(TRIAL_HASHES).all(|((_, a), (_, b))| a == b) && got_scores == SCORES_HASH,
-        "payloads or scores changed; if that is meant, commit:\ntrials {got:?}\nscores {got_scores:?}"
+        changed.is_empty(),
+        "payloads or scores changed; if that is meant, commit:\n{}",
+        changed.join("\n")
     );
 }

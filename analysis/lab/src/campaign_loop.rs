@@ -48,7 +48,8 @@ pub enum Trials<'r, 'f> {
 
 impl Trials<'_, '_> {
     /// The simulated rig with `seed` and the camera model named `camera` (empty: the ideal
-    /// camera), recorded or seen as `scoring` says, given to `f`.
+    /// camera, as campaigns kept it before the D435 became the default), recorded or seen as
+    /// `scoring` says, given to `f`.
     pub fn sim<T>(
         scoring: Scoring,
         seed: u64,
@@ -509,6 +510,20 @@ pub fn kept_camera(dir: &Path) -> Option<String> {
     }
     let found: CampaignSettings = read_json(&dir.join("campaign.json")).ok()?;
     Some(camera_name(&found.camera).to_string())
+}
+
+/// The camera a campaign or evaluation records with: `asked` (`--camera`), else `kept` (the
+/// one its campaign or table began with), else the simulated rig's default
+/// ([`softspin_sim::d435::DEFAULT_SIM_CAMERA`]). The ideal camera is kept
+/// as an empty name, as campaigns written before camera models existed have it.
+pub fn camera_setting(asked: Option<&str>, kept: Option<&str>) -> String {
+    match asked
+        .or(kept)
+        .unwrap_or(softspin_sim::d435::DEFAULT_SIM_CAMERA)
+    {
+        "ideal" => String::new(),
+        name => name.to_string(),
+    }
 }
 
 /// A campaign's camera model by its name: empty (campaigns written before camera models

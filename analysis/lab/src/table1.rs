@@ -456,6 +456,30 @@ impl SeedTable {
     }
 }
 
+/// The camera model of the first campaign begun in a table's folder `dir` (or in one of its
+/// seeds' folders), so that a table resumed without `--camera` keeps the one it began with.
+pub fn kept_camera(dir: &Path) -> Option<String> {
+    let campaigns_in = |d: &Path| -> Vec<std::path::PathBuf> {
+        let mut found: Vec<_> = std::fs::read_dir(d)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.is_dir())
+            .collect();
+        found.sort();
+        found
+    };
+    campaigns_in(dir)
+        .into_iter()
+        .flat_map(|d| {
+            let mut inner = campaigns_in(&d);
+            inner.insert(0, d);
+            inner
+        })
+        .find_map(|d| campaign_loop::kept_camera(&d))
+}
+
 /// Folder of one seed's Table I inside a `softspin table1 --seeds` folder.
 pub fn seed_dir(dir: &Path, seed: u64) -> std::path::PathBuf {
     dir.join(format!("seed-{seed}"))

@@ -59,7 +59,9 @@ pub enum CameraModelError {
     },
 }
 
-/// Which camera the simulated rig renders with.
+/// Which camera the simulated rig renders with. The library's default is the ideal camera
+/// (what test fixtures and benchmarks compare against); the command lines default to
+/// [`DEFAULT_SIM_CAMERA`].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum CameraModel {
     /// Colour and depth of one instant from one viewpoint, mild noise (every trial recorded
@@ -69,6 +71,11 @@ pub enum CameraModel {
     /// A RealSense D435 at 30 fps, with these parameters.
     D435(D435Params),
 }
+
+/// The camera `softspin-record run`, `softspin campaign`, `eval`, `table1` and the
+/// benchmarks record the simulated rig with when no `--camera` is given: a D435, so that
+/// trials look like a lab's.
+pub const DEFAULT_SIM_CAMERA: &str = "d435";
 
 impl CameraModel {
     /// The name trials' metadata and `--camera` use: `ideal` or `d435`.
@@ -80,7 +87,7 @@ impl CameraModel {
     }
 
     /// The model `--camera NAME` and `--camera-param NAME=VALUE` describe; no name gives the
-    /// simulated rig's default camera.
+    /// library's default, the ideal camera (command lines pass [`DEFAULT_SIM_CAMERA`]).
     pub fn from_flags(
         name: Option<&str>,
         params: &[(String, f64)],

@@ -273,7 +273,8 @@ fn viz_bench() -> anyhow::Result<()> {
 }
 
 /// `--camera ideal|d435` and any `--camera-param NAME=VALUE` taken out of `args`: the
-/// simulated camera they describe (the default one without them), and the other arguments.
+/// simulated camera they describe (the simulated rig's default, the D435, without them), and
+/// the other arguments.
 fn camera_flag(args: Vec<String>) -> anyhow::Result<(Vec<String>, softspin_sim::view::SimCamera)> {
     let (mut rest, mut name, mut params) = (Vec::new(), None, Vec::new());
     let mut it = args.into_iter();
@@ -300,7 +301,13 @@ fn camera_flag(args: Vec<String>) -> anyhow::Result<(Vec<String>, softspin_sim::
             _ => rest.push(a),
         }
     }
-    let model = softspin_sim::d435::CameraModel::from_flags(name.as_deref(), &params)?;
+    let model = softspin_sim::d435::CameraModel::from_flags(
+        Some(
+            name.as_deref()
+                .unwrap_or(softspin_sim::d435::DEFAULT_SIM_CAMERA),
+        ),
+        &params,
+    )?;
     Ok((
         rest,
         softspin_sim::view::SimCamera {

@@ -60,7 +60,7 @@ pub struct Args {
     /// On the simulated rig, the camera model its trials are recorded with: `ideal` (colour
     /// and depth of one instant) or `d435` (a RealSense D435's exposure blur, rolling shutter,
     /// depth 8 ms after colour with its stereo shadow, noise and alignment; see
-    /// `softspin-record run --camera`). A campaign keeps the one it began with.
+    /// `softspin-record run --camera`). The default is `d435`; a campaign keeps the one it began with (`ideal` for one begun before camera models existed).
     #[arg(long, value_parser = ["ideal", "d435"])]
     pub camera: Option<String>,
     #[command(flatten)]
@@ -92,21 +92,17 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
     settings.scoring = score.into();
     rig.check_scoring(score)?;
     let real = rig.real(seed)?;
-    if let Some(camera) = camera {
-        if real.is_some() {
-            anyhow::bail!(
-                "--camera {camera} chooses the simulated rig's camera model; a real rig's \
-                 camera is the one in its rig file"
-            );
-        }
-        settings.camera = if camera == "ideal" {
-            String::new()
-        } else {
-            camera
-        };
-    } else if let Some(kept) = softspin_lab::campaign_loop::kept_camera(&out) {
+    if let (Some(camera), Some(_)) = (&camera, &real) {
+        anyhow::bail!(
+            "--camera {camera} chooses the simulated rig's camera model; a real rig's camera \
+             is the one in its rig file"
+        );
+    }
+    if real.is_none() {
         // A resumed campaign keeps the camera it began with.
-        settings.camera = kept;
+        let kept = softspin_lab::campaign_loop::kept_camera(&out);
+        settings.camera =
+            softspin_lab::campaign_loop::camera_setting(camera.as_deref(), kept.as_deref());
     }
     // One campaign, one rig: its trials' scores are not comparable across rigs.
     let marked = softspin_lab::rig_recorder::recorded_on(&out);

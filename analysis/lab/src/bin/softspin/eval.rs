@@ -51,7 +51,7 @@ pub struct Args {
     /// On the simulated rig, the camera model its trials are recorded with: `ideal` (colour
     /// and depth of one instant) or `d435` (a RealSense D435's exposure blur, rolling shutter,
     /// depth 8 ms after colour with its stereo shadow, noise and alignment; see
-    /// `softspin-record run --camera`). By default the campaign's (--campaign DIR), else `ideal`.
+    /// `softspin-record run --camera`). By default the campaign's (--campaign DIR), else `d435`.
     #[arg(long, value_parser = ["ideal", "d435"])]
     pub camera: Option<String>,
     #[command(flatten)]
@@ -123,14 +123,10 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
              one in its rig file"
         );
     }
-    let camera = camera
-        .or_else(|| {
-            campaign_dir
-                .as_deref()
-                .and_then(softspin_lab::campaign_loop::kept_camera)
-        })
-        .filter(|c| c != "ideal")
-        .unwrap_or_default();
+    let kept = campaign_dir
+        .as_deref()
+        .and_then(softspin_lab::campaign_loop::kept_camera);
+    let camera = softspin_lab::campaign_loop::camera_setting(camera.as_deref(), kept.as_deref());
     // On a thread of this process (never the recorder's): the evaluation never waits on it.
     let live_view = live.start(&out)?;
     let e = match real {

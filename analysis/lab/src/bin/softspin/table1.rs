@@ -67,7 +67,7 @@ pub struct Args {
     /// On the simulated rig, the camera model its trials are recorded with: `ideal` (colour
     /// and depth of one instant) or `d435` (a RealSense D435's exposure blur, rolling shutter,
     /// depth 8 ms after colour with its stereo shadow, noise and alignment; see
-    /// `softspin-record run --camera`). Every campaign and evaluation of the table records with it.
+    /// `softspin-record run --camera`). Every campaign and evaluation of the table records with it; by default the one the table in OUT began with, else `d435`.
     #[arg(long, value_parser = ["ideal", "d435"])]
     pub camera: Option<String>,
     /// Trial files to keep once scored: `all`, `best` (each generation's or evaluation's
@@ -109,7 +109,10 @@ pub fn run(args: Args) -> anyhow::Result<bool> {
         restart_grasp_step,
         restart_servo_step,
         scoring: score.into(),
-        camera: camera.filter(|c| c != "ideal").unwrap_or_default(),
+        camera: softspin_lab::campaign_loop::camera_setting(
+            camera.as_deref(),
+            softspin_lab::table1::kept_camera(&out).as_deref(),
+        ),
     };
     let popsize = popsize as usize;
     let keep = keep_trials

@@ -113,8 +113,9 @@ enum Command {
         /// On the simulated rig, how the camera makes its frames: `d435` as a RealSense D435
         /// at 30 fps does (colour blurred over its exposure by a rolling shutter, depth from
         /// the left stereo imager 8 ms later with the stereo shadow, flying pixels, 1 mm
-        /// noise, aligned to colour; YUYV colour; the first frames dark), or `ideal` (colour
-        /// and depth of one instant, mild noise). The trial's metadata names it.
+        /// noise, aligned to colour; YUYV colour; the first frames dark), the default, or
+        /// `ideal` (colour and depth of one instant, mild noise). The trial's metadata names
+        /// it.
         #[arg(long, value_parser = ["ideal", "d435"])]
         camera: Option<String>,
         /// With `--camera d435`, change one of its parameters, NAME=VALUE (repeatable), e.g.

@@ -398,7 +398,15 @@ fn record_sim(
 fn sim_camera(flags: &SimCameraFlags) -> anyhow::Result<softspin_sim::view::SimCamera> {
     use softspin_sim::view::SimCamera;
     let default = SimCamera::default();
-    let model = softspin_sim::d435::CameraModel::from_flags(flags.model.as_deref(), &flags.params)?;
+    let model = softspin_sim::d435::CameraModel::from_flags(
+        Some(
+            flags
+                .model
+                .as_deref()
+                .unwrap_or(softspin_sim::d435::DEFAULT_SIM_CAMERA),
+        ),
+        &flags.params,
+    )?;
     Ok(SimCamera {
         intrinsics: flags.size.map_or(default.intrinsics, |(w, h)| {
             SimCamera::d435_intrinsics(w, h)

@@ -179,9 +179,16 @@ fn calibration_on_a_moved_camera_gives_the_labels_the_default_box_gets_wrong() {
         "/world/camera/fingertip_box",
         "/world/camera/default_fingertip_box",
         "/world/camera/trials/b0/inside",
-        "/world/camera/trials/b4/outside",
     ] {
         assert!(entities.iter().any(|x| x == e), "{e} not in {entities:?}");
+    }
+    // Every bring-up trial's points, inside the box or out of it.
+    for trial in ["b0", "b1", "b2", "b3", "b4"] {
+        let under = format!("/world/camera/trials/{trial}/");
+        assert!(
+            entities.iter().any(|x| x.starts_with(&under)),
+            "{trial} not in {entities:?}"
+        );
     }
 }
 

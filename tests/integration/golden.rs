@@ -17,11 +17,11 @@ use crate::common::*;
 const TRIAL_HASHES: [(&str, &str); 2] = [
     (
         "spin",
-        "579d15990563dc438fd9ea9ef58b57aa4bd1d902518c3c4c19f1546c5e4c3cce",
+        "586b090ef9bcc6af9c82c9b915a25b21ceb4edb49bd62a2f456c423e3c56d9b0",
     ),
     (
         "drop3",
-        "4e41c7d775bdcaaa704d55e0a23b08db98cb6c71067076ac2dede1380a0ba9c0",
+        "110a54ed176a989b57ac2702e30a7cc2afb07323b8ffbf3adaffbb70a6eb7659",
     ),
 ];
 const IDEAL_TRIAL_HASHES: [(&str, &str); 2] = [
@@ -37,7 +37,7 @@ const IDEAL_TRIAL_HASHES: [(&str, &str); 2] = [
 
 /// SHA-256 of the scores' identity, reward terms (as IEEE bits), labels and frame counts, for
 /// each camera's trials.
-const SCORES_HASH: &str = "372a0290bb50fbb4fb35f590e5e54c8781f610ba3f2da425bcc535b6f5fdfd8e";
+const SCORES_HASH: &str = "ac9f2cd3942652519fd814f06d49e892e09ef32f9b8301d54cb478e48d46b65f";
 const IDEAL_SCORES_HASH: &str = "68ca338c99fdff823d14a56ceed4a5baf9fcddaa81b79e18c8385a06f29e1e1b";
 
 fn trial_hash(path: &Path) -> String {

@@ -22,6 +22,9 @@ fn campaign() -> &'static Path {
             let out = dir.path().join("camp");
             TestCommand::new("softspin")
                 .args(["campaign", "--object", "pen1", "--generations", "2"])
+                // The ideal camera: its frames hold the PSNR floor the checks ask of the
+                // video; a D435's noise costs about 1 dB (docs/lerobot.md).
+                .args(["--camera", "ideal"])
                 .args(["--popsize", "2", "--keep-trials", "all", "--out"])
                 .arg(&out)
                 .assert_ok();

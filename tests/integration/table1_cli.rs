@@ -17,7 +17,8 @@ fn table1_smoke_run_writes_every_row_of_the_paper() {
             "--trials",
             "1",
         ])
-        .args(["--keep-trials", "none", "--out"])
+        // The table's bookkeeping, on the camera that renders fastest.
+        .args(["--camera", "ideal", "--keep-trials", "none", "--out"])
         .arg(&out)
         .assert_ok();
     let md = std::fs::read_to_string(out.join("table1.md")).unwrap();
@@ -74,6 +75,9 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
         "3",
         "--trials",
         "1",
+        // The table's bookkeeping, on the camera that renders fastest.
+        "--camera",
+        "ideal",
     ];
     let first = TestCommand::new("softspin")
         .args(small)
@@ -174,7 +178,9 @@ fn table1_over_seeds_runs_each_seed_in_its_folder_and_reports_the_spread() {
         .assert_fails();
     let err = stderr(&other);
     assert!(
-        err.contains("seed-4") && err.contains("servo step 1,") && err.contains("servo step 2,"),
+        err.contains("seed-4")
+            && err.contains("servo step 1 (by servo id")
+            && err.contains("servo step 2 (by servo id"),
         "{err}"
     );
     assert!(err.contains("narrowed by 0.6"), "{err}");

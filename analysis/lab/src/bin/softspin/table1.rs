@@ -25,7 +25,8 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Run the table for this many seeds (SEED, SEED+1, ...), each in OUT/seed-S, and report
-    /// the spread over them (about 40 minutes a seed on 2 cores; resumable: seeds and
+    /// the spread over them (about 70 minutes a seed on 2 cores on the D435 camera model, 40 on
+    /// the ideal camera; resumable: seeds and
     /// campaigns already on disk are reused).
     #[arg(long, value_parser = at_least(1))]
     pub seeds: Option<usize>,

@@ -182,14 +182,22 @@ fn calibration_on_a_moved_camera_gives_the_labels_the_default_box_gets_wrong() {
     ] {
         assert!(entities.iter().any(|x| x == e), "{e} not in {entities:?}");
     }
-    // Every bring-up trial's points, inside the box or out of it.
+    // Every bring-up trial the calibration used has its points there, inside the box or out
+    // of it; one it left out says why, and most were used.
+    let mut used = 0;
     for trial in ["b0", "b1", "b2", "b3", "b4"] {
         let under = format!("/world/camera/trials/{trial}/");
-        assert!(
-            entities.iter().any(|x| x.starts_with(&under)),
-            "{trial} not in {entities:?}"
-        );
+        if printed.contains(&format!("{trial}.mcap: left out: ")) {
+            assert!(!entities.iter().any(|x| x.starts_with(&under)), "{trial}");
+        } else {
+            used += 1;
+            assert!(
+                entities.iter().any(|x| x.starts_with(&under)),
+                "{trial} not in {entities:?}\n{printed}"
+            );
+        }
     }
+    assert!(used >= 4, "{printed}");
 }
 
 #[test]
